@@ -1,0 +1,168 @@
+"""Bake shading points against lights, one chunk of whole rows at a time.
+
+The sweep order that TDF's coherence follows (paper Section 2.2: "the
+previous adjacent pixel") is given by ``prev``: each point's predecessor in
+its row, or −1 at the start of a row. Chunks are cut only at row starts, and
+every random draw is keyed by the point's ``query_id``, so the result is
+bit-identical whatever the chunk size: chunking bounds memory and lets the
+UI stay responsive, it never changes an answer.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .configurations import dominant_config
+from .shade import shade_light
+from .visibility import as_points
+
+
+@dataclass
+class PointSet:
+    """Shading points in sweep order (rows of texels or pixels)."""
+
+    points: np.ndarray  # (N, 3) world positions, already offset off the surface
+    normals: np.ndarray  # (N, 3) unit normals
+    query_ids: np.ndarray  # (N,) int64: stable ids keying the random numbers
+    prev: np.ndarray  # (N,) int64: previous point of the same row, or −1
+
+    def __post_init__(self):
+        self.points = as_points("points", self.points)
+        self.normals = as_points("normals", self.normals)
+        n = len(self.points)
+        self.query_ids = np.asarray(self.query_ids, dtype=np.int64)
+        self.prev = np.asarray(self.prev, dtype=np.int64)
+        if self.normals.shape != (n, 3) or self.query_ids.shape != (n,) or self.prev.shape != (n,):
+            raise ValueError("points, normals, query_ids and prev must all describe the same N points")
+        if np.any((self.prev >= np.arange(n)) | (self.prev < -1)):
+            raise ValueError("prev must point to an earlier point of the same row, or be -1")
+
+    def __len__(self):
+        return len(self.points)
+
+
+def chunk_bounds(prev: np.ndarray, chunk_points: int) -> list:
+    """[(start, stop)] covering all points, cut only where a row starts."""
+    n = len(prev)
+    if n == 0:
+        return []
+    if chunk_points < 1:
+        raise ValueError(f"chunk_points must be >= 1, got {chunk_points}")
+    # A cut before point i is legal iff no point at or after i refers back past it.
+    refs = np.where(prev >= 0, prev, np.arange(n))
+    reach = np.minimum.accumulate(refs[::-1])[::-1]  # smallest index referenced from i onwards
+    legal = np.flatnonzero(reach == np.arange(n))
+    cuts, start = [0], 0
+    while True:
+        j = np.searchsorted(legal, start + chunk_points)
+        if j >= len(legal):
+            break
+        nxt = legal[j] if legal[j] > start else None
+        if nxt is None:
+            break
+        cuts.append(int(nxt))
+        start = int(nxt)
+    cuts.append(n)
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+@dataclass
+class PointBakeResult:
+    light_names: list
+    unshadowed: np.ndarray  # (L, N, 3) per-light irradiance without shadows (Cycles units)
+    shadowed: np.ndarray  # (L, N, 3) per-light irradiance with shadows
+    tests: np.ndarray  # (N,) visibility tests per point, all lights
+    config: np.ndarray  # (N,) uint8 dominant configuration code (configurations.Config)
+    config_counts: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    def shadow_factor(self, light: int | None = None) -> np.ndarray:
+        """Shadowed / unshadowed, radiance-weighted (mean over RGB), for one
+        light or all combined. Where no light reaches the point by geometry
+        alone the factor is undefined; it is written as 1 (unshadowed), since
+        N·L already removes such light in any renderer."""
+        if light is None:
+            s, u = self.shadowed.sum(axis=(0, 2)), self.unshadowed.sum(axis=(0, 2))
+        else:
+            s, u = self.shadowed[light].sum(axis=1), self.unshadowed[light].sum(axis=1)
+        out = np.ones_like(u)
+        lit = u > 0
+        out[lit] = np.clip(s[lit] / u[lit], 0.0, 1.0)
+        return out
+
+    def irradiance(self) -> np.ndarray:
+        """(N, 3) shadowed direct irradiance of all lights, Cycles' bake units."""
+        return self.shadowed.sum(axis=0)
+
+
+class PointBaker:
+    """Steps through the chunks of one point set; ``step()`` bakes one chunk."""
+
+    def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768):
+        if not lights:
+            raise ValueError("no lights to bake")
+        self.pointset = pointset
+        self.lights = list(lights)
+        self.visibility = visibility
+        self.settings = settings
+        self.chunks = chunk_bounds(pointset.prev, chunk_points)
+        self.next_chunk = 0
+        n, nl = len(pointset), len(self.lights)
+        self._result = PointBakeResult(
+            light_names=[l.name for l in self.lights],
+            unshadowed=np.zeros((nl, n, 3)),
+            shadowed=np.zeros((nl, n, 3)),
+            tests=np.zeros(n, dtype=np.int64),
+            config=np.zeros(n, dtype=np.uint8),
+            config_counts={},
+            seconds={"shade": 0.0},
+        )
+
+    @property
+    def done(self) -> bool:
+        return self.next_chunk >= len(self.chunks)
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if not self.chunks else self.next_chunk / len(self.chunks)
+
+    def step(self) -> bool:
+        if self.done:
+            return True
+        start, stop = self.chunks[self.next_chunk]
+        ps, r = self.pointset, self._result
+        t0 = time.perf_counter()
+        local_prev = np.where(ps.prev[start:stop] >= 0, ps.prev[start:stop] - start, -1)
+        codes = []
+        for li, light in enumerate(self.lights):
+            lr = shade_light(
+                ps.points[start:stop], ps.normals[start:stop], light, self.visibility,
+                self.settings, ps.query_ids[start:stop], local_prev,
+            )
+            r.unshadowed[li, start:stop] = lr.unshadowed
+            r.shadowed[li, start:stop] = lr.shadowed
+            r.tests[start:stop] += lr.tests
+            codes.append(lr.config)
+            for k, v in lr.config_counts.items():
+                r.config_counts[k] = r.config_counts.get(k, 0) + int(v)
+        r.config[start:stop] = dominant_config(np.stack(codes, axis=1))
+        r.seconds["shade"] += time.perf_counter() - t0
+        self.next_chunk += 1
+        return self.done
+
+    def run(self) -> PointBakeResult:
+        while not self.step():
+            pass
+        return self._result
+
+    def result(self) -> PointBakeResult:
+        if not self.done:
+            raise RuntimeError("the bake has chunks left; call step() until it returns True")
+        return self._result
+
+
+def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768) -> PointBakeResult:
+    """Bake every point against every light (blocking)."""
+    return PointBaker(pointset, lights, visibility, settings, chunk_points).run()

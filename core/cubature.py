@@ -1,0 +1,153 @@
+"""Symmetric triangle cubature rules, and the form factor by cubature.
+
+Paper Section "Integration of the visible polygon": when the emitter is not
+uniform (textured emission) or the receiver not Lambertian, the visible
+sub-triangles are integrated with a low-degree symmetric rule instead of
+Lambert's formula. Rules (barycentric points, weights summing to 1):
+
+- degree 1: the centroid;
+- degree 2: Strang & Fix's 3-point interior rule (Strang & Fix, "An Analysis
+  of the Finite Element Method", 1973, Table 4.1);
+- degree 3: Strang & Fix's 6-point rule with positive weights (same table);
+- degree 4: Dunavant's 6-point rule (Dunavant, "High degree efficient
+  symmetrical Gaussian quadrature rules for the triangle", IJNME 21, 1985);
+- degree 5: Dunavant's 7-point rule (closed form, Radon 1948).
+
+All weights are positive and all points interior, so a rule never samples an
+edge of the triangle (where a visible polygon's vertices lie).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SUPPORTED_DEGREES = (1, 2, 3, 4, 5)
+
+
+def _orbit3(a: float) -> np.ndarray:
+    """The 3 permutations of barycentric (a, a, 1-2a)."""
+    b = 1.0 - 2.0 * a
+    return np.array([[b, a, a], [a, b, a], [a, a, b]])
+
+
+def _orbit6(a: float, b: float) -> np.ndarray:
+    """The 6 permutations of barycentric (a, b, 1-a-b)."""
+    c = 1.0 - a - b
+    return np.array([[a, b, c], [a, c, b], [b, a, c], [b, c, a], [c, a, b], [c, b, a]])
+
+
+def _build_rules():
+    rules = {1: (np.array([[1.0, 1.0, 1.0]]) / 3.0, np.array([1.0]))}
+    rules[2] = (_orbit3(1.0 / 6.0), np.full(3, 1.0 / 3.0))
+    rules[3] = (_orbit6(0.659027622374092, 0.231933368553031), np.full(6, 1.0 / 6.0))
+    rules[4] = (
+        np.vstack([_orbit3(0.445948490915965), _orbit3(0.091576213509771)]),
+        np.concatenate([np.full(3, 0.223381589678011), np.full(3, 0.109951743655322)]),
+    )
+    s15 = math.sqrt(15.0)
+    rules[5] = (
+        np.vstack([np.array([[1.0, 1.0, 1.0]]) / 3.0, _orbit3((6.0 - s15) / 21.0), _orbit3((6.0 + s15) / 21.0)]),
+        np.concatenate([[9.0 / 40.0], np.full(3, (155.0 - s15) / 1200.0), np.full(3, (155.0 + s15) / 1200.0)]),
+    )
+    for bary, w in rules.values():
+        # Tabulated digits: renormalise so the barycentrics and weights sum
+        # to one to machine precision.
+        bary /= bary.sum(axis=1, keepdims=True)
+        w /= w.sum()
+        bary.setflags(write=False)
+        w.setflags(write=False)
+    return rules
+
+
+_RULES = _build_rules()
+
+
+def triangle_rule(degree: int):
+    """(barycentric points (Q, 3), weights (Q,) summing to 1) of a rule that
+    integrates polynomials of total degree <= ``degree`` exactly."""
+    if degree not in _RULES:
+        raise ValueError(f"no triangle rule of degree {degree!r}; supported degrees are {SUPPORTED_DEGREES}")
+    return _RULES[degree]
+
+
+def _check_triangles(triangles) -> np.ndarray:
+    triangles = np.asarray(triangles, dtype=np.float64)
+    if triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
+        raise ValueError(f"triangles must be an (N, 3, 3) array, got shape {triangles.shape}")
+    if not np.all(np.isfinite(triangles)):
+        raise ValueError("triangles contain NaN or infinite coordinates")
+    return triangles
+
+
+def quadrature_points(triangles, degree: int):
+    """World-space points (N, Q, 3) and weights (Q,) of the rule on each triangle."""
+    triangles = _check_triangles(triangles)
+    bary, w = triangle_rule(degree)
+    return np.einsum("qk,nkj->nqj", bary, triangles), w
+
+
+def triangle_areas(triangles) -> np.ndarray:
+    triangles = _check_triangles(triangles)
+    return 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+
+
+def integrate_over_triangles(f, triangles, degree: int) -> np.ndarray:
+    """Integral of ``f`` over each triangle: area * sum_q w_q f(x_q).
+
+    ``f`` maps world points (N, Q, 3) to values (N, Q) (or (N, Q, C) for
+    C channels, giving (N, C)).
+    """
+    pts, w = quadrature_points(triangles, degree)
+    values = np.asarray(f(pts), dtype=np.float64)
+    if values.shape[:2] != pts.shape[:2]:
+        raise ValueError(f"f must return values of shape (N, Q[, C]) = {pts.shape[:2]}, got {values.shape}")
+    return triangle_areas(triangles).reshape((-1,) + (1,) * (values.ndim - 2)) * np.einsum("nq...,q->n...", values, w)
+
+
+def form_factor_cubature(points, normals, triangles, degree: int, emitter_normals=None, emission=None) -> np.ndarray:
+    """Point-to-triangle form factor by cubature, (N,) (or (N, C)).
+
+    Integrates cos(theta_r) cos(theta_e) / (pi r^2) over each triangle, times
+    ``emission(light points (N, Q, 3)) -> (N, Q[, C])`` if given. The receiver
+    cosine is clamped at 0 (P's upper hemisphere only, as Lambert's formula
+    after clipping). The emitter cosine is SIGNED, n_e . (P - x) / r, with
+    n_e = ``emitter_normals`` ((N, 3) or (3,), normalised here) or, by
+    default, the triangle's own normal (v1-v0) x (v2-v0): so the result has
+    the sign convention of ``lambert.form_factor`` (positive when the
+    triangle is counter-clockwise seen from P). Accurate only when P is not
+    close to the triangle relative to its size; subdivide otherwise.
+    """
+    triangles = _check_triangles(triangles)
+    n_tri = len(triangles)
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    if points.shape != (n_tri, 3) or normals.shape != (n_tri, 3):
+        raise ValueError(f"points and normals must be ({n_tri}, 3) like triangles, got {points.shape} and {normals.shape}")
+    if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
+        raise ValueError("points or normals contain NaN or infinite values")
+    if emitter_normals is None:
+        emitter_normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    emitter_normals = np.broadcast_to(np.asarray(emitter_normals, dtype=np.float64), (n_tri, 3))
+    n_len = np.linalg.norm(normals, axis=1)
+    e_len = np.linalg.norm(emitter_normals, axis=1)
+    if np.any(n_len == 0.0) or np.any(e_len == 0.0) or not np.all(np.isfinite(e_len)):
+        raise ValueError("normals and emitter normals must be finite and non-zero (degenerate triangle?)")
+    n = normals / n_len[:, None]
+    ne = emitter_normals / e_len[:, None]
+
+    def integrand(x):
+        r = points[:, None, :] - x  # light point -> receiver
+        r2 = np.einsum("nqj,nqj->nq", r, r)
+        cos_r = np.maximum(-np.einsum("nqj,nj->nq", r, n), 0.0)
+        cos_e = np.einsum("nqj,nj->nq", r, ne)
+        # cos_r cos_e / (pi r^2) with both cosines unnormalised: / r^4.
+        g = cos_r * cos_e / (np.pi * np.maximum(r2, 1e-300) ** 2)
+        if emission is None:
+            return g
+        e = np.asarray(emission(x), dtype=np.float64)
+        if e.shape[:2] != g.shape:
+            raise ValueError(f"emission must return shape (N, Q[, C]) = {g.shape}, got {e.shape}")
+        return g.reshape(g.shape + (1,) * (e.ndim - 2)) * e
+
+    return integrate_over_triangles(integrand, triangles, degree)

@@ -1,0 +1,162 @@
+"""Lambert's closed-form point-to-polygon form factor, vectorised over points.
+
+Paper Section "Integration of the visible polygon": for a diffuse emitter and
+a diffuse receiver the visible-domain polygon is integrated exactly with
+Lambert's formula (Lambert 1760; in vector form Arvo 1995, "Applications of
+irradiance tensors", SIGGRAPH '95):
+
+    F = (1 / 2 pi) * sum_i Theta_i (n . u_i)
+
+over the polygon's edges (x_i, x_{i+1}), with r_i = x_i - P, Theta_i the angle
+between r_i and r_{i+1} and u_i the unit normal of the plane (r_i, r_{i+1}).
+It is a contour integral, so non-convex polygons and polygons with zero-length
+(padding) edges are fine, and orientation matters. The polygon must first be
+clipped to P's upper hemisphere (the plane through P with normal n): the
+formula integrates cos(theta_r), which would go negative below the horizon.
+
+Polygons are passed in fixed-capacity arrays (N, K, 3) with a vertex count per
+row (N,); slots at or beyond the count are ignored by ``form_factor`` and
+are filled with the last real vertex by ``clip_to_hemisphere``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_INV_2PI = 1.0 / (2.0 * np.pi)
+
+
+def _check(points, normals, polygons, counts):
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    polygons = np.asarray(polygons, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must be an (N, 3) array, got shape {points.shape}")
+    n = len(points)
+    if normals.shape != (n, 3):
+        raise ValueError(f"normals must have shape ({n}, 3) like points, got {normals.shape}")
+    if polygons.ndim != 3 or polygons.shape[0] != n or polygons.shape[2] != 3:
+        raise ValueError(f"polygons must be an ({n}, K, 3) array, got shape {polygons.shape}")
+    counts_arr = np.asarray(counts)
+    if counts_arr.shape != (n,) or not np.issubdtype(counts_arr.dtype, np.integer):
+        raise ValueError(f"counts must be an integer array of shape ({n},), got {counts_arr.dtype} {counts_arr.shape}")
+    counts_arr = counts_arr.astype(np.int64)
+    k = polygons.shape[1]
+    if np.any(counts_arr < 0) or np.any(counts_arr > k):
+        raise ValueError(f"counts must lie in [0, {k}] (the polygon capacity)")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("points contain NaN or infinite coordinates")
+    if not np.all(np.isfinite(normals)):
+        raise ValueError("normals contain NaN or infinite components")
+    # Only the real vertices have to be finite: padding may hold anything.
+    real = np.arange(k)[None, :] < counts_arr[:, None]
+    if not np.all(np.isfinite(polygons[real])):
+        raise ValueError("polygons contain NaN or infinite coordinates")
+    return points, normals, polygons, counts_arr
+
+
+def _next_index(k: int, counts: np.ndarray):
+    """Per-slot index of the next vertex along each polygon (wrapping at the
+    row's own count), and the mask of slots that start a real edge."""
+    slot = np.arange(k)[None, :]
+    nxt = np.where(slot + 1 < counts[:, None], slot + 1, 0)
+    return nxt, slot < counts[:, None]
+
+
+def _pad_with_last(polygons: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Fill slots >= count with the last real vertex (zero-length edges)."""
+    k = polygons.shape[1]
+    src = np.minimum(np.arange(k)[None, :], np.maximum(counts - 1, 0)[:, None])
+    return np.take_along_axis(polygons, src[:, :, None], axis=1)
+
+
+def clip_to_hemisphere(points, normals, polygons, counts):
+    """Sutherland-Hodgman clip of each polygon against the half-space
+    n . (x - P) >= 0 of its point (vectorised over N and over the slots).
+
+    Returns ``(clipped (N, M, 3), counts (N,))`` with M = K + 1, enough for
+    any convex input. A non-convex polygon can cross the plane more than
+    twice; then M grows to the largest clipped count so nothing is lost.
+    Unused slots repeat the row's last real vertex (rows with no vertex left
+    repeat P), so padded edges have zero length and contribute nothing.
+    The normals need not be unit length.
+    """
+    points, normals, polygons, counts = _check(points, normals, polygons, counts)
+    n_rows, k = polygons.shape[:2]
+    nxt, real = _next_index(k, counts)
+    cur = polygons
+    nex = np.take_along_axis(polygons, nxt[:, :, None], axis=1)
+    d_cur = np.einsum("nkj,nj->nk", cur - points[:, None, :], normals)
+    d_nex = np.take_along_axis(d_cur, nxt, axis=1)
+    in_cur, in_nex = d_cur >= 0.0, d_nex >= 0.0
+    crossing = real & (in_cur != in_nex)
+    # Intersection with the plane; the denominator is non-zero wherever the
+    # edge actually crosses (the two signed distances differ in sign).
+    denom = np.where(crossing, d_cur - d_nex, 1.0)
+    t = np.where(crossing, d_cur / denom, 0.0)
+    hit = cur + t[:, :, None] * (nex - cur)
+    # Each edge emits its start vertex if inside, then the crossing point.
+    emitted = np.stack([cur, hit], axis=2).reshape(n_rows, 2 * k, 3)
+    mask = np.stack([real & in_cur, crossing], axis=2).reshape(n_rows, 2 * k)
+    new_counts = mask.sum(axis=1).astype(np.int64)
+    m = max(k + 1, int(new_counts.max()) if n_rows else 0)
+    out = np.empty((n_rows, m, 3))
+    out[:] = points[:, None, :]
+    rows, cols = np.nonzero(mask)
+    pos = np.cumsum(mask, axis=1) - 1
+    out[rows, pos[rows, cols]] = emitted[rows, cols]
+    has = new_counts > 0
+    out[has] = _pad_with_last(out[has], new_counts[has])
+    return out, new_counts
+
+
+def _lambert_sum(points, normals_unit, polygons, counts):
+    """Unclipped signed Lambert sum (see ``form_factor`` for the sign)."""
+    k = polygons.shape[1]
+    nxt, real = _next_index(k, counts)
+    r0 = polygons - points[:, None, :]
+    r1 = np.take_along_axis(r0, nxt[:, :, None], axis=1)
+    # r_{i+1} x r_i (not r_i x r_{i+1}): makes a polygon that is
+    # counter-clockwise seen from P (Newell normal towards P) positive.
+    c = np.cross(r1, r0)
+    c_len = np.linalg.norm(c, axis=2)
+    # atan2 of |cross| and dot stays accurate for tiny and near-pi angles.
+    theta = np.arctan2(c_len, np.einsum("nkj,nkj->nk", r0, r1))
+    ok = real & (c_len > 0.0)
+    cos_u = np.einsum("nkj,nj->nk", c, normals_unit) / np.where(ok, c_len, 1.0)
+    f = np.where(ok, theta * cos_u, 0.0).sum(axis=1) * _INV_2PI
+    return np.where(counts >= 3, f, 0.0)
+
+
+def form_factor(points, normals, polygons, counts) -> np.ndarray:
+    """Signed point-to-polygon form factor, (N,).
+
+    ``points`` (N, 3) receiver positions P, ``normals`` (N, 3) receiver
+    normals n (any non-zero length; normalised here), ``polygons`` (N, K, 3)
+    with ``counts`` (N,) real vertices per row. Each polygon is clipped to
+    P's upper hemisphere, then F = (1/2pi) sum_i Theta_i (n . u_i).
+
+    Sign convention: F > 0 when the polygon is counter-clockwise as seen
+    from P, i.e. when its Newell normal points towards P (so a light face,
+    counter-clockwise seen from its emitting side, is positive for the
+    points it lights); the reversed polygon gives -F. For a polygon that
+    fills the whole upper hemisphere |F| = 1. Rows with count < 3, and
+    polygons wholly below the horizon, give 0.
+    """
+    points, normals, polygons, counts = _check(points, normals, polygons, counts)
+    length = np.linalg.norm(normals, axis=1)
+    if np.any(length == 0.0):
+        raise ValueError("normals contain zero-length vectors")
+    if len(points) == 0:
+        return np.zeros(0)
+    clipped, clipped_counts = clip_to_hemisphere(points, normals, polygons, counts)
+    return _lambert_sum(points, normals / length[:, None], clipped, clipped_counts)
+
+
+def polygon_form_factor(point, normal, polygon) -> float:
+    """``form_factor`` for one point and one polygon (K, 3)."""
+    polygon = np.asarray(polygon, dtype=np.float64)
+    if polygon.ndim != 2 or polygon.shape[1] != 3:
+        raise ValueError(f"polygon must be a (K, 3) array, got shape {polygon.shape}")
+    point = np.asarray(point, dtype=np.float64).reshape(1, 3)
+    normal = np.asarray(normal, dtype=np.float64).reshape(1, 3)
+    return float(form_factor(point, normal, polygon[None], np.array([len(polygon)]))[0])

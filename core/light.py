@@ -1,0 +1,76 @@
+"""The light model the core works on: planar convex polygons of one emitter.
+
+A Blender area light is one polygon (square/rectangle: a quad; disk/ellipse:
+an n-gon); an emissive mesh is one light whose faces are its polygons. Faces
+share vertex indices so visibility at a shared vertex, and along a shared
+edge, is computed once (paper Section 3.1: "the edges share these vertices").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PolygonLight:
+    """One light: ``vertices`` (V, 3) in world space, ``faces`` a tuple of
+    vertex-index arrays (each a planar convex polygon, counter-clockwise seen
+    from the emitting side), ``radiance`` (F, 3) per face in Cycles' units
+    (emission colour × strength). ``one_sided`` lights emit only towards the
+    side their face normals point to (Blender area lights); emissive meshes
+    emit from both sides, as Cycles' mesh lights do."""
+
+    name: str
+    vertices: np.ndarray
+    faces: tuple
+    radiance: np.ndarray
+    one_sided: bool = False
+    # Filled in by __post_init__: per-face unit normals (F, 3) and areas (F,).
+    normals: np.ndarray = field(init=False, repr=False)
+    areas: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        verts = np.asarray(self.vertices, dtype=np.float64)
+        if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) < 3:
+            raise ValueError(f"light {self.name!r}: vertices must be an (V>=3, 3) array, got shape {verts.shape}")
+        if not np.all(np.isfinite(verts)):
+            raise ValueError(f"light {self.name!r}: vertices contain NaN or infinite coordinates")
+        faces = tuple(np.asarray(f, dtype=np.int64) for f in self.faces)
+        if not faces:
+            raise ValueError(f"light {self.name!r}: has no faces")
+        rad = np.asarray(self.radiance, dtype=np.float64)
+        if rad.shape == (3,):
+            rad = np.broadcast_to(rad, (len(faces), 3)).copy()
+        if rad.shape != (len(faces), 3) or not np.all(np.isfinite(rad)) or np.any(rad < 0):
+            raise ValueError(f"light {self.name!r}: radiance must be finite, non-negative, shape (F, 3)")
+        normals, areas = [], []
+        for i, f in enumerate(faces):
+            if len(f) < 3 or f.min() < 0 or f.max() >= len(verts) or len(set(f.tolist())) != len(f):
+                raise ValueError(f"light {self.name!r}: face {i} has invalid vertex indices {f.tolist()}")
+            p = verts[f]
+            # Newell's normal: robust for any planar polygon.
+            n = np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0) * 0.5
+            area = float(np.linalg.norm(n))
+            scale = max(np.ptp(p, axis=0).max(), 1e-300)
+            if not area > 1e-12 * scale * scale:
+                raise ValueError(f"light {self.name!r}: face {i} is degenerate (zero area)")
+            n = n / area
+            if np.abs((p - p.mean(axis=0)) @ n).max() > 1e-6 * scale:
+                raise ValueError(f"light {self.name!r}: face {i} is not planar")
+            normals.append(n)
+            areas.append(area)
+        object.__setattr__(self, "vertices", verts)
+        object.__setattr__(self, "faces", faces)
+        object.__setattr__(self, "radiance", rad)
+        object.__setattr__(self, "normals", np.array(normals))
+        object.__setattr__(self, "areas", np.array(areas))
+
+    @property
+    def area(self) -> float:
+        return float(self.areas.sum())
+
+    @property
+    def power_weight(self) -> np.ndarray:
+        """Per-face scalar radiance (mean of RGB), for shadow-factor weighting."""
+        return self.radiance.mean(axis=1)

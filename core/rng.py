@@ -1,0 +1,59 @@
+"""Counter-based random numbers: every draw is a pure function of its key.
+
+The paper's randomness (RSB's random seed, VS's first probe and tie breaks,
+MF's random mid-point, the quad's random diagonal) must not depend on the
+order or chunking of the work, or a bake would change with the chunk size.
+So a draw is ``hash(seed, query, face, edge, stream, step)`` mapped to
+[0, 1): splitmix64's finaliser applied key by key (Steele et al., "Fast
+splittable pseudorandom number generators", OOPSLA 2014).
+"""
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+
+
+class Stream(IntEnum):
+    """Which use of randomness a draw serves; keeps the uses independent."""
+
+    RSB_SEED = 1
+    VS_FIRST = 2
+    VS_TIE = 3
+    MF_MID = 4
+    QUAD_DIAGONAL = 5
+    STRATIFIED = 6
+    SUBDIVISION = 7
+    TEST = 15
+
+
+def _mix(x: np.ndarray) -> np.ndarray:
+    x = x ^ (x >> _S30)
+    x = x * _M1
+    x = x ^ (x >> _S27)
+    x = x * _M2
+    return x ^ (x >> _S31)
+
+
+def hash_keys(*keys) -> np.ndarray:
+    """Hash broadcastable integer keys into uint64 (wrapping arithmetic)."""
+    h = np.zeros((), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for k in keys:
+            k = np.asarray(k).astype(np.int64).astype(np.uint64)
+            h = _mix(h + _GOLDEN + _mix(k + _GOLDEN))
+    return h
+
+
+def uniform(*keys) -> np.ndarray:
+    """Uniform float64 in [0, 1) from broadcastable integer keys.
+
+    Convention for the algorithm: ``uniform(seed, query, face, edge, stream, step)``.
+    """
+    h = hash_keys(*keys)
+    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)

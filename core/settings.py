@@ -1,0 +1,61 @@
+"""Algorithm settings: the paper's tolerances and the quality presets.
+
+Tolerances are relative to edge length (a segment is parametrised on
+t in [0, 1]), as in the paper: RSB epsilon, Voronoi Search nu, MF mu.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+
+QUALITY_PRESETS = ("draft", "paper", "high")
+
+
+@dataclass(frozen=True)
+class Settings:
+    epsilon: float = 0.05  # RSB tolerance (paper Section 2.1)
+    nu: float = 0.25  # Voronoi Search gap (Section 2.2)
+    mu: float = 0.333  # Minimum Finding tolerance (Section 3.3)
+    mf_inner_ratio: float = 0.1  # RSB inside MF is ten times finer than mu
+    seed: int = 0
+    # Relative trim of both ends of every visibility segment, so a light's
+    # own surface and the receiver do not shadow themselves.
+    segment_epsilon: float = 1e-4
+    # Source subdivision (issues 6/7): 0 = the paper's algorithm as is.
+    max_depth: int = 0
+    subdivision_tolerance: float = 0.0
+    # Skip lights whose unshadowed contribution is below this fraction of the
+    # point's strongest light (0 = never skip).
+    light_threshold: float = 0.0
+
+    def __post_init__(self):
+        for name in ("epsilon", "nu", "mu", "mf_inner_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 < v < 1.0):
+                raise ValueError(f"{name} must be a number in (0, 1), got {v!r}")
+        if not (0.0 <= self.segment_epsilon < 0.01):
+            raise ValueError(f"segment_epsilon must be in [0, 0.01), got {self.segment_epsilon!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not (isinstance(self.max_depth, int) and 0 <= self.max_depth <= 8):
+            raise ValueError(f"max_depth must be an integer in [0, 8], got {self.max_depth!r}")
+        if not (self.subdivision_tolerance >= 0.0 and math.isfinite(self.subdivision_tolerance)):
+            raise ValueError(f"subdivision_tolerance must be >= 0, got {self.subdivision_tolerance!r}")
+        if not (0.0 <= self.light_threshold < 1.0):
+            raise ValueError(f"light_threshold must be in [0, 1), got {self.light_threshold!r}")
+
+    @classmethod
+    def preset(cls, quality: str, **overrides) -> "Settings":
+        """draft: cheaper than the paper; paper: the paper's Fig. 7 settings;
+        high: finer tolerances plus adaptive source subdivision."""
+        table = {
+            "draft": dict(epsilon=0.1, nu=0.34, mu=0.5),
+            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333),
+            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, max_depth=3, subdivision_tolerance=0.002),
+        }
+        if quality not in table:
+            raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY_PRESETS)}")
+        return cls(**{**table[quality], **overrides})
+
+    def with_(self, **changes) -> "Settings":
+        return replace(self, **changes)

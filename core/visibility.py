@@ -1,0 +1,69 @@
+"""The visibility interface: the only way the algorithm looks at the scene.
+
+The core asks whole arrays of segment queries at once, ``occluded(origins,
+targets) -> bool (N,)``; a backend answers them in one batch (a BVH, Embree,
+or an analytic scene in tests). Every query is counted: that count is the
+paper's "visibility tests" figure. Each segment is trimmed by a relative
+epsilon at both ends so the receiver and the light's own surface never
+shadow themselves.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def as_points(name: str, a) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must be an (N, 3) array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinite coordinates")
+    return a
+
+
+class Visibility:
+    """Base class of visibility backends.
+
+    Subclasses implement ``_blocked(origins, targets)``: True where anything
+    intersects the open segment (the segments handed over are already
+    trimmed). They may also implement ``_first_hit`` for primary rays.
+    """
+
+    def __init__(self, segment_epsilon: float = 1e-4):
+        self.segment_epsilon = float(segment_epsilon)
+        self.tests = 0  # segment queries answered so far
+        self.calls = 0  # batches answered so far
+
+    def occluded(self, origins, targets) -> np.ndarray:
+        origins = np.asarray(origins, dtype=np.float64)
+        targets = np.asarray(targets, dtype=np.float64)
+        if origins.shape != targets.shape or origins.ndim != 2 or origins.shape[1] != 3:
+            raise ValueError(f"origins and targets must both be (N, 3); got {origins.shape} and {targets.shape}")
+        n = len(origins)
+        self.tests += n
+        self.calls += 1
+        if n == 0:
+            return np.zeros(0, dtype=bool)
+        d = targets - origins
+        e = self.segment_epsilon
+        return np.asarray(self._blocked(origins + e * d, targets - e * d), dtype=bool)
+
+    def first_hit(self, origins, directions, max_distance: float = 1e30):
+        """Primary rays: (hit bool (N,), distance (N,), normal (N,3), face (N,))."""
+        origins = as_points("origins", origins)
+        directions = as_points("directions", directions)
+        self.calls += 1
+        return self._first_hit(origins, directions, float(max_distance))
+
+    def _blocked(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def _first_hit(self, origins, directions, max_distance):  # pragma: no cover
+        raise NotImplementedError(f"{type(self).__name__} does not trace primary rays")
+
+
+class Unoccluded(Visibility):
+    """An empty scene: nothing blocks anything (for unshadowed references)."""
+
+    def _blocked(self, origins, targets):
+        return np.zeros(len(origins), dtype=bool)

@@ -1,0 +1,44 @@
+"""What to bake, as plain values: the one description every way in fills.
+
+The panel (scene properties), the headless command (``--flags``) and the
+Python API all build a ``BakeRequest`` and hand it to ``BakeJob``
+(``bake_job.py``), so the three ways in run the same code and give the same
+pixels for the same settings and seed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+MODES = ("shadow", "irradiance", "shadowmask")
+FORMATS = ("exr", "png")
+BACKENDS = ("auto", "embree", "bvh")
+MAX_RESOLUTION = 16384
+
+
+@dataclass
+class BakeRequest:
+    objects: list = field(default_factory=list)  # receiver object names
+    lights: list | None = None  # light object names; None = every light found
+    mode: str = "shadow"  # shadow | irradiance | shadowmask
+    per_light: bool = False  # shadow mode: one image per light instead of combined
+    resolution: int = 512  # texels per side, unless texel_density is set
+    resolutions: dict = field(default_factory=dict)  # per-object override {name: N}
+    texel_density: float = 0.0  # texels per metre (> 0 overrides resolution)
+    uv_map: str = ""  # "" = "Lightmap" if present, else the active render UV map
+    quality: str = "paper"  # draft | paper | high
+    epsilon: float | None = None  # overrides of the preset's tolerances
+    nu: float | None = None
+    mu: float | None = None
+    seed: int = 0
+    margin: int = 16  # dilation margin in texels
+    disk_sides: int = 16  # polygon sides for disk/ellipse area lights
+    backend: str = "auto"  # visibility backend
+    output_dir: str = ""  # "" = write no files
+    file_format: str = "exr"
+    half_float: bool = False  # EXR half instead of float
+    png_bit_depth: int = 16
+    overwrite: bool = False
+    write_images: bool = True  # create/update Blender Image datablocks
+    stats_path: str = ""  # "" = <output_dir>/<scene>_stats.json when writing files
+    camera: bool = False  # bake the camera render pass instead of lightmaps
+    chunk_points: int = 32768  # work unit; never changes the result

@@ -1,0 +1,489 @@
+"""The camera render pass (issue 5): penumbrae of every pixel's first visible surface.
+
+``CameraJob`` mirrors ``BakeJob`` (``bake_job.py``): ``__init__`` validates
+everything and plans every write before any work (no active camera, a
+panoramic camera, a camera inside a closed mesh, a render size of 0 or over
+16384 pixels per side, no lights: a ``BakeError``, nothing written), traces
+one primary ray per pixel centre through the scene's visibility backend
+(``core/camera_rays.py`` matches Blender's projection: perspective and
+orthographic, shift, sensor fit, pixel aspect, clipping), and lifts each hit
+point off its surface along the normal facing the camera
+(``core/raster.offset_points``, the lightmap rule). ``step()`` bakes one
+chunk of whole scanlines with ``core/bake.PointBaker`` -- the same
+computation as a lightmap, the paper's algorithm, with TDF coherence (paper
+Section 2.2) running along each scanline (``scanline_prev``). Random draws
+are keyed by the pixel index ``y * W + x``, so the result is bit-identical
+whatever the chunk size. ``finish()`` assembles the passes as (H, W, C)
+bottom-up arrays and writes:
+
+- ``<scene>_camera.exr``: one multi-channel EXR with named channels
+  ``Shadow.Y``, ``Shadow.<light>.Y`` (one per light), ``Irradiance.R/G/B``
+  (Cycles' diffuse direct units, radiance x F), ``Config.Y`` (the dominant
+  configuration code with flags, ``core/configurations``; -1 where the ray
+  missed), ``Tests.Y`` (visibility tests), ``Depth.Z`` (camera-space depth
+  along the view axis, 1e10 on a miss, like Blender), ``Normal.X/Y/Z``
+  (world-space, facing the camera) and ``A`` (1 hit, 0 miss);
+- ``<scene>_camera_config.png``: the configuration pass in a fixed palette
+  (``CONFIG_PALETTE``; the legend is in the stats JSON), like the paper's
+  figures, transparent where the ray missed;
+- ``<scene>_camera_stats.json`` (or ``request.stats_path``): the lightmap
+  stats keys plus per-pixel ones;
+- Blender Images "Penumbra camera <pass>" (when ``request.write_images``).
+
+``add_compositor_shadow_multiply`` wires the render layer times the shadow
+image into the scene's compositor (Blender 5.0's node-group compositor, or
+the 4.x ``scene.node_tree``).
+"""
+from __future__ import annotations
+
+import os
+import re
+import time
+
+import numpy as np
+
+from ..core import raster
+from ..core.bake import PointBaker, PointSet
+from ..core.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_limits, scanline_prev
+from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
+from ..core.visibility_backends import make_visibility
+from . import gather, outputs
+from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, _scene_and_depsgraph
+from .bake_job import resolve_output_dir, settings_from_request, validate_request
+from .bake_request import BakeRequest
+
+MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
+
+# Debug colouring of the configuration pass (linear RGB, stored as-is in the
+# PNG). Base configuration -> colour; fully occluded C000 is dark grey; a
+# pixel where Minimum Finding inserted a point is mixed halfway to white.
+CONFIG_PALETTE = {
+    "miss": (0.0, 0.0, 0.0),
+    "C000": (0.80, 0.80, 0.80),
+    "C000 occluded": (0.25, 0.25, 0.25),
+    "C002": (0.20, 0.40, 1.00),
+    "C022": (0.10, 0.75, 0.20),
+    "C222": (0.90, 0.10, 0.10),
+    "C011": (0.10, 0.85, 0.90),
+    "C112": (1.00, 0.55, 0.00),
+}
+MF_MIX = 0.5  # MF used: colour -> (1 - MF_MIX) * colour + MF_MIX * white
+
+# Directions probed from the camera for "inside a closed mesh": the 6 axes and 8 diagonals.
+_INSIDE_DIRS = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]
+    + [[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)],
+    dtype=np.float64,
+)
+_INSIDE_DIRS /= np.linalg.norm(_INSIDE_DIRS, axis=1)[:, None]
+
+
+def channel_safe(name: str) -> str:
+    """A light name as one component of an EXR channel name (no dots)."""
+    s = re.sub(r"[^A-Za-z0-9_\-]+", "_", str(name)).strip("_")
+    return s or "light"
+
+
+def config_colours(config) -> np.ndarray:
+    """(..., 3) float32 palette colours of configuration codes (-1: miss)."""
+    c = np.asarray(config, dtype=np.int64)
+    out = np.zeros(c.shape + (3,), dtype=np.float32)
+    base = np.where(c >= 0, c & CONFIG_MASK, -1)
+    for code, name in CONFIG_NAMES.items():
+        out[base == code] = CONFIG_PALETTE[name]
+    occ = (base == 0) & ((c & FULLY_OCCLUDED) != 0)
+    out[occ] = CONFIG_PALETTE["C000 occluded"]
+    mf = (c >= 0) & ((c & MF_USED) != 0)
+    out[mf] = (1.0 - MF_MIX) * out[mf] + MF_MIX
+    return out
+
+
+def gather_camera(scene) -> CameraModel:
+    """The scene's active camera at the render resolution and percentage."""
+    cam = scene.camera
+    if cam is None:
+        raise BakeError(f"scene {scene.name!r} has no active camera: add a camera and make it active (Ctrl Numpad 0)")
+    if cam.type != "CAMERA":
+        raise BakeError(f"the active camera {cam.name!r} is a {cam.type.lower()}, not a camera")
+    data = cam.data
+    if data.type not in ("PERSP", "ORTHO"):
+        raise BakeError(f"camera {cam.name!r} is {data.type.lower()}: only perspective and orthographic cameras are supported")
+    r = scene.render
+    w = int(r.resolution_x) * int(r.resolution_percentage) // 100
+    h = int(r.resolution_y) * int(r.resolution_percentage) // 100
+    if not (1 <= w <= MAX_RESOLUTION and 1 <= h <= MAX_RESOLUTION):
+        raise BakeError(
+            f"render size {w}x{h} pixels ({r.resolution_x}x{r.resolution_y} at {r.resolution_percentage}%) "
+            f"must be between 1 and {MAX_RESOLUTION} pixels per side"
+        )
+    try:
+        return CameraModel(
+            type=data.type, matrix_world=np.array(cam.matrix_world, dtype=np.float64), lens_mm=data.lens,
+            sensor_width=data.sensor_width, sensor_height=data.sensor_height, sensor_fit=data.sensor_fit,
+            ortho_scale=data.ortho_scale, shift_x=data.shift_x, shift_y=data.shift_y,
+            clip_start=data.clip_start, clip_end=data.clip_end, resolution=(w, h),
+            pixel_aspect_x=r.pixel_aspect_x, pixel_aspect_y=r.pixel_aspect_y,
+        )
+    except ValueError as exc:
+        raise BakeError(f"camera {cam.name!r}: {exc}") from None
+
+
+def camera_inside(visibility, vertices, triangles, eye) -> bool:
+    """True when the camera origin is inside a closed mesh: along every one of
+    14 directions the first surface hit is a back face (its outward, winding
+    normal points away from the camera). Open scenes have a miss or a front
+    face in some direction."""
+    if len(triangles) == 0:
+        return False
+    o = np.tile(np.asarray(eye, dtype=np.float64), (len(_INSIDE_DIRS), 1))
+    hit, _dist, _n, face = visibility.first_hit(o, _INSIDE_DIRS)
+    if not np.all(hit):
+        return False
+    t = np.asarray(triangles)[face]
+    p = np.asarray(vertices)
+    raw = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
+    return bool(np.all(np.einsum("ij,ij->i", raw, _INSIDE_DIRS) > 0.0))
+
+
+def _histogram(values):
+    edges = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
+    hist, _ = np.histogram(values, bins=edges)
+    return {"bin_edges": edges[:-1], "counts": hist.tolist()}
+
+
+class CameraJob:
+    """The camera pass in steps; the same interface as ``BakeJob``."""
+
+    def __init__(self, context_or_scene, request: BakeRequest):
+        t0 = time.perf_counter()
+        validate_request(request)
+        self.request = request
+        self.settings = settings_from_request(request)
+        self.scene, self.view_layer, depsgraph = _scene_and_depsgraph(context_or_scene)
+        self.warnings: list = []
+        self.cancelled = False
+        self.finished = False
+        self.seconds = {}
+        self.camera = gather_camera(self.scene)
+        self.camera_name = self.scene.camera.name
+        if request.file_format != "exr":
+            self.warnings.append("the camera pass is always written as a multilayer EXR (plus a PNG of the configurations)")
+
+        include = list(request.lights) if request.lights else None
+        try:
+            self.lights = gather.gather_lights(depsgraph, include=include, disk_sides=request.disk_sides, warnings=self.warnings)
+        except ValueError as exc:
+            raise BakeError(str(exc)) from None
+        if include:
+            found = {l.name for l in self.lights}
+            missing = [n for n in include if n not in found]
+            if missing:
+                raise BakeError(f"no usable light named {', '.join(map(repr, missing))} (an Area light or an emissive mesh with non-zero area and emission)")
+        if not self.lights:
+            raise BakeError("no lights found: add an Area light or a mesh with an emissive material (zero-strength and zero-area lights are skipped)")
+        self.light_channels = [channel_safe(l.name) for l in self.lights]
+        seen = {}
+        for i, c in enumerate(self.light_channels):  # unique channel names
+            k = seen.get(c, 0)
+            seen[c] = k + 1
+            if k:
+                self.light_channels[i] = f"{c}_{k}"
+        self.seconds["gather_lights"] = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        verts, tris = gather.gather_occluders(depsgraph)
+        self.scale = gather.scene_scale(verts) if len(verts) else 1.0
+        try:
+            self.visibility, notice = make_visibility(verts, tris, backend=request.backend, segment_epsilon=self.settings.segment_epsilon)
+        except RuntimeError as exc:
+            raise BakeError(str(exc)) from None
+        if notice:
+            self.warnings.append(notice)
+        self.backend_name = type(self.visibility).__name__
+        _, eye = self.camera.rotation_and_origin()
+        if camera_inside(self.visibility, verts, tris, eye):
+            raise BakeError(
+                f"camera {self.camera_name!r} is inside a closed mesh: every direction from it first meets a back face; "
+                "move the camera out of the object"
+            )
+        self.seconds["gather_occluders"] = time.perf_counter() - t1
+
+        self._plan_writes()
+
+        t2 = time.perf_counter()
+        w, h = self.camera.resolution
+        origins, dirs, _xy = primary_rays(self.camera)
+        hit, dist, normal, _face = self.visibility.first_hit(origins, dirs, float(ray_limits(self.camera, dirs).max()))
+        hit &= dist <= ray_limits(self.camera, dirs)  # the far clip plane, per ray
+        self.hit_mask = hit.reshape(h, w)
+        sel = np.flatnonzero(hit)
+        self.pixel_index = sel
+        points = origins[sel] + dist[sel, None] * dirs[sel]
+        normals = normal[sel]  # first_hit faces them towards the ray origin
+        axes, _ = self.camera.rotation_and_origin()
+        self.depth = (points - eye) @ -axes[:, 2]
+        self.hit_points = points
+        self.hit_normals = normals
+        pts = raster.offset_points(points, normals, self.scale) if len(sel) else points
+        self.pointset = PointSet(pts, normals, sel.astype(np.int64), scanline_prev(self.hit_mask))
+        if len(sel) == 0:
+            self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
+        self.baker = PointBaker(self.pointset, self.lights, self.visibility, self.settings, request.chunk_points)
+        self.seconds["primary_rays"] = time.perf_counter() - t2
+        self.total_steps = len(self.baker.chunks)
+        self.done_steps = 0
+        self._t_start = time.perf_counter()
+        self._t_init = self._t_start - t0
+
+    # -- planning ---------------------------------------------------------
+    def _plan_writes(self):
+        import bpy
+
+        req = self.request
+        self.output_dir = resolve_output_dir(req.output_dir) if req.output_dir else None
+        stem = outputs.sanitize_name(self.scene.name)
+        self.exr_path = self.png_path = self.stats_path = None
+        if self.output_dir:
+            try:
+                outputs.check_output_dir(self.output_dir)
+            except (OSError, ValueError) as exc:
+                raise BakeError(str(exc)) from None
+            self.exr_path = os.path.join(self.output_dir, f"{stem}_camera.exr")
+            self.png_path = os.path.join(self.output_dir, f"{stem}_camera_config.png")
+            self.stats_path = os.path.join(self.output_dir, f"{stem}_camera_stats.json")
+        if req.stats_path:
+            self.stats_path = os.path.abspath(bpy.path.abspath(req.stats_path))
+        paths = [p for p in (self.exr_path, self.png_path, self.stats_path) if p]
+        if len(set(paths)) != len(paths):
+            raise BakeError("two outputs would be written to the same file; choose another stats path")
+        if not req.overwrite:
+            existing = [p for p in paths if os.path.exists(p)]
+            if existing:
+                more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+                raise BakeError(f"{existing[0]} already exists{more}; turn on overwrite to replace it")
+        self.image_names = {p: f"Penumbra camera {p}" for p in self.pass_names()}
+        if req.write_images and not req.overwrite:
+            for name in self.image_names.values():
+                img = bpy.data.images.get(name)
+                if img is not None and not img.get(IMAGE_TAG):
+                    raise BakeError(f"an image named {name!r} exists and was not made by Penumbra; rename it or turn on overwrite")
+
+    def pass_names(self) -> list:
+        return ["Shadow", *(f"Shadow {c}" for c in self.light_channels), "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"]
+
+    # -- stepping ---------------------------------------------------------
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.total_steps == 0 else self.done_steps / self.total_steps
+
+    @property
+    def current_object(self) -> str:
+        return self.camera_name
+
+    @property
+    def eta_seconds(self):
+        if self.done_steps == 0:
+            return None
+        elapsed = time.perf_counter() - self._t_start
+        return elapsed / self.done_steps * (self.total_steps - self.done_steps)
+
+    @property
+    def message(self) -> str:
+        eta = self.eta_seconds
+        tail = f" ETA {eta:.1f}s" if eta is not None else ""
+        return f"camera {self.current_object} {self.progress:.0%}{tail}"
+
+    def step(self) -> bool:
+        """Bake one chunk of scanlines; True once all are done."""
+        if self.cancelled:
+            raise BakeError("the bake was cancelled")
+        if self.baker.done:
+            return True
+        self.baker.step()
+        self.done_steps += 1
+        return self.done_steps >= self.total_steps
+
+    def run(self, report=None) -> BakeOutcome:
+        while not self.step():
+            if report:
+                report(self)
+        return self.finish()
+
+    def cancel(self) -> None:
+        """Drop the work: nothing has been written and no image was touched."""
+        self.cancelled = True
+        self.baker = None
+
+    # -- results ----------------------------------------------------------
+    def _scatter(self, values, fill):
+        w, h = self.camera.resolution
+        values = np.asarray(values, dtype=np.float32)
+        if values.ndim == 1:
+            values = values[:, None]
+        img = np.full((h * w, values.shape[1]), fill, dtype=np.float32)
+        img[self.pixel_index] = values
+        return img.reshape(h, w, values.shape[1])
+
+    def _passes(self, res):
+        """{pass name: ((H, W, C) float32, channel names)} in file order."""
+        p = {}
+        p["Shadow"] = (self._scatter(res.shadow_factor(), 1.0), ["Shadow.Y"])
+        for i, c in enumerate(self.light_channels):
+            p[f"Shadow {c}"] = (self._scatter(res.shadow_factor(i), 1.0), [f"Shadow.{c}.Y"])
+        p["Irradiance"] = (self._scatter(res.irradiance(), 0.0), ["Irradiance.R", "Irradiance.G", "Irradiance.B"])
+        p["Config"] = (self._scatter(res.config.astype(np.float32), -1.0), ["Config.Y"])
+        p["Tests"] = (self._scatter(res.tests.astype(np.float32), 0.0), ["Tests.Y"])
+        p["Depth"] = (self._scatter(self.depth, MISS_DEPTH), ["Depth.Z"])
+        p["Normal"] = (self._scatter(self.hit_normals, 0.0), ["Normal.X", "Normal.Y", "Normal.Z"])
+        p["Alpha"] = (self.hit_mask[..., None].astype(np.float32), ["A"])
+        return p
+
+    def finish(self) -> BakeOutcome:
+        if self.cancelled:
+            raise BakeError("the bake was cancelled")
+        if self.done_steps < self.total_steps:
+            raise BakeError("the bake is not done yet")
+        t0 = time.perf_counter()
+        res = self.baker.result()
+        self.result = res
+        outcome = BakeOutcome(warnings=list(self.warnings))
+        passes = self._passes(res)
+        for name, (arr, _) in passes.items():
+            outcome.arrays[name] = np.ascontiguousarray(arr)
+        config_img = self._scatter(res.config.astype(np.int64), -1)[..., 0].astype(np.int64)
+        colours = np.concatenate([config_colours(config_img), self.hit_mask[..., None].astype(np.float32)], axis=2)
+        outcome.arrays["Config colour"] = colours
+        self.seconds["shade"] = res.seconds.get("shade", 0.0)
+        self.seconds["assemble"] = time.perf_counter() - t0
+
+        t1 = time.perf_counter()
+        if self.request.write_images:
+            for name, (arr, _) in passes.items():
+                img = outputs.store_image_datablock(self.image_names[name], arr, non_color=name != "Irradiance")
+                img[IMAGE_TAG] = True
+                outcome.images.append(img.name)
+        if self.exr_path:
+            stack = np.concatenate([arr for arr, _ in passes.values()], axis=2)
+            chans = [c for _, names in passes.values() for c in names]
+            outputs.write_image_file(self.exr_path, stack, "exr", channel_names=chans, half=self.request.half_float,
+                                     overwrite=self.request.overwrite)
+            outcome.files.append(self.exr_path)
+            outputs.write_image_file(self.png_path, colours, "png", channel_names=["R", "G", "B", "A"], bit_depth=8,
+                                     overwrite=self.request.overwrite)
+            outcome.files.append(self.png_path)
+        self.seconds["write"] = time.perf_counter() - t1
+        outcome.stats = self._stats(res)
+        if self.stats_path:
+            outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
+            outcome.files.append(self.stats_path)
+        self.finished = True
+        return outcome
+
+    def _stats(self, res) -> dict:
+        import bpy
+
+        tests = res.tests
+        configs = res.config
+        dominant = {name: int(np.count_nonzero((configs & CONFIG_MASK) == code)) for code, name in CONFIG_NAMES.items()}
+        total = time.perf_counter() - self._t_start + self._t_init
+        s = self.settings
+        w, h = self.camera.resolution
+        mean = float(tests.mean()) if len(tests) else 0.0
+        c = self.camera
+        return {
+            "penumbra_version": PENUMBRA_VERSION,
+            "blender_version": bpy.app.version_string,
+            "scene": self.scene.name,
+            "mode": "camera",
+            "texels": int(len(tests)),
+            "tests_per_texel_mean": mean,
+            "tests_per_texel_histogram": _histogram(tests),
+            "pixels": int(w * h),
+            "hit_pixels": int(len(tests)),
+            "tests_per_pixel_mean": mean,
+            "tests_per_pixel_histogram": _histogram(tests),
+            "configuration_counts": dict(res.config_counts),
+            "dominant_configuration_texels": dominant,
+            "dominant_configuration_pixels": dominant,
+            "config_palette": {k: list(v) for k, v in CONFIG_PALETTE.items()},
+            "config_palette_mf_mix_to_white": MF_MIX,
+            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+            "seconds_total": round(total, 4),
+            "settings": {
+                "quality": self.request.quality, "epsilon": s.epsilon, "nu": s.nu, "mu": s.mu,
+                "max_depth": s.max_depth, "subdivision_tolerance": s.subdivision_tolerance,
+                "margin": 0, "backend": self.backend_name,
+            },
+            "seed": s.seed,
+            "lights": [l.name for l in self.lights],
+            "receivers": [],
+            "camera": {
+                "name": self.camera_name, "type": c.type, "resolution": [w, h], "lens_mm": c.lens_mm,
+                "sensor_fit": c.sensor_fit, "shift": [c.shift_x, c.shift_y], "ortho_scale": c.ortho_scale,
+                "clip": [c.clip_start, c.clip_end],
+            },
+            "channels": [n for _, names in self._passes(res).values() for n in names],
+            "warnings": list(self.warnings),
+        }
+
+
+# ---------------------------------------------------------------------------
+# Compositor
+
+
+def add_compositor_shadow_multiply(scene, image, name: str = "Penumbra shadow multiply"):
+    """Make the scene's compositor output the render layer times ``image``
+    (the camera pass's shadow image; same size as the render). Blender 5.0+:
+    a new compositor node group set as ``scene.compositing_node_group``, its
+    Group Output fed by a Mix (Multiply) node; Blender 4.x: the scene's own
+    node tree with a MixRGB (Multiply) into a Composite node. Returns the
+    node tree."""
+    import bpy
+
+    if isinstance(image, str):
+        img = bpy.data.images.get(image)
+        if img is None:
+            raise BakeError(f"no image named {image!r}")
+        image = img
+    if hasattr(scene, "compositing_node_group"):  # Blender 5.0+
+        tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
+        tree.interface.new_socket(name="Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+        nodes, links = tree.nodes, tree.links
+        rl = nodes.new("CompositorNodeRLayers")
+        rl.scene = scene
+        im = nodes.new("CompositorNodeImage")
+        im.image = image
+        mix = nodes.new("ShaderNodeMix")
+        mix.data_type = "RGBA"
+        mix.blend_type = "MULTIPLY"
+        mix.inputs["Factor"].default_value = 1.0
+        out = nodes.new("NodeGroupOutput")
+        a = next(s for s in mix.inputs if s.identifier == "A_Color")
+        b = next(s for s in mix.inputs if s.identifier == "B_Color")
+        result = next(s for s in mix.outputs if s.identifier == "Result_Color")
+        links.new(rl.outputs["Image"], a)
+        links.new(im.outputs["Image"], b)
+        links.new(result, out.inputs[0])
+        try:
+            viewer = nodes.new("CompositorNodeViewer")
+            links.new(result, viewer.inputs[0])
+        except RuntimeError:
+            pass
+        scene.compositing_node_group = tree
+    else:  # Blender 4.x
+        scene.use_nodes = True
+        tree = scene.node_tree
+        nodes, links = tree.nodes, tree.links
+        rl = nodes.new("CompositorNodeRLayers")
+        rl.scene = scene
+        im = nodes.new("CompositorNodeImage")
+        im.image = image
+        mix = nodes.new("CompositorNodeMixRGB")
+        mix.blend_type = "MULTIPLY"
+        mix.inputs[0].default_value = 1.0
+        comp = next((n for n in nodes if n.type == "COMPOSITE"), None) or nodes.new("CompositorNodeComposite")
+        links.new(rl.outputs["Image"], mix.inputs[1])
+        links.new(im.outputs["Image"], mix.inputs[2])
+        links.new(mix.outputs[0], comp.inputs["Image"])
+    rl.location, im.location, mix.location = (-400, 200), (-400, -200), (0, 0)
+    return tree

@@ -1,0 +1,14 @@
+"""Make the repository root importable as the package ``penumbra``.
+
+The repo root is the extension package itself, whatever its folder is called,
+so tests load it under a fixed name (``tools/package_loader.py``), the way
+Blender's extension platform loads it under ``bl_ext.<repo>.penumbra``.
+"""
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tools"))
+
+from package_loader import load_package  # noqa: E402
+
+load_package()

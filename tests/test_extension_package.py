@@ -1,0 +1,119 @@
+"""The repo as a Blender extension: the manifest validates, the build makes
+one zip per platform without tests/docs/bench/.venv, and a zip installs and
+enables through Blender's own extension operator.
+
+Blender's extension tool ships inside the bpy wheel; the install runs in a
+fresh Python (a subprocess) with BLENDER_USER_RESOURCES pointing at a
+temporary folder, set before ``import bpy``, so no real user configuration
+is touched and the module is loaded the way users get it:
+``bl_ext.user_default.penumbra``.
+"""
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64",
+            ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
+    (platform.system(), platform.machine()))
+EXCLUDED_TOP = ("tests/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/")
+EXCLUDED_FILES = ("penumbra", "requirements.txt", "DEVELOPERS_CONTRACT.md")
+
+
+def ext_tool() -> pathlib.Path:
+    bpy = pytest.importorskip("bpy")
+    tool = pathlib.Path(bpy.utils.resource_path("LOCAL")) / "scripts" / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
+    assert tool.exists(), f"Blender's extension tool is not at {tool}"
+    return tool
+
+
+def run(*args, env=None, timeout=300):
+    return subprocess.run([sys.executable, *map(str, args)], capture_output=True, text=True,
+                          env=env, timeout=timeout, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def zips(tmp_path_factory):
+    out = tmp_path_factory.mktemp("build")
+    r = run(ext_tool(), "build", "--source-dir", ROOT, "--output-dir", out, "--split-platforms")
+    assert r.returncode == 0, r.stdout + r.stderr
+    return {z.name: z for z in out.glob("*.zip")}
+
+
+def test_manifest_validates():
+    r = run(ext_tool(), "validate", ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_build_one_zip_per_platform_without_dev_files(zips):
+    assert sorted(zips) == sorted(f"penumbra-0.1.0-{p}.zip" for p in
+                                  ("linux_x64", "windows_x64", "macos_arm64", "macos_x64"))
+    for name, z in zips.items():
+        names = zipfile.ZipFile(z).namelist()
+        assert "blender_manifest.toml" in names and "__init__.py" in names
+        bad = [n for n in names if n.startswith(EXCLUDED_TOP) or n in EXCLUDED_FILES
+               or "__pycache__" in n or n.split("/")[-1].startswith(".")]
+        assert not bad, f"{name} ships development files: {bad[:10]}"
+        wheels = [n for n in names if n.startswith("wheels/")]
+        assert len(wheels) == (0 if "macos_x64" in name else 1), (name, wheels)  # no embreex for Intel macs
+
+
+INSTALL = textwrap.dedent('''
+    import json, os, sys
+    import bpy, addon_utils
+    zip_path, out = sys.argv[1], sys.argv[2]
+    result = bpy.ops.extensions.package_install_files(
+        filepath=zip_path, repo="user_default", enable_on_install=True)
+    mod = "bl_ext.user_default.penumbra"
+    report = {
+        "result": sorted(result),
+        "enabled": mod in bpy.context.preferences.addons,
+        "loaded": list(addon_utils.check(mod)),
+        "module_file": getattr(sys.modules.get(mod), "__file__", None),
+        "user_resources": os.environ.get("BLENDER_USER_RESOURCES"),
+    }
+    try:
+        import embreex  # the bundled wheel, installed by Blender
+        report["embreex"] = embreex.__file__
+    except ImportError as e:
+        report["embreex"] = None
+    # TODO(lead): bake through the installed copy here, e.g.
+    #   pkg = sys.modules[mod]; build a small scene; run the bake through
+    #   pkg's operator or CLI entry; store the results in report[...].
+    with open(out, "w") as f:
+        json.dump(report, f)
+''')
+
+
+def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
+    if PLATFORM is None:
+        pytest.skip(f"no extension platform for {platform.system()} {platform.machine()}")
+    zip_path = zips[f"penumbra-0.1.0-{PLATFORM}.zip"]
+    user = tmp_path / "blender_user"
+    user.mkdir()
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(user)}
+    script = tmp_path / "install.py"
+    script.write_text(INSTALL)
+    report_path = tmp_path / "report.json"
+    r = run(script, zip_path, report_path, env=env)
+    assert r.returncode == 0 and report_path.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    report = json.loads(report_path.read_text())
+    assert report["result"] == ["FINISHED"], report
+    assert report["enabled"] and report["loaded"] == [True, True], (report, r.stderr[-3000:])
+    installed = pathlib.Path(report["module_file"]).resolve()
+    assert user.resolve() in installed.parents, f"installed outside the temporary user folder: {installed}"
+    pkg_dir = installed.parent
+    assert not any((pkg_dir / d).exists() for d in ("tests", "docs", "bench", ".venv", "tools")), \
+        sorted(p.name for p in pkg_dir.iterdir())
+    if PLATFORM != "macos_x64":
+        # Blender installed the bundled wheel into the user's extension site-packages.
+        assert list(user.glob("extensions/.local/lib/python3.*/site-packages/embreex/__init__.py")), \
+            sorted(str(p.relative_to(user)) for p in user.glob("extensions/.local/**/*") if p.is_dir())[:20]
+        assert report["embreex"], "embreex does not import after the install"

@@ -1,0 +1,171 @@
+"""shade_light end to end: integration, culling, determinism, coherence, input checks."""
+import numpy as np
+import pytest
+
+from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
+from penumbra.core.lambert import form_factor
+from penumbra.core.light import PolygonLight
+from penumbra.core.settings import Settings
+from penumbra.core.shade import shade_light
+from penumbra.core.visibility import Unoccluded
+
+SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
+HEX = [[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3]
+
+
+def _ids(n):
+    return np.arange(n, dtype=np.int64), np.full(n, -1, dtype=np.int64)
+
+
+def _lambert_of(geom, pts, nrm):
+    """Exact form factor of a shapely polygon in z = 0 (exterior minus holes)."""
+    polys = [geom] if geom.geom_type == "Polygon" else list(geom.geoms)
+    total = np.zeros(len(pts))
+    for g in polys:
+        for ring, s in [(g.exterior, 1.0)] + [(h, -1.0) for h in g.interiors]:
+            xy = np.asarray(ring.coords)[:-1]
+            sgn = 1.0 if ring.is_ccw else -1.0
+            v = np.column_stack([xy, np.zeros(len(xy))])
+            total += s * sgn * form_factor(pts, nrm, np.broadcast_to(v, (len(pts),) + v.shape), np.full(len(pts), len(v)))
+    return total
+
+
+def test_shadowed_matches_exact_lambert_near_light():
+    # Points close to the light (strongly varying cosines): Lambert on the
+    # algorithm's polygon vs Lambert on shapely's exact polygon.
+    light = plane_light(SQUARE, radiance=(2.0, 1.0, 0.5))
+    occ = LightPlaneOccluder(polygons=[[(-3, -3), (4, -3), (-3, 4)]])  # case (b), straight outline
+    pts, nrm = above_points([[0.3, 0.4], [1.0, 1.0], [1.7, 0.2], [2.5, 2.5]], 0.7)
+    q, prev = _ids(len(pts))
+    settings = Settings(epsilon=0.01, nu=0.1, mu=0.1)
+    res = shade_light(pts, nrm, light, occ, settings, q, prev)
+    exact = _lambert_of(exact_visible(SQUARE, occ), pts, nrm)
+    full = _lambert_of(exact_visible(SQUARE, LightPlaneOccluder()), pts, nrm)
+    np.testing.assert_allclose(res.unshadowed, full[:, None] * [2.0, 1.0, 0.5], rtol=1e-12)
+    # 3 discontinuities, each within eps * L of the truth: dF <= 3 eps L * max |dF/dx| ~ bounded by 0.03 * F
+    np.testing.assert_allclose(res.shadowed[:, 0] / 2.0, exact, atol=0.03 * full.max())
+    assert np.all(res.shadowed <= res.unshadowed + 1e-15)
+
+
+def test_culling_one_and_two_sided():
+    light = plane_light(SQUARE, one_sided=True)
+    pts = np.array([[1.0, 1.0, -1.0], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    nrm = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0]])  # behind; horizon; lit
+    q, prev = _ids(3)
+    vis = Unoccluded()
+    res = shade_light(pts, nrm, light, vis, Settings(), q, prev)
+    assert res.tests[0] == 0 and res.tests[1] == 0 and res.tests[2] > 0
+    assert np.all(res.unshadowed[:2] == 0) and res.unshadowed[2, 0] > 0
+    two = plane_light(SQUARE, one_sided=False)
+    res2 = shade_light(pts, nrm, two, vis, Settings(), q, prev)
+    assert res2.tests[0] > 0 and res2.tests[1] == 0
+    np.testing.assert_allclose(res2.unshadowed[0], res2.unshadowed[2])  # |F| from behind
+    np.testing.assert_allclose(res2.shadowed, res2.unshadowed)
+
+
+def _grid(rows, cols):
+    x = np.linspace(-0.8, 0.8, cols)
+    y = np.linspace(-0.8, 0.8, rows)
+    xy = np.array([(xi, yi) for yi in y for xi in x])
+    pts, nrm = above_points(xy, 2.0)
+    prev = np.array([i - 1 if i % cols else -1 for i in range(rows * cols)], dtype=np.int64)
+    return pts, nrm, prev
+
+
+def _chunked(pts, nrm, light, occ, settings, q, prev, n_chunks, rows, cols):
+    outs = []
+    bounds = np.linspace(0, rows, n_chunks + 1).astype(int)
+    for r0, r1 in zip(bounds[:-1], bounds[1:]):
+        s, e = r0 * cols, r1 * cols
+        local = np.where(prev[s:e] >= 0, prev[s:e] - s, -1)
+        outs.append(shade_light(pts[s:e], nrm[s:e], light, occ, settings, q[s:e], local))
+    return (np.concatenate([o.shadowed for o in outs]), np.concatenate([o.tests for o in outs]),
+            np.concatenate([o.config for o in outs]))
+
+
+def test_determinism_and_chunking():
+    rows, cols = 64, 5
+    pts, nrm, prev = _grid(rows, cols)
+    light = plane_light(HEX)
+    occ = LightPlaneOccluder(discs=[(0.2, 0.1, 0.45)], polygons=[[(-2, 0.55), (2, 0.55), (2, 0.75), (-2, 0.75)]], height=0.6)
+    q = np.arange(len(pts), dtype=np.int64) * 7 + 3
+    settings = Settings()
+    a = shade_light(pts, nrm, light, occ, settings, q, prev)
+    b = shade_light(pts, nrm, light, occ, settings, q, prev)
+    np.testing.assert_array_equal(a.shadowed, b.shadowed)
+    np.testing.assert_array_equal(a.tests, b.tests)
+    for n_chunks in (1, 7, 64):
+        sh, tests, cfg = _chunked(pts, nrm, light, occ, settings, q, prev, n_chunks, rows, cols)
+        np.testing.assert_array_equal(sh, a.shadowed)
+        np.testing.assert_array_equal(tests, a.tests)
+        np.testing.assert_array_equal(cfg, a.config)
+    assert len(set((a.config & 7).tolist())) >= 3  # a mix of configurations was exercised
+    assert np.all(a.shadowed <= a.unshadowed + 1e-15)
+
+
+def test_tdf_coherence_saves_tests():
+    # A bar at height 1 between the square light and a row of points at
+    # height 3: its shadow band crosses the light's bottom and top edges
+    # (two discontinuities each, TDF) and moves smoothly along the row.
+    light = plane_light(SQUARE)
+    occ = LightPlaneOccluder(polygons=[[(0.8, -5), (1.2, -5), (1.2, 5), (0.8, 5)]], height=1.0)
+    xy = np.column_stack([np.linspace(0.5, 1.5, 200), np.full(200, 1.0)])
+    pts, nrm = above_points(xy, 3.0)
+    q = np.arange(200, dtype=np.int64)
+    settings = Settings()
+    coherent = shade_light(pts, nrm, light, occ, settings, q, np.arange(200, dtype=np.int64) - 1)
+    cold = shade_light(pts, nrm, light, occ, settings, q, np.full(200, -1, dtype=np.int64))
+    print("coherence: tests/point", coherent.tests.mean(), "vs", cold.tests.mean())
+    assert coherent.tests.sum() < 0.9 * cold.tests.sum()
+    ratio_c = coherent.shadowed[:, 0] / coherent.unshadowed[:, 0]
+    ratio_0 = cold.shadowed[:, 0] / cold.unshadowed[:, 0]
+    assert np.abs(ratio_c - ratio_0).max() < 0.05
+    # And both near the truth (the band's projection is exact in shapely).
+    exact = np.array([exact_visible(SQUARE, occ, eye=p).area for p in pts]) / 4.0
+    assert np.abs(ratio_c - exact).max() < 0.05
+
+
+def test_box_over_square_light_3d():
+    from penumbra.core.analytic_visibility import ConvexPolytopes
+    from penumbra.core.reference import exact_shadow_factor
+
+    v = np.array([[-1, -1, 3.0], [1, -1, 3.0], [1, 1, 3.0], [-1, 1, 3.0]])
+    # Emitting downwards: counter-clockwise seen from below.
+    light = PolygonLight("sq", v[::-1].copy(), (np.arange(4),), np.ones(3), one_sided=True)
+    lo, hi = np.array([-0.4, -0.4, 1.0]), np.array([0.4, 0.4, 1.6])
+    box = ConvexPolytopes.box(lo, hi)
+    x = np.linspace(-2.5, 2.5, 41)
+    pts = np.column_stack([x, 0.3 * np.ones_like(x), np.zeros_like(x)])
+    nrm = np.tile([0, 0, 1.0], (len(x), 1))
+    q, prev = np.arange(len(x), dtype=np.int64), np.arange(len(x), dtype=np.int64) - 1
+    res = shade_light(pts, nrm, light, box, Settings(epsilon=0.02, nu=0.1, mu=0.2), q, prev)
+    corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
+    truth = exact_shadow_factor(pts, nrm, light, [corners])
+    ours = res.shadowed[:, 0] / res.unshadowed[:, 0]
+    print("box: max |error|", np.abs(ours - truth).max(), "mean", np.abs(ours - truth).mean(),
+          "tests/point", res.tests.mean())
+    assert np.abs(ours - truth).max() < 0.1
+    assert np.abs(ours - truth).mean() < 0.02
+
+
+@pytest.mark.parametrize("problem,kwargs", [
+    ("NaN", dict(points=np.array([[np.nan, 0, 1.0]]))),
+    ("normals", dict(normals=np.zeros((2, 3)))),
+    ("shape", dict(query_ids=np.zeros(2, dtype=np.int64))),
+    ("EARLIER", dict(prev=np.array([0], dtype=np.int64))),
+    ("zero-length", dict(normals=np.zeros((1, 3)))),
+])
+def test_bad_input_raises(problem, kwargs):
+    base = dict(points=np.array([[1.0, 1.0, 1.0]]), normals=np.array([[0, 0, -1.0]]),
+                query_ids=np.zeros(1, dtype=np.int64), prev=np.full(1, -1, dtype=np.int64))
+    base.update(kwargs)
+    with pytest.raises(ValueError, match=problem):
+        shade_light(base["points"], base["normals"], plane_light(SQUARE), Unoccluded(), Settings(),
+                    base["query_ids"], base["prev"])
+
+
+def test_empty_input():
+    res = shade_light(np.zeros((0, 3)), np.zeros((0, 3)), plane_light(SQUARE), Unoccluded(), Settings(),
+                      np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    assert res.shadowed.shape == (0, 3) and res.tests.shape == (0,) and res.config.shape == (0,)
+    assert set(res.config_counts) >= {"C000", "C002", "C022", "C222", "C011", "C112", "MF"}

@@ -1,0 +1,80 @@
+"""Add-on preferences: machine-wide defaults for Penumbra bakes.
+
+The visibility backend (Embree when its wheel is present, else the mathutils
+BVH), the work-unit size of a bake step (never changes the result) and the
+resolution the Python API uses when none is given.
+"""
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty, IntProperty
+
+from ..operators.bake_request import MAX_RESOLUTION
+
+# The add-on's package is the parent of ``ui`` ("penumbra" in tests,
+# "bl_ext.<repo>.penumbra" under the extension platform).
+ADDON_PACKAGE = __package__.rpartition(".")[0]
+
+BACKEND_ITEMS = [
+    ("auto", "Automatic", "Use Embree when it is available on this computer, otherwise Blender's own BVH"),
+    ("embree", "Embree", "Intel Embree ray tracing: about ten times faster. Fails if Embree is not installed"),
+    ("bvh", "Blender BVH", "Blender's built-in ray tracer: always available, slower"),
+]
+
+
+class PenumbraPreferences(bpy.types.AddonPreferences):
+    bl_idname = ADDON_PACKAGE
+
+    backend: EnumProperty(
+        name="Ray Tracer",
+        items=BACKEND_ITEMS,
+        default="auto",
+        description="Which ray tracer tests whether the light is blocked",
+    )
+    chunk_points: IntProperty(
+        name="Texels per Step",
+        default=32768,
+        min=256,
+        soft_max=1 << 20,
+        description=(
+            "How many texels are baked between progress updates. Smaller keeps Blender more "
+            "responsive during a bake; the result is the same either way"
+        ),
+    )
+    default_resolution: IntProperty(
+        name="Default Resolution",
+        default=512,
+        min=1,
+        max=MAX_RESOLUTION,
+        subtype="PIXEL",
+        description="Lightmap size used by scripts (the Python API) when they do not give one",
+    )
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "backend")
+        layout.prop(self, "chunk_points")
+        layout.prop(self, "default_resolution")
+
+
+class _Defaults:
+    """Stand-in with the preference defaults when the add-on is registered
+    without being enabled (tests, the repo launcher)."""
+
+    backend = "auto"
+    chunk_points = 32768
+    default_resolution = 512
+
+
+def get_preferences(context=None):
+    """The add-on's preferences, or their defaults when not enabled."""
+    ctx = context if context is not None else bpy.context
+    prefs = getattr(ctx, "preferences", None) or bpy.context.preferences
+    addon = prefs.addons.get(ADDON_PACKAGE) if prefs is not None else None
+    if addon is not None and addon.preferences is not None:
+        return addon.preferences
+    return _Defaults()
+
+
+classes = (PenumbraPreferences,)
