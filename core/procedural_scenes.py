@@ -101,7 +101,7 @@ def fig7_scene(light: str = "triangle", radiance: float = 10.0) -> Fig7Scene:
     row; the light 2.4 m up, parallel to the floor and 0.9 m behind (+y) the
     objects, so their penumbrae fall on the floor in front of them (−y)."""
     occluders = (
-        uv_sphere((-1.0, 0.25, 0.5), 0.45, segments=48, rings=24),
+        uv_sphere((-1.0, 0.25, 0.47), 0.45, segments=48, rings=24),
         cone((0.05, 0.25, 0.0), 0.4, 1.1, sides=48),
         box((1.05, 0.25, 0.35), (0.6, 0.6, 0.7), angle_z=np.radians(25)),
     )
