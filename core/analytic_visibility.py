@@ -256,7 +256,8 @@ def pyramid_planes(apex, base_center, radius, sides: int):
     apex, ring = verts[0], verts[1:]
     n = np.cross(ring - apex, np.roll(ring, -1, axis=0) - apex)
     centroid = verts.mean(axis=0)
-    n *= np.where(np.einsum("kj,kj->k", n, apex - centroid) < 0, -1.0, 1.0)[:, None]
+    # Outward: the centroid (inside) must be on the negative side.
+    n *= np.where(n @ (centroid - apex) > 0.0, -1.0, 1.0)[:, None]
     axis = apex - np.asarray(base_center, dtype=np.float64)
     normals = np.vstack([n / np.linalg.norm(n, axis=1)[:, None], -axis / np.linalg.norm(axis)])
     offsets = np.concatenate([normals[:-1] @ apex, [normals[-1] @ ring[0]]])

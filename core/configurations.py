@@ -80,9 +80,9 @@ def classify(vis, counts):
     edges e01, e12, e20. Returns ``(config (P,) int64, shift (P,) int64)``:
     ``shift`` is the rotation that relabels the triangle so that its apex is
     v0 (odd vertex of C011/C112; the vertex between the two 2-edges of C022;
-    for C002 the 2-edge becomes e01). Counts inconsistent with the vertex
-    visibilities (an odd number on an edge with equal ends) cannot arise from
-    RSB/TDF and are rejected.
+    for C002 the 2-edge becomes e01). Counts must agree with the vertex
+    visibilities (odd exactly where an edge's ends differ), as RSB/TDF
+    guarantee; ``triangle_source.triangle_domains`` checks this.
     """
     vis = np.asarray(vis, dtype=bool)
     counts = np.asarray(counts, dtype=np.int64)

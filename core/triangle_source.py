@@ -24,9 +24,15 @@ Per configuration (Section 3.1-3.3):
   splits into the two C011 triangles (m, v2, v0) and (m, v1, v2), each with
   odd vertex m and its own MF; hence two minority slots per pair.
 
-Random-number keys (edge argument of ``rng.uniform``): ``KEY_SPLIT + tri_key``
-for the C002 split RSB, ``KEY_MF + 2 * tri_key + half`` for MF (half = 0 for
-an unsplit triangle, 0/1 for the halves of a split C002).
+Random-number keys (edge argument of ``rng.uniform``, with the pair's
+query and face): ``KEY_SPLIT + tri_key`` for the C002 split RSB,
+``KEY_MF + 2 * tri_key + half`` for MF (half = 0 for an unsplit triangle,
+0/1 for the halves of a split C002); MF's k-th D(f) evaluation seeds its RSB
+with salt k (``minimum_finding``), its random mid-point uses Stream.MF_MID.
+
+Pieces are stored with a fixed capacity: ``minority`` (P, 2, K, 3) with
+``minority_counts`` (P, 2) (slot 1 is used only by split C002 pairs), plus
+the per-pair flags ``base_visible`` / ``minority_visible``.
 """
 from __future__ import annotations
 

@@ -117,6 +117,7 @@ def test_fig2_sweep_continuity():
     assert Config.C011 in configs and Config.C112 in configs
     jump_mf = np.abs(np.diff(curves[True])).max()
     jump_no = np.abs(np.diff(curves[False])).max()
+    print("Fig. 2 sweep: largest step with MF", jump_mf, "without", jump_no)
     assert jump_mf < 0.08, jump_mf
     assert jump_no > 0.3, jump_no
     assert jump_no > 5 * jump_mf

@@ -1,0 +1,272 @@
+"""The camera render pass on the Fig. 7 scene (issue 5)."""
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from penumbra.core.bake import PointBaker, PointSet  # noqa: E402
+from penumbra.core.reference import exact_shadow_factor  # noqa: E402
+from penumbra.operators import outputs  # noqa: E402
+from penumbra.operators.bake_job import BakeError  # noqa: E402
+from penumbra.operators.bake_request import BakeRequest  # noqa: E402
+from penumbra.operators.camera_pass import (  # noqa: E402
+    CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, config_colours, gather_camera,
+)
+from penumbra.operators.demo import build_fig7_scene, fig7_occluder_hulls  # noqa: E402
+
+W, H = 160, 90
+
+
+def _fig7():
+    build_fig7_scene()  # floor, sphere, cone, box, emissive triangle, camera above and in front
+    sc = bpy.context.scene
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = W, H, 100
+    sc.render.pixel_aspect_x = sc.render.pixel_aspect_y = 1.0
+    for img in list(bpy.data.images):
+        if img.name.startswith("Penumbra camera"):
+            bpy.data.images.remove(img)
+    return sc
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    sc = _fig7()
+    out_dir = tmp_path_factory.mktemp("camera")
+    job = CameraJob(sc, BakeRequest(camera=True, output_dir=str(out_dir), seed=3))
+    outcome = job.run()
+    return sc, job, outcome, out_dir
+
+
+def _floor(job):
+    p, n = job.hit_points, job.hit_normals
+    return (np.abs(p[:, 2]) < 1e-5) & (n[:, 2] > 0.999) & (np.abs(p[:, :2]).max(axis=1) < 2.0)
+
+
+def test_passes_and_outputs(baked):
+    sc, job, out, out_dir = baked
+    assert job.camera.resolution == (W, H)
+    a = out.arrays
+    for name, c in [("Shadow", 1), ("Shadow TriangleLight", 1), ("Irradiance", 3), ("Config", 1), ("Tests", 1),
+                    ("Depth", 1), ("Normal", 3), ("Alpha", 1)]:
+        assert a[name].shape == (H, W, c) and a[name].dtype == np.float32
+    hit = a["Alpha"][..., 0] == 1
+    assert 0.3 < hit.mean() < 0.95  # the floor and objects fill most of the frame; the sky is empty
+    assert hit[0].all() and not hit[-1].all()  # bottom row (row 0) sees the floor, the top row sees sky
+    assert np.all(a["Config"][~hit] == -1) and np.all(a["Shadow"][~hit] == 1) and np.all(a["Tests"][~hit] == 0)
+    sf = a["Shadow"][hit]
+    assert sf.min() == 0.0 and sf.max() == 1.0 and np.any((sf > 0.05) & (sf < 0.95))  # umbra, lit, penumbra
+    np.testing.assert_array_equal(a["Shadow"], a["Shadow TriangleLight"])  # one light
+    assert a["Tests"][hit].mean() > 5  # (points facing away from the light are culled: 0 tests)
+    assert set(np.unique(a["Config"][hit]).astype(int) & 7) <= {0, 1, 2, 3, 4, 5}
+    np.testing.assert_allclose(np.linalg.norm(a["Normal"][hit], axis=1), 1.0, atol=1e-5)
+    # Depth: camera-space z of the hit; the floor under row 0 is in front of the camera, beyond clip start.
+    assert np.all(a["Depth"][hit] > job.camera.clip_start) and np.all(a["Depth"][~hit] == 1e10)
+    # Files: multilayer EXR, config PNG, stats JSON.
+    stem = "Scene" if sc.name == "Scene" else outputs.sanitize_name(sc.name)
+    assert sorted(os.listdir(out_dir)) == sorted([f"{stem}_camera.exr", f"{stem}_camera_config.png", f"{stem}_camera_stats.json"])
+    s = out.stats
+    for k in ("tests_per_pixel_mean", "tests_per_texel_mean", "seconds_total", "configuration_counts",
+              "dominant_configuration_texels", "settings", "seed", "lights", "config_palette"):
+        assert k in s
+    assert s["tests_per_pixel_mean"] == pytest.approx(a["Tests"][hit].mean(), rel=1e-6)
+    assert s["hit_pixels"] == hit.sum() and s["pixels"] == W * H and s["seed"] == 3
+    # Images.
+    for p in ("Shadow", "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"):
+        img = bpy.data.images[f"Penumbra camera {p}"]
+        assert tuple(img.size) == (W, H)
+    px = np.empty(W * H * 4, dtype=np.float32)
+    bpy.data.images["Penumbra camera Shadow"].pixels.foreach_get(px)
+    np.testing.assert_array_equal(px.reshape(H, W, 4)[..., 0], a["Shadow"][..., 0])
+
+
+def test_exr_channels_read_back(baked):
+    _, job, out, out_dir = baked
+    exr = next(f for f in out.files if f.endswith(".exr"))
+    px, names = outputs.read_image_file(exr)
+    want = {"Shadow.Y", "Shadow.TriangleLight.Y", "Irradiance.R", "Irradiance.G", "Irradiance.B", "Config.Y",
+            "Tests.Y", "Depth.Z", "Normal.X", "Normal.Y", "Normal.Z", "A"}
+    assert set(names) == want and len(names) == len(want)
+    oiio = outputs._oiio()
+    inp = oiio.ImageInput.open(exr)
+    spec = inp.spec()
+    inp.close()
+    assert spec.nchannels == 12 and set(spec.channelnames) == want
+    by = {n: px[..., i] for i, n in enumerate(names)}
+    np.testing.assert_array_equal(by["Shadow.Y"], out.arrays["Shadow"][..., 0])
+    np.testing.assert_array_equal(by["Config.Y"], out.arrays["Config"][..., 0])
+    np.testing.assert_array_equal(by["Irradiance.G"], out.arrays["Irradiance"][..., 1])
+    np.testing.assert_array_equal(by["A"], out.arrays["Alpha"][..., 0])
+    png = next(f for f in out.files if f.endswith("_config.png"))
+    cpx, cnames = outputs.read_image_file(png)
+    assert cpx.shape == (H, W, 4)
+    cfg = out.arrays["Config"][..., 0].astype(int)
+    np.testing.assert_allclose(cpx[..., :3], config_colours(cfg), atol=1 / 255 + 1e-6)
+    np.testing.assert_array_equal(cpx[..., 3], out.arrays["Alpha"][..., 0])
+
+
+def test_config_palette_fixed():
+    assert tuple(config_colours(np.array([-1]))[0]) == CONFIG_PALETTE["miss"]
+    assert tuple(config_colours(np.array([3]))[0]) == pytest.approx(CONFIG_PALETTE["C222"])
+    assert tuple(config_colours(np.array([16]))[0]) == pytest.approx(CONFIG_PALETTE["C000 occluded"])
+    mf = config_colours(np.array([4 | 8]))[0]
+    assert tuple(mf) == pytest.approx(tuple(0.5 * np.array(CONFIG_PALETTE["C011"]) + 0.5))
+
+
+def test_agrees_with_lightmap_point_baker(baked):
+    """The camera pass IS a PointBaker run over the hit points: the same points,
+    query ids (pixel index) and scanline order give bit-identical results. A
+    lightmap-style run over the same surface points with different ids and no
+    scanline coherence (every point its own row, like isolated texels) draws
+    other random first probes, so it agrees only to the algorithm's own
+    tolerance (RSB error ~ epsilon): tight on average, not per pixel."""
+    _, job, out, _ = baked
+    ps = job.pointset
+    same = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids, ps.prev), job.lights, job.visibility,
+                      job.settings, chunk_points=777).run()
+    np.testing.assert_array_equal(same.shadow_factor(), job.result.shadow_factor())
+    np.testing.assert_array_equal(same.tests, job.result.tests)
+    other = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids + 10**7, np.full(len(ps), -1)), job.lights,
+                       job.visibility, job.settings).run()
+    floor = _floor(job)
+    d = other.shadow_factor()[floor] - job.result.shadow_factor()[floor]
+    assert np.abs(d).mean() < 0.01
+    assert np.sqrt(np.mean(d ** 2)) < 0.03
+    assert np.mean(np.abs(d) < 0.02) > 0.95
+
+
+def test_chunking_is_invisible(baked):
+    sc, job, out, _ = baked
+    j2 = CameraJob(sc, BakeRequest(camera=True, seed=3, chunk_points=1000, write_images=False))
+    assert j2.total_steps > 3
+    steps = []
+    o2 = j2.run(report=lambda j: steps.append(j.progress))
+    assert steps == sorted(steps) and j2.progress == 1.0
+    for k in ("Shadow", "Irradiance", "Config", "Tests", "Depth"):
+        np.testing.assert_array_equal(o2.arrays[k], out.arrays[k])
+
+
+def test_against_exact_reference(baked):
+    """Floor pixels against the exact visible-domain reference (convex
+    occluders). A random 700 of them keep the reference cheap."""
+    _, job, out, _ = baked
+    floor = np.flatnonzero(_floor(job))
+    pick = np.random.default_rng(0).choice(floor, 700, replace=False)
+    ref = exact_shadow_factor(job.hit_points[pick], job.hit_normals[pick], job.lights[0], fig7_occluder_hulls(),
+                              segment_epsilon=job.settings.segment_epsilon)
+    est = job.result.shadow_factor()[pick]
+    pen = (ref > 0.01) & (ref < 0.99)
+    assert pen.sum() > 50
+    rmse_pen = float(np.sqrt(np.mean((est[pen] - ref[pen]) ** 2)))
+    rmse_all = float(np.sqrt(np.mean((est - ref) ** 2)))
+    # Outside the penumbra (lit or umbra) the pass is exact.
+    assert np.abs(est[~pen] - ref[~pen]).max() < 0.02
+    # The core's own Fig. 7 floor figure (bench/core_fig7.py, 128², paper
+    # settings) is a penumbra RMSE of 0.049; the camera pass must not add to it.
+    assert rmse_pen < 0.06, rmse_pen
+    assert rmse_all < 0.03, rmse_all
+
+
+def test_compositor_helper(baked):
+    sc, job, out, _ = baked
+    tree = add_compositor_shadow_multiply(sc, bpy.data.images["Penumbra camera Shadow"])
+    kinds = {n.bl_idname for n in tree.nodes}
+    assert "CompositorNodeRLayers" in kinds and "CompositorNodeImage" in kinds
+    if hasattr(sc, "compositing_node_group"):
+        assert sc.compositing_node_group == tree
+        mix = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeMix")
+        assert mix.blend_type == "MULTIPLY" and mix.data_type == "RGBA"
+        out_node = next(n for n in tree.nodes if n.bl_idname == "NodeGroupOutput")
+        assert out_node.inputs[0].is_linked
+    img_node = next(n for n in tree.nodes if n.bl_idname == "CompositorNodeImage")
+    assert img_node.image.name == "Penumbra camera Shadow" and img_node.outputs["Image"].is_linked
+
+
+def test_ortho_camera_looking_down():
+    sc = _fig7()
+    cam = sc.camera
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 2.0
+    cam.location = (0.0, -1.0, 5.0)
+    cam.rotation_euler = (0.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    job = CameraJob(sc, BakeRequest(camera=True, write_images=False))
+    out = job.run()
+    assert out.arrays["Alpha"].min() == 1.0  # the floor fills the frame
+    floor = _floor(job)
+    assert floor.mean() > 0.5
+    np.testing.assert_allclose(out.arrays["Depth"].reshape(-1)[job.pixel_index][floor], 5.0, atol=1e-5)
+    # Pixel centres land where the orthographic frame puts them.
+    p = job.hit_points[floor]
+    assert p[:, 0].min() > -1.0 and p[:, 0].max() < 1.0
+
+
+def _assert_refused(sc, tmp_path, match, **kw):
+    before = {i.name for i in bpy.data.images}
+    with pytest.raises(BakeError, match=match):
+        CameraJob(sc, BakeRequest(camera=True, output_dir=str(tmp_path), **kw))
+    assert os.listdir(tmp_path) == []
+    assert {i.name for i in bpy.data.images} == before
+
+
+def test_no_camera(tmp_path):
+    sc = _fig7()
+    sc.camera = None
+    _assert_refused(sc, tmp_path, "no active camera")
+    with pytest.raises(BakeError, match="no active camera"):
+        gather_camera(sc)
+
+
+def test_panoramic_camera(tmp_path):
+    sc = _fig7()
+    sc.camera.data.type = "PANO"
+    _assert_refused(sc, tmp_path, "only perspective and orthographic")
+
+
+def test_camera_inside_an_object(tmp_path):
+    sc = _fig7()
+    box = bpy.data.objects["Box"]
+    sc.camera.location = box.matrix_world.translation
+    bpy.context.view_layer.update()
+    _assert_refused(sc, tmp_path, "inside a closed mesh")
+    # Just outside it, and under the open sky above the floor, is fine.
+    sc.camera.location = (0.0, -3.0, 0.5)
+    bpy.context.view_layer.update()
+    sc.render.resolution_x, sc.render.resolution_y = 16, 9
+    CameraJob(sc, BakeRequest(camera=True, write_images=False)).run()
+
+
+@pytest.mark.parametrize("res,pct", [((4, 90), 1), ((20000, 100), 100), ((100, 17000), 100)])
+def test_bad_resolution(tmp_path, res, pct):
+    sc = _fig7()
+    sc.render.resolution_x, sc.render.resolution_y = res
+    sc.render.resolution_percentage = pct
+    _assert_refused(sc, tmp_path, "between 1 and 16384 pixels per side")
+
+
+def test_no_lights(tmp_path):
+    sc = _fig7()
+    bpy.data.objects.remove(bpy.data.objects["TriangleLight"], do_unlink=True)
+    _assert_refused(sc, tmp_path, "no lights found")
+
+
+def test_existing_output_refused(tmp_path):
+    sc = _fig7()
+    sc.render.resolution_x, sc.render.resolution_y = 16, 9
+    (tmp_path / "Scene_camera_stats.json").write_text("{}")
+    with pytest.raises(BakeError, match="already exists"):
+        CameraJob(sc, BakeRequest(camera=True, output_dir=str(tmp_path)))
+    assert os.listdir(tmp_path) == ["Scene_camera_stats.json"]
+
+
+def test_cancel_writes_nothing(tmp_path):
+    sc = _fig7()
+    job = CameraJob(sc, BakeRequest(camera=True, output_dir=str(tmp_path), chunk_points=2000))
+    job.step()
+    job.cancel()
+    with pytest.raises(BakeError, match="cancelled"):
+        job.step()
+    with pytest.raises(BakeError, match="cancelled"):
+        job.finish()
+    assert os.listdir(tmp_path) == []
