@@ -47,7 +47,8 @@ def _no_hits(n):
 
 
 class SphereOccluders(Visibility):
-    """Solid spheres ``centers`` (S, 3), ``radii`` (S,)."""
+    """Spheres ``centers`` (S, 3), ``radii`` (S,); a segment is blocked
+    where it crosses a sphere's surface (see the module docstring)."""
 
     def __init__(self, centers, radii, segment_epsilon: float = 1e-4):
         super().__init__(segment_epsilon)
@@ -133,8 +134,11 @@ def _hull_planes(vertices, tol=1e-9):
 
 
 class ConvexPolytopes(Visibility):
-    """Solid convex polytopes, each ``(normals (k, 3), offsets (k,))``: x is
-    inside iff n . x <= d for all its planes (outward normals)."""
+    """Convex polytopes, each ``(normals (k, 3), offsets (k,))``: x is inside
+    iff n . x <= d for all its planes (outward normals; rescaled to unit
+    length here). Segments are clipped against each polytope's planes
+    (Cyrus-Beck); blocked where one crosses the boundary. Face indices
+    number the planes in order, polytope after polytope."""
 
     def __init__(self, polytopes, segment_epsilon: float = 1e-4):
         super().__init__(segment_epsilon)

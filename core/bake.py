@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .configurations import dominant_config
-from .shade import shade_light
+from .shade import shade_light, unshadowed_light
 from .visibility import as_points
 
 
@@ -100,13 +100,18 @@ class PointBakeResult:
 class PointBaker:
     """Steps through the chunks of one point set; ``step()`` bakes one chunk."""
 
-    def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768):
+    def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
+                 occluder_bounds=None):
+        """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
+        over the occluders behind ``visibility`` (fully lit points then cost
+        no tests; needed for the C000 blind-spot repair)."""
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
         self.lights = list(lights)
         self.visibility = visibility
         self.settings = settings
+        self.occluder_bounds = occluder_bounds
         self.chunks = chunk_bounds(pointset.prev, chunk_points)
         self.next_chunk = 0
         n, nl = len(pointset), len(self.lights)
@@ -135,16 +140,45 @@ class PointBaker:
         ps, r = self.pointset, self._result
         t0 = time.perf_counter()
         local_prev = np.where(ps.prev[start:stop] >= 0, ps.prev[start:stop] - start, -1)
+        pts, nrm, qid = ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop]
+        m = stop - start
+        # Many lights (issue 7): a light whose unshadowed contribution at a
+        # point is below light_threshold x the point's strongest light is
+        # not shaded there; it counts as unshadowed (error <= the threshold
+        # times the strongest light) and costs no test.
+        keep = np.ones((len(self.lights), m), dtype=bool)
+        if self.settings.light_threshold > 0.0 and len(self.lights) > 1:
+            un = np.stack([unshadowed_light(pts, nrm, light) for light in self.lights])  # (L, m, 3)
+            w = un.mean(axis=2)
+            keep = w >= self.settings.light_threshold * w.max(axis=0)[None, :]
         codes = []
         for li, light in enumerate(self.lights):
-            lr = shade_light(
-                ps.points[start:stop], ps.normals[start:stop], light, self.visibility,
-                self.settings, ps.query_ids[start:stop], local_prev,
-            )
-            r.unshadowed[li, start:stop] = lr.unshadowed
-            r.shadowed[li, start:stop] = lr.shadowed
-            r.tests[start:stop] += lr.tests
-            codes.append(lr.config)
+            sel = np.flatnonzero(keep[li])
+            code = np.zeros(m, dtype=np.uint8)
+            if sel.size < m:
+                r.unshadowed[li, start:stop] = un[li]
+                r.shadowed[li, start:stop] = un[li]
+                r.config_counts["light_skipped"] = r.config_counts.get("light_skipped", 0) + int(m - sel.size)
+            if sel.size:
+                if sel.size < m:  # restrict the rows' sweep order to the shaded points
+                    pos = np.full(m, -1, dtype=np.int64)
+                    pos[sel] = np.arange(sel.size)
+                    sub_prev = np.where(local_prev[sel] >= 0, pos[np.maximum(local_prev[sel], 0)], -1)
+                else:
+                    sub_prev = local_prev
+                lr = shade_light(
+                    pts[sel], nrm[sel], light, self.visibility, self.settings, qid[sel], sub_prev,
+                    occluder_bounds=self.occluder_bounds,
+                )
+                r.unshadowed[li, start + sel] = lr.unshadowed
+                r.shadowed[li, start + sel] = lr.shadowed
+                r.tests[start + sel] += lr.tests
+                code[sel] = lr.config
+            else:
+                lr = None
+            codes.append(code)
+            if lr is None:
+                continue
             for k, v in lr.config_counts.items():
                 r.config_counts[k] = r.config_counts.get(k, 0) + int(v)
         r.config[start:stop] = dominant_config(np.stack(codes, axis=1))
@@ -163,6 +197,7 @@ class PointBaker:
         return self._result
 
 
-def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768) -> PointBakeResult:
+def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
+                occluder_bounds=None) -> PointBakeResult:
     """Bake every point against every light (blocking)."""
-    return PointBaker(pointset, lights, visibility, settings, chunk_points).run()
+    return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds).run()

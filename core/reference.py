@@ -24,6 +24,13 @@ plane the slab coordinate s (1 at P's plane, 0 on the face plane) is linear,
 so that trimming is exactly the slab e <= s <= 1 - e used here, which also
 keeps the central projection finite.
 
+Cost: occluder hull edges are found once per call (``hull_edges``, about
+2 s for a 1106-vertex sphere); then, for the Fig. 7 scene (triangle light;
+sphere of 1106 vertices, 48-sided cone, box) 65 536 floor points take about
+60-110 s on 2 shared cores, and 3 occluders of 482/129/8 vertices about
+40 s. ``exact_shadow_factor_spheres`` at 2048 segments: about 2 ms per
+point and sphere.
+
 Radiance: the form factors are radiance-free; face f contributes F_f, taken
 as |F_f| for two-sided lights and max(F_f, 0) for one-sided lights (signed
 F as in ``lambert.form_factor``). Shadow factors weight faces by
@@ -79,34 +86,23 @@ def _sided(f_signed: np.ndarray, one_sided: bool) -> np.ndarray:
     return np.maximum(f_signed, 0.0) if one_sided else np.abs(f_signed)
 
 
-def hull_edges(vertices, tol: float = 1e-9) -> np.ndarray:
-    """Vertex pairs (E, 2): the edges of the convex hull of ``vertices``
-    (M, 3). A pair (i, j) is an edge when the line through them supports the
-    point set with a dihedral angle below pi: projected along v_j - v_i, the
-    other points leave an angular gap > pi around the image of that line.
-    Diagonals of flat facets (gap exactly pi) are left out; so are edges
-    within 1e-6 rad of flat, which moves a clipped hull by at most 1e-6 of
-    an edge length. Any extra pair would be harmless (a chord of a convex
-    body lies inside it). O(M^3 log M), numpy only."""
-    v = as_points("vertices", vertices)
-    m = len(v)
-    scale = max(np.ptp(v, axis=0).max(), 1e-300)
-    pairs = []
-    for i in range(m - 1):
-        j = np.arange(i + 1, m)
-        axis = v[j] - v[i]
-        length = np.linalg.norm(axis, axis=1)
-        good = length > 1e-12 * scale
-        j, axis = j[good], axis[good] / length[good, None]
-        if len(j) == 0:
-            continue
+def _supporting(v, i, j, scale, tol):
+    """Mask over pairs (i, j): the line through v_i, v_j supports the point
+    set with a dihedral angle below pi, i.e. projected along v_j - v_i the
+    other points leave an angular gap > pi around the line's image (gap
+    exactly pi: a diagonal of a flat facet). Vectorised in chunks of pairs."""
+    keep = np.zeros(len(i), bool)
+    step = max(1, (1 << 22) // len(v))
+    for lo in range(0, len(i), step):
+        ii, jj = i[lo:lo + step], j[lo:lo + step]
+        axis = v[jj] - v[ii]
+        axis = axis / np.linalg.norm(axis, axis=1)[:, None]
         helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
         a = np.cross(axis, helper)
         a /= np.linalg.norm(a, axis=1)[:, None]
         b = np.cross(axis, a)
-        rel = v[None, :, :] - v[i][None, None, :]  # (1, M, 3)
-        x = np.einsum("mj,nj->nm", rel[0], a)
-        y = np.einsum("mj,nj->nm", rel[0], b)
+        rel = v[None, :, :] - v[ii, None, :]  # (P, M, 3)
+        x, y = np.einsum("pmj,pj->pm", rel, a), np.einsum("pmj,pj->pm", rel, b)
         on_line = np.hypot(x, y) <= tol * scale
         ang = np.arctan2(y, x)
         # Points on the line itself do not constrain it: give them a copy of
@@ -116,9 +112,75 @@ def hull_edges(vertices, tol: float = 1e-9) -> np.ndarray:
         gaps = np.diff(ang, axis=1)
         wrap = 2.0 * np.pi - (ang[:, -1] - ang[:, 0])
         max_gap = np.maximum(gaps.max(axis=1) if gaps.shape[1] else 0.0, wrap)
-        keep = (max_gap > np.pi + 1e-6) | np.all(on_line, axis=1)
-        pairs.append(np.stack([np.full(keep.sum(), i), j[keep]], axis=1))
-    return np.concatenate(pairs).astype(np.int64) if pairs else np.zeros((0, 2), np.int64)
+        keep[lo:lo + step] = (max_gap > np.pi + 1e-6) | np.all(on_line, axis=1)
+    return keep
+
+
+def hull_edges(vertices, tol: float = 1e-9) -> np.ndarray:
+    """Vertex pairs (E, 2), i < j: the edges of the convex hull of
+    ``vertices`` (M, 3).
+
+    The hull edges at a vertex v_i are the extreme rays of the cone spanned
+    by the directions to all other points. With an axis a inside that cone
+    (here: towards the centroid, where every direction makes an angle under
+    ~89.9 degrees with it) the directions are centrally projected onto the
+    plane a . x = 1, and the extreme rays are the vertices of the 2-D
+    convex hull there (shapely, vectorised over vertices). Vertices where
+    the centroid axis does not work fall back to a brute-force supporting
+    line test, and every candidate is then confirmed by the exact test: the
+    line through the pair supports the set with a dihedral angle below pi
+    (diagonals of flat facets, and edges within 1e-6 rad of flat, which
+    move a clipped hull by at most 1e-6 of an edge length, are left out).
+    shapely + numpy.
+    """
+    import shapely
+
+    v = as_points("vertices", vertices)
+    m = len(v)
+    scale = max(np.ptp(v, axis=0).max(), 1e-300)
+    axis = v.mean(axis=0) - v
+    alen = np.linalg.norm(axis, axis=1)
+    pairs, fallback = [], list(np.nonzero(alen <= 1e-9 * scale)[0])
+    k_all = np.arange(m)
+    for lo in range(0, m, 256):
+        rows = np.arange(lo, min(m, lo + 256))
+        rows = rows[alen[rows] > 1e-9 * scale]
+        if len(rows) == 0:
+            continue
+        a = axis[rows] / alen[rows, None]
+        d = v[None, :, :] - v[rows, None, :]  # (R, M, 3)
+        dlen = np.linalg.norm(d, axis=2)
+        valid = dlen > 1e-12 * scale
+        d = d / np.where(valid, dlen, 1.0)[..., None]
+        dots = np.einsum("rmj,rj->rm", d, a)
+        ok = np.all(np.where(valid, dots > 1e-3, True), axis=1) & valid.any(axis=1)
+        fallback += list(rows[~ok])
+        rows, a, d, dots, valid = rows[ok], a[ok], d[ok], dots[ok], valid[ok]
+        if len(rows) == 0:
+            continue
+        helper = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        b1 = np.cross(a, helper)
+        b1 /= np.linalg.norm(b1, axis=1)[:, None]
+        b2 = np.cross(a, b1)
+        q = d / np.where(valid, dots, 1.0)[..., None]
+        xy = np.stack([np.einsum("rmj,rj->rm", q, b1), np.einsum("rmj,rj->rm", q, b2)], axis=-1)
+        r_idx, k_idx = np.nonzero(valid)
+        hulls = shapely.convex_hull(shapely.multipoints(xy[r_idx, k_idx], indices=r_idx))
+        # GEOS returns a subset of the input coordinates: match them exactly.
+        hxy, hrow = shapely.get_coordinates(hulls, return_index=True)
+        match = np.all(xy[hrow] == hxy[:, None, :], axis=2) & valid[hrow]
+        found = match.any(axis=1)
+        pairs.append(np.stack([rows[hrow[found]], k_all[np.argmax(match[found], axis=1)]], axis=1))
+    for i in fallback:  # every pair through these vertices
+        pairs.append(np.stack([np.full(m, i), k_all], axis=1))
+    if not pairs:
+        return np.zeros((0, 2), np.int64)
+    e = np.sort(np.concatenate(pairs).astype(np.int64), axis=1)
+    e = np.unique(e, axis=0)
+    e = e[np.linalg.norm(v[e[:, 1]] - v[e[:, 0]], axis=1) > 1e-12 * scale]
+    # The cone-hull step can keep near-collinear rays (facet diagonals, by
+    # rounding); the exact supporting-line test on the candidates drops them.
+    return e[_supporting(v, e[:, 0], e[:, 1], scale, tol)]
 
 
 _CULL_DIRECTIONS = 16
@@ -131,8 +193,9 @@ def _strictly_inner(proj, valid):
     shapely's work for finely tessellated occluders."""
     ang = 2.0 * np.pi * np.arange(_CULL_DIRECTIONS) / _CULL_DIRECTIONS
     dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    dots = np.where(valid[..., None], proj @ dirs.T, -np.inf)  # (N, M, D)
-    best = np.argmax(dots, axis=1)  # (N, D)
+    # Extreme point per direction, one direction at a time to bound memory.
+    best = np.stack([np.argmax(np.where(valid, proj @ dirs[d], -np.inf), axis=1)
+                     for d in range(_CULL_DIRECTIONS)], axis=1)  # (N, D)
     ext = np.take_along_axis(proj, best[..., None], axis=1)  # (N, D, 2) in ccw order
     nxt = np.roll(ext, -1, axis=1)
     edge = nxt - ext
@@ -148,39 +211,58 @@ def _strictly_inner(proj, valid):
     return out
 
 
-def _shadow_hulls(p_uv, verts_uv, verts_s, edges, eps):
+def _shadow_hulls(p_uv, verts_uv, verts_s, edges, eps, convex_ring=False):
     """Shadows (shapely array (N,)) of one convex occluder per point.
 
     ``verts_uv`` (N, M, 2) and ``verts_s`` (N, M) are the occluder's vertices
     in face-plane coordinates and slab coordinate s for each point, ``p_uv``
     (N, 2) the foot of P. A point x of the slab projects to
     p_uv + (x_uv - p_uv) / (1 - s_x). ``edges`` (E, 2) vertex pairs.
+    ``convex_ring``: the vertices are a planar convex polygon in order (a
+    sphere's silhouette), so rows wholly inside the slab need no hull.
     """
     import shapely
 
     n_pts = len(p_uv)
     inside = (verts_s >= eps) & (verts_s <= 1.0 - eps)
     proj_v = p_uv[:, None, :] + (verts_uv - p_uv[:, None, :]) / np.where(inside, 1.0 - verts_s, 1.0)[..., None]
-    inside &= ~_strictly_inner(proj_v, inside)
+    out = np.full(n_pts, shapely.Polygon(), dtype=object)
+    general = np.ones(n_pts, bool)
+    if convex_ring:
+        whole = np.all(inside, axis=1)
+        if whole.any():
+            # Central projection keeps a convex polygon convex and in order.
+            out[whole] = shapely.polygons(proj_v[whole])
+        general = ~whole
+    elif verts_uv.shape[1] >= 32:  # culling pays only for finely tessellated occluders
+        inside &= ~_strictly_inner(proj_v, inside)
+    inside &= general[:, None]
     rows, cols = np.nonzero(inside)
     coords, owner = [proj_v[rows, cols]], [rows]
     if len(edges):
         sa, sb = verts_s[:, edges[:, 0]], verts_s[:, edges[:, 1]]
         for level in (eps, 1.0 - eps):
-            rows, cols = np.nonzero((sa - level) * (sb - level) < 0.0)
+            rows, cols = np.nonzero(((sa - level) * (sb - level) < 0.0) & general[:, None])
             a, b = edges[cols, 0], edges[cols, 1]
             t = (level - verts_s[rows, a]) / (verts_s[rows, b] - verts_s[rows, a])
             xy = verts_uv[rows, a] + t[:, None] * (verts_uv[rows, b] - verts_uv[rows, a])
-            proj = p_uv[rows] + (xy - p_uv[rows]) / (1.0 - level)
-            coords.append(proj)
+            coords.append(p_uv[rows] + (xy - p_uv[rows]) / (1.0 - level))
             owner.append(rows)
     owner = np.concatenate(owner)
     proj = np.concatenate(coords)
-    order = np.argsort(owner, kind="stable")
-    out = np.full(n_pts, shapely.MultiPoint(), dtype=object)
-    if len(order):
-        shapely.multipoints(proj[order], indices=owner[order], out=out)
-    return shapely.convex_hull(out)
+    if len(owner):
+        # Hull of each row's points, built as a line string through them
+        # (shapely makes those straight from coordinates; points are slow).
+        # Each row's first point is repeated so a lone point still makes a line.
+        first_of_row = np.unique(owner, return_index=True)[1]
+        owner = np.concatenate([owner, owner[first_of_row]])
+        proj = np.concatenate([proj, proj[first_of_row]])
+        order = np.argsort(owner, kind="stable")
+        lines = np.full(n_pts, None, dtype=object)
+        shapely.linestrings(proj[order], indices=owner[order], out=lines)
+        has = ~shapely.is_missing(lines)
+        out[has] = shapely.convex_hull(lines[has])
+    return out
 
 
 def _rings_form_factor(points, normals, rings, owner, sign, o, u, w):
@@ -241,7 +323,7 @@ def _occluder_arrays(occluders):
     return out
 
 
-def _exact_per_face(points, normals, light, occluder_fn, segment_epsilon):
+def _exact_per_face(points, normals, light, occluder_fn, segment_epsilon, chunk=_POINT_CHUNK, convex_ring=False):
     """(unshadowed, shadowed) per face, (N, F), radiance-free and sided.
     ``occluder_fn(points) -> list of (vertices (N, M, 3), edges (E, 2))``."""
     import shapely
@@ -256,8 +338,8 @@ def _exact_per_face(points, normals, light, occluder_fn, segment_epsilon):
         face_poly = shapely.Polygon(poly2d)
         poly3d = light.vertices[light.faces[f]]
         c = float(nf @ o)
-        for lo in range(0, n_pts, _POINT_CHUNK):
-            sl = slice(lo, min(n_pts, lo + _POINT_CHUNK))
+        for lo in range(0, n_pts, chunk):
+            sl = slice(lo, min(n_pts, lo + chunk))
             p, nrm = points[sl], normals[sl]
             m = len(p)
             f_face = lambert.form_factor(p, nrm, np.broadcast_to(poly3d, (m,) + poly3d.shape),
@@ -267,19 +349,20 @@ def _exact_per_face(points, normals, light, occluder_fn, segment_epsilon):
             shadows = np.full(m, shapely.Polygon(), dtype=object)
             p_uv = np.stack([(p - o) @ u, (p - o) @ w], axis=1)
             for verts, edges in occluder_fn(p):
-                verts = np.broadcast_to(verts, (m,) + verts.shape[-2:])
-                s = (verts @ nf - c) / np.where(lit, h, 1.0)[:, None]
-                s = np.where(lit[:, None], s, -1.0)  # P in the face plane: no shadow
+                # Fixed polyhedra (M, 3): their plane coordinates are computed
+                # once and broadcast; per-point rings (N, M, 3) row by row.
                 rel = verts - o
-                v_uv = np.stack([rel @ u, rel @ w], axis=-1)
-                shadows = shapely.union(shadows, _shadow_hulls(p_uv, v_uv, s, edges, segment_epsilon))
+                v_uv = np.broadcast_to(np.stack([rel @ u, rel @ w], axis=-1), (m,) + verts.shape[-2:-1] + (2,))
+                s = np.broadcast_to(verts @ nf - c, (m, verts.shape[-2])) / np.where(lit, h, 1.0)[:, None]
+                s = np.where(lit[:, None], s, -1.0)  # P in the face plane: no shadow
+                shadows = shapely.union(shadows, _shadow_hulls(p_uv, v_uv, s, edges, segment_epsilon, convex_ring))
             f_vis = _visible_form_factor(p, nrm, face_poly, shadows, o, u, w)
             unshadowed[sl, f] = _sided(np.where(lit, f_face, 0.0), light.one_sided)
             shadowed[sl, f] = _sided(np.where(lit, f_vis, 0.0), light.one_sided)
     return unshadowed, np.minimum(shadowed, unshadowed)
 
 
-def _totals(unshadowed, shadowed, light, per_face):
+def _totals(unshadowed, shadowed, per_face):
     if per_face:
         return unshadowed, shadowed
     return unshadowed.sum(axis=1), shadowed.sum(axis=1)
@@ -307,7 +390,7 @@ def exact_form_factor(points, normals, light: PolygonLight, occluders, segment_e
     light = _check_light(light)
     occ = _occluder_arrays(occluders)
     un, sh = _exact_per_face(points, normals, light, lambda p: occ, segment_epsilon)
-    return _totals(un, sh, light, per_face)
+    return _totals(un, sh, per_face)
 
 
 def exact_shadow_factor(points, normals, light: PolygonLight, occluders, segment_epsilon: float = 1e-4):
@@ -362,7 +445,8 @@ def exact_shadow_factor_spheres(points, normals, light: PolygonLight, centers, r
     if not (isinstance(segments, (int, np.integer)) and segments >= 8):
         raise ValueError(f"segments must be an integer >= 8, got {segments!r}")
     un, sh = _exact_per_face(points, normals, light,
-                             lambda p: _sphere_silhouettes(p, centers, radii, int(segments)), segment_epsilon)
+                             lambda p: _sphere_silhouettes(p, centers, radii, int(segments)), segment_epsilon,
+                             chunk=max(64, (1 << 21) // int(segments)), convex_ring=True)
     ratio = _shadow_ratio(un, sh, light)
     if return_form_factors:
         return ratio, un.sum(axis=1), sh.sum(axis=1)

@@ -17,6 +17,9 @@ class Settings:
     nu: float = 0.25  # Voronoi Search gap (Section 2.2)
     mu: float = 0.333  # Minimum Finding tolerance (Section 3.3)
     mf_inner_ratio: float = 0.1  # RSB inside MF is ten times finer than mu
+    # Beyond the paper: levels of chord refinement of the outline
+    # (outline_refinement.py); 0 is the paper's polygon exactly.
+    chord_refinement: int = 2
     seed: int = 0
     # Relative trim of both ends of every visibility segment, so a light's
     # own surface and the receiver do not shadow themselves.
@@ -35,6 +38,8 @@ class Settings:
                 raise ValueError(f"{name} must be a number in (0, 1), got {v!r}")
         if not (0.0 <= self.segment_epsilon < 0.01):
             raise ValueError(f"segment_epsilon must be in [0, 0.01), got {self.segment_epsilon!r}")
+        if not (isinstance(self.chord_refinement, int) and 0 <= self.chord_refinement <= 4):
+            raise ValueError(f"chord_refinement must be an integer in [0, 4], got {self.chord_refinement!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if not (isinstance(self.max_depth, int) and 0 <= self.max_depth <= 8):
@@ -49,9 +54,9 @@ class Settings:
         """draft: cheaper than the paper; paper: the paper's Fig. 7 settings;
         high: finer tolerances plus adaptive source subdivision."""
         table = {
-            "draft": dict(epsilon=0.1, nu=0.34, mu=0.5),
-            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333),
-            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, max_depth=3, subdivision_tolerance=0.002),
+            "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0),
+            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2),
+            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.002),
         }
         if quality not in table:
             raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY_PRESETS)}")

@@ -12,7 +12,11 @@
 4. per (point, triangle): configuration, C002 split, Minimum Finding and the
    minority polygon (Section 3, ``triangle_source``);
 5. Lambert integration of the visible domain (triangle minus or plus the
-   minority pieces; exact because Lambert's formula is a contour integral).
+   minority pieces; exact because Lambert's formula is a contour integral);
+6. (beyond the paper, ``settings.max_depth`` > 0) source subdivision of the
+   (point, face) pairs that need it, out-of-class repair and the C000
+   blind spot (``subdivision.shade_faces``); with ``occluder_bounds``,
+   pairs whose frustum meets no occluder box are lit with zero tests.
 
 Units: ``unshadowed``/``shadowed`` are radiance x form factor per RGB channel
 (Cycles' diffuse direct bake with colour off). A one-sided light lights only
@@ -27,11 +31,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
-from .lambert import form_factor
-from .polygon_source import LightDomains, light_layout, light_domains
+from .polygon_source import LightDomains, light_layout
+from .subdivision import face_geometry, shade_faces
 from .visibility import as_points
 
-CONFIG_COUNT_KEYS = ("C000", "C002", "C022", "C222", "C011", "C112", "MF", "occluded")
+CONFIG_COUNT_KEYS = ("C000", "C002", "C022", "C222", "C011", "C112", "MF", "occluded",
+                     "subdivided", "fallback", "bounds_lit")
 
 
 @dataclass
@@ -76,8 +81,21 @@ def _validate(points, normals, query_ids, prev):
     return points, normals / np.where(length > 0, length, 1.0)[:, None], query_ids.astype(np.int64), prev
 
 
+def unshadowed_light(points, normals, light) -> np.ndarray:
+    """(N, 3) unshadowed light of ``light`` (Phase 0 only, no visibility
+    test): for deciding which lights matter at a point (``bake``)."""
+    points = as_points("points", points)
+    normals = as_points("normals", normals)
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    normals = normals / np.linalg.norm(normals, axis=1)[:, None]
+    _, _, un = face_geometry(points, normals, light)
+    return un @ light.radiance
+
+
 def shade_light(points, normals, light, visibility, settings, query_ids, prev, *,
-                minimum_finding: bool = True, keep_pieces: bool = False) -> LightResult:
+                minimum_finding: bool = True, keep_pieces: bool = False,
+                occluder_bounds=None) -> LightResult:
     """Unshadowed and shadowed light of ``light`` at N points.
 
     ``query_ids`` (N,) key the random numbers (stable ids of the shading
@@ -85,52 +103,36 @@ def shade_light(points, normals, light, visibility, settings, query_ids, prev, *
     point in sweep order (-1 for none), for TDF's coherence. With
     ``minimum_finding=False`` the ill-conditioned configurations are joined
     without Section 3.3's MF point (for comparisons; the paper's Fig. 2).
+    ``occluder_bounds`` (``occluder_bounds.OccluderBounds`` over the same
+    occluders as ``visibility``, optional): (point, face) pairs whose frustum
+    meets no occluder box are lit with zero tests, and C000-lit triangles
+    whose frustum meets one are subdivided (``subdivision``, needs
+    ``settings.max_depth`` > 0). Subdivision and the out-of-class repairs
+    run when ``settings.max_depth`` > 0 (``subdivision.shade_faces``).
     """
     points, normals, query_ids, prev = _validate(points, normals, query_ids, prev)
     n = len(points)
     if n == 0:
         return _empty_result()
     layout = light_layout(light)
-    X = light.vertices
-    n_faces = len(light.faces)
-
-    # --- Phase 0: cull (point, face) pairs that cannot receive light.
-    side = np.stack([(points - X[f[0]]) @ light.normals[fi] for fi, f in enumerate(light.faces)], axis=1)
-    above = np.stack([((X[f] @ normals.T).T - np.einsum("ij,ij->i", points, normals)[:, None] > 0.0).any(axis=1)
-                      for f in light.faces], axis=1)
-    facing = side > 0.0 if light.one_sided else side != 0.0
-    face_active = above & facing
-    sign = np.where(side > 0.0, 1.0, -1.0)  # |F| for a two-sided face seen from behind
-
-    # Unshadowed: the whole face polygon per active (point, face).
-    f_unshadowed = np.zeros((n, n_faces))
-    for fi, f in enumerate(light.faces):
-        r = np.flatnonzero(face_active[:, fi])
-        if r.size:
-            poly = np.broadcast_to(X[f], (r.size, len(f), 3))
-            f_unshadowed[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], poly, np.full(r.size, len(f)))
-
-    # --- Phases 1-4.
-    ld = light_domains(light, layout, visibility, points, face_active, query_ids, prev, settings,
-                       use_minimum_finding=minimum_finding)
-    dom = ld.domains
-    # --- Phase 5: integrate the visible domains.
-    f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
-    f_shadowed = np.zeros((n, n_faces))
-    np.add.at(f_shadowed, (ld.pair_point, ld.pair_face), f_pair)
-    f_shadowed = np.clip(f_shadowed, 0.0, np.maximum(f_unshadowed, 0.0))
-    f_unshadowed = np.maximum(f_unshadowed, 0.0)
-
-    table = np.zeros((n, max(layout.n_triangle_slots, 1)), dtype=np.uint8)
-    table[ld.pair_point, ld.pair_slot] = dom.config
-    base = dom.config & CONFIG_MASK
-    counts = {c.name: int(np.count_nonzero(base == c.value)) for c in Config}
-    counts["MF"] = int(np.count_nonzero(dom.config & MF_USED))
-    counts["occluded"] = int(np.count_nonzero(dom.config & FULLY_OCCLUDED))
+    fs = shade_faces(points, normals, light, visibility, settings, query_ids, prev,
+                     bounds=occluder_bounds, minimum_finding=minimum_finding)
+    ld = fs.ld
+    table = np.zeros((n, max(layout.n_triangle_slots, 1) + 1), dtype=np.uint8)
+    table[:, -1] = fs.flags  # flags only (base C000 has the lowest priority)
+    counts = {k: 0 for k in CONFIG_COUNT_KEYS}
+    counts.update(fs.counts)
+    if ld is not None:
+        dom = ld.domains
+        table[ld.pair_point, ld.pair_slot] = dom.config
+        base = dom.config & CONFIG_MASK
+        counts.update({c.name: int(np.count_nonzero(base == c.value)) for c in Config})
+        counts["MF"] = int(np.count_nonzero(dom.config & MF_USED))
+        counts["occluded"] = int(np.count_nonzero(dom.config & FULLY_OCCLUDED))
     return LightResult(
-        unshadowed=f_unshadowed @ light.radiance,
-        shadowed=f_shadowed @ light.radiance,
-        tests=ld.tests,
+        unshadowed=fs.unshadowed @ light.radiance,
+        shadowed=fs.shadowed @ light.radiance,
+        tests=fs.tests,
         config=dominant_config(table),
         config_counts=counts,
         pieces=ld if keep_pieces else None,

@@ -43,11 +43,13 @@ import numpy as np
 from .configurations import (FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config,
                              assemble_minority, classify)
 from .minimum_finding import minimum_finding
+from .outline_refinement import refine_outline
 from .rsb import rsb
 from .segment_probe import SegmentProbe
 
 KEY_SPLIT = 1 << 40
 KEY_MF = 1 << 41
+KEY_REFINE = 1 << 39  # times 64 plus level and chord slot: stays below 2**46
 
 
 @dataclass
@@ -198,10 +200,19 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
 
     polys, counts = assemble_minority(u_verts, u_odd, u_counts, u_pts, mf_point, mf_valid)
     polys = np.where(np.isfinite(polys), polys, 0.0)
-    k = MINORITY_CAPACITY
+    levels = getattr(settings, "chord_refinement", 0)
+    if levels and n_units:
+        # Beyond the paper: refine each chord of the outline (outline_refinement.py).
+        pair = unit_pair
+        polys, counts, refine_tests = refine_outline(
+            visibility, points[pair], u_verts, polys, counts, ~majority[pair], u_odd, query[pair], face[pair],
+            KEY_REFINE + 2 * tri_key[pair] + unit_half, settings.seed, settings.epsilon, levels)
+        np.add.at(tests, pair, refine_tests)
+    k = max(MINORITY_CAPACITY, polys.shape[1])
     minority = np.zeros((p, 2, k, 3))
     minority_counts = np.zeros((p, 2), dtype=np.int64)
-    minority[unit_pair, unit_slot] = polys
+    minority[unit_pair, unit_slot, : polys.shape[1]] = polys
+    minority[unit_pair, unit_slot, polys.shape[1]:] = polys[:, -1:]
     minority_counts[unit_pair, unit_slot] = counts
     mf_accepted = np.zeros(p, dtype=bool)
     np.logical_or.at(mf_accepted, unit_pair, mf_valid)

@@ -478,3 +478,14 @@ def precheck(scene, request: BakeRequest) -> list:
         if n and (uv.min() < -1e-6 or uv.max() > 1 + 1e-6):
             problems.append(("ERROR", f"{obj.name!r}: UVs of {layer.name!r} lie outside [0, 1]"))
     return problems
+
+
+def create_job(context_or_scene, request: BakeRequest):
+    """The job for ``request``: the camera pass (``camera_pass.CameraJob``)
+    when ``request.camera`` is set, else lightmaps (``BakeJob``). Both have
+    the same interface, so every way in steps either the same way."""
+    if request.camera:
+        from .camera_pass import CameraJob
+
+        return CameraJob(context_or_scene, request)
+    return BakeJob(context_or_scene, request)

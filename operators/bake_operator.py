@@ -35,14 +35,7 @@ def bake_job_module():
 
 
 def bake_error_class():
-    try:
-        return bake_job_module().BakeError
-    except ImportError:  # bake_job.py not written yet
-        return _MissingBakeError
-
-
-class _MissingBakeError(Exception):
-    pass
+    return bake_job_module().BakeError
 
 
 # --------------------------------------------------------------------------
@@ -50,7 +43,7 @@ class _MissingBakeError(Exception):
 # --------------------------------------------------------------------------
 
 class ModalBakeDriver:
-    """Runs a BakeJob in time slices.
+    """Runs a bake job (lightmaps or the camera pass) in time slices.
 
     ``tick()`` steps the job for up to ``budget`` seconds and returns True
     once the bake is complete (then ``outcome`` holds the BakeOutcome:
@@ -62,7 +55,7 @@ class ModalBakeDriver:
     def __init__(self, context_or_scene, request: BakeRequest, budget: float = 0.1):
         self.request = request
         self.budget = float(budget)
-        self.job = bake_job_module().BakeJob(context_or_scene, request)
+        self.job = bake_job_module().create_job(context_or_scene, request)
         self.outcome = None
         self.cancelled = False
         self.started = time.perf_counter()

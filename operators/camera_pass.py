@@ -21,7 +21,7 @@ bottom-up arrays and writes:
   (Cycles' diffuse direct units, radiance x F), ``Config.Y`` (the dominant
   configuration code with flags, ``core/configurations``; -1 where the ray
   missed), ``Tests.Y`` (visibility tests), ``Depth.Z`` (camera-space depth
-  along the view axis, 1e10 on a miss, like Blender), ``Normal.X/Y/Z``
+  along the view axis, 1e10 on a miss like Blender, 65504 in a half EXR), ``Normal.X/Y/Z``
   (world-space, facing the camera) and ``A`` (1 hit, 0 miss);
 - ``<scene>_camera_config.png``: the configuration pass in a fixed palette
   (``CONFIG_PALETTE``; the legend is in the stats JSON), like the paper's
@@ -129,10 +129,12 @@ def gather_camera(scene) -> CameraModel:
 
 
 def camera_inside(visibility, vertices, triangles, eye) -> bool:
-    """True when the camera origin is inside a closed mesh: along every one of
-    14 directions the first surface hit is a back face (its outward, winding
-    normal points away from the camera). Open scenes have a miss or a front
-    face in some direction."""
+    """True when the camera origin is inside a closed mesh: all of 14
+    directions (axes and diagonals) hit something, and along at least 3/4 of
+    them the first surface hit is a back face (its winding normal points away
+    from the camera). The 3/4 rather than all tolerates a face coplanar with
+    the enclosing mesh's (a box standing on a floor: straight down, the floor
+    may win the tie). Outside, most directions miss or meet front faces."""
     if len(triangles) == 0:
         return False
     o = np.tile(np.asarray(eye, dtype=np.float64), (len(_INSIDE_DIRS), 1))
@@ -142,7 +144,8 @@ def camera_inside(visibility, vertices, triangles, eye) -> bool:
     t = np.asarray(triangles)[face]
     p = np.asarray(vertices)
     raw = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
-    return bool(np.all(np.einsum("ij,ij->i", raw, _INSIDE_DIRS) > 0.0))
+    back = np.einsum("ij,ij->i", raw, _INSIDE_DIRS) > 0.0
+    return bool(np.mean(back) >= 0.75)
 
 
 def _histogram(values):
@@ -268,6 +271,11 @@ class CameraJob:
                 if img is not None and not img.get(IMAGE_TAG):
                     raise BakeError(f"an image named {name!r} exists and was not made by Penumbra; rename it or turn on overwrite")
 
+    def channel_names(self) -> list:
+        """The EXR's channels, in the order the passes are stacked."""
+        return ["Shadow.Y", *(f"Shadow.{c}.Y" for c in self.light_channels), "Irradiance.R", "Irradiance.G",
+                "Irradiance.B", "Config.Y", "Tests.Y", "Depth.Z", "Normal.X", "Normal.Y", "Normal.Z", "A"]
+
     def pass_names(self) -> list:
         return ["Shadow", *(f"Shadow {c}" for c in self.light_channels), "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"]
 
@@ -333,7 +341,9 @@ class CameraJob:
         p["Irradiance"] = (self._scatter(res.irradiance(), 0.0), ["Irradiance.R", "Irradiance.G", "Irradiance.B"])
         p["Config"] = (self._scatter(res.config.astype(np.float32), -1.0), ["Config.Y"])
         p["Tests"] = (self._scatter(res.tests.astype(np.float32), 0.0), ["Tests.Y"])
-        p["Depth"] = (self._scatter(self.depth, MISS_DEPTH), ["Depth.Z"])
+        # Half floats top out at 65504: a half EXR marks misses with that.
+        miss = 65504.0 if self.request.half_float else MISS_DEPTH
+        p["Depth"] = (self._scatter(self.depth, miss), ["Depth.Z"])
         p["Normal"] = (self._scatter(self.hit_normals, 0.0), ["Normal.X", "Normal.Y", "Normal.Z"])
         p["Alpha"] = (self.hit_mask[..., None].astype(np.float32), ["A"])
         return p
@@ -365,6 +375,7 @@ class CameraJob:
         if self.exr_path:
             stack = np.concatenate([arr for arr, _ in passes.values()], axis=2)
             chans = [c for _, names in passes.values() for c in names]
+            assert chans == self.channel_names()
             outputs.write_image_file(self.exr_path, stack, "exr", channel_names=chans, half=self.request.half_float,
                                      overwrite=self.request.overwrite)
             outcome.files.append(self.exr_path)
@@ -422,7 +433,7 @@ class CameraJob:
                 "sensor_fit": c.sensor_fit, "shift": [c.shift_x, c.shift_y], "ortho_scale": c.ortho_scale,
                 "clip": [c.clip_start, c.clip_end],
             },
-            "channels": [n for _, names in self._passes(res).values() for n in names],
+            "channels": self.channel_names(),
             "warnings": list(self.warnings),
         }
 

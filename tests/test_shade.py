@@ -112,7 +112,7 @@ def test_tdf_coherence_saves_tests():
     xy = np.column_stack([np.linspace(0.5, 1.5, 200), np.full(200, 1.0)])
     pts, nrm = above_points(xy, 3.0)
     q = np.arange(200, dtype=np.int64)
-    settings = Settings(epsilon=0.005)  # nu = 0.25 > the band's t-width 0.15: VS alone may miss it
+    settings = Settings(epsilon=0.005, chord_refinement=0)  # the edge sweep alone; nu = 0.25 > the band's t-width 0.15: VS alone may miss it
     coherent = shade_light(pts, nrm, light, occ, settings, q, np.arange(200, dtype=np.int64) - 1)
     cold = shade_light(pts, nrm, light, occ, settings, q, np.full(200, -1, dtype=np.int64))
     print("coherence: tests/point", coherent.tests.mean(), "vs", cold.tests.mean())
@@ -147,13 +147,12 @@ def test_box_over_square_light_3d():
     ours = res.shadowed[:, 0] / res.unshadowed[:, 0]
     print("box: max |error|", np.abs(ours - truth).max(), "mean", np.abs(ours - truth).mean(),
           "tests/point", res.tests.mean())
-    # Known limit of the paper's heuristic (not of the tolerances: it stays
-    # at ~0.03 for eps = 0.002): a shadow corner inside a C011 triangle that
-    # is not the outline point nearest the empty edge is cut by the chord,
-    # so the visible domain is over-estimated there.
-    assert np.abs(ours - truth).max() < 0.1
-    assert np.abs(ours - truth).mean() < 0.045
-    assert np.all(ours >= truth - 0.02)
+    # The paper's polygon alone (chord_refinement=0) cuts a shadow corner
+    # that is not MF's point nearest the empty edge: max error ~0.07, mean
+    # ~0.03 whatever the tolerances. Chord refinement (the default) follows
+    # the outline.
+    assert np.abs(ours - truth).max() < 0.03
+    assert np.abs(ours - truth).mean() < 0.008
 
 
 @pytest.mark.parametrize("problem,kwargs", [

@@ -1,0 +1,64 @@
+"""Issue 5's figure: a 1920×1080 camera pass of the paper's Fig. 7 scene.
+
+    .venv/bin/python bench/camera_pass.py [--width 1920 --height 1080] [--quality paper] [--backend auto]
+
+Builds the Fig. 7 scene in bpy (``operators/demo.build_fig7_scene``: floor,
+sphere, cone, box, the emissive triangle light, a camera above and in
+front), bakes the camera pass (``operators/camera_pass.CameraJob``) and
+prints the wall-clock seconds (total, primary rays, shading, writing), the
+pixels hit and the mean visibility tests per hit pixel. Writes the
+multilayer EXR, the configuration PNG and the stats JSON to
+out/bench/camera/ (replacing earlier ones).
+"""
+import argparse
+import json
+import os
+import time
+
+from _common import ROOT, penumbra  # noqa: F401  (loads the package)
+
+import bpy  # noqa: E402
+
+from penumbra.operators.bake_request import BakeRequest  # noqa: E402
+from penumbra.operators.camera_pass import CameraJob  # noqa: E402
+from penumbra.operators.demo import build_fig7_scene  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--width", type=int, default=1920)
+    ap.add_argument("--height", type=int, default=1080)
+    ap.add_argument("--quality", default="paper", choices=("draft", "paper", "high"))
+    ap.add_argument("--backend", default="auto", choices=("auto", "embree", "bvh"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench" / "camera"))
+    args = ap.parse_args()
+
+    build_fig7_scene()
+    sc = bpy.context.scene
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = args.width, args.height, 100
+    os.makedirs(args.out, exist_ok=True)
+    t0 = time.perf_counter()
+    job = CameraJob(sc, BakeRequest(camera=True, output_dir=args.out, overwrite=True, quality=args.quality,
+                                    backend=args.backend, seed=args.seed))
+    t_init = time.perf_counter() - t0
+    out = job.run()
+    total = time.perf_counter() - t0
+    s = out.stats
+    print(f"Fig. 7 camera pass {args.width}x{args.height}, {args.quality} settings, {s['settings']['backend']}, seed {args.seed}")
+    print(f"  pixels hit: {s['hit_pixels']} of {s['pixels']}")
+    print(f"  visibility tests per hit pixel (mean): {s['tests_per_pixel_mean']:.2f}")
+    print(f"  seconds: total {total:.2f} (set-up incl. primary rays {t_init:.2f}, primary rays {s['seconds']['primary_rays']:.2f}, "
+          f"shade {s['seconds']['shade']:.2f}, assemble {s['seconds']['assemble']:.2f}, write {s['seconds']['write']:.2f})")
+    print(f"  throughput {s['hit_pixels'] / s['seconds']['shade'] / 1e3:.1f} k pixels/s shaded")
+    print(f"  dominant configurations: {s['dominant_configuration_pixels']}")
+    print(f"  files: {', '.join(out.files)}")
+    summary = {"width": args.width, "height": args.height, "quality": args.quality, "backend": s["settings"]["backend"],
+               "seconds_wall": total, "hit_pixels": s["hit_pixels"], "tests_per_pixel_mean": s["tests_per_pixel_mean"],
+               "seconds": s["seconds"]}
+    with open(os.path.join(args.out, f"bench_{args.width}x{args.height}_{args.quality}.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

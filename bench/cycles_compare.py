@@ -1,0 +1,669 @@
+"""Issue 6's benchmark: Penumbra against supersampling and Cycles on Fig. 7.
+
+    .venv/bin/python bench/cycles_compare.py            # = --full
+    .venv/bin/python bench/cycles_compare.py --quick    # 256² only, fewer repeats
+    .venv/bin/python bench/cycles_compare.py --report   # rewrite docs from saved results
+
+On the paper's Fig. 7 floor (``core/procedural_scenes.fig7_scene``) with the
+triangular and the square light, at 256² (and 1024² with ``--full``), it
+times and scores
+
+- Penumbra at ``Settings.preset("paper")`` and ``("high")``;
+- jittered stratified and regular-grid supersampling of the light
+  (``core/reference.stratified_estimate``) through the same visibility
+  backend, at the tests per texel of the paper preset (matched), at 4x that,
+  and (stratified) at the tests of the high preset;
+- Cycles' bake (DIFFUSE, direct only, colour off, no denoising, adaptive
+  sampling off, CPU) at 16, 64, 256 and 1024 samples, on the same scene built
+  in bpy by ``operators/demo.build_fig7_scene``.
+
+Scores: shadow-factor RMSE and maximum error over the penumbra (0.01 < exact
+< 0.99) against the exact reference (``core/reference.exact_form_factor``,
+shapely), and the RMSE of the discrete 5-point Laplacian of the error image
+over the penumbra (noise and banding show up there; a smooth bias does not).
+Penumbra and the supersamplers are scored at texel centres; Cycles, which
+bakes each texel as the average over its central half (jittered samples),
+against the exact reference averaged over a 2x2 sub-grid of that half-texel.
+Cycles' shadow factor = baked value / (radiance x F_unoccluded), F averaged
+the same way.
+
+Exact references are cached under out/bench/cache/ (several minutes each
+to compute). They are computed only where a 256-sample jittered estimate is
+strictly between 0 and 1, dilated by 3 texels at 256² (texels outside are in
+full light or umbra; the report checks that the outer ring of that set holds
+no penumbra texel). At 1024² only a subset is computed: every 4th row and
+column (a lattice, 1/16 of the texels) plus every texel of a central crop.
+Results go to out/bench/results/*.json (after every method, so a run that is
+cut short still reports what it has) and docs/benchmark.md + docs/*.png.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+import traceback
+
+import numpy as np
+
+from _common import ROOT
+
+import plots
+
+from penumbra.core import lambert
+from penumbra.core.bake import PointSet, bake_points
+from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.reference import exact_form_factor, stratified_estimate
+from penumbra.core.settings import Settings
+from penumbra.core.visibility_backends import make_visibility
+
+OUT = ROOT / "out" / "bench"
+CACHE = OUT / "cache"
+RESULTS = OUT / "results"
+DOCS = ROOT / "docs"
+LIGHTS = ("triangle", "square")
+CYCLES_SAMPLES = (16, 64, 256, 1024)
+SWEEP_TOLERANCES = (0.032, 0.016, 0.008, 0.004, 0.002, 0.001, 0.0005)
+BACKEND = "embree"
+# Figure crop at 256² (rows = y bottom-up, cols = x): the box's penumbra and
+# the cone's tail. The 1024² scoring crop is the central half of it.
+CROP256 = (96, 160, 168, 232)
+MASK_SAMPLES, MASK_DILATE = 256, 3
+LO, HI = 0.01, 0.99
+
+
+def log(*a):
+    print(time.strftime("%H:%M:%S"), *a, flush=True)
+
+
+# ----------------------------------------------------------------- helpers
+
+
+def _shift_or(m, r):
+    out = m.copy()
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            s = np.zeros_like(m)
+            ys = slice(max(0, dy), m.shape[0] + min(0, dy))
+            yd = slice(max(0, -dy), m.shape[0] + min(0, -dy))
+            xs = slice(max(0, dx), m.shape[1] + min(0, dx))
+            xd = slice(max(0, -dx), m.shape[1] + min(0, -dx))
+            s[yd, xd] = m[ys, xs]
+            out |= s
+    return out
+
+
+def dilate(m, r):
+    return _shift_or(m, r)
+
+
+def erode(m, r):
+    return ~_shift_or(~m, r)
+
+
+def crop_box(n, central=False):
+    k = n // 256
+    r0, r1, c0, c1 = (v * k for v in CROP256)
+    if central:
+        hr, hc = (r1 - r0) // 4, (c1 - c0) // 4
+        r0, r1, c0, c1 = r0 + hr, r1 - hr, c0 + hc, c1 - hc
+    return r0, r1, c0, c1
+
+
+def half_texel_offsets(n, half_size):
+    """2x2 sub-grid of the central half-texel: offsets in world units."""
+    texel = 2 * half_size / n
+    o = np.array([-0.125, 0.125]) * texel
+    ox, oy = np.meshgrid(o, o)
+    return np.stack([ox.ravel(), oy.ravel(), np.zeros(4)], axis=1)
+
+
+def unoccluded_half_texel(scene, pts, n):
+    """Exact unshadowed form factor (N,) averaged over the 2x2 sub-grid of
+    the central half-texel (Lambert's formula, no occluders)."""
+    offs = half_texel_offsets(n, scene.floor_half_size)
+    poly = scene.light.vertices[scene.light.faces[0]]
+    out = np.zeros(len(pts))
+    for lo in range(0, len(pts), 1 << 17):
+        p = pts[lo:lo + (1 << 17)]
+        sub = (p[:, None, :] + offs[None]).reshape(-1, 3)
+        nrm = np.tile([0.0, 0.0, 1.0], (len(sub), 1))
+        f = lambert.form_factor(sub, nrm, np.broadcast_to(poly, (len(sub),) + poly.shape), np.full(len(sub), len(poly)))
+        f = np.maximum(f, 0.0) if scene.light.one_sided else np.abs(f)
+        out[lo:lo + len(p)] = f.reshape(-1, 4).mean(axis=1)
+    return out
+
+
+def candidates256(light):
+    """Texels (256, 256) bool that may lie in the penumbra."""
+    path = CACHE / f"mask_{light}_256.npy"
+    if path.exists():
+        return np.load(path)
+    log(f"penumbra candidates: {light} 256², {MASK_SAMPLES} jittered samples")
+    scene = fig7_scene(light)
+    pts, nrm, _, _ = scene.floor_grid(256)
+    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
+    _, sf, _ = stratified_estimate(pts, nrm, scene.light, vis, MASK_SAMPLES, seed=12345)
+    sf = sf.reshape(256, 256)
+    m = dilate((sf > 0.0) & (sf < 1.0), MASK_DILATE)
+    np.save(path, m)
+    np.save(CACHE / f"mask_estimate_{light}_256.npy", sf)
+    return m
+
+
+def reference(light, n):
+    """dict: centre, half (n, n) exact shadow factors (NaN where not
+    computed), known (n, n) bool, fill (n, n) (0/1 guess where not computed,
+    for pictures only), F_half (n, n) unoccluded half-texel form factor."""
+    path = CACHE / f"ref_{light}_{n}.npz"
+    if path.exists():
+        return dict(np.load(path))
+    scene = fig7_scene(light)
+    pts, nrm, _, _ = scene.floor_grid(n)
+    cand = candidates256(light)
+    k = n // 256
+    cand = np.kron(cand, np.ones((k, k), bool)) if k > 1 else cand
+    known = cand.copy()
+    if n > 256:
+        yy, xx = np.mgrid[0:n, 0:n]
+        r0, r1, c0, c1 = crop_box(n, central=True)
+        keep = ((yy % 4 == 0) & (xx % 4 == 0)) | ((yy >= r0) & (yy < r1) & (xx >= c0) & (xx < c1))
+        known &= keep
+    idx = np.flatnonzero(known.ravel())
+    log(f"exact reference {light} {n}²: {len(idx)} texel centres + {4 * len(idx)} half-texel points (shapely) ...")
+    t0 = time.perf_counter()
+    un, sh = exact_form_factor(pts[idx], nrm[idx], scene.light, scene.occluder_vertices)
+    t1 = time.perf_counter()
+    offs = half_texel_offsets(n, scene.floor_half_size)
+    sub = (pts[idx][:, None, :] + offs[None]).reshape(-1, 3)
+    un_h, sh_h = exact_form_factor(sub, np.tile([0.0, 0.0, 1.0], (len(sub), 1)), scene.light, scene.occluder_vertices)
+    t2 = time.perf_counter()
+    centre = np.full(n * n, np.nan)
+    half = np.full(n * n, np.nan)
+    centre[idx] = np.where(un > 0, sh / np.where(un > 0, un, 1.0), 1.0)
+    su, ss = un_h.reshape(-1, 4).sum(axis=1), sh_h.reshape(-1, 4).sum(axis=1)
+    half[idx] = np.where(su > 0, ss / np.where(su > 0, su, 1.0), 1.0)
+    # Outside the candidates: umbra (0) or full light (1); guess from the
+    # mask estimate, upsampled (pictures only, never scored).
+    est = np.load(CACHE / f"mask_estimate_{light}_256.npy")
+    est = np.kron(est, np.ones((k, k))) if k > 1 else est
+    fill = np.where(np.isfinite(centre.reshape(n, n)), centre.reshape(n, n), np.round(est))
+    out = dict(centre=centre.reshape(n, n), half=half.reshape(n, n), known=known, fill=fill,
+               F_half=unoccluded_half_texel(scene, pts, n).reshape(n, n),
+               seconds=np.array([t1 - t0, t2 - t1]))
+    np.savez(path, **out)
+    log(f"  reference done in {t1 - t0:.0f} s + {t2 - t1:.0f} s")
+    return out
+
+
+def score(est, ref, known):
+    """RMSE, max |error| and Laplacian-of-error RMSE over the penumbra."""
+    m = known & (ref > LO) & (ref < HI)
+    err = np.where(known, est - np.where(known, ref, 0.0), np.nan)
+    e = err[m]
+    lap = 4 * err[1:-1, 1:-1] - err[:-2, 1:-1] - err[2:, 1:-1] - err[1:-1, :-2] - err[1:-1, 2:]
+    lm = m[1:-1, 1:-1] & np.isfinite(lap)
+    return dict(rmse=float(np.sqrt(np.mean(e ** 2))), max_error=float(np.abs(e).max()),
+                mean_error=float(e.mean()), penumbra_texels=int(m.sum()),
+                laplacian_rmse=float(np.sqrt(np.mean(lap[lm] ** 2))) if lm.any() else None,
+                laplacian_texels=int(lm.sum()))
+
+
+def run_timed(fn, max_runs):
+    """Median wall seconds: 5 runs if one takes < 2 s, 3 if < 20 s, else 1 (capped)."""
+    t0 = time.perf_counter()
+    out = fn()
+    times = [time.perf_counter() - t0]
+    runs = 5 if times[0] < 2 else 3 if times[0] < 20 else 1
+    for _ in range(min(runs, max_runs) - 1):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return out, statistics.median(times), len(times)
+
+
+# ----------------------------------------------------------------- Cycles
+
+
+class CyclesBaker:
+    def __init__(self, light, n):
+        import bpy
+
+        from penumbra.operators.demo import build_fig7_scene
+
+        self.bpy, self.n = bpy, n
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        build_fig7_scene(light)
+        sc = bpy.context.scene
+        sc.render.engine = "CYCLES"
+        sc.cycles.device = "CPU"
+        sc.cycles.use_denoising = False
+        sc.cycles.use_adaptive_sampling = False
+        sc.cycles.max_bounces = 0
+        sc.render.bake.margin = 0
+        self.floor = bpy.data.objects["Floor"]
+        self.img = bpy.data.images.new("PenumbraBench", n, n, float_buffer=True)
+        mat = self.floor.data.materials[0]
+        tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+        tex.image = self.img
+        mat.node_tree.nodes.active = tex
+        self.scene = sc
+        self.info = dict(sampling_pattern=str(sc.cycles.sampling_pattern), threads=sc.render.threads,
+                         light_tree=bool(getattr(sc.cycles, "use_light_tree", False)))
+
+    def bake(self, samples):
+        bpy = self.bpy
+        self.scene.cycles.samples = samples
+        bpy.ops.object.select_all(action="DESELECT")
+        self.floor.select_set(True)
+        bpy.context.view_layer.objects.active = self.floor
+        bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT"}, margin=0)
+        px = np.array(self.img.pixels[:], dtype=np.float64).reshape(self.n, self.n, 4)
+        return px[..., :3].mean(axis=2)  # bottom-up rows = floor_grid order
+
+
+# ----------------------------------------------------------------- one block
+
+
+def results_path(light, n):
+    return RESULTS / f"{light}_{n}.json"
+
+
+def load_results(light, n):
+    p = results_path(light, n)
+    return json.loads(p.read_text()) if p.exists() else {"methods": {}}
+
+
+def save_results(light, n, data):
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    results_path(light, n).write_text(json.dumps(data, indent=1))
+
+
+def run_block(light, n, args):
+    ref = reference(light, n)
+    known = ref["known"]
+    data = load_results(light, n)
+    data["meta"] = dict(light=light, n=n, known_texels=int(known.sum()), mode=args.mode,
+                        reference_seconds=ref["seconds"].tolist())
+    ring = known & ~erode(known, 1) if n == 256 else None
+    if ring is not None:
+        c = ref["centre"]
+        data["meta"]["mask_ring_penumbra_texels"] = int((ring & (c > LO) & (c < HI)).sum())
+    crops = {}
+    r0, r1, c0, c1 = crop_box(n)
+    crops["exact"] = ref["fill"][r0:r1, c0:c1]
+    crops["exact_half"] = np.where(known, ref["half"], ref["fill"])[r0:r1, c0:c1]
+    crop_path = OUT / f"crops_{light}_{n}.npz"
+    if crop_path.exists():
+        crops = {**dict(np.load(crop_path)), **crops}
+
+    scene = fig7_scene(light)
+    pts, nrm, qid, prev = scene.floor_grid(n)
+    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
+    data["meta"]["backend"] = type(vis).__name__
+    max_runs = 3 if args.quick else 5
+
+    def record(key, label, fn, against="centre", tests_of=None, **extra):
+        if args.only and not any(key.startswith(o) for o in args.only):
+            return None
+        log(f"{light} {n}²: {label} ...")
+        try:
+            (sf, tests), sec, runs = run_timed(fn, extra.pop("max_runs", max_runs))
+        except Exception as exc:  # the algorithm is being changed by others: report, go on
+            traceback.print_exc()
+            data["methods"][key] = dict(label=label, error=f"{type(exc).__name__}: {exc}")
+            save_results(light, n, data)
+            return None
+        sf = sf.reshape(n, n)
+        s = score(sf, ref[against], known)
+        entry = dict(label=label, seconds=sec, runs=runs, tests_per_texel=float(tests), against=against, **s, **extra)
+        data["methods"][key] = entry
+        crops[key] = sf[r0:r1, c0:c1]
+        save_results(light, n, data)
+        np.savez(crop_path, **crops)
+        log(f"   {sec:.2f} s x{runs}, {tests:.1f} tests, RMSE {s['rmse']:.5f}, max {s['max_error']:.4f}, "
+            f"lap {s['laplacian_rmse'] or float('nan'):.5f}")
+        return entry
+
+    def penumbra(q):
+        def fn():
+            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, Settings.preset(q))
+            return r.shadow_factor(), r.tests.mean()
+        return fn
+
+    def sampler(k, jitter):
+        def fn():
+            _, sf, t = stratified_estimate(pts, nrm, scene.light, vis, k, seed=1, jitter=jitter)
+            return sf, t.mean()
+        return fn
+
+    paper = record("penumbra_paper", "Penumbra, paper preset", penumbra("paper"))
+    high = record("penumbra_high", "Penumbra, high preset", penumbra("high"))
+    old = data["methods"].get("penumbra_paper", {})
+    t_paper = paper["tests_per_texel"] if paper else old.get("tests_per_texel", 26.0)
+    t_high = high["tests_per_texel"] if high else data["methods"].get("penumbra_high", {}).get("tests_per_texel", 4 * t_paper)
+    km, k4, kh = max(1, round(t_paper)), max(1, round(4 * t_paper)), max(1, round(t_high))
+    record("strat_matched", f"Stratified, {km} samples (matched)", sampler(km, True), requested=km)
+    record("regular_matched", f"Regular grid, {km} samples (matched)", sampler(km, False), requested=km)
+    record("strat_4x", f"Stratified, {k4} samples (4x)", sampler(k4, True), requested=k4)
+    record("regular_4x", f"Regular grid, {k4} samples (4x)", sampler(k4, False), requested=k4)
+    record("strat_high", f"Stratified, {kh} samples (= high)", sampler(kh, True), requested=kh)
+
+    if not args.skip_cycles:
+        cb = None
+        radiance = float(scene.light.radiance[0, 0])
+        for s in args.cycles_samples:
+            if n > 256 and s > args.cycles_max_samples_1024:
+                continue
+            if cb is None:
+                cb = CyclesBaker(light, n)
+                data["meta"]["cycles"] = cb.info
+
+            def fn(s=s):
+                v = cb.bake(s)
+                return v / (radiance * ref["F_half"]), s
+            e = record(f"cycles_{s}", f"Cycles, {s} samples", fn, against="half",
+                       max_runs=min(max_runs, 3 if s <= 64 else 1))
+            if e is not None and s == args.cycles_samples[0]:
+                # Units check: in full light the Cycles shadow factor must be ~1.
+                v = crops[f"cycles_{s}"]
+                data["methods"][f"cycles_{s}"]["lit_crop_mean"] = float(
+                    np.mean(v[crops["exact_half"] >= 0.999])) if (crops["exact_half"] >= 0.999).any() else None
+                save_results(light, n, data)
+    return data
+
+
+def run_sweep(light, args):
+    n = 256
+    ref = reference(light, n)
+    scene = fig7_scene(light)
+    pts, nrm, qid, prev = scene.floor_grid(n)
+    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
+    path = RESULTS / f"sweep_{light}_{n}.json"
+    rows = []
+    base = Settings.preset("high")
+    for tol in args.sweep:
+        log(f"sweep {light}: subdivision_tolerance {tol} ...")
+        try:
+            t0 = time.perf_counter()
+            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, base.with_(subdivision_tolerance=tol))
+            sec = time.perf_counter() - t0
+        except Exception as exc:
+            traceback.print_exc()
+            rows.append(dict(tolerance=tol, error=f"{type(exc).__name__}: {exc}"))
+            continue
+        s = score(r.shadow_factor().reshape(n, n), ref["centre"], ref["known"])
+        rows.append(dict(tolerance=tol, seconds=sec, tests_per_texel=float(r.tests.mean()), **s))
+        log(f"   RMSE {s['rmse']:.5f} max {s['max_error']:.4f} tests {r.tests.mean():.1f} {sec:.1f} s")
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(dict(light=light, n=n, base=repr(base), rows=rows), indent=1))
+
+
+# ----------------------------------------------------------------- report
+
+
+def machine():
+    model = ""
+    try:
+        for ln in open("/proc/cpuinfo"):
+            if ln.startswith("model name"):
+                model = ln.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        mem = f"{int(open('/proc/meminfo').readline().split()[1]) / 2 ** 20:.0f} GiB RAM"
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import bpy
+        bv = bpy.app.version_string
+    except ImportError:
+        bv = "?"
+    return f"{model or platform.processor()}, {os.cpu_count()} cores, {mem}; {platform.platform()}; " \
+           f"Python {platform.python_version()}, numpy {np.__version__}, bpy {bv}"
+
+
+def commit():
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty", "--abbrev=12"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+ORDER = ["penumbra_paper", "penumbra_high", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
+         "strat_high"] + [f"cycles_{s}" for s in CYCLES_SAMPLES]
+SHORT = {"penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high", "strat_matched": "Stratified matched",
+         "regular_matched": "Regular grid matched", "strat_4x": "Stratified 4x", "regular_4x": "Regular grid 4x",
+         "strat_high": "Stratified = high", **{f"cycles_{s}": f"Cycles {s}" for s in CYCLES_SAMPLES}}
+COLOURS = {"penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9], "strat_matched": plots.PALETTE[2],
+           "strat_4x": plots.PALETTE[2], "strat_high": plots.PALETTE[2], "regular_matched": plots.PALETTE[1],
+           "regular_4x": plots.PALETTE[1], **{f"cycles_{s}": plots.PALETTE[3] for s in CYCLES_SAMPLES}}
+
+
+def _fmt(v, f):
+    return "–" if v is None else format(v, f)
+
+
+def write_plots(blocks, sweeps):
+    DOCS.mkdir(exist_ok=True)
+    written = []
+    for n in sorted({k[1] for k in blocks}):
+        for what, xkey, xlabel in (("tests", "tests_per_texel", "VISIBILITY TESTS (SAMPLES) PER TEXEL"),
+                                   ("time", "seconds", "WALL SECONDS")):
+            panels = []
+            for light in LIGHTS:
+                d = blocks.get((light, n))
+                if not d:
+                    continue
+                m = d["methods"]
+                ser = []
+                groups = (("penumbra", ["penumbra_paper", "penumbra_high"], "o"),
+                          ("strat", ["strat_matched", "strat_high", "strat_4x"], "s"),
+                          ("regular", ["regular_matched", "regular_4x"], "^"),
+                          ("cycles", [f"cycles_{s}" for s in CYCLES_SAMPLES], "d"))
+                for g, keys, mk in groups:
+                    pts = sorted((m[k][xkey], m[k]["rmse"]) for k in keys if k in m and "rmse" in m[k])
+                    if pts:
+                        ser.append(([p[0] for p in pts], [p[1] for p in pts], COLOURS[keys[0]], mk, True))
+                panels.append((f"{light.upper()} LIGHT, {n}x{n}", ser))
+            if not panels:
+                continue
+            leg = [("PENUMBRA (PAPER, HIGH)", COLOURS["penumbra_paper"], "o"),
+                   ("JITTERED STRATIFIED (MATCHED, = HIGH, 4X)", COLOURS["strat_matched"], "s"),
+                   ("REGULAR GRID (MATCHED, 4X)", COLOURS["regular_matched"], "^"),
+                   ("CYCLES BAKE (16, 64, 256, 1024 SAMPLES)", COLOURS["cycles_16"], "d")]
+            img = plots.loglog_figure(panels, xlabel, "PENUMBRA RMSE", f"FIG. 7 FLOOR {n}x{n}: ERROR VS "
+                                      + ("TESTS PER TEXEL" if what == "tests" else "WALL TIME"), leg)
+            p = DOCS / f"bench_error_vs_{what}_{n}.png"
+            plots.save_png(p, img)
+            written.append(p)
+    # Crops side by side (256², or the largest resolution available).
+    for (light, n), d in sorted(blocks.items()):
+        cp = OUT / f"crops_{light}_{n}.npz"
+        if not cp.exists():
+            continue
+        c = dict(np.load(cp))
+        keys = [("exact", "EXACT"), ("penumbra_paper", "PENUMBRA PAPER"), ("penumbra_high", "PENUMBRA HIGH"),
+                ("strat_matched", "STRATIFIED MATCHED"), ("regular_matched", "REGULAR GRID"),
+                ("cycles_256", "CYCLES 256")]
+        scale = 4 if n == 256 else 1
+        vals, errs = [], []
+        for k, _ in keys:
+            if k not in c:
+                vals.append(None)
+                errs.append(None)
+                continue
+            vals.append(plots.gray_panel(c[k], scale))
+            refk = c["exact_half"] if k.startswith("cycles") else c["exact"]
+            errs.append(None if k == "exact" else plots.diverging_panel(c[k] - refk, 0.05, scale))
+        img = plots.panel_grid([vals, errs], [t for _, t in keys], ["SHADOW", "ERROR"],
+                               f"{light.upper()} LIGHT {n}x{n}, CROP (ERROR: BLUE -0.05 .. RED +0.05)")
+        p = DOCS / f"bench_crops_{light}_{n}.png"
+        plots.save_png(p, img)
+        written.append(p)
+    if sweeps:
+        ser, leg = [], []
+        for i, (light, rows) in enumerate(sorted(sweeps.items())):
+            ok = [r for r in rows if "rmse" in r]
+            if not ok:
+                continue
+            col = plots.PALETTE[i]
+            ser.append(([r["tolerance"] for r in ok], [r["rmse"] for r in ok], col, "o", True))
+            ser.append(([r["tolerance"] for r in ok], [r["max_error"] for r in ok], col, "^", True))
+            leg += [(f"{light.upper()}: RMSE", col, "o"), (f"{light.upper()}: MAX ERROR", col, "^")]
+        if ser:
+            img = plots.loglog_figure([("HIGH PRESET, 256x256", ser)], "SUBDIVISION_TOLERANCE",
+                                      "PENUMBRA ERROR", "HIGH PRESET: ERROR VS SUBDIVISION TOLERANCE", leg)
+            p = DOCS / "bench_tolerance_sweep.png"
+            plots.save_png(p, img)
+            written.append(p)
+    return written
+
+
+def write_report(command):
+    blocks = {}
+    for light in LIGHTS:
+        for n in (256, 1024):
+            p = results_path(light, n)
+            if p.exists():
+                blocks[(light, n)] = json.loads(p.read_text())
+    sweeps = {}
+    for light in LIGHTS:
+        p = RESULTS / f"sweep_{light}_256.json"
+        if p.exists():
+            sweeps[light] = json.loads(p.read_text())["rows"]
+    pngs = write_plots(blocks, sweeps)
+    L = ["# Benchmark: Penumbra against supersampling and Cycles (Fig. 7 floor)", "",
+         "Generated by `bench/cycles_compare.py` (issue 6); do not edit by hand: rerun it.", "",
+         f"- Command: `{command}`",
+         f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+         f"- Commit: `{commit()}` (`-dirty`: uncommitted changes in the working tree were measured)",
+         f"- Machine: {machine()}",
+         f"- Visibility backend for Penumbra and the supersamplers: {BACKEND} (one thread); Cycles: CPU, "
+         "all cores (`threads_mode` AUTO), the bake of a DIFFUSE pass with pass_filter {DIRECT}, colour off, "
+         "no denoising, adaptive sampling off, max bounces 0, margin 0.", "",
+         "## What is measured", "",
+         "- Scene: `core/procedural_scenes.fig7_scene` (sphere, cone, box on a 4 m floor), triangular light "
+         "(two-sided emissive triangle in Cycles) and square light (a Blender square area light, radiance = "
+         "power / (π·area)). Cycles uses the same geometry built by `operators/demo.build_fig7_scene`.",
+         "- Error = estimated shadow factor − exact shadow factor, over the penumbra texels (0.01 < exact < "
+         "0.99). RMSE and max |error|. \"Laplacian RMSE\" is the RMSE of the 5-point discrete Laplacian of the "
+         "error image over penumbra texels whose four neighbours are scored: noise and banding raise it, a "
+         "smooth bias does not (for white noise of standard deviation σ it is about 4.5 σ).",
+         "- Penumbra and the supersamplers are scored at texel centres. Cycles bakes each texel as the "
+         "average over its central half-texel (jittered), so it is scored against the exact reference averaged "
+         "over a 2×2 sub-grid of that half-texel; its shadow factor is baked value / (radiance × F), F the exact "
+         "unoccluded form factor averaged the same way.",
+         "- Tests per texel: visibility (shadow-ray) tests counted by the backend; for Cycles, the sample count "
+         "(one light sample and one BSDF ray per sample; Cycles' rays are not counted).",
+         "- Supersampling: `core/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
+         "triangle (so the actual test count differs from the request), jittered (stratified) or cell centres "
+         "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the paper preset, "
+         "\"4x\" = four times that, \"= high\" = the tests of the high preset.",
+         "- Wall seconds: median over the number of runs given (5 runs when one takes under 2 s, 3 under 20 s, "
+         "1 otherwise; `--quick` at most 3; Cycles at 256 and 1024 samples once).",
+         "- Exact reference: `core/reference.exact_form_factor` (convex occluders, shapely), cached under "
+         "`out/bench/cache/`. Computed only on texels where a 256-sample jittered estimate is strictly between "
+         "0 and 1, dilated by 3 texels (256²; the \"ring\" column counts penumbra texels on the outer ring of "
+         "that set: 0 means the set is wide enough). At 1024² (too slow in full) it is computed on a sub-set: "
+         "the lattice of every 4th row and column plus all texels of a central crop "
+         f"(rows {crop_box(1024, True)[0]}–{crop_box(1024, True)[1]}, cols {crop_box(1024, True)[2]}–"
+         f"{crop_box(1024, True)[3]}); the Laplacian there comes from the crop only.", ""]
+    for n in (256, 1024):
+        for light in LIGHTS:
+            d = blocks.get((light, n))
+            if not d:
+                continue
+            meta = d.get("meta", {})
+            L += [f"## {light.capitalize()} light, {n}×{n}", "",
+                  f"Exact reference on {meta.get('known_texels')} texels "
+                  f"({_fmt(meta.get('reference_seconds', [None])[0], '.0f')} s centres + "
+                  f"{_fmt((meta.get('reference_seconds') or [0, None])[1], '.0f')} s half-texel points, cached)"
+                  + (f"; ring check: {meta['mask_ring_penumbra_texels']} penumbra texels on the outer ring"
+                     if "mask_ring_penumbra_texels" in meta else "")
+                  + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")
+                  + f"; mode `{meta.get('mode')}`.", "",
+                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | mean error | Laplacian RMSE | scored texels |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+            for k in ORDER:
+                e = d["methods"].get(k)
+                if e is None:
+                    continue
+                if "error" in e and "rmse" not in e:
+                    L.append(f"| {e['label']} | failed: {e['error']} | | | | | | | |")
+                    continue
+                L.append(f"| {e['label']} | {e['seconds']:.2f} | {e['runs']} | {e['tests_per_texel']:.1f} | "
+                         f"{e['rmse']:.5f} | {e['max_error']:.4f} | {e['mean_error']:+.5f} | "
+                         f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
+            lit = [d["methods"][k].get("lit_crop_mean") for k in d["methods"] if k.startswith("cycles_")]
+            lit = [v for v in lit if v is not None]
+            if lit:
+                L += ["", f"Units check: Cycles' shadow factor in fully lit texels of the crop averages {lit[0]:.4f} "
+                      "(1 expected)."]
+            L.append("")
+    if sweeps:
+        L += ["## High preset: error as `subdivision_tolerance` shrinks (256²)", "",
+              "`Settings.preset(\"high\")` with only `subdivision_tolerance` changed; one run each.", "",
+              "| light | tolerance | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
+        for light, rows in sorted(sweeps.items()):
+            for r in rows:
+                if "rmse" not in r:
+                    L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | |")
+                    continue
+                L.append(f"| {light} | {r['tolerance']} | {r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
+                         f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
+        L.append("")
+    if pngs:
+        L += ["## Plots", ""]
+        for p in pngs:
+            L += [f"![{p.stem}]({p.name})", ""]
+    (DOCS / "benchmark.md").write_text("\n".join(L))
+    log(f"wrote {DOCS / 'benchmark.md'} and {len(pngs)} plots")
+
+
+# ----------------------------------------------------------------- main
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true", help="256² only, at most 3 runs per timing")
+    g.add_argument("--full", action="store_true", help="256² and 1024² (default)")
+    g.add_argument("--report", action="store_true", help="only rewrite docs/benchmark.md and plots from saved results")
+    ap.add_argument("--res", type=int, nargs="+", choices=(256, 1024), help="override the resolutions")
+    ap.add_argument("--lights", nargs="+", choices=LIGHTS, default=list(LIGHTS))
+    ap.add_argument("--only", nargs="+", help="run only methods whose key starts with one of these "
+                    "(penumbra_paper, penumbra_high, strat_, regular_, cycles_)")
+    ap.add_argument("--skip-cycles", action="store_true")
+    ap.add_argument("--skip-sweep", action="store_true")
+    ap.add_argument("--cycles-samples", type=int, nargs="+", default=list(CYCLES_SAMPLES))
+    ap.add_argument("--cycles-max-samples-1024", type=int, default=1024,
+                    help="largest Cycles sample count at 1024² (1024 samples take about 15 min per light)")
+    ap.add_argument("--sweep", type=float, nargs="+", default=list(SWEEP_TOLERANCES))
+    args = ap.parse_args(argv)
+    args.mode = "quick" if args.quick else "full"
+    command = " ".join([".venv/bin/python", "bench/cycles_compare.py", *(argv if argv is not None else sys.argv[1:])])
+    CACHE.mkdir(parents=True, exist_ok=True)
+    if not args.report:
+        res = args.res or ([256] if args.quick else [256, 1024])
+        for n in res:
+            for light in args.lights:
+                run_block(light, n, args)
+                write_report(command)
+        if not args.skip_sweep and 256 in res:
+            for light in args.lights:
+                run_sweep(light, args)
+    write_report(command)
+
+
+if __name__ == "__main__":
+    main()
