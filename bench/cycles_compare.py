@@ -162,7 +162,11 @@ def reference(light, n):
     for pictures only), F_half (n, n) unoccluded half-texel form factor."""
     path = CACHE / f"ref_{light}_{n}.npz"
     if path.exists():
-        return dict(np.load(path))
+        out = dict(np.load(path))
+        if "refined" not in out:
+            out = refine_half(light, n, out)
+            np.savez(path, **out)
+        return out
     scene = fig7_scene(light)
     pts, nrm, _, _ = scene.floor_grid(n)
     cand = candidates256(light)
@@ -196,9 +200,50 @@ def reference(light, n):
     out = dict(centre=centre.reshape(n, n), half=half.reshape(n, n), known=known, fill=fill,
                F_half=unoccluded_half_texel(scene, pts, n).reshape(n, n),
                seconds=np.array([t1 - t0, t2 - t1]))
-    np.savez(path, **out)
     log(f"  reference done in {t1 - t0:.0f} s + {t2 - t1:.0f} s")
+    out = refine_half(light, n, out)
+    np.savez(path, **out)
     return out
+
+
+REFINE = 8  # sub-grid per side of the central half-texel where 2x2 is not enough
+
+
+def refine_half(light, n, ref):
+    """Where the shadow factor jumps inside a texel (contact shadows at the
+    bases of the cone and the box), a 2x2 average of the half-texel is far
+    from Cycles' jittered average. Recompute those texels' half-texel value
+    on an 8x8 sub-grid: texels whose centre and 2x2 values differ by more
+    than 0.002, or whose centre differs from a 4-neighbour by more than 0.1."""
+    c, h, known = ref["centre"], ref["half"], ref["known"]
+    jump = np.zeros_like(known)
+    cc = np.where(known, c, np.nan)
+    for axis in (0, 1):
+        d = np.abs(np.diff(cc, axis=axis)) > 0.1
+        if axis == 0:
+            jump[1:] |= d
+            jump[:-1] |= d
+        else:
+            jump[:, 1:] |= d
+            jump[:, :-1] |= d
+    sel = known & ((np.abs(c - h) > 0.002) | jump)
+    idx = np.flatnonzero(sel.ravel())
+    scene = fig7_scene(light)
+    pts, _, _, _ = scene.floor_grid(n)
+    texel = 2 * scene.floor_half_size / n
+    o = ((np.arange(REFINE) + 0.5) / REFINE - 0.5) * 0.5 * texel
+    ox, oy = np.meshgrid(o, o)
+    offs = np.stack([ox.ravel(), oy.ravel(), np.zeros(REFINE * REFINE)], axis=1)
+    log(f"refining the half-texel reference {light} {n}²: {len(idx)} texels x {len(offs)} points")
+    t0 = time.perf_counter()
+    if len(idx):
+        sub = (pts[idx][:, None, :] + offs[None]).reshape(-1, 3)
+        un, sh = exact_form_factor(sub, np.tile([0.0, 0.0, 1.0], (len(sub), 1)), scene.light, scene.occluder_vertices)
+        su, ss = un.reshape(-1, len(offs)).sum(axis=1), sh.reshape(-1, len(offs)).sum(axis=1)
+        h = h.copy().ravel()
+        h[idx] = np.where(su > 0, ss / np.where(su > 0, su, 1.0), 1.0)
+        ref = {**ref, "half": h.reshape(n, n)}
+    return {**ref, "refined": sel, "refine_seconds": np.array(time.perf_counter() - t0)}
 
 
 def score(est, ref, known):
@@ -290,6 +335,7 @@ def run_block(light, n, args):
     data = load_results(light, n)
     data["meta"] = dict(light=light, n=n, known_texels=int(known.sum()), mode=args.mode,
                         reference_seconds=ref["seconds"].tolist())
+    data["meta"]["refined_texels"] = int(ref["refined"].sum())
     ring = known & ~erode(known, 1) if n == 256 else None
     if ring is not None:
         c = ref["centre"]
@@ -587,6 +633,8 @@ def write_report(command):
                   f"Exact reference on {meta.get('known_texels')} texels "
                   f"({_fmt(meta.get('reference_seconds', [None])[0], '.0f')} s centres + "
                   f"{_fmt((meta.get('reference_seconds') or [0, None])[1], '.0f')} s half-texel points, cached)"
+                  + (f"; half-texel reference refined to 8×8 sub-points in {meta['refined_texels']} texels "
+                     "with a jump inside" if "refined_texels" in meta else "")
                   + (f"; ring check: {meta['mask_ring_penumbra_texels']} penumbra texels on the outer ring"
                      if "mask_ring_penumbra_texels" in meta else "")
                   + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")

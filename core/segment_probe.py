@@ -26,6 +26,7 @@ class SegmentProbe:
         self.edge = np.broadcast_to(np.asarray(edge, dtype=np.int64), (m,))
         self.seed = int(seed)
         self.tests = np.zeros(m, dtype=np.int64)
+        self.redone = 0  # tests re-spent by TDF's fixed-point rounds (not in ``tests``)
 
     def __len__(self):
         return len(self.a)

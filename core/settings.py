@@ -56,7 +56,7 @@ class Settings:
         table = {
             "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0),
             "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2),
-            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.002),
+            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.1),
         }
         if quality not in table:
             raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY_PRESETS)}")

@@ -201,12 +201,20 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
     polys, counts = assemble_minority(u_verts, u_odd, u_counts, u_pts, mf_point, mf_valid)
     polys = np.where(np.isfinite(polys), polys, 0.0)
     levels = getattr(settings, "chord_refinement", 0)
-    if levels and n_units:
-        # Beyond the paper: refine each chord of the outline (outline_refinement.py).
-        pair = unit_pair
-        polys, counts, refine_tests = refine_outline(
-            visibility, points[pair], u_verts, polys, counts, ~majority[pair], u_odd, query[pair], face[pair],
-            KEY_REFINE + 2 * tri_key[pair] + unit_half, settings.seed, settings.epsilon, levels)
+    if levels:
+        # Beyond the paper: refine each chord of the outline (outline_refinement.py),
+        # on the units that have an outline at all.
+        has = np.flatnonzero(counts >= 3)
+        pair = unit_pair[has]
+        r_polys, r_counts, refine_tests = refine_outline(
+            visibility, points[pair], u_verts[has], polys[has], counts[has], ~majority[pair], u_odd[has],
+            query[pair], face[pair], KEY_REFINE + 2 * tri_key[pair] + unit_half[has], settings.seed,
+            settings.epsilon, levels)
+        grown = np.repeat(polys[:, -1:], r_polys.shape[1], axis=1)
+        grown[:, : polys.shape[1]] = polys
+        grown[has] = r_polys
+        polys, counts = grown, counts.copy()
+        counts[has] = r_counts
         np.add.at(tests, pair, refine_tests)
     k = max(MINORITY_CAPACITY, polys.shape[1])
     minority = np.zeros((p, 2, k, 3))

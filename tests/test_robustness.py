@@ -1,0 +1,43 @@
+"""Robustness suite (issue 7): scenes outside the paper's tests, against independent truth."""
+import numpy as np
+import pytest
+
+from robustness_scenes import SCENES, blind_spot, fence
+from penumbra.core.occluder_bounds import OccluderBounds
+from penumbra.core.settings import Settings
+from penumbra.core.shade import shade_light
+from penumbra.core.visibility_backends import make_visibility
+
+ROBUST = Settings.preset("high")  # subdivision and the out-of-class repairs on
+
+
+def _run(sc, settings, bounds=True):
+    vis, _ = make_visibility(sc.vertices, sc.triangles, "embree")
+    ob = OccluderBounds(sc.vertices, sc.triangles) if bounds else None
+    r = shade_light(sc.points, sc.normals, sc.light, vis, settings, sc.query_ids, sc.prev, occluder_bounds=ob)
+    u = r.unshadowed.sum(1)
+    sf = np.where(u > 0, r.shadowed.sum(1) / np.where(u > 0, u, 1.0), 1.0)
+    return sf, sc.reference(vis), r
+
+
+@pytest.mark.parametrize("make", [m for m in SCENES if m is not fence], ids=lambda m: m.__name__)
+def test_largest_texel_error_below_0_1(make):
+    sf, ref, _ = _run(make(), ROBUST)
+    assert np.abs(sf - ref).max() < 0.1
+
+
+def test_fence_known_gap():
+    # Thin slats: the largest texel error is ~0.10 at the high preset (known
+    # gap); guard against regressions and keep the RMSE small.
+    sf, ref, _ = _run(fence(), ROBUST)
+    err = np.abs(sf - ref)
+    assert err.max() < 0.15 and np.sqrt(np.mean(err ** 2)) < 0.03
+
+
+def test_c000_blind_spot_repair():
+    sc = blind_spot()
+    sf0, ref, r0 = _run(sc, Settings.preset("paper"), bounds=False)
+    assert np.abs(sf0 - ref).max() > 0.1  # the paper's algorithm misses the occluder
+    sf1, _, r1 = _run(sc, Settings.preset("paper", max_depth=2))
+    assert np.abs(sf1 - ref).max() < 0.1  # blind-spot subdivision finds it
+    assert r1.config_counts["subdivided"] > 0

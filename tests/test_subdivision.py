@@ -1,0 +1,109 @@
+"""Source subdivision: splitting, convergence with the tolerance, determinism, flags, many lights."""
+import numpy as np
+import pytest
+
+from penumbra.core.bake import PointSet, bake_points
+from penumbra.core.configurations import SUBDIVIDED
+from penumbra.core.lambert import form_factor
+from penumbra.core.light import PolygonLight
+from penumbra.core.occluder_bounds import OccluderBounds
+from penumbra.core.procedural_scenes import fig7_scene, merge
+from penumbra.core.reference import exact_shadow_factor
+from penumbra.core.settings import Settings
+from penumbra.core.shade import shade_light
+from penumbra.core.subdivision import child_light, split_face
+from penumbra.core.visibility_backends import make_visibility
+
+
+@pytest.mark.parametrize("k", [3, 4, 6])
+def test_children_tile_the_face(k):
+    ang = 2 * np.pi * np.arange(k) / k
+    verts = np.stack([np.cos(ang), np.sin(ang), np.full(k, 2.0)], axis=1)
+    light = PolygonLight("l", verts[::-1], (np.arange(k),), np.ones(3))
+    child = child_light(light, 0)
+    assert len(child.faces) == (4 if k == 3 else k)
+    np.testing.assert_allclose(child.area, light.area, rtol=1e-12)
+    assert np.all(child.normals @ light.normals[0] > 1 - 1e-12)  # orientation kept
+    p = np.array([[0.3, -0.2, 0.0]])
+    n = np.array([[0.0, 0.0, 1.0]])
+    f = lambda l: sum(form_factor(p, n, l.vertices[fc][None], np.array([len(fc)]))[0] for fc in l.faces)
+    np.testing.assert_allclose(f(child), f(light), rtol=1e-12)
+    v, faces = split_face(verts)
+    assert len(v) == (6 if k == 3 else 2 * k + 1)
+
+
+def _fig7_box_sphere(n=48):
+    sc = fig7_scene("triangle")
+    occ = (sc.occluders[0], sc.occluders[2])  # the sphere and the box
+    pts, nrm, q, prev = sc.floor_grid(n)
+    v, t = merge(occ)
+    exact = exact_shadow_factor(pts, nrm, sc.light, [o[0] for o in occ])
+    return sc.light, v, t, pts, nrm, q, prev, exact
+
+
+def _pen_rmse(res, exact):
+    sf = res.shadowed.sum(1) / res.unshadowed.sum(1)
+    m = (exact > 0.01) & (exact < 0.99)
+    return float(np.sqrt(np.mean((sf[m] - exact[m]) ** 2)))
+
+
+def test_high_preset_error_falls_with_the_tolerance():
+    light, v, t, pts, nrm, q, prev, exact = _fig7_box_sphere()
+    vis, _ = make_visibility(v, t, "embree")
+    ob = OccluderBounds(v, t)
+    paper = _pen_rmse(shade_light(pts, nrm, light, vis, Settings.preset("paper"), q, prev), exact)
+    errs, tests = [], []
+    for tol in (0.5, 0.2, 0.05):
+        res = shade_light(pts, nrm, light, vis, Settings.preset("high", subdivision_tolerance=tol), q, prev,
+                          occluder_bounds=ob)
+        errs.append(_pen_rmse(res, exact))
+        tests.append(res.tests.mean())
+        assert res.config_counts["subdivided"] > 0
+    assert errs[0] > errs[1] > errs[2], errs
+    assert tests[0] < tests[1] < tests[2]
+    assert errs[2] < 0.25 * paper, (errs, paper)
+
+
+def test_chunking_is_bit_identical_with_subdivision():
+    sc = fig7_scene("square")
+    n = 20
+    pts, nrm, q, prev = sc.floor_grid(n)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    ob = OccluderBounds(v, t)
+    s = Settings.preset("high")
+    outs = [bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, s, chunk_points=rows * n, occluder_bounds=ob)
+            for rows in (1, 7, 64)]
+    assert outs[0].config_counts["subdivided"] > 0
+    assert np.any(outs[0].config & SUBDIVIDED)
+    for o in outs[1:]:
+        assert np.array_equal(o.shadowed, outs[0].shadowed)
+        assert np.array_equal(o.tests, outs[0].tests)
+        assert np.array_equal(o.config, outs[0].config)
+        assert o.config_counts == outs[0].config_counts
+
+
+def test_depth_zero_is_the_papers_algorithm():
+    sc = fig7_scene("triangle")
+    pts, nrm, q, prev = sc.floor_grid(16)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("paper"), q, prev)
+    assert a.config_counts["subdivided"] == 0 and not np.any(a.config & SUBDIVIDED)
+
+
+def test_weak_light_is_skipped_at_zero_tests():
+    sc = fig7_scene("triangle")
+    pts, nrm, q, prev = sc.floor_grid(16)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    weak = PolygonLight("weak", sc.light.vertices + [0.0, 0.0, 0.1], sc.light.faces, np.full(3, 1e-3))
+    s = Settings.preset("paper", light_threshold=0.01)
+    both = bake_points(PointSet(pts, nrm, q, prev), [sc.light, weak], vis, s)
+    alone = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, s)
+    assert np.array_equal(both.tests, alone.tests)  # the weak light costs nothing
+    assert np.array_equal(both.shadowed[0], alone.shadowed[0])
+    assert np.array_equal(both.shadowed[1], both.unshadowed[1])  # counted unshadowed
+    assert both.config_counts["light_skipped"] == len(pts)
+    full = bake_points(PointSet(pts, nrm, q, prev), [sc.light, weak], vis, s.with_(light_threshold=0.0))
+    assert full.tests.sum() > alone.tests.sum()
