@@ -24,7 +24,7 @@ Example (``blender --background scene.blend --python bake.py``)::
     api = penumbra_api()                    # or: from bl_ext.user_default.penumbra import api
     out = api.bake_lightmaps(["Floor"], lights=["AreaLight"],
                              settings=api.BakeSettings(resolution=256, seed=1))
-    floor = out.arrays["Floor"]             # (256, 256, C) float32, row 0 = v = 0
+    floor = out.arrays["Floor/shadow"]      # (256, 256, 1) float32, row 0 = v = 0
     print(out.stats["texels"], out.stats["tests_per_texel_mean"])
 
     # write EXR files and Blender images as well:

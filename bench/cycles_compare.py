@@ -65,6 +65,7 @@ from penumbra.core.visibility_backends import make_visibility
 OUT = ROOT / "out" / "bench"
 CACHE = OUT / "cache"
 RESULTS = OUT / "results"
+IMAGES = OUT / "images"  # every method's full shadow-factor image, for --rescore
 DOCS = ROOT / "docs"
 LIGHTS = ("triangle", "square")
 CYCLES_SAMPLES = (16, 64, 256, 1024)
@@ -370,6 +371,8 @@ def run_block(light, n, args):
         entry = dict(label=label, seconds=sec, runs=runs, tests_per_texel=float(tests), against=against, **s, **extra)
         data["methods"][key] = entry
         crops[key] = sf[r0:r1, c0:c1]
+        (IMAGES / f"{light}_{n}").mkdir(parents=True, exist_ok=True)
+        np.save(IMAGES / f"{light}_{n}" / f"{key}.npy", sf.astype(np.float32))
         save_results(light, n, data)
         np.savez(crop_path, **crops)
         log(f"   {sec:.2f} s x{runs}, {tests:.1f} tests, RMSE {s['rmse']:.5f}, max {s['max_error']:.4f}, "
@@ -422,6 +425,27 @@ def run_block(light, n, args):
                     np.mean(v[crops["exact_half"] >= 0.999])) if (crops["exact_half"] >= 0.999).any() else None
                 save_results(light, n, data)
     return data
+
+
+def rescore(light, n):
+    """Score the saved images again against the (possibly refined) reference."""
+    data = load_results(light, n)
+    if not data["methods"]:
+        return
+    ref = reference(light, n)
+    data.setdefault("meta", {})["refined_texels"] = int(ref["refined"].sum())
+    r0, r1, c0, c1 = crop_box(n)
+    crop_path = OUT / f"crops_{light}_{n}.npz"
+    crops = dict(np.load(crop_path)) if crop_path.exists() else {}
+    crops["exact"] = ref["fill"][r0:r1, c0:c1]
+    crops["exact_half"] = np.where(ref["known"], ref["half"], ref["fill"])[r0:r1, c0:c1]
+    for key, e in data["methods"].items():
+        img = IMAGES / f"{light}_{n}" / f"{key}.npy"
+        if "rmse" in e and img.exists():
+            e.update(score(np.load(img).astype(np.float64), ref[e["against"]], ref["known"]))
+            log(f"rescored {light} {n}² {key}: RMSE {e['rmse']:.5f} max {e['max_error']:.4f}")
+    save_results(light, n, data)
+    np.savez(crop_path, **crops)
 
 
 def run_sweep(light, args):
@@ -574,6 +598,29 @@ def write_plots(blocks, sweeps):
     return written
 
 
+def summary(m):
+    """A few computed sentences comparing the rows of one table."""
+    ok = {k: v for k, v in m.items() if "rmse" in v}
+    out = []
+    for p in ("penumbra_paper", "penumbra_high"):
+        if p not in ok:
+            continue
+        e = ok[p]
+        bits = []
+        for k in ("strat_matched", "regular_matched", "strat_high"):
+            if k in ok:
+                bits.append(f"{SHORT[k]} ({ok[k]['tests_per_texel']:.0f} tests) has {ok[k]['rmse'] / e['rmse']:.1f}x "
+                            f"its RMSE")
+        cyc = sorted((int(k.split("_")[1]), v) for k, v in ok.items() if k.startswith("cycles_"))
+        reach = [s for s, v in cyc if v["rmse"] <= e["rmse"]]
+        bits.append(f"Cycles reaches its RMSE at {reach[0]} samples" if reach else
+                    (f"no Cycles run up to {cyc[-1][0]} samples reaches its RMSE" if cyc else ""))
+        bits = [b for b in bits if b]
+        out.append(f"- {SHORT[p]} ({e['tests_per_texel']:.1f} tests/texel, {e['seconds']:.2f} s, RMSE "
+                   f"{e['rmse']:.5f}): " + "; ".join(bits) + ".")
+    return ([""] + out) if out else []
+
+
 def write_report(command):
     blocks = {}
     for light in LIGHTS:
@@ -651,6 +698,7 @@ def write_report(command):
                 L.append(f"| {e['label']} | {e['seconds']:.2f} | {e['runs']} | {e['tests_per_texel']:.1f} | "
                          f"{e['rmse']:.5f} | {e['max_error']:.4f} | {e['mean_error']:+.5f} | "
                          f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
+            L += summary(d["methods"])
             lit = [d["methods"][k].get("lit_crop_mean") for k in d["methods"] if k.startswith("cycles_")]
             lit = [v for v in lit if v is not None]
             if lit:
@@ -687,6 +735,8 @@ def main(argv=None):
     g.add_argument("--quick", action="store_true", help="256² only, at most 3 runs per timing")
     g.add_argument("--full", action="store_true", help="256² and 1024² (default)")
     g.add_argument("--report", action="store_true", help="only rewrite docs/benchmark.md and plots from saved results")
+    g.add_argument("--rescore", action="store_true", help="score the saved images again (after a reference change), "
+                   "then rewrite the report")
     ap.add_argument("--res", type=int, nargs="+", choices=(256, 1024), help="override the resolutions")
     ap.add_argument("--lights", nargs="+", choices=LIGHTS, default=list(LIGHTS))
     ap.add_argument("--only", nargs="+", help="run only methods whose key starts with one of these "
@@ -701,7 +751,11 @@ def main(argv=None):
     args.mode = "quick" if args.quick else "full"
     command = " ".join([".venv/bin/python", "bench/cycles_compare.py", *(argv if argv is not None else sys.argv[1:])])
     CACHE.mkdir(parents=True, exist_ok=True)
-    if not args.report:
+    if args.rescore:
+        for n in (256, 1024):
+            for light in args.lights:
+                rescore(light, n)
+    elif not args.report:
         res = args.res or ([256] if args.quick else [256, 1024])
         for n in res:
             for light in args.lights:

@@ -107,6 +107,23 @@ def resolve_output_dir(path: str) -> str:
     return os.path.abspath(bpy.path.abspath(path))
 
 
+def check_output_folder(path: str) -> None:
+    """An existing writable folder, or one that can be created (as Blender's
+    render output does) in its nearest existing parent; it is made only when
+    the bake finishes, so a refused or cancelled bake leaves nothing behind."""
+    probe = path
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    try:
+        outputs.check_output_dir(probe)
+    except (OSError, ValueError) as exc:
+        where = "" if probe == path else f" (needed to create {path!r})"
+        raise BakeError(f"{exc}{where}") from None
+
+
 def _receiver_objects(scene, request: BakeRequest):
     import bpy
 
@@ -199,10 +216,7 @@ class BakeJob:
         t2 = time.perf_counter()
         self.output_dir = resolve_output_dir(request.output_dir) if request.output_dir else None
         if self.output_dir:
-            try:
-                outputs.check_output_dir(self.output_dir)
-            except (OSError, ValueError) as exc:
-                raise BakeError(str(exc)) from None
+            check_output_folder(self.output_dir)
         self.receivers: list = []
         light_names = [l.name for l in self.lights]
         for obj in objs:
@@ -365,6 +379,8 @@ class BakeJob:
             self.result_by_receiver[r.name] = res
         self.seconds["assemble"] = time.perf_counter() - t0
         t1 = time.perf_counter()
+        if self.output_dir and not os.path.isdir(self.output_dir):
+            os.makedirs(self.output_dir, exist_ok=True)  # checked creatable in __init__
         if self.request.write_images:
             for r in self.receivers:
                 for key, chans, _, name in r.outputs:

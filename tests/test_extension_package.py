@@ -84,9 +84,25 @@ INSTALL = textwrap.dedent('''
         report["embreex"] = embreex.__file__
     except ImportError as e:
         report["embreex"] = None
-    # TODO(lead): bake through the installed copy here, e.g.
-    #   pkg = sys.modules[mod]; build a small scene; run the bake through
-    #   pkg's operator or CLI entry; store the results in report[...].
+    # Bake through the installed copy: the Fig. 7 scene, by the Python API
+    # and by the operator, as a script would under ``blender --python``.
+    import importlib
+    import numpy as np
+    pkg = sys.modules[mod]
+    importlib.import_module(mod + ".operators.demo").build_fig7_scene()
+    blend = os.path.join(os.path.dirname(out), "fig7.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    api = importlib.import_module(mod + ".api")
+    res = api.bake_lightmaps(["Floor"], settings=api.BakeSettings(resolution=48, seed=3))
+    np.save(os.path.join(os.path.dirname(out), "api.npy"), res.arrays["Floor/shadow"])
+    report["api_stats"] = {k: res.stats[k] for k in ("texels", "tests_per_texel_mean", "seconds_total")}
+    r = bpy.ops.penumbra.bake(objects=[{"name": "Floor"}], resolution=48, seed=3)
+    img = bpy.data.images["Penumbra Floor shadow"]
+    px = np.empty(len(img.pixels), dtype=np.float32)
+    img.pixels.foreach_get(px)
+    np.save(os.path.join(os.path.dirname(out), "operator.npy"), px.reshape(img.size[1], img.size[0], -1))
+    report["operator"] = sorted(r)
+    report["blend"] = blend
     with open(out, "w") as f:
         json.dump(report, f)
 ''')
@@ -117,3 +133,22 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
         assert list(user.glob("extensions/.local/lib/python3.*/site-packages/embreex/__init__.py")), \
             sorted(str(p.relative_to(user)) for p in user.glob("extensions/.local/**/*") if p.is_dir())[:20]
         assert report["embreex"], "embreex does not import after the install"
+    # The installed copy baked, and all three ways in give the same pixels:
+    # the API and the operator there, the headless command from this repo.
+    import numpy as np
+
+    print("installed-copy bake:", report["api_stats"])
+    assert report["operator"] == ["FINISHED"], report
+    api = np.load(tmp_path / "api.npy")
+    op = np.load(tmp_path / "operator.npy")
+    assert api.shape == (48, 48, 1) and report["api_stats"]["texels"] == 48 * 48
+    assert np.array_equal(op[..., 0], api[..., 0]), "operator and API pixels differ"
+    assert api.min() == 0.0 and api.max() == 1.0 and np.mean((api > 0) & (api < 1)) > 0.05  # umbra, penumbra, light
+    out_dir = tmp_path / "cli"
+    r = run(ROOT / "tools" / "launch.py", "bake", report["blend"], "--output", out_dir, "--objects", "Floor",
+            "--resolution", "48", "--seed", "3", "--format", "exr")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    import penumbra.operators.outputs as outputs
+
+    cli, _ = outputs.read_image_file(out_dir / "Floor_shadow.exr")
+    assert np.array_equal(cli[..., 0], api[..., 0]), "headless command and API pixels differ"
