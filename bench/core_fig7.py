@@ -17,6 +17,7 @@ import numpy as np
 from _common import ROOT, penumbra_rmse, timed
 
 from penumbra.core.bake import PointSet, bake_points
+from penumbra.core.occluder_bounds import OccluderBounds
 from penumbra.core.procedural_scenes import fig7_scene
 from penumbra.core.reference import exact_shadow_factor, stratified_estimate
 from penumbra.core.settings import Settings
@@ -29,17 +30,27 @@ def main():
     ap.add_argument("--backend", default="bvh", choices=("bvh", "embree"))
     ap.add_argument("--light", default="triangle", choices=("triangle", "square"))
     ap.add_argument("--quality", default="paper", choices=("draft", "paper", "high"))
+    ap.add_argument("--set", default="", help="extra settings, e.g. 'epsilon=0.02,chord_refinement=3'")
     args = ap.parse_args()
 
     scene = fig7_scene(args.light)
     pts, nrm, qid, prev = scene.floor_grid(args.n)
     verts, tris = scene.occluder_mesh()
     vis, _ = make_visibility(verts, tris, backend=args.backend)
-    settings = Settings.preset(args.quality)
+    extra = {k: type(getattr(Settings(), k))(v) for k, v in (kv.split("=") for kv in args.set.split(",") if kv)}
+    settings = Settings.preset(args.quality, **extra)
 
-    res, sec = timed(lambda: bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings))
+    bounds = OccluderBounds(verts, tris)  # as the product bakes: fully lit points cost no rays
+    res, sec = timed(lambda: bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings,
+                                         occluder_bounds=bounds))
     sf = res.shadow_factor()
-    exact, sec_ref = timed(lambda: exact_shadow_factor(pts, nrm, scene.light, scene.occluder_vertices))
+    cache = ROOT / "out" / "bench" / "cache" / f"fig7_{args.light}_{args.n}_exact_centres.npy"
+    if cache.exists():
+        exact, sec_ref = np.load(cache), float("nan")
+    else:
+        exact, sec_ref = timed(lambda: exact_shadow_factor(pts, nrm, scene.light, scene.occluder_vertices))
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        np.save(cache, exact)
     rmse, emax, n_pen = penumbra_rmse(sf, exact)
     tests = res.tests.mean()
 
@@ -54,6 +65,8 @@ def main():
         "penumbra_rmse": rmse, "penumbra_max_error": emax,
         "stratified_samples": n_strat, "stratified_tests_per_point_mean": float(strat_tests.mean()),
         "stratified_penumbra_rmse": s_rmse, "stratified_penumbra_max_error": s_max,
+        "settings": {k: getattr(settings, k) for k in ("epsilon", "nu", "mu", "chord_refinement", "max_depth",
+                                                         "subdivision_tolerance")},
         "seconds": sec, "reference_seconds": sec_ref,
         "throughput_point_tests_per_second": float(res.tests.sum() / sec),
         "config_counts": res.config_counts,

@@ -69,7 +69,8 @@ IMAGES = OUT / "images"  # every method's full shadow-factor image, for --rescor
 DOCS = ROOT / "docs"
 LIGHTS = ("triangle", "square")
 CYCLES_SAMPLES = (16, 64, 256, 1024)
-SWEEP_TOLERANCES = (0.032, 0.016, 0.008, 0.004, 0.002, 0.001, 0.0005)
+# The sweep multiplies the high preset's own subdivision_tolerance by these.
+SWEEP_FACTORS = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
 BACKEND = "embree"
 # Figure crop at 256² (rows = y bottom-up, cols = x): the box's penumbra and
 # the cone's tail. The 1024² scoring crop is the central half of it.
@@ -247,14 +248,17 @@ def refine_half(light, n, ref):
     return {**ref, "refined": sel, "refine_seconds": np.array(time.perf_counter() - t0)}
 
 
-def score(est, ref, known):
-    """RMSE, max |error| and Laplacian-of-error RMSE over the penumbra."""
+def score(est, ref, known, edge=None):
+    """RMSE, max |error| and Laplacian-of-error RMSE over the penumbra;
+    ``edge``: texels with a jump inside (max error also given without them)."""
     m = known & (ref > LO) & (ref < HI)
     err = np.where(known, est - np.where(known, ref, 0.0), np.nan)
     e = err[m]
+    smooth = np.abs(err[m & ~edge]) if edge is not None and (m & ~edge).any() else None
     lap = 4 * err[1:-1, 1:-1] - err[:-2, 1:-1] - err[2:, 1:-1] - err[1:-1, :-2] - err[1:-1, 2:]
     lm = m[1:-1, 1:-1] & np.isfinite(lap)
     return dict(rmse=float(np.sqrt(np.mean(e ** 2))), max_error=float(np.abs(e).max()),
+                max_error_smooth=None if smooth is None else float(smooth.max()),
                 mean_error=float(e.mean()), penumbra_texels=int(m.sum()),
                 laplacian_rmse=float(np.sqrt(np.mean(lap[lm] ** 2))) if lm.any() else None,
                 laplacian_texels=int(lm.sum()))
@@ -334,8 +338,12 @@ def run_block(light, n, args):
     ref = reference(light, n)
     known = ref["known"]
     data = load_results(light, n)
+    prev_meta = data.get("meta", {})
     data["meta"] = dict(light=light, n=n, known_texels=int(known.sum()), mode=args.mode,
-                        reference_seconds=ref["seconds"].tolist())
+                        reference_seconds=ref["seconds"].tolist(), command=args.command,
+                        date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"), commit=commit())
+    if args.only and prev_meta.get("command"):
+        data["meta"]["command"] = f"{prev_meta['command']}; then {args.command}"
     data["meta"]["refined_texels"] = int(ref["refined"].sum())
     ring = known & ~erode(known, 1) if n == 256 else None
     if ring is not None:
@@ -367,7 +375,7 @@ def run_block(light, n, args):
             save_results(light, n, data)
             return None
         sf = sf.reshape(n, n)
-        s = score(sf, ref[against], known)
+        s = score(sf, ref[against], known, ref["refined"])
         entry = dict(label=label, seconds=sec, runs=runs, tests_per_texel=float(tests), against=against, **s, **extra)
         data["methods"][key] = entry
         crops[key] = sf[r0:r1, c0:c1]
@@ -442,7 +450,7 @@ def rescore(light, n):
     for key, e in data["methods"].items():
         img = IMAGES / f"{light}_{n}" / f"{key}.npy"
         if "rmse" in e and img.exists():
-            e.update(score(np.load(img).astype(np.float64), ref[e["against"]], ref["known"]))
+            e.update(score(np.load(img).astype(np.float64), ref[e["against"]], ref["known"], ref["refined"]))
             log(f"rescored {light} {n}² {key}: RMSE {e['rmse']:.5f} max {e['max_error']:.4f}")
     save_results(light, n, data)
     np.savez(crop_path, **crops)
@@ -457,7 +465,11 @@ def run_sweep(light, args):
     path = RESULTS / f"sweep_{light}_{n}.json"
     rows = []
     base = Settings.preset("high")
-    for tol in args.sweep:
+    if args.sweep_max_depth is not None:
+        base = base.with_(max_depth=args.sweep_max_depth)
+    t0_ = base.subdivision_tolerance or 0.002
+    tols = args.sweep or [t0_ * f for f in SWEEP_FACTORS]
+    for tol in tols:
         log(f"sweep {light}: subdivision_tolerance {tol} ...")
         try:
             t0 = time.perf_counter()
@@ -467,7 +479,7 @@ def run_sweep(light, args):
             traceback.print_exc()
             rows.append(dict(tolerance=tol, error=f"{type(exc).__name__}: {exc}"))
             continue
-        s = score(r.shadow_factor().reshape(n, n), ref["centre"], ref["known"])
+        s = score(r.shadow_factor().reshape(n, n), ref["centre"], ref["known"], ref["refined"])
         rows.append(dict(tolerance=tol, seconds=sec, tests_per_texel=float(r.tests.mean()), **s))
         log(f"   RMSE {s['rmse']:.5f} max {s['max_error']:.4f} tests {r.tests.mean():.1f} {sec:.1f} s")
         RESULTS.mkdir(parents=True, exist_ok=True)
@@ -616,6 +628,8 @@ def summary(m):
         bits.append(f"Cycles reaches its RMSE at {reach[0]} samples" if reach else
                     (f"no Cycles run up to {cyc[-1][0]} samples reaches its RMSE" if cyc else ""))
         bits = [b for b in bits if b]
+        if not bits:
+            continue
         out.append(f"- {SHORT[p]} ({e['tests_per_texel']:.1f} tests/texel, {e['seconds']:.2f} s, RMSE "
                    f"{e['rmse']:.5f}): " + "; ".join(bits) + ".")
     return ([""] + out) if out else []
@@ -628,17 +642,21 @@ def write_report(command):
             p = results_path(light, n)
             if p.exists():
                 blocks[(light, n)] = json.loads(p.read_text())
-    sweeps = {}
+    sweeps, sweep_base = {}, {}
     for light in LIGHTS:
         p = RESULTS / f"sweep_{light}_256.json"
         if p.exists():
             sweeps[light] = json.loads(p.read_text())["rows"]
+            sweep_base[light] = json.loads(p.read_text())["base"]
     pngs = write_plots(blocks, sweeps)
     L = ["# Benchmark: Penumbra against supersampling and Cycles (Fig. 7 floor)", "",
          "Generated by `bench/cycles_compare.py` (issue 6); do not edit by hand: rerun it.", "",
-         f"- Command: `{command}`",
-         f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
-         f"- Commit: `{commit()}` (`-dirty`: uncommitted changes in the working tree were measured)",
+         "- Command (reruns everything and rewrites this page and its plots): "
+         "`.venv/bin/python bench/cycles_compare.py --full` (or `--quick`: 256² only); each table below says "
+         "which command, date and commit produced it (`-dirty`: uncommitted changes in the working tree were "
+         "measured).",
+         f"- Page written: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by `{command}`, "
+         f"commit `{commit()}`.",
          f"- Machine: {machine()}",
          f"- Visibility backend for Penumbra and the supersamplers: {BACKEND} (one thread); Cycles: CPU, "
          "all cores (`threads_mode` AUTO), the bake of a DIFFUSE pass with pass_filter {DIRECT}, colour off, "
@@ -655,6 +673,11 @@ def write_report(command):
          "average over its central half-texel (jittered), so it is scored against the exact reference averaged "
          "over a 2×2 sub-grid of that half-texel; its shadow factor is baked value / (radiance × F), F the exact "
          "unoccluded form factor averaged the same way.",
+         "- \"Max error off edges\": the max over penumbra texels that no hard shadow edge crosses (edge "
+         "texels: the centre and 2×2 half-texel values differ by > 0.002, or a 4-neighbour differs by > 0.1; "
+         "the contact shadows at the bases of the cone and the box). In edge texels Cycles' half-texel "
+         "reference is recomputed on an 8×8 sub-grid, but a texel's value there still depends on exactly "
+         "how its footprint is sampled.",
          "- Tests per texel: visibility (shadow-ray) tests counted by the backend; for Cycles, the sample count "
          "(one light sample and one BSDF ray per sample; Cycles' rays are not counted).",
          "- Supersampling: `core/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
@@ -665,7 +688,7 @@ def write_report(command):
          "1 otherwise; `--quick` at most 3; Cycles at 256 and 1024 samples once).",
          "- Exact reference: `core/reference.exact_form_factor` (convex occluders, shapely), cached under "
          "`out/bench/cache/`. Computed only on texels where a 256-sample jittered estimate is strictly between "
-         "0 and 1, dilated by 3 texels (256²; the \"ring\" column counts penumbra texels on the outer ring of "
+         "0 and 1, dilated by 3 texels (256²; the ring check counts penumbra texels on the outer ring of "
          "that set: 0 means the set is wide enough). At 1024² (too slow in full) it is computed on a sub-set: "
          "the lattice of every 4th row and column plus all texels of a central crop "
          f"(rows {crop_box(1024, True)[0]}–{crop_box(1024, True)[1]}, cols {crop_box(1024, True)[2]}–"
@@ -685,18 +708,20 @@ def write_report(command):
                   + (f"; ring check: {meta['mask_ring_penumbra_texels']} penumbra texels on the outer ring"
                      if "mask_ring_penumbra_texels" in meta else "")
                   + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")
-                  + f"; mode `{meta.get('mode')}`.", "",
-                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | mean error | Laplacian RMSE | scored texels |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  + f"; mode `{meta.get('mode')}`. Run by `{meta.get('command')}` on {meta.get('date')} at "
+                  f"commit `{meta.get('commit')}`.", "",
+                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | max error off edges | mean error | Laplacian RMSE | scored texels |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
             for k in ORDER:
                 e = d["methods"].get(k)
                 if e is None:
                     continue
                 if "error" in e and "rmse" not in e:
-                    L.append(f"| {e['label']} | failed: {e['error']} | | | | | | | |")
+                    L.append(f"| {e['label']} | failed: {e['error']} | | | | | | | | |")
                     continue
                 L.append(f"| {e['label']} | {e['seconds']:.2f} | {e['runs']} | {e['tests_per_texel']:.1f} | "
-                         f"{e['rmse']:.5f} | {e['max_error']:.4f} | {e['mean_error']:+.5f} | "
+                         f"{e['rmse']:.5f} | {e['max_error']:.4f} | {_fmt(e.get('max_error_smooth'), '.4f')} | "
+                         f"{e['mean_error']:+.5f} | "
                          f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
             L += summary(d["methods"])
             lit = [d["methods"][k].get("lit_crop_mean") for k in d["methods"] if k.startswith("cycles_")]
@@ -707,7 +732,9 @@ def write_report(command):
             L.append("")
     if sweeps:
         L += ["## High preset: error as `subdivision_tolerance` shrinks (256²)", "",
-              "`Settings.preset(\"high\")` with only `subdivision_tolerance` changed; one run each.", "",
+              "`Settings.preset(\"high\")` with only `subdivision_tolerance` changed (the preset's own value is "
+              f"{Settings.preset('high').subdivision_tolerance}; base settings of the run: "
+              f"`{next(iter(sweep_base.values()), '?')}`); one run each.", "",
               "| light | tolerance | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
               "|---|---:|---:|---:|---:|---:|---:|"]
         for light, rows in sorted(sweeps.items()):
@@ -746,10 +773,13 @@ def main(argv=None):
     ap.add_argument("--cycles-samples", type=int, nargs="+", default=list(CYCLES_SAMPLES))
     ap.add_argument("--cycles-max-samples-1024", type=int, default=1024,
                     help="largest Cycles sample count at 1024² (1024 samples take about 15 min per light)")
-    ap.add_argument("--sweep", type=float, nargs="+", default=list(SWEEP_TOLERANCES))
+    ap.add_argument("--sweep", type=float, nargs="+", help="subdivision tolerances to sweep "
+                    "(default: the high preset's value times 8, 4, ..., 1/16)")
+    ap.add_argument("--sweep-max-depth", type=int, help="override the high preset's max_depth in the sweep")
     args = ap.parse_args(argv)
     args.mode = "quick" if args.quick else "full"
     command = " ".join([".venv/bin/python", "bench/cycles_compare.py", *(argv if argv is not None else sys.argv[1:])])
+    args.command = command
     CACHE.mkdir(parents=True, exist_ok=True)
     if args.rescore:
         for n in (256, 1024):

@@ -86,6 +86,22 @@ class OccluderBounds:
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
         p = pad * max(extent, 1e-12)
         self.lo, self.hi = lo - p, hi + p
+        self._build_levels()
+
+    def _build_levels(self):
+        """A box hierarchy over the leaves, bottom-up by pairing neighbours
+        (neighbours in the median split's order are near in space).
+        ``levels`` runs from the root down to the leaves; each entry is
+        (lo, hi, child_start, child_count), children indexing the next level
+        (None for the leaves)."""
+        levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
+        while len(levels[-1][0]) > 1:
+            lo, hi = levels[-1][0], levels[-1][1]
+            start = np.arange(0, len(lo), 2)
+            count = np.minimum(2, len(lo) - start)
+            last = start + count - 1
+            levels.append((np.minimum(lo[start], lo[last]), np.maximum(hi[start], hi[last]), start, count))
+        self.levels = levels[::-1]
 
     @property
     def n_boxes(self) -> int:
@@ -108,31 +124,39 @@ class OccluderBounds:
         out = np.zeros(n, dtype=bool)
         if n == 0 or self.n_boxes == 0:
             return out
-        # (1) box axes: the frustum's AABB against each box.
+        # Walk the box hierarchy from the root: a (point, box) pair survives a
+        # level when the frustum's AABB meets the box and no frustum plane
+        # separates them (1)-(3); survivors expand to the box's children.
         flo = np.minimum(points, polys.min(axis=1))
         fhi = np.maximum(points, polys.max(axis=1))
-        step = max(1, _CHUNK // self.n_boxes)
-        centre = 0.5 * (self.lo + self.hi)
-        half = 0.5 * (self.hi - self.lo)
-        for s in range(0, n, step):
-            sl = slice(s, min(n, s + step))
-            ov = np.all((flo[sl, None, :] <= self.hi[None]) & (fhi[sl, None, :] >= self.lo[None]), axis=2)
-            pi, bi = np.nonzero(ov)
+        pi = np.arange(n)
+        bi = np.zeros(n, dtype=np.int64)
+        for lo, hi, child_start, child_count in self.levels:
+            pi, bi = self._survivors(points, polys, flo, fhi, pi, bi, lo, hi)
             if not pi.size:
-                continue
-            pi = pi + s
-            alive = self._planes_overlap(points[pi], polys[pi], centre[bi], half[bi])
-            pi, bi = pi[alive], bi[alive]
-            if triangles and pi.size:
-                pi, bi = pi[~out[pi]], bi[~out[pi]]
-                sub = max(1, _CHUNK // (8 * self.leaf_tris.shape[1]))
-                for t in range(0, pi.size, sub):
-                    ps, bs = pi[t:t + sub], bi[t:t + sub]
-                    hit = self._triangles_overlap(points[ps], polys[ps], self.leaf_tris[bs])
-                    np.logical_or.at(out, ps[hit], True)
-            else:
-                np.logical_or.at(out, pi, True)
+                return out
+            if child_start is not None:  # expand each surviving box into its children
+                num = child_count[bi]
+                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
+                bi = np.repeat(child_start[bi], num) + offset
+                pi = np.repeat(pi, num)
+        if triangles and pi.size:
+            sub = max(1, _CHUNK // (8 * self.leaf_tris.shape[1]))
+            for t in range(0, pi.size, sub):
+                ps, bs = pi[t:t + sub], bi[t:t + sub]
+                hit = self._triangles_overlap(points[ps], polys[ps], self.leaf_tris[bs])
+                out[ps[hit]] = True
+        else:
+            out[pi] = True
         return out
+
+    def _survivors(self, points, polys, flo, fhi, pi, bi, lo, hi):
+        keep = np.all((flo[pi] <= hi[bi]) & (fhi[pi] >= lo[bi]), axis=1)
+        pi, bi = pi[keep], bi[keep]
+        if pi.size:
+            alive = self._planes_overlap(points[pi], polys[pi], 0.5 * (lo[bi] + hi[bi]), 0.5 * (hi[bi] - lo[bi]))
+            pi, bi = pi[alive], bi[alive]
+        return pi, bi
 
     @staticmethod
     def _triangles_overlap(p, poly, tri):

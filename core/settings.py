@@ -55,7 +55,7 @@ class Settings:
         high: finer tolerances plus adaptive source subdivision."""
         table = {
             "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0),
-            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2),
+            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),
             "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.1),
         }
         if quality not in table:

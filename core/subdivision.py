@@ -29,11 +29,12 @@ Triggers (per (point, face), from its (point, triangle) pairs):
     carry ~2^-depth of it each, so the answer converges as the tolerance
     shrinks (the bound is loose: the real error is a small fraction of it).
 (b) out-of-class evidence (active when ``max_depth`` > 0):
-    - validation: the predicted visible domain is checked with one test at
+    - validation: the predicted visible domain is checked with tests at
       the centroid of each predicted piece covering at least 10 % of its
-      triangle (the minority polygon(s), and the rest of the triangle when
-      that centroid lies outside the minority), and one test at the centroid
-      of a fully occluded C000 triangle. A test that disagrees with the
+      triangle and at three points spread towards its corners (the minority
+      polygon(s); for the rest of the triangle its centroid and the points
+      halfway to the triangle's corners outside the minority), and one test
+      at the centroid of a fully occluded C000 triangle. A test that disagrees with the
       prediction means more visibility changes than the configuration
       allows (e.g. more than two along an edge, a hole, a thin occluder).
       The 1-D finders report at most two changes per edge, so these tests
@@ -66,6 +67,7 @@ from .polygon_source import light_domains, light_layout
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child
 MIN_PIECE_SHARE = 0.1  # validate only pieces covering >= 10 % of their triangle
+VALIDATION_SPREAD = 0.6  # extra validation points: this far from a piece's centroid towards a corner
 
 
 @dataclass
@@ -189,11 +191,26 @@ def _validate_pairs(ld, points, visibility):
         cents.append((has, area, cen))
         sel = np.flatnonzero(has & (area >= MIN_PIECE_SHARE * a_tri))
         targets.append(cen[sel]); owner.append(sel); expect.append(dom.minority_visible[sel])
+        # Three more points spread over the piece (towards three of its
+        # corners), so a piece straddling several thin occluders is caught.
+        for j in range(3):
+            corner = dom.minority[sel, slot][np.arange(sel.size), (j * cnt[sel]) // 3]
+            targets.append(cen[sel] + VALIDATION_SPREAD * (corner - cen[sel]))
+            owner.append(sel); expect.append(dom.minority_visible[sel])
     c_rest = rest_moment / np.maximum(rest_area, 1e-300)[:, None]
     for slot in range(2):
         inside_any |= _inside_convex(dom.minority[:, slot], dom.minority_counts[:, slot], nrm_u, c_rest)
     sel = np.flatnonzero(any_min & (rest_area >= MIN_PIECE_SHARE * a_tri) & ~inside_any)
     targets.append(c_rest[sel]); owner.append(sel); expect.append(dom.base_visible[sel])
+    # And halfway from the rest's centroid to each triangle corner outside
+    # every minority piece.
+    for k in range(3):
+        x = 0.5 * (c_rest + tri[:, k])
+        out = any_min & (rest_area >= MIN_PIECE_SHARE * a_tri)
+        for slot in range(2):
+            out &= ~_inside_convex(dom.minority[:, slot], dom.minority_counts[:, slot], nrm_u, x)
+        sel = np.flatnonzero(out)
+        targets.append(x[sel]); owner.append(sel); expect.append(dom.base_visible[sel])
     owner = np.concatenate(owner)
     bad = np.zeros(p, bool)
     tests = np.zeros(p, np.int64)

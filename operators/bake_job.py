@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core import raster
 from ..core.bake import PointBaker, PointSet
+from ..core.occluder_bounds import OccluderBounds
 from ..core.configurations import CONFIG_NAMES
 from ..core.settings import Settings
 from ..core.visibility_backends import make_visibility
@@ -107,10 +108,13 @@ def resolve_output_dir(path: str) -> str:
     return os.path.abspath(bpy.path.abspath(path))
 
 
-def check_output_folder(path: str) -> None:
-    """An existing writable folder, or one that can be created (as Blender's
-    render output does) in its nearest existing parent; it is made only when
-    the bake finishes, so a refused or cancelled bake leaves nothing behind."""
+def check_output_folder(path: str, create: bool = False) -> None:
+    """An existing writable folder or, with ``create``, one that can be made
+    in its nearest existing parent (as Blender's render output does); it is
+    made only when the bake finishes, so a refused or cancelled bake leaves
+    nothing behind."""
+    if not create and not os.path.exists(path):
+        raise BakeError(f"output folder {path!r} does not exist; create it or choose another folder")
     probe = path
     while not os.path.exists(probe):
         parent = os.path.dirname(probe)
@@ -211,12 +215,15 @@ class BakeJob:
         if notice:
             self.warnings.append(notice)
         self.backend_name = type(self.visibility).__name__
+        # Boxes around the occluders: points whose light frusta miss them all
+        # are fully lit without a single ray (exact), and C000 blind spots show.
+        self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
         self.seconds["gather_occluders"] = time.perf_counter() - t1
 
         t2 = time.perf_counter()
         self.output_dir = resolve_output_dir(request.output_dir) if request.output_dir else None
         if self.output_dir:
-            check_output_folder(self.output_dir)
+            check_output_folder(self.output_dir, create=request.create_output_dir)
         self.receivers: list = []
         light_names = [l.name for l in self.lights]
         for obj in objs:
@@ -239,7 +246,8 @@ class BakeJob:
                 raise BakeError(f"receiver {obj.name!r} covers no texel at {res}x{res}; raise the resolution or check its UVs")
             pts = raster.offset_points(texels.points, texels.normals, self.scale)
             ps = PointSet(pts, texels.normals, texels.query_ids, texels.prev)
-            baker = PointBaker(ps, self.lights, self.visibility, self.settings, request.chunk_points)
+            baker = PointBaker(ps, self.lights, self.visibility, self.settings, request.chunk_points,
+                               occluder_bounds=self.occluder_bounds)
             outs = []
             for key, chans, stem in _channel_outputs(request, obj.name, light_names):
                 path = os.path.join(self.output_dir, f"{stem}.{request.file_format}") if self.output_dir else None

@@ -34,6 +34,7 @@ class BakeRequest:
     disk_sides: int = 16  # polygon sides for disk/ellipse area lights
     backend: str = "auto"  # visibility backend
     output_dir: str = ""  # "" = write no files
+    create_output_dir: bool = False  # make a missing output folder (the panel does, like render output)
     file_format: str = "exr"
     half_float: bool = False  # EXR half instead of float
     png_bit_depth: int = 16

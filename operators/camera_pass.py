@@ -46,6 +46,7 @@ from ..core import raster
 from ..core.bake import PointBaker, PointSet
 from ..core.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_limits, scanline_prev
 from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
+from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
 from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, _scene_and_depsgraph
@@ -231,7 +232,9 @@ class CameraJob:
         self.pointset = PointSet(pts, normals, sel.astype(np.int64), scanline_prev(self.hit_mask))
         if len(sel) == 0:
             self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
-        self.baker = PointBaker(self.pointset, self.lights, self.visibility, self.settings, request.chunk_points)
+        bounds = OccluderBounds(verts, tris) if len(tris) else None
+        self.baker = PointBaker(self.pointset, self.lights, self.visibility, self.settings, request.chunk_points,
+                                occluder_bounds=bounds)
         self.seconds["primary_rays"] = time.perf_counter() - t2
         self.total_steps = len(self.baker.chunks)
         self.done_steps = 0

@@ -124,11 +124,11 @@ def test_agrees_with_lightmap_point_baker(baked):
     _, job, out, _ = baked
     ps = job.pointset
     same = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids, ps.prev), job.lights, job.visibility,
-                      job.settings, chunk_points=777).run()
+                      job.settings, chunk_points=777, occluder_bounds=job.baker.occluder_bounds).run()
     np.testing.assert_array_equal(same.shadow_factor(), job.result.shadow_factor())
     np.testing.assert_array_equal(same.tests, job.result.tests)
     other = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids + 10**7, np.full(len(ps), -1)), job.lights,
-                       job.visibility, job.settings).run()
+                       job.visibility, job.settings, occluder_bounds=job.baker.occluder_bounds).run()
     floor = _floor(job)
     d = other.shadow_factor()[floor] - job.result.shadow_factor()[floor]
     assert np.abs(d).mean() < 0.01

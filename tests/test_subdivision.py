@@ -54,7 +54,10 @@ def test_high_preset_error_falls_with_the_tolerance():
     paper = _pen_rmse(shade_light(pts, nrm, light, vis, Settings.preset("paper"), q, prev), exact)
     errs, tests = [], []
     for tol in (0.5, 0.2, 0.05):
-        res = shade_light(pts, nrm, light, vis, Settings.preset("high", subdivision_tolerance=tol), q, prev,
+        # Depth and RSB tolerance must follow the outline tolerance down, or
+        # their own error floor (~5e-4 at depth 3, epsilon 0.02) shows.
+        res = shade_light(pts, nrm, light, vis,
+                          Settings.preset("high", subdivision_tolerance=tol, max_depth=4, epsilon=0.01), q, prev,
                           occluder_bounds=ob)
         errs.append(_pen_rmse(res, exact))
         tests.append(res.tests.mean())
@@ -88,7 +91,7 @@ def test_depth_zero_is_the_papers_algorithm():
     pts, nrm, q, prev = sc.floor_grid(16)
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
-    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("paper"), q, prev)
+    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("paper", max_depth=0), q, prev)
     assert a.config_counts["subdivided"] == 0 and not np.any(a.config & SUBDIVIDED)
 
 

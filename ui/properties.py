@@ -416,6 +416,7 @@ def request_from_scene(scene, context=None) -> BakeRequest:
         margin=int(settings.margin),
         backend=prefs.backend,
         output_dir=resolve_output_dir(settings.output_dir),
+        create_output_dir=True,  # like render output, the panel makes its folder (at the end of the bake)
         file_format=settings.file_format.lower(),
         half_float=bool(settings.half_float),
         overwrite=bool(settings.overwrite),
