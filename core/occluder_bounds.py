@@ -141,11 +141,23 @@ class OccluderBounds:
                 bi = np.repeat(child_start[bi], num) + offset
                 pi = np.repeat(pi, num)
         if triangles and pi.size:
-            sub = max(1, _CHUNK // (8 * self.leaf_tris.shape[1]))
-            for t in range(0, pi.size, sub):
-                ps, bs = pi[t:t + sub], bi[t:t + sub]
-                hit = self._triangles_overlap(points[ps], polys[ps], self.leaf_tris[bs])
-                out[ps[hit]] = True
+            # Leaf by leaf per point, in rounds: a point that meets a triangle
+            # is settled and drops out (shadowed points meet one quickly), so
+            # the triangle tests concentrate on the near misses.
+            order = np.argsort(pi, kind="stable")
+            pi, bi = pi[order], bi[order]
+            run_start = np.r_[0, np.flatnonzero(np.diff(pi)) + 1]
+            rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
+            per_round = 4
+            for r in range(0, int(rank.max()) + 1, per_round):
+                sel = np.flatnonzero((rank >= r) & (rank < r + per_round))
+                sel = sel[~out[pi[sel]]]
+                sub = max(1, _CHUNK // (8 * self.leaf_tris.shape[1]))
+                for t in range(0, sel.size, sub):
+                    ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
+                    hit = self._triangles_overlap(points[ps], polys[ps], self.leaf_tris[bs])
+                    out[ps[hit]] = True
+            return out
         else:
             out[pi] = True
         return out
