@@ -101,10 +101,15 @@ class PointBaker:
     """Steps through the chunks of one point set; ``step()`` bakes one chunk."""
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None):
+                 occluder_bounds=None, workers: int = 1):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
-        no tests; needed for the C000 blind-spot repair)."""
+        no tests; needed for the C000 blind-spot repair). ``workers``:
+        chunks baked at once in threads (never changes the answer)."""
+        if not (isinstance(workers, int) and 1 <= workers <= 64):
+            raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
+        self.workers = workers
+        self._executor = None
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -134,11 +139,38 @@ class PointBaker:
         return 1.0 if not self.chunks else self.next_chunk / len(self.chunks)
 
     def step(self) -> bool:
+        """Bake the next chunk (``workers`` chunks at once, in threads);
+        True once every chunk is done."""
         if self.done:
             return True
-        start, stop = self.chunks[self.next_chunk]
-        ps, r = self.pointset, self._result
         t0 = time.perf_counter()
+        batch = list(range(self.next_chunk, min(len(self.chunks), self.next_chunk + self.workers)))
+        if len(batch) > 1:
+            # Chunks are independent rows writing disjoint slices, so threads
+            # change nothing in the answer; Embree and numpy's large array
+            # operations release the GIL (BVHTree's Python loop does not).
+            counts = list(self._pool().map(self._bake_chunk, batch))
+        else:
+            counts = [self._bake_chunk(batch[0])]
+        r = self._result
+        for c in counts:  # merged in chunk order: deterministic
+            for k, v in c.items():
+                r.config_counts[k] = r.config_counts.get(k, 0) + v
+        r.seconds["shade"] += time.perf_counter() - t0
+        self.next_chunk = batch[-1] + 1
+        return self.done
+
+    def _pool(self):
+        if self._executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
+        return self._executor
+
+    def _bake_chunk(self, index: int) -> dict:
+        start, stop = self.chunks[index]
+        ps, r = self.pointset, self._result
+        counts = {}
         local_prev = np.where(ps.prev[start:stop] >= 0, ps.prev[start:stop] - start, -1)
         pts, nrm, qid = ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop]
         m = stop - start
@@ -158,7 +190,7 @@ class PointBaker:
             if sel.size < m:
                 r.unshadowed[li, start:stop] = un[li]
                 r.shadowed[li, start:stop] = un[li]
-                r.config_counts["light_skipped"] = r.config_counts.get("light_skipped", 0) + int(m - sel.size)
+                counts["light_skipped"] = counts.get("light_skipped", 0) + int(m - sel.size)
             if sel.size:
                 if sel.size < m:  # restrict the rows' sweep order to the shaded points
                     pos = np.full(m, -1, dtype=np.int64)
@@ -174,22 +206,25 @@ class PointBaker:
                 r.shadowed[li, start + sel] = lr.shadowed
                 r.tests[start + sel] += lr.tests
                 code[sel] = lr.config
-            else:
-                lr = None
+                for k, v in lr.config_counts.items():
+                    counts[k] = counts.get(k, 0) + int(v)
             codes.append(code)
-            if lr is None:
-                continue
-            for k, v in lr.config_counts.items():
-                r.config_counts[k] = r.config_counts.get(k, 0) + int(v)
         r.config[start:stop] = dominant_config(np.stack(codes, axis=1))
-        r.seconds["shade"] += time.perf_counter() - t0
-        self.next_chunk += 1
-        return self.done
+        return counts
 
     def run(self) -> PointBakeResult:
-        while not self.step():
-            pass
+        try:
+            while not self.step():
+                pass
+        finally:
+            self.close()
         return self._result
+
+    def close(self) -> None:
+        """Stop the worker threads (also done by ``run``)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     def result(self) -> PointBakeResult:
         if not self.done:
@@ -198,6 +233,6 @@ class PointBaker:
 
 
 def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                occluder_bounds=None) -> PointBakeResult:
+                occluder_bounds=None, workers: int = 1) -> PointBakeResult:
     """Bake every point against every light (blocking)."""
-    return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds).run()
+    return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, workers).run()

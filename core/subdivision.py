@@ -66,8 +66,13 @@ from .light import PolygonLight
 from .polygon_source import light_domains, light_layout
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child
-MIN_PIECE_SHARE = 0.1  # validate only pieces covering >= 10 % of their triangle
-VALIDATION_SPREAD = 0.6  # extra validation points: this far from a piece's centroid towards a corner
+import os as _os
+VALIDATION_POINTS = int(_os.environ.get("VP", 21))  # most validation points on a triangle
+VALIDATION_SCALE = float(_os.environ.get("VS", 21))  # validation points per unit share of the point's light
+VALIDATION_MIN = int(_os.environ.get("VMIN", 3))  # ... at least this many on any triangle with discontinuities
+VALIDATION_OCCLUDED = int(_os.environ.get("VOCC", 3))  # ... at most this many on a fully occluded C000 triangle
+SUSPECT = int(_os.environ.get('SUS', 1))
+VALIDATION_MARGIN = float(_os.environ.get("VMARG", 0.03))  # skip points this close (x triangle size) to a minority polygon's edge
 
 
 @dataclass
@@ -161,64 +166,113 @@ def _inside_convex(poly, counts, nrm, x):
     return (counts >= 3) & (np.all(c >= 0.0, axis=1) | np.all(c <= 0.0, axis=1))
 
 
-def _validate_pairs(ld, points, visibility):
-    """Section 3's prediction checked at its surest points: (bad (P,) bool, tests (P,))."""
+def _lattice(k: int) -> np.ndarray:
+    """The first ``k`` points of Roberts' R2 sequence in the unit square
+    (k, 2): additive recurrence on the plastic number, low discrepancy for
+    every prefix and no preferred direction (a Fibonacci lattice lines up
+    along u + v after the fold into a triangle)."""
+    g = 1.32471795724474602596  # plastic number: g^3 = g + 1
+    i = np.arange(1, k + 1)[:, None]
+    return (0.5 + i * np.array([1.0 / g, 1.0 / (g * g)])) % 1.0
+
+
+def _validation_counts(ld, points, normals, total, suspect, lit_check):
+    """Validation points per pair: VALIDATION_POINTS scaled by the triangle's
+    share of the point's whole light (a miss costs at most that share),
+    at least VALIDATION_MIN; VALIDATION_OCCLUDED for fully occluded C000."""
+    dom = ld.domains
+    pp = ld.pair_point
+    f_tri = np.abs(form_factor(points[pp], normals[pp], dom.triangles, np.full(len(pp), 3)))
+    share = f_tri / np.where(total[pp] > 0, total[pp], 1.0)
+    k = np.clip(np.ceil(VALIDATION_SCALE * share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
+    if suspect is not None:
+        k = np.where(suspect[pp], VALIDATION_POINTS, k)
+    base = dom.config & CONFIG_MASK
+    disc = (base != Config.C000) | ((dom.config & MF_USED) != 0)
+    occ = (base == Config.C000) & ~dom.base_visible
+    lit = lit_check if lit_check is not None else np.zeros(len(pp), bool)
+    return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
+
+
+def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect=None, lit_check=None):
+    """Section 3's prediction checked at well-spread points of each triangle:
+    (bad (P,) bool, tests (P,)).
+
+    A randomly shifted R2 point set (Cranley-Patterson rotation keyed by
+    (seed, query, triangle slot)) folded into the triangle; each point's
+    expected visibility is the predicted domain's there (inside a minority
+    polygon: its visibility, else the majority's). Points within
+    VALIDATION_MARGIN (relative to the triangle's size) of a minority
+    polygon's boundary are skipped: there the chord polygon and the true
+    outline legitimately differ. The shift breaks any alignment between the
+    points and periodic occluders (slats aliasing VS's regular probes)."""
     dom = ld.domains
     p = len(ld.pair_point)
-    tri = dom.triangles
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    a_tri = 0.5 * np.linalg.norm(nrm, axis=1)
-    nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    c_tri = tri.mean(axis=1)
-    targets, owner, expect = [], [], []
-    base = dom.config & CONFIG_MASK
-    # Fully occluded C000: the centroid should be occluded too.
-    occ = np.flatnonzero((base == Config.C000) & ~dom.base_visible)
-    targets.append(c_tri[occ]); owner.append(occ); expect.append(np.zeros(occ.size, bool))
-    rest_area = a_tri.copy()
-    rest_moment = a_tri[:, None] * c_tri
-    any_min = np.zeros(p, bool)
-    inside_any = np.zeros(p, bool)
-    cents = []
-    for slot in range(2):
-        cnt = dom.minority_counts[:, slot]
-        has = cnt >= 3
-        area, cen = _fan_area_centroid(dom.minority[:, slot], np.maximum(cnt, 1), nrm_u)
-        area = np.abs(np.where(has, area, 0.0))
-        rest_area = rest_area - area
-        rest_moment = rest_moment - area[:, None] * cen
-        any_min |= has
-        cents.append((has, area, cen))
-        sel = np.flatnonzero(has & (area >= MIN_PIECE_SHARE * a_tri))
-        targets.append(cen[sel]); owner.append(sel); expect.append(dom.minority_visible[sel])
-        # Three more points spread over the piece (towards three of its
-        # corners), so a piece straddling several thin occluders is caught.
-        for j in range(3):
-            corner = dom.minority[sel, slot][np.arange(sel.size), (j * cnt[sel]) // 3]
-            targets.append(cen[sel] + VALIDATION_SPREAD * (corner - cen[sel]))
-            owner.append(sel); expect.append(dom.minority_visible[sel])
-    c_rest = rest_moment / np.maximum(rest_area, 1e-300)[:, None]
-    for slot in range(2):
-        inside_any |= _inside_convex(dom.minority[:, slot], dom.minority_counts[:, slot], nrm_u, c_rest)
-    sel = np.flatnonzero(any_min & (rest_area >= MIN_PIECE_SHARE * a_tri) & ~inside_any)
-    targets.append(c_rest[sel]); owner.append(sel); expect.append(dom.base_visible[sel])
-    # And halfway from the rest's centroid to each triangle corner outside
-    # every minority piece.
-    for k in range(3):
-        x = 0.5 * (c_rest + tri[:, k])
-        out = any_min & (rest_area >= MIN_PIECE_SHARE * a_tri)
-        for slot in range(2):
-            out &= ~_inside_convex(dom.minority[:, slot], dom.minority_counts[:, slot], nrm_u, x)
-        sel = np.flatnonzero(out)
-        targets.append(x[sel]); owner.append(sel); expect.append(dom.base_visible[sel])
-    owner = np.concatenate(owner)
     bad = np.zeros(p, bool)
     tests = np.zeros(p, np.int64)
-    if owner.size:
-        pp = ld.pair_point[owner]
-        seen = ~visibility.occluded(points[pp], np.concatenate(targets))
-        np.logical_or.at(bad, owner, seen != np.concatenate(expect))
-        np.add.at(tests, owner, 1)
+    kp = _validation_counts(ld, points, normals, total, suspect, lit_check)
+    rows = np.flatnonzero(kp > 0)
+    if not rows.size:
+        return bad, tests
+    L = VALIDATION_POINTS
+    lat = _lattice(L)
+    pp = ld.pair_point[rows]
+    q = query[pp][:, None]
+    slot = ld.pair_slot[rows][:, None]
+    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
+    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
+    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
+    t = (lat[None, :, 1] + dv) % 1.0
+    fold = s + t > 1.0
+    s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
+    tri = dom.triangles[rows]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    x = a[:, None] + s[..., None] * (b - a)[:, None] + t[..., None] * (c - a)[:, None]  # (R, L, 3)
+    nrm = np.cross(b - a, c - a)
+    size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
+    nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    use = np.arange(L)[None, :] < kp[rows][:, None]
+    # 2-D frame of the triangle's plane (counter-clockwise about nrm_u).
+    e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
+    e2 = np.cross(nrm_u, e1)
+    xu = np.einsum("rlj,rj->rl", x - a[:, None], e1)
+    xv = np.einsum("rlj,rj->rl", x - a[:, None], e2)
+    weight = dom.base_visible[rows][:, None].astype(np.int64) * np.ones(use.shape, np.int64)
+    sign = np.where(dom.minority_visible[rows], 1, -1)[:, None]
+    for sl in range(2):
+        poly = dom.minority[rows, sl]
+        cnt = dom.minority_counts[rows, sl]
+        kk = poly.shape[1]
+        pu = np.einsum("rkj,rj->rk", poly - a[:, None], e1)
+        pv = np.einsum("rkj,rj->rk", poly - a[:, None], e2)
+        wind = np.zeros(use.shape, np.int64)
+        dmin = np.full(use.shape, np.inf)
+        for e in range(kk):
+            real = (e < cnt)[:, None]  # edge e -> e+1 (the last real one wraps to vertex 0)
+            nx = np.where(e + 1 < cnt, (e + 1) % kk, 0)
+            u0, v0 = pu[:, e][:, None], pv[:, e][:, None]
+            u1 = np.take_along_axis(pu, nx[:, None], axis=1)
+            v1 = np.take_along_axis(pv, nx[:, None], axis=1)
+            left = (u1 - u0) * (xv - v0) - (xu - u0) * (v1 - v0)
+            up = (v0 <= xv) & (xv < v1) & (left > 0)
+            down = (v1 <= xv) & (xv < v0) & (left < 0)
+            wind += np.where(real, up.astype(np.int64) - down.astype(np.int64), 0)
+            du_, dv_ = u1 - u0, v1 - v0
+            dd = du_ * du_ + dv_ * dv_
+            h = np.clip(((xu - u0) * du_ + (xv - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            dist = np.hypot(xu - u0 - h * du_, xv - v0 - h * dv_)
+            dmin = np.where(real, np.minimum(dmin, dist), dmin)
+        has = (cnt >= 3)[:, None]
+        weight += np.where(has, sign * wind, 0)
+        use &= ~has | (dmin > VALIDATION_MARGIN * size[:, None])
+    # The predicted domain counts each point weight times (0 or 1 when the
+    # prediction is a valid domain): it expects visibility where weight > 0.
+    expect = weight > 0
+    rr, ll = np.nonzero(use)
+    if rr.size:
+        seen = ~visibility.occluded(points[pp[rr]], x[rr, ll])
+        np.logical_or.at(bad, rows[rr], seen != expect[rr, ll])
+        np.add.at(tests, rows[rr], 1)
     return bad, tests
 
 
@@ -264,7 +318,7 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed):
 
 
 def shade_faces(points, normals, light, visibility, settings, query, prev, *, total=None, depth: int = 0,
-                bounds=None, minimum_finding: bool = True) -> FaceShading:
+                bounds=None, minimum_finding: bool = True, suspect=None) -> FaceShading:
     """Per-face unshadowed / shadowed form factors of ``light`` at N points,
     with subdivision below ``depth`` (see the module docstring). ``total``
     (N,): the point's whole unshadowed form factor of the top-level light
@@ -300,13 +354,15 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     # --- Triggers per (point, triangle) pair, then per (point, face).
     base = dom.config & CONFIG_MASK
     disc = (base != Config.C000) | ((dom.config & MF_USED) != 0)
-    bad, v_tests = _validate_pairs(ld, points, visibility)
-    np.add.at(tests, ld.pair_point, v_tests)
     blind = np.zeros(len(base), bool)
     if bounds is not None:
         lit = np.flatnonzero((base == Config.C000) & dom.base_visible)
         if lit.size:
             blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
+    last = depth >= settings.max_depth
+    bad, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, total, suspect,
+                                   blind if last else None)
+    np.add.at(tests, ld.pair_point, v_tests)
     key = (ld.pair_point, ld.pair_face)
     f_bad = np.zeros((n, n_faces), bool)
     f_disc = np.zeros((n, n_faces), bool)
@@ -328,7 +384,8 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
             sub_settings = settings.with_(seed=_child_seed(settings.seed, depth, fi))
             sub = shade_faces(points[sel], normals[sel], child_light(light, fi), visibility, sub_settings,
                               query[sel], _restrict_prev(prev, sel), total=total[sel], depth=depth + 1,
-                              bounds=bounds, minimum_finding=minimum_finding)
+                              bounds=bounds, minimum_finding=minimum_finding,
+                              suspect=f_bad[sel, fi] if SUSPECT else None)
             sh[sel, fi] = np.clip(sub.shadowed.sum(axis=1), 0.0, un[sel, fi])
             tests[sel] += sub.tests
             flags[sel] |= np.uint8(SUBDIVIDED) | sub.flags

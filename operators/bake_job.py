@@ -80,6 +80,8 @@ def validate_request(request: BakeRequest) -> None:
         raise BakeError(f"PNG bit depth must be 8 or 16, got {request.png_bit_depth!r}")
     if request.chunk_points < 1:
         raise BakeError("chunk_points must be at least 1")
+    if not isinstance(request.workers, (int, np.integer)) or not 0 <= request.workers <= 64:
+        raise BakeError(f"workers must be 0 (automatic) or a thread count up to 64, got {request.workers!r}")
     settings_from_request(request)
 
 
@@ -106,6 +108,16 @@ def resolve_output_dir(path: str) -> str:
             "save it first or choose an absolute folder"
         )
     return os.path.abspath(bpy.path.abspath(path))
+
+
+def worker_count(request: BakeRequest, visibility) -> int:
+    """Threads for the bake: all cores where the backend releases the GIL
+    (Embree), one for mathutils' BVHTree (a Python loop gains nothing)."""
+    if request.workers:
+        return int(request.workers)
+    from ..core.embree_visibility import EmbreeVisibility
+
+    return max(1, min(8, os.cpu_count() or 1)) if isinstance(visibility, EmbreeVisibility) else 1
 
 
 def check_output_folder(path: str, create: bool = False) -> None:
@@ -218,6 +230,7 @@ class BakeJob:
         # Boxes around the occluders: points whose light frusta miss them all
         # are fully lit without a single ray (exact), and C000 blind spots show.
         self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
+        self.workers = worker_count(request, self.visibility)
         self.seconds["gather_occluders"] = time.perf_counter() - t1
 
         t2 = time.perf_counter()
@@ -247,7 +260,7 @@ class BakeJob:
             pts = raster.offset_points(texels.points, texels.normals, self.scale)
             ps = PointSet(pts, texels.normals, texels.query_ids, texels.prev)
             baker = PointBaker(ps, self.lights, self.visibility, self.settings, request.chunk_points,
-                               occluder_bounds=self.occluder_bounds)
+                               occluder_bounds=self.occluder_bounds, workers=self.workers)
             outs = []
             for key, chans, stem in _channel_outputs(request, obj.name, light_names):
                 path = os.path.join(self.output_dir, f"{stem}.{request.file_format}") if self.output_dir else None
@@ -320,7 +333,7 @@ class BakeJob:
         if self._current >= len(self.receivers):
             return True
         self.receivers[self._current].baker.step()
-        self.done_steps += 1
+        self.done_steps = sum(r.baker.next_chunk for r in self.receivers)  # a step may bake several chunks
         return self.done_steps >= self.total_steps
 
     def run(self, report=None) -> "BakeOutcome":
@@ -334,6 +347,8 @@ class BakeJob:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
         for r in self.receivers:
+            if r.baker is not None:
+                r.baker.close()
             r.baker = None
 
     # -- results ----------------------------------------------------------
@@ -358,6 +373,9 @@ class BakeJob:
         return res, out
 
     def finish(self) -> BakeOutcome:
+        for r in self.receivers:
+            if r.baker is not None:
+                r.baker.close()
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:
@@ -445,12 +463,213 @@ class BakeJob:
         }
 
 
+# -- pre-bake checks for the panel ----------------------------------------
+
+_PRECHECK_OVERLAP_RES = 96  # coarse texel grid for the UV-overlap estimate
+_PRECHECK_OVERLAP_MIN = 0.001  # as BakeJob: warn above 0.1 % of texels
+_precheck_cache: dict = {}  # (object, UV map, grid, digest of triangles and UVs) -> overlap fraction
+_PRECHECK_CACHE_SIZE = 64
+
+
+def _precheck_output_folder(path: str, create: bool):
+    """The output-folder problem BakeJob would raise, or None, without
+    writing anything (``os.access``; BakeJob probes with a real file)."""
+    import bpy
+
+    path = os.path.abspath(bpy.path.abspath(path))
+    if os.path.isdir(path):
+        if not os.access(path, os.W_OK | os.X_OK):
+            return f"output folder {path!r} is not writable; choose another folder"
+        return None
+    if os.path.exists(path):
+        return f"output path {path!r} is not a folder"
+    if not create:
+        return f"output folder {path!r} does not exist; create it or choose another folder"
+    probe = path
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        return f"output path {probe!r} is not a folder (needed to create {path!r})"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"cannot create output folder {path!r}: {probe!r} is not writable"
+    return None
+
+
+def _has_active_modifiers(obj) -> bool:
+    return any(m.show_viewport for m in getattr(obj, "modifiers", ()))
+
+
+def _mesh_world_triangles(obj, polygons: bool = True):
+    """World-space vertex positions (V,3), loop triangles' vertex (T,3) and
+    corner (T,3) indices and polygon index (T,) of ``obj``'s own mesh data
+    (read in Blender's native float32/int32, the fast ``foreach_get``)."""
+    mesh = obj.data
+    nv = len(mesh.vertices)
+    co = np.empty(nv * 3, dtype=np.float32)
+    position = mesh.attributes.get("position")
+    (position.data if position is not None else mesh.vertices).foreach_get("vector" if position is not None else "co", co)
+    tris = mesh.loop_triangles
+    if len(tris) == 0 and len(mesh.polygons):
+        mesh.calc_loop_triangles()
+        tris = mesh.loop_triangles
+    nt = len(tris)
+    tl = np.empty(nt * 3, dtype=np.int32)
+    tris.foreach_get("loops", tl)
+    corner_vert = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_vert)
+    tv = corner_vert[tl]  # faster than loop_triangles' derived "vertices"
+    tp = np.empty(nt if polygons else 0, dtype=np.int32)
+    if polygons:
+        tri_poly = getattr(mesh, "loop_triangle_polygons", None)
+        (tri_poly if tri_poly is not None else tris).foreach_get("value" if tri_poly is not None else "polygon_index", tp)
+    m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
+    with np.errstate(invalid="ignore", over="ignore"):
+        co_w = co.reshape(nv, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+    return co_w, tv.reshape(nt, 3), tl.reshape(nt, 3), tp
+
+
+def _triangle_area2(p) -> np.ndarray:
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+
+def _light_problems(obj, label, memo):
+    """(usable, [(severity, message)]) for one light candidate, the way
+    ``gather.gather_lights`` decides (zero area or emission: skipped)."""
+    import math as _m
+
+    if obj.type == "LIGHT":
+        light = obj.data
+        if light.type != "AREA":
+            return False, [("WARNING", f"light {label!r}: {light.type.lower()} lights are not supported; ignored")]
+        a = float(light.size)
+        b = float(light.size_y) if light.shape in ("RECTANGLE", "ELLIPSE") else a
+        m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
+        area = a * b * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
+        if not (area > 0.0 and _m.isfinite(area)):
+            return False, [("WARNING", f"light {label!r} has zero area (size {a:g} x {b:g} with its scale); it is skipped")]
+        colour = np.array(light.color[:3], dtype=np.float64)
+        if getattr(light, "use_temperature", False):
+            colour = colour * np.array(light.temperature_color[:3], dtype=np.float64)
+        if not np.any(colour * float(light.energy) > 0.0):
+            return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
+        return True, []
+    if obj.type not in gather.MESH_LIKE or not obj.material_slots:
+        return False, []
+    def emission_of(mat):  # (RGB emission, has an emitter node), once per material and call
+        key = mat.name_full if mat is not None else None
+        if key not in memo:
+            memo[key] = (gather.material_emission(mat), gather._has_emitter(mat))
+        return memo[key]
+
+    slots = [emission_of(s.material) for s in obj.material_slots]
+    emission = [e for e, _ in slots]
+    if not any(np.any(e > 0.0) for e in emission):
+        if any(h for _, h in slots):
+            return False, [("WARNING", f"light {label!r}: emissive material with zero strength; it is skipped")]
+        return False, []
+    if obj.type != "MESH" or _has_active_modifiers(obj):
+        return True, []  # geometry known only after evaluation: trust it
+    co_w, tv, _tl, tp = _mesh_world_triangles(obj)
+    if len(tv) == 0:
+        return False, [("WARNING", f"light {label!r}: emissive mesh has no faces; it is skipped")]
+    mat_idx = np.empty(len(obj.data.polygons), dtype=np.int64)
+    obj.data.polygons.foreach_get("material_index", mat_idx)
+    emits = np.any(np.array(emission)[np.clip(mat_idx, 0, len(emission) - 1)] > 0.0, axis=1)[tp]
+    area2 = _triangle_area2(co_w[tv[emits]])
+    s = gather.scene_scale(co_w)
+    if not np.any(area2 > 1e-12 * s * s):
+        return False, [("WARNING", f"light {label!r}: its emissive faces have zero area; it is skipped")]
+    return True, []
+
+
+def _light_candidates(scene, view_layer):
+    """(object, instancer name or None) for what the depsgraph would offer
+    as lights: visible, render-enabled scene objects and the contents of
+    visible collection instances (one level)."""
+    for obj in scene.objects:
+        if obj.hide_render or not obj.visible_get(view_layer=view_layer):
+            continue
+        yield obj, None
+        coll = obj.instance_collection if obj.instance_type == "COLLECTION" else None
+        if coll is not None:
+            for sub in coll.all_objects:
+                if not sub.hide_render:
+                    yield sub, obj.name
+
+
+_PRECHECK_OVERLAP_MAX_TRIANGLES = 200_000  # above: no estimate while drawing (BakeJob still warns)
+
+
+def _receiver_geometry_problems(obj, layer, request: BakeRequest) -> list:
+    """NaN, zero-area, out-of-range and overlapping-UV checks on ``obj``'s
+    own mesh. The overlap estimate (the one rasterising step) is cached by a
+    digest of the UVs and triangles, so moving an object does not redo it."""
+    co_w, tv, tl, _tp = _mesh_world_triangles(obj, polygons=False)
+    nl = len(layer.uv)
+    uv = np.empty(nl * 2, dtype=np.float32)
+    layer.uv.foreach_get("vector", uv)
+    uv = uv.reshape(nl, 2).astype(np.float64)
+    name = obj.name
+    if len(tv) == 0:
+        return [("ERROR", f"receiver {name!r} has no faces")]
+    finite_v = np.all(np.isfinite(co_w), axis=1)
+    finite_uv = np.all(np.isfinite(uv), axis=1)
+    if not (finite_v.all() and finite_uv.all()):
+        bad = ~(finite_v[tv].all(axis=1) & finite_uv[tl].all(axis=1))
+        return [("ERROR", f"receiver {name!r}: {int(bad.sum())} of {len(bad)} triangles have NaN or infinite "
+                          "positions or UVs")]
+    out = []
+    mask = np.zeros(len(co_w), dtype=bool)
+    mask[tv] = True
+    used = co_w[mask]
+    s = max(float(np.linalg.norm(used.max(axis=0) - used.min(axis=0))), 1e-6)  # as gather.scene_scale
+    area2 = _triangle_area2(co_w[tv])
+    degenerate = ~(area2 > 1e-12 * s * s)
+    if np.any(degenerate):
+        out.append(("ERROR", f"receiver {name!r}: {int(degenerate.sum())} of {len(degenerate)} triangles have "
+                             "zero area (merge by distance or dissolve degenerate faces)"))
+    tuv = uv[tl]
+    bad_uv = raster.uv_out_of_range(tuv)
+    if np.any(bad_uv):
+        out.append(("ERROR", f"receiver {name!r}: {int(np.count_nonzero(bad_uv))} triangles of UV map "
+                             f"{layer.name!r} lie outside [0, 1]; pack the UVs into the unit square"))
+        return out
+    if len(tl) > _PRECHECK_OVERLAP_MAX_TRIANGLES:
+        return out
+    res = _PRECHECK_OVERLAP_RES
+    if not request.texel_density and isinstance(request.resolution, (int, np.integer)) and request.resolution >= 1:
+        res = min(res, int(request.resolution))
+    key = (obj.name, layer.name, res, hash(tl.tobytes()), hash(uv.tobytes()))
+    overlap = _precheck_cache.get(key)
+    if overlap is None:
+        overlap = raster.uv_overlap_fraction(tuv, (res, res))
+        if len(_precheck_cache) >= _PRECHECK_CACHE_SIZE:
+            _precheck_cache.clear()
+        _precheck_cache[key] = overlap
+    if overlap > _PRECHECK_OVERLAP_MIN:
+        out.append(("WARNING", f"receiver {name!r}: about {overlap:.1%} of its texels are claimed by "
+                               f"overlapping UVs in {layer.name!r}"))
+    return out
+
+
 def precheck(scene, request: BakeRequest) -> list:
     """Cheap checks for the panel, before the user clicks Bake.
 
     Returns [(severity, message)] with severity "ERROR" (the bake cannot run)
     or "WARNING". It reads only object and mesh data (no rasterising beyond a
-    coarse UV-overlap estimate), so panels can call it while drawing.
+    coarse UV-overlap estimate, cached), writes nothing, and so panels can
+    call it while drawing. It covers every bad input ``BakeJob`` refuses:
+    bad request values, an unsaved file with a relative output folder, a
+    missing, non-folder or non-writable output folder, no usable light
+    (zero-area and zero-emission lights are reported and skipped), non-mesh
+    or missing receivers, no UV map, UVs outside [0, 1], NaN and zero-area
+    triangles; warnings for hidden receivers and overlapping UVs. Receivers
+    and mesh lights with active modifiers get only the checks that need no
+    evaluated geometry.
     """
     import bpy
 
@@ -459,48 +678,63 @@ def precheck(scene, request: BakeRequest) -> list:
         validate_request(request)
     except BakeError as exc:
         problems.append(("ERROR", str(exc)))
-    if request.output_dir and request.output_dir.startswith("//") and not bpy.data.filepath:
-        problems.append(("ERROR", "save the .blend first: the output folder is relative to it"))
-    has_light = False
-    for obj in scene.objects:
-        if request.lights and obj.name not in request.lights:
+    if request.output_dir:
+        if request.output_dir.startswith("//") and not bpy.data.filepath:
+            problems.append(("ERROR", f"save the .blend first: the output folder {request.output_dir!r} is relative to it"))
+        else:
+            msg = _precheck_output_folder(request.output_dir, request.create_output_dir)
+            if msg:
+                problems.append(("ERROR", msg))
+
+    view_layer = bpy.context.view_layer if bpy.context.scene == scene and bpy.context.view_layer else scene.view_layers[0]
+    include = set(request.lights) if request.lights else None
+    usable, matched, light_notes, memo = 0, set(), [], {}
+    for obj, parent in _light_candidates(scene, view_layer):
+        if include is not None and obj.name not in include and parent not in include:
             continue
-        if obj.type == "LIGHT" and obj.data.type == "AREA":
-            has_light = True
-            break
-        if obj.type == "MESH" and any(
-            slot.material is not None and gather.material_emission(slot.material).max() > 0 for slot in obj.material_slots
-        ):
-            has_light = True
-            break
-    if not has_light:
-        problems.append(("ERROR", "no lights: add an Area light or a mesh with an emissive material"))
+        ok, notes = _light_problems(obj, obj.name, memo)
+        light_notes.extend(notes)
+        if ok:
+            usable += 1
+            matched.update(n for n in (obj.name, parent) if n)
+    problems.extend(n for n in light_notes if "not supported" not in n[1] or not usable)
+    if include is not None:
+        missing = [n for n in request.lights if n not in matched]
+        if missing and usable:
+            problems.append(("ERROR", f"no usable light named {', '.join(map(repr, missing))}"))
+    if not usable:
+        which = f" among {', '.join(map(repr, request.lights))}" if include is not None else ""
+        problems.append(("ERROR", f"no lights{which}: add an Area light or a mesh with an emissive material "
+                                  "(zero-area and zero-emission lights are skipped)"))
+    elif request.mode == "shadowmask" and usable > 4:
+        problems.append(("ERROR", f"a shadowmask holds at most 4 lights; {usable} found — choose up to 4"))
+
     if not request.objects:
         problems.append(("ERROR", "no receivers: select the mesh objects to bake"))
     for name in request.objects:
-        obj = bpy.data.objects.get(name)
+        obj = bpy.data.objects.get(name) if isinstance(name, str) else name
         if obj is None:
             problems.append(("ERROR", f"no object named {name!r}"))
             continue
         if obj.type != "MESH":
-            problems.append(("ERROR", f"{obj.name!r} is not a mesh"))
+            problems.append(("ERROR", f"receiver {obj.name!r} is a {obj.type.lower()}, not a mesh"))
+            continue
+        if scene.objects.get(obj.name) is None:
+            problems.append(("ERROR", f"receiver {obj.name!r} is not in scene {scene.name!r}"))
             continue
         uv_layers = obj.data.uv_layers
         if len(uv_layers) == 0:
-            problems.append(("ERROR", f"{obj.name!r} has no UV map"))
+            problems.append(("ERROR", f"receiver {obj.name!r} has no UV map; add one and unwrap it"))
             continue
         if request.uv_map and request.uv_map not in uv_layers:
-            problems.append(("ERROR", f"{obj.name!r} has no UV map {request.uv_map!r}"))
+            problems.append(("ERROR", f"receiver {obj.name!r} has no UV map {request.uv_map!r}"))
             continue
-        if not obj.visible_get():
-            problems.append(("WARNING", f"{obj.name!r} is hidden; it will be baked anyway"))
+        if not obj.visible_get(view_layer=view_layer):
+            problems.append(("WARNING", f"receiver {obj.name!r} is hidden; it will be baked anyway"))
+        if _has_active_modifiers(obj):
+            continue  # its triangles are known only after evaluation; BakeJob checks them
         layer = uv_layers[request.uv_map] if request.uv_map else uv_layers.get(gather.default_uv_map(obj.data))
-        n = len(layer.uv)
-        uv = np.empty(n * 2)
-        layer.uv.foreach_get("vector", uv)
-        uv = uv.reshape(-1, 2)
-        if n and (uv.min() < -1e-6 or uv.max() > 1 + 1e-6):
-            problems.append(("ERROR", f"{obj.name!r}: UVs of {layer.name!r} lie outside [0, 1]"))
+        problems.extend(_receiver_geometry_problems(obj, layer, request))
     return problems
 
 

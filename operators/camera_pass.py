@@ -50,7 +50,7 @@ from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
 from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, _scene_and_depsgraph
-from .bake_job import resolve_output_dir, settings_from_request, validate_request
+from .bake_job import resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
 
 MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
@@ -234,7 +234,7 @@ class CameraJob:
             self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
         bounds = OccluderBounds(verts, tris) if len(tris) else None
         self.baker = PointBaker(self.pointset, self.lights, self.visibility, self.settings, request.chunk_points,
-                                occluder_bounds=bounds)
+                                occluder_bounds=bounds, workers=worker_count(request, self.visibility))
         self.seconds["primary_rays"] = time.perf_counter() - t2
         self.total_steps = len(self.baker.chunks)
         self.done_steps = 0
@@ -311,7 +311,7 @@ class CameraJob:
         if self.baker.done:
             return True
         self.baker.step()
-        self.done_steps += 1
+        self.done_steps = self.baker.next_chunk  # a step may bake several chunks
         return self.done_steps >= self.total_steps
 
     def run(self, report=None) -> BakeOutcome:
@@ -323,6 +323,8 @@ class CameraJob:
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
+        if self.baker is not None:
+            self.baker.close()
         self.baker = None
 
     # -- results ----------------------------------------------------------
@@ -357,6 +359,7 @@ class CameraJob:
         if self.done_steps < self.total_steps:
             raise BakeError("the bake is not done yet")
         t0 = time.perf_counter()
+        self.baker.close()
         res = self.baker.result()
         self.result = res
         outcome = BakeOutcome(warnings=list(self.warnings))

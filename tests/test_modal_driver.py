@@ -78,7 +78,7 @@ def test_tick_until_done(scene, tmp_path):
         assert driver.running and driver.progress >= last
         last = driver.progress
         assert "%" in driver.status_line()
-    assert ticks >= driver.job.total_steps - 1
+    assert ticks >= -(-driver.job.total_steps // driver.job.workers) - 1  # each tick bakes `workers` chunks
     out = driver.outcome
     assert driver.done and driver.progress == 1.0
     assert out.files and all((tmp_path / f).exists() for f in out.files)
@@ -98,7 +98,7 @@ def test_cancel_half_way_writes_nothing(scene, tmp_path):
     out_dir = tmp_path / "cancelled"
     out_dir.mkdir()
     driver = bake_operator.ModalBakeDriver(scene, request(out_dir, seed=11, mode="shadow"), budget=0.0)
-    for _ in range(driver.job.total_steps // 2):
+    for _ in range(driver.job.total_steps // (2 * driver.job.workers)):  # half-way
         assert not driver.tick()
     driver.cancel()
     assert driver.cancelled and not driver.running and driver.outcome is None
