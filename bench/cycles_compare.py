@@ -277,6 +277,21 @@ def run_timed(fn, max_runs):
     return out, statistics.median(times), len(times)
 
 
+def occluder_bounds(scene):
+    """The occluder bounds the lightmap job gives the core (operators/bake_job),
+    so Penumbra is measured as the product runs it; None where the core has none."""
+    try:
+        from penumbra.core.occluder_bounds import OccluderBounds
+    except ImportError:
+        return None
+    return OccluderBounds(*scene.occluder_mesh())
+
+
+def bounds_kw(bounds):
+    """bake_points keyword for the bounds (one worker thread: the comparison is per core)."""
+    return {} if bounds is None else {"occluder_bounds": bounds}
+
+
 # ----------------------------------------------------------------- Cycles
 
 
@@ -387,9 +402,12 @@ def run_block(light, n, args):
             f"lap {s['laplacian_rmse'] or float('nan'):.5f}")
         return entry
 
+    bounds = occluder_bounds(scene)
+    data["meta"]["penumbra_occluder_bounds"] = bounds is not None
+
     def penumbra(q):
         def fn():
-            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, Settings.preset(q))
+            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, Settings.preset(q), **bounds_kw(bounds))
             return r.shadow_factor(), r.tests.mean()
         return fn
 
@@ -463,6 +481,7 @@ def run_sweep(light, args):
     pts, nrm, qid, prev = scene.floor_grid(n)
     vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
     path = RESULTS / f"sweep_{light}_{n}.json"
+    bounds = occluder_bounds(scene)
     rows = []
     base = Settings.preset("high")
     if args.sweep_max_depth is not None:
@@ -473,7 +492,8 @@ def run_sweep(light, args):
         log(f"sweep {light}: subdivision_tolerance {tol} ...")
         try:
             t0 = time.perf_counter()
-            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, base.with_(subdivision_tolerance=tol))
+            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, base.with_(subdivision_tolerance=tol),
+                            **bounds_kw(bounds))
             sec = time.perf_counter() - t0
         except Exception as exc:
             traceback.print_exc()
@@ -520,9 +540,11 @@ def commit():
         return "unknown"
 
 
-ORDER = ["penumbra_paper", "penumbra_high", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
+ORDER = ["penumbra_paper", "penumbra_high", "penumbra_paper_nobounds", "penumbra_high_nobounds", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
          "strat_high"] + [f"cycles_{s}" for s in CYCLES_SAMPLES]
-SHORT = {"penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high", "strat_matched": "Stratified matched",
+SHORT = {"penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high",
+         "penumbra_paper_nobounds": "Penumbra paper (no bounds)", "penumbra_high_nobounds": "Penumbra high (no bounds)",
+         "strat_matched": "Stratified matched",
          "regular_matched": "Regular grid matched", "strat_4x": "Stratified 4x", "regular_4x": "Regular grid 4x",
          "strat_high": "Stratified = high", **{f"cycles_{s}": f"Cycles {s}" for s in CYCLES_SAMPLES}}
 COLOURS = {"penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9], "strat_matched": plots.PALETTE[2],
@@ -658,6 +680,8 @@ def write_report(command):
          f"- Page written: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by `{command}`, "
          f"commit `{commit()}`.",
          f"- Machine: {machine()}",
+         "- Penumbra runs `core/bake.bake_points` with one worker thread and, where the core has them, the "
+         "occluder bounds the lightmap job uses (`penumbra_occluder_bounds` in the results JSON).",
          f"- Visibility backend for Penumbra and the supersamplers: {BACKEND} (one thread); Cycles: CPU, "
          "all cores (`threads_mode` AUTO), the bake of a DIFFUSE pass with pass_filter {DIRECT}, colour off, "
          "no denoising, adaptive sampling off, max bounces 0, margin 0.", "",

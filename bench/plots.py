@@ -250,7 +250,7 @@ def loglog_figure(panels, xlabel, ylabel, title, legend_entries, panel_w=560, pa
     W = len(panels) * (panel_w + left + right)
     H = top + panel_h + bottom + leg_h + 10
     img = canvas(W, H)
-    text(img, W / 2, 10, title, BLACK, 3, "center")
+    text(img, W / 2, 10, title, BLACK, 3 if text_size(title, 3)[0] < W - 20 else 2, "center")
     for k, (ptitle, series) in enumerate(panels):
         xs = [x for s in series for x in s[0] if x and x > 0]
         ys = [y for s in series for y in s[1] if y and y > 0]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .visibility import Visibility, as_points
+from .visibility import Visibility, as_points, no_hits
 
 # Work arrays are (rays chunk, primitives); this bounds their element count.
 _CHUNK_ELEMENTS = 1 << 21
@@ -30,20 +30,10 @@ def _chunks(n_rays: int, n_prims: int):
         yield slice(lo, min(n_rays, lo + step))
 
 
-def _unit_directions(directions):
-    length = np.linalg.norm(directions, axis=1)
-    if np.any(length == 0.0):
-        raise ValueError("directions contain zero-length vectors")
-    return directions / length[:, None]
-
-
 def _facing(normals, directions):
     """Factor (N, 1) flipping each normal to face the ray origin."""
     return np.where(np.einsum("nj,nj->n", normals, directions) > 0.0, -1.0, 1.0)[:, None]
 
-
-def _no_hits(n):
-    return np.zeros(n, bool), np.full(n, np.inf), np.zeros((n, 3)), np.full(n, -1, np.int64)
 
 
 class SphereOccluders(Visibility):
@@ -80,8 +70,8 @@ class SphereOccluders(Visibility):
         return out
 
     def _first_hit(self, origins, directions, max_distance):
-        d = _unit_directions(directions)
-        hit, dist, normal, face = _no_hits(len(origins))
+        d = directions  # unit length (Visibility.first_hit)
+        hit, dist, normal, face = no_hits(len(origins))
         for s in _chunks(len(origins), self.n_faces):
             t0, t1, crosses = self._roots(origins[s], d[s])
             t = np.where(t0 > 0.0, t0, t1)  # from inside a sphere: its exit
@@ -202,8 +192,8 @@ class ConvexPolytopes(Visibility):
         return out
 
     def _first_hit(self, origins, directions, max_distance):
-        d = _unit_directions(directions)
-        hit, dist, normal, face = _no_hits(len(origins))
+        d = directions  # unit length (Visibility.first_hit)
+        hit, dist, normal, face = no_hits(len(origins))
         for s in _chunks(len(origins), self.normals.shape[0] * self.normals.shape[1]):
             t0, t1, k_in, k_out = self._interval(origins[s], d[s])
             entering = t0 > 0.0
@@ -311,8 +301,8 @@ class TriangleSoup(Visibility):
         return out
 
     def _first_hit(self, origins, directions, max_distance):
-        d = _unit_directions(directions)
-        hit, dist, normal, face = _no_hits(len(origins))
+        d = directions  # unit length (Visibility.first_hit)
+        hit, dist, normal, face = no_hits(len(origins))
         for s in _chunks(len(origins), 8 * self.n_faces):
             t = self._intersect(origins[s], d[s])
             t = np.where((t > 0.0) & (t <= max_distance), t, np.inf)
@@ -364,7 +354,7 @@ class Union(Visibility):
         return out
 
     def _first_hit(self, origins, directions, max_distance):
-        hit, dist, normal, face = _no_hits(len(origins))
+        hit, dist, normal, face = no_hits(len(origins))
         offset = 0
         for b in self.backends:
             h, t, n, f = b._first_hit(origins, directions, max_distance)

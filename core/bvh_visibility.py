@@ -17,7 +17,7 @@ import gc
 
 import numpy as np
 
-from .visibility import Visibility, as_points
+from .visibility import Visibility, as_points, no_hits
 
 
 def _check_mesh(vertices, triangles):
@@ -110,16 +110,10 @@ class BVHTreeVisibility(Visibility):
 
     def _first_hit(self, origins, directions, max_distance):
         n = len(origins)
-        hit = np.zeros(n, dtype=bool)
-        dist = np.full(n, np.inf)
-        normal = np.zeros((n, 3))
-        face = np.full(n, -1, dtype=np.int64)
+        hit, dist, normal, face = no_hits(n)
         if self._tree is None or n == 0:
             return hit, dist, normal, face
-        length = np.linalg.norm(directions, axis=1)
-        ok = length > 0.0
-        u = np.zeros_like(directions)
-        u[ok] = directions[ok] / length[ok, None]
+        u, ok = directions, np.ones(n, dtype=bool)  # unit length (Visibility.first_hit)
         cast = self._tree.ray_cast
         with _gc_paused():
             res = [cast(o, v, max_distance) for o, v in zip(origins.tolist(), u.tolist())]

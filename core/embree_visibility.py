@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bvh_visibility import _check_mesh
-from .visibility import Visibility
+from .visibility import Visibility, no_hits
 
 
 def _import_embree():
@@ -67,16 +67,10 @@ class EmbreeVisibility(Visibility):
 
     def _first_hit(self, origins, directions, max_distance):
         n = len(origins)
-        hit = np.zeros(n, dtype=bool)
-        dist = np.full(n, np.inf)
-        normal = np.zeros((n, 3))
-        face = np.full(n, -1, dtype=np.int64)
+        hit, dist, normal, face = no_hits(n)
         if self._scene is None or n == 0:
             return hit, dist, normal, face
-        length = np.linalg.norm(directions, axis=1)
-        ok = length > 0.0
-        u = np.zeros_like(directions)
-        u[ok] = directions[ok] / length[ok, None]
+        u, ok = directions, np.ones(n, dtype=bool)  # unit length (Visibility.first_hit)
         o = np.ascontiguousarray(origins - self._shift, dtype=np.float32)
         tfar = np.full(n, min(max_distance, 3.0e38), dtype=np.float32)
         res = self._scene.run(o, np.ascontiguousarray(u, dtype=np.float32), dists=tfar, query="INTERSECT", output=1)

@@ -30,19 +30,31 @@ Triggers (per (point, face), from its (point, triangle) pairs):
     shrinks (the bound is loose: the real error is a small fraction of it).
 (b) out-of-class evidence (active when ``max_depth`` > 0):
     - validation: the predicted visible domain is checked with tests at
-      the centroid of each predicted piece covering at least 10 % of its
-      triangle and at three points spread towards its corners (the minority
-      polygon(s); for the rest of the triangle its centroid and the points
-      halfway to the triangle's corners outside the minority), and one test
-      at the centroid of a fully occluded C000 triangle. A test that disagrees with the
-      prediction means more visibility changes than the configuration
-      allows (e.g. more than two along an edge, a hole, a thin occluder).
-      The 1-D finders report at most two changes per edge, so these tests
-      are how extra changes are detected;
+      well-spread points of the triangle: the first k points of Roberts' R2
+      low-discrepancy sequence, randomly shifted (Cranley-Patterson, keyed
+      by (level seed, query id, triangle slot), ``Stream.SUBDIVISION``) and
+      folded into the triangle. Each point's expected visibility is the
+      predicted domain's there (winding number of the minority polygon(s),
+      so non-convex and zig-zag pieces are judged correctly); points within
+      ``VALIDATION_MARGIN`` of a minority edge are skipped (the chord
+      polygon and the true outline legitimately differ there). A test that
+      disagrees means more visibility changes than the configuration allows
+      (more than two along an edge, a hole, thin or periodic occluders
+      aliased by VS's regular probes: the shift breaks the aliasing). The
+      1-D finders report at most two changes per edge, so these tests are
+      how extra changes are detected. k is sized by what a miss can cost:
+      ``VALIDATION_SCALE`` x the triangle's share of the point's whole
+      light, clipped to [``VALIDATION_MIN``, ``VALIDATION_POINTS``]; a
+      fully occluded C000 triangle gets at most ``VALIDATION_OCCLUDED``;
+      children of a face that already failed validation at this point
+      ("suspect": out-of-class occluders are known to be there) get
+      ``VALIDATION_POINTS`` whatever their share;
     - the C000 blind spot: a C000 triangle seen fully lit whose frustum
       meets an occluder box (``occluder_bounds``) may hide an occluder
       wholly inside it: it is subdivided (children whose frusta meet no box
-      are then exactly lit).
+      are then exactly lit). At ``max_depth`` such a triangle is validated
+      like one with discontinuities instead (a thin occluder can cross a
+      small child between the edge probes).
 
 At ``max_depth`` a face whose validation still fails falls back to jittered
 stratified sampling of that child (``FALLBACK_GRID``^2 samples per fan
@@ -66,13 +78,11 @@ from .light import PolygonLight
 from .polygon_source import light_domains, light_layout
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child
-import os as _os
-VALIDATION_POINTS = int(_os.environ.get("VP", 21))  # most validation points on a triangle
-VALIDATION_SCALE = float(_os.environ.get("VS", 21))  # validation points per unit share of the point's light
-VALIDATION_MIN = int(_os.environ.get("VMIN", 3))  # ... at least this many on any triangle with discontinuities
-VALIDATION_OCCLUDED = int(_os.environ.get("VOCC", 3))  # ... at most this many on a fully occluded C000 triangle
-SUSPECT = int(_os.environ.get('SUS', 1))
-VALIDATION_MARGIN = float(_os.environ.get("VMARG", 0.03))  # skip points this close (x triangle size) to a minority polygon's edge
+VALIDATION_POINTS = 21  # most validation points on one triangle (R2 set, module docstring)
+VALIDATION_SCALE = 40.0  # validation points per unit share of the point's whole light
+VALIDATION_MIN = 4  # at least this many on a triangle that is validated at all
+VALIDATION_OCCLUDED = 3  # at most this many on a fully occluded C000 triangle
+VALIDATION_MARGIN = 0.03  # skip points this close (x triangle size) to a minority polygon's edge
 
 
 @dataclass
@@ -143,29 +153,6 @@ def face_geometry(points, normals, light):
     return active, sign, np.maximum(un, 0.0)
 
 
-def _fan_area_centroid(poly, counts, nrm):
-    """Signed area (along ``nrm``) and centroid of padded polygons (P, K, 3)."""
-    k = poly.shape[1]
-    v0 = poly[:, :1]
-    a = poly[:, 1:k - 1] - v0
-    b = poly[:, 2:k] - v0
-    real = (np.arange(1, k - 1)[None, :] + 1) < counts[:, None]
-    ar = 0.5 * np.einsum("pkj,pj->pk", np.cross(a, b), nrm) * real
-    cen = (v0 + poly[:, 1:k - 1] + poly[:, 2:k]) / 3.0
-    area = ar.sum(axis=1)
-    c = np.einsum("pk,pkj->pj", ar, cen) / np.where(np.abs(area) > 0, area, 1.0)[:, None]
-    return area, c
-
-
-def _inside_convex(poly, counts, nrm, x):
-    """Is x (P, 3) inside the (padded, planar, convex) polygon (P, K, 3)?"""
-    nxt = np.roll(poly, -1, axis=1)
-    k = poly.shape[1]
-    # Edge from the last real vertex wraps to vertex 0: padding repeats the last one.
-    c = np.einsum("pkj,pj->pk", np.cross(nxt - poly, x[:, None, :] - poly), nrm)
-    return (counts >= 3) & (np.all(c >= 0.0, axis=1) | np.all(c <= 0.0, axis=1))
-
-
 def _lattice(k: int) -> np.ndarray:
     """The first ``k`` points of Roberts' R2 sequence in the unit square
     (k, 2): additive recurrence on the plastic number, low discrepancy for
@@ -196,7 +183,8 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
 
 def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect=None, lit_check=None):
     """Section 3's prediction checked at well-spread points of each triangle:
-    (bad (P,) bool, tests (P,)).
+    (bad (P,) bool, tests (P,)). ``suspect`` (N,): points whose parent face
+    failed validation; ``lit_check`` (P,): C000-lit pairs to validate too.
 
     A randomly shifted R2 point set (Cranley-Patterson rotation keyed by
     (seed, query, triangle slot)) folded into the triangle; each point's
@@ -385,7 +373,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
             sub = shade_faces(points[sel], normals[sel], child_light(light, fi), visibility, sub_settings,
                               query[sel], _restrict_prev(prev, sel), total=total[sel], depth=depth + 1,
                               bounds=bounds, minimum_finding=minimum_finding,
-                              suspect=f_bad[sel, fi] if SUSPECT else None)
+                              suspect=f_bad[sel, fi])
             sh[sel, fi] = np.clip(sub.shadowed.sum(axis=1), 0.0, un[sel, fi])
             tests[sel] += sub.tests
             flags[sel] |= np.uint8(SUBDIVIDED) | sub.flags

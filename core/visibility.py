@@ -49,17 +49,29 @@ class Visibility:
         return np.asarray(self._blocked(origins + e * d, targets - e * d), dtype=bool)
 
     def first_hit(self, origins, directions, max_distance: float = 1e30):
-        """Primary rays: (hit bool (N,), distance (N,), normal (N,3), face (N,))."""
+        """Primary rays: (hit bool (N,), distance (N,), unit normal facing the
+        origin (N, 3), face index (N,), −1 where nothing is hit). Backends get
+        unit directions."""
         origins = as_points("origins", origins)
         directions = as_points("directions", directions)
+        if origins.shape != directions.shape:
+            raise ValueError(f"origins and directions must both be (N, 3); got {origins.shape} and {directions.shape}")
+        length = np.linalg.norm(directions, axis=1)
+        if np.any(length == 0.0):
+            raise ValueError("directions contain zero-length vectors")
         self.calls += 1
-        return self._first_hit(origins, directions, float(max_distance))
+        return self._first_hit(origins, directions / length[:, None], float(max_distance))
 
     def _blocked(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:  # pragma: no cover
         raise NotImplementedError
 
     def _first_hit(self, origins, directions, max_distance):  # pragma: no cover
         raise NotImplementedError(f"{type(self).__name__} does not trace primary rays")
+
+
+def no_hits(n: int):
+    """The ``first_hit`` answer for n rays that hit nothing."""
+    return np.zeros(n, bool), np.full(n, np.inf), np.zeros((n, 3)), np.full(n, -1, np.int64)
 
 
 class Unoccluded(Visibility):

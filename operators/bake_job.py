@@ -187,7 +187,40 @@ def _channel_outputs(request: BakeRequest, obj_name: str, light_names: list):
     return [(f"{obj_name}/shadow", ["Y"], f"{stem}_shadow")]
 
 
-class BakeJob:
+class SteppedJob:
+    """What the lightmap and camera jobs share: progress, ETA, a status line
+    and ``run``. Subclasses set ``total_steps``, ``done_steps``, ``_t_start``
+    and ``message_prefix``, and implement ``step``, ``finish`` and
+    ``current_object``."""
+
+    message_prefix = ""
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if self.total_steps == 0 else self.done_steps / self.total_steps
+
+    @property
+    def eta_seconds(self):
+        if self.done_steps == 0:
+            return None
+        elapsed = time.perf_counter() - self._t_start
+        return elapsed / self.done_steps * (self.total_steps - self.done_steps)
+
+    @property
+    def message(self) -> str:
+        eta = self.eta_seconds
+        tail = f" ETA {eta:.1f}s" if eta is not None else ""
+        return f"{self.message_prefix}{self.current_object} {self.progress:.0%}{tail}"
+
+    def run(self, report=None) -> "BakeOutcome":
+        """Step to the end (calling ``report(job)`` after each step), then finish."""
+        while not self.step():
+            if report:
+                report(self)
+        return self.finish()
+
+
+class BakeJob(SteppedJob):
     def __init__(self, context_or_scene, request: BakeRequest):
         t0 = time.perf_counter()
         validate_request(request)
@@ -304,25 +337,8 @@ class BakeJob:
 
     # -- stepping ---------------------------------------------------------
     @property
-    def progress(self) -> float:
-        return 1.0 if self.total_steps == 0 else self.done_steps / self.total_steps
-
-    @property
     def current_object(self) -> str:
         return self.receivers[min(self._current, len(self.receivers) - 1)].name
-
-    @property
-    def eta_seconds(self):
-        if self.done_steps == 0:
-            return None
-        elapsed = time.perf_counter() - self._t_start
-        return elapsed / self.done_steps * (self.total_steps - self.done_steps)
-
-    @property
-    def message(self) -> str:
-        eta = self.eta_seconds
-        tail = f" ETA {eta:.1f}s" if eta is not None else ""
-        return f"{self.current_object} {self.progress:.0%}{tail}"
 
     def step(self) -> bool:
         """Bake one chunk; True once every chunk of every receiver is done."""
@@ -335,13 +351,6 @@ class BakeJob:
         self.receivers[self._current].baker.step()
         self.done_steps = sum(r.baker.next_chunk for r in self.receivers)  # a step may bake several chunks
         return self.done_steps >= self.total_steps
-
-    def run(self, report=None) -> "BakeOutcome":
-        """Step to the end (calling ``report(job)`` after each chunk), then finish."""
-        while not self.step():
-            if report:
-                report(self)
-        return self.finish()
 
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""

@@ -49,7 +49,7 @@ from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_
 from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
-from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, _scene_and_depsgraph
+from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
 from .bake_job import resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
 
@@ -155,8 +155,10 @@ def _histogram(values):
     return {"bin_edges": edges[:-1], "counts": hist.tolist()}
 
 
-class CameraJob:
+class CameraJob(SteppedJob):
     """The camera pass in steps; the same interface as ``BakeJob``."""
+
+    message_prefix = "camera "
 
     def __init__(self, context_or_scene, request: BakeRequest):
         t0 = time.perf_counter()
@@ -284,25 +286,8 @@ class CameraJob:
 
     # -- stepping ---------------------------------------------------------
     @property
-    def progress(self) -> float:
-        return 1.0 if self.total_steps == 0 else self.done_steps / self.total_steps
-
-    @property
     def current_object(self) -> str:
         return self.camera_name
-
-    @property
-    def eta_seconds(self):
-        if self.done_steps == 0:
-            return None
-        elapsed = time.perf_counter() - self._t_start
-        return elapsed / self.done_steps * (self.total_steps - self.done_steps)
-
-    @property
-    def message(self) -> str:
-        eta = self.eta_seconds
-        tail = f" ETA {eta:.1f}s" if eta is not None else ""
-        return f"camera {self.current_object} {self.progress:.0%}{tail}"
 
     def step(self) -> bool:
         """Bake one chunk of scanlines; True once all are done."""
@@ -313,12 +298,6 @@ class CameraJob:
         self.baker.step()
         self.done_steps = self.baker.next_chunk  # a step may bake several chunks
         return self.done_steps >= self.total_steps
-
-    def run(self, report=None) -> BakeOutcome:
-        while not self.step():
-            if report:
-                report(self)
-        return self.finish()
 
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""

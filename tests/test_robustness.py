@@ -8,7 +8,8 @@ from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
 from penumbra.core.visibility_backends import make_visibility
 
-ROBUST = Settings.preset("high")  # subdivision and the out-of-class repairs on
+DEFAULT = Settings.preset("paper")  # the product default: subdivision and the out-of-class repairs on
+ROBUST = Settings.preset("high")
 
 
 def _run(sc, settings, bounds=True):
@@ -20,23 +21,30 @@ def _run(sc, settings, bounds=True):
     return sf, sc.reference(vis), r
 
 
-@pytest.mark.parametrize("make", [m for m in SCENES if m is not fence], ids=lambda m: m.__name__)
-def test_largest_texel_error_below_0_1(make):
+@pytest.mark.parametrize("make", SCENES, ids=lambda m: m.__name__)
+def test_largest_texel_error_below_0_1_at_default_settings(make):
+    sf, ref, _ = _run(make(), DEFAULT)
+    assert np.abs(sf - ref).max() < 0.1
+
+
+@pytest.mark.parametrize("make", SCENES, ids=lambda m: m.__name__)
+def test_largest_texel_error_below_0_1_at_high_settings(make):
     sf, ref, _ = _run(make(), ROBUST)
     assert np.abs(sf - ref).max() < 0.1
 
 
-def test_fence_known_gap():
-    # Thin slats: the largest texel error is ~0.10 at the high preset (known
-    # gap); guard against regressions and keep the RMSE small.
-    sf, ref, _ = _run(fence(), ROBUST)
+def test_fence_thin_occluders_repaired():
+    # Slats alias VS's regular probes: the shifted validation points must
+    # catch them, and the RMSE stays small at the default settings.
+    sf, ref, r = _run(fence(), DEFAULT)
     err = np.abs(sf - ref)
-    assert err.max() < 0.15 and np.sqrt(np.mean(err ** 2)) < 0.03
+    assert err.max() < 0.1 and np.sqrt(np.mean(err ** 2)) < 0.02
+    assert r.config_counts["fallback"] > 0
 
 
 def test_c000_blind_spot_repair():
     sc = blind_spot()
-    sf0, ref, r0 = _run(sc, Settings.preset("paper"), bounds=False)
+    sf0, ref, r0 = _run(sc, Settings.preset("paper", max_depth=0), bounds=False)
     assert np.abs(sf0 - ref).max() > 0.1  # the paper's algorithm misses the occluder
     sf1, _, r1 = _run(sc, Settings.preset("paper", max_depth=2))
     assert np.abs(sf1 - ref).max() < 0.1  # blind-spot subdivision finds it
