@@ -248,13 +248,27 @@ class BakeJob(SteppedJob):
             if missing:
                 raise BakeError(f"no usable light named {', '.join(map(repr, missing))} (an Area light or an emissive mesh with non-zero area and emission)")
         if not self.lights:
-            raise BakeError("no lights found: add an Area light or a mesh with an emissive material (zero-strength and zero-area lights are skipped)")
+            skipped = [w for w in self.warnings if w.startswith("light ")]
+            why = f" ({'; '.join(skipped)})" if skipped else ""
+            raise BakeError("no lights found: add an Area light or a mesh with an emissive material"
+                            f" (zero-strength and zero-area lights are skipped){why}")
         if request.mode == "shadowmask" and len(self.lights) > 4:
             raise BakeError(f"a shadowmask holds at most 4 lights (one per RGBA channel); {len(self.lights)} found — choose up to 4 with the light list")
         self.seconds["gather_lights"] = time.perf_counter() - t0
 
+        # Receivers are read before the occluders, so a bad receiver (no UV
+        # map, NaN or zero-area faces) is named as such.
+        receiver_meshes = []
+        for obj in objs:
+            try:
+                receiver_meshes.append(gather.gather_receiver(depsgraph, obj, uv_map=request.uv_map or None))
+            except ValueError as exc:
+                raise BakeError(str(exc)) from None
+
         t1 = time.perf_counter()
         verts, tris = gather.gather_occluders(depsgraph)
+        if not np.all(np.isfinite(verts)):
+            raise BakeError("a shadow-casting object has NaN or infinite vertex coordinates; fix or hide it")
         self.scale = gather.scene_scale(verts) if len(verts) else 1.0
         self.visibility, notice = make_visibility(verts, tris, backend=request.backend, segment_epsilon=self.settings.segment_epsilon)
         if notice:
@@ -272,11 +286,7 @@ class BakeJob(SteppedJob):
             check_output_folder(self.output_dir, create=request.create_output_dir)
         self.receivers: list = []
         light_names = [l.name for l in self.lights]
-        for obj in objs:
-            try:
-                rm = gather.gather_receiver(depsgraph, obj, uv_map=request.uv_map or None)
-            except ValueError as exc:
-                raise BakeError(str(exc)) from None
+        for obj, rm in zip(objs, receiver_meshes):
             bad_uv = raster.uv_out_of_range(rm.uv)
             if np.any(bad_uv):
                 raise BakeError(
@@ -718,6 +728,10 @@ def precheck(scene, request: BakeRequest) -> list:
     elif request.mode == "shadowmask" and usable > 4:
         problems.append(("ERROR", f"a shadowmask holds at most 4 lights; {usable} found — choose up to 4"))
 
+    if request.camera:  # the camera pass shades what the camera sees: no receivers or UVs
+        if scene.camera is None:
+            problems.append(("ERROR", "no active camera: set the scene's camera for the camera pass"))
+        return problems
     if not request.objects:
         problems.append(("ERROR", "no receivers: select the mesh objects to bake"))
     for name in request.objects:

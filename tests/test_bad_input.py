@@ -242,8 +242,6 @@ def test_zero_emission_light(out, kind):
     refused(request(out, lights=[name]), [f"'{name}'", "emission"], [f"'{name}'", "zero"], severity="WARNING")
 
 
-@pytest.mark.xfail(strict=True, reason="BakeJob's 'no lights found' does not say which lights it skipped "
-                                       "(the names are only in job warnings); see the bad-input report")
 def test_zero_area_light_is_named_without_a_light_list(out):
     receiver()
     area_light(size=0.0)
@@ -409,8 +407,6 @@ def test_nan_uv_message(out):
     refused(request(out), ["'Floor'", "NaN"], ["'Floor'", "NaN"])
 
 
-@pytest.mark.xfail(strict=True, reason="a NaN vertex reaches the occluder visibility first, which raises a bare "
-                                       "ValueError ('vertices contains NaN ...') naming no object; see the report")
 def test_nan_vertex_message(out):
     _nan_vertex(receiver())
     area_light()
