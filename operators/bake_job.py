@@ -331,6 +331,9 @@ class BakeJob(SteppedJob):
             self.stats_path = os.path.join(self.output_dir, f"{outputs.sanitize_name(self.scene.name)}_stats.json")
         if self.stats_path:
             paths.append(self.stats_path)
+            folder = os.path.dirname(self.stats_path)
+            if folder != self.output_dir:
+                check_output_folder(folder, create=self.request.create_output_dir)
         if len(set(paths)) != len(paths):
             raise BakeError("two outputs would be written to the same file; rename the objects or lights")
         if not self.request.overwrite:
@@ -445,6 +448,7 @@ class BakeJob(SteppedJob):
         tests = np.concatenate(tests_all)
         outcome.stats = self._stats(tests, np.concatenate(configs_all), counts, per_receiver)
         if self.stats_path:
+            os.makedirs(os.path.dirname(self.stats_path), exist_ok=True)  # checked in _plan_writes
             outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
             outcome.files.append(self.stats_path)
         self.finished = True

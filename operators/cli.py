@@ -16,7 +16,6 @@ import dataclasses
 import math
 import os
 import sys
-import tempfile
 
 from .bake_request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
@@ -211,50 +210,6 @@ class CliError(Exception):
     """A one-line reason for exit status 1."""
 
 
-def check_output_dir(path: str) -> None:
-    """CliError unless files can be written to ``path`` (made if missing)."""
-    probe = path
-    while not os.path.exists(probe):
-        parent = os.path.dirname(probe)
-        if parent == probe:
-            break
-        probe = parent
-    if not os.path.isdir(probe):
-        raise CliError(f"output folder {path} cannot be made: {probe} is a file, not a folder")
-    if probe != path:
-        if not os.access(probe, os.W_OK | os.X_OK):
-            raise CliError(f"output folder {path} cannot be made: {probe} is read-only")
-        return
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".penumbra-write-test-", dir=path)
-        os.close(fd)
-        os.remove(tmp)
-    except OSError as exc:
-        raise CliError(f"output folder {path} is not writable: {exc.strerror or exc}") from None
-
-
-def _make_dirs(path: str) -> list:
-    """Create ``path`` and missing parents; return the folders made."""
-    made = []
-    probe = path
-    while not os.path.isdir(probe):
-        made.append(probe)
-        probe = os.path.dirname(probe)
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"cannot create output folder {path}: {exc.strerror or exc}") from None
-    return made
-
-
-def _remove_empty(folders) -> None:
-    for d in folders:  # deepest first
-        try:
-            os.rmdir(d)
-        except OSError:
-            pass
-
-
 def open_blend(path: str):
     import bpy
 
@@ -297,18 +252,11 @@ def run_bake(args) -> int:
     scene = bpy.data.scenes.get(args.scene) if args.scene else bpy.context.scene
     if scene is None:
         raise CliError(f"no scene named {args.scene!r} in {args.blend}")
-    request = request_from_args(args, scene)
-    check_output_dir(request.output_dir)
-    if request.stats_path:
-        check_output_dir(os.path.dirname(request.stats_path) or ".")
+    # BakeJob checks the folder and makes it (and only) when the bake ends.
+    request = dataclasses.replace(request_from_args(args, scene), create_output_dir=True)
     driver = None
-    made = _make_dirs(request.output_dir)
     try:
-        try:
-            driver = ModalBakeDriver(scene, request, budget=0.5)
-        except BaseException:
-            _remove_empty(made)
-            raise
+        driver = ModalBakeDriver(scene, request, budget=0.5)
         last = [None]
 
         def progress(d):

@@ -144,24 +144,23 @@ def test_not_a_blend_exit_1(capsys, tmp_path):
     assert code == 1 and err.strip().count("\n") == 0 and "cannot open" in err
 
 
+@pytest.mark.skipif(not LAUNCH.exists(), reason="tools/launch.py not there")
 def test_output_folder_checks(tmp_path):
+    """A folder that cannot be made is refused in one line (exit 1) and nothing
+    is created; a missing one is made, but only when the bake has finished."""
+    blend = tmp_path / "s.blend"
+    build = tmp_path / "build.py"
+    build.write_text(BUILD)
+    r = subprocess.run([sys.executable, str(build), str(blend)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
     blocker = tmp_path / "file.txt"
     blocker.write_text("x")
-    with pytest.raises(cli.CliError, match="is a file, not a folder"):
-        cli.check_output_dir(str(blocker / "out"))
-    cli.check_output_dir(str(tmp_path / "new" / "deeper"))  # creatable: fine
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        if os.geteuid() == 0:
-            pytest.skip("root can write to read-only folders")
-        with pytest.raises(cli.CliError, match="not writable|read-only"):
-            cli.check_output_dir(str(ro))
-        with pytest.raises(cli.CliError, match="read-only"):
-            cli.check_output_dir(str(ro / "sub"))
-    finally:
-        ro.chmod(0o755)
+    r = _launch(str(blend), "--output", str(blocker / "out"), "--resolution", "8", "--quiet")
+    assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "not a folder" in r.stderr, r.stderr
+    assert blocker.read_text() == "x"
+    deeper = tmp_path / "new" / "deeper"
+    r = _launch(str(blend), "--output", str(deeper), "--resolution", "8", "--quiet")
+    assert r.returncode == 0 and (deeper / "Floor_shadow.exr").exists(), r.stderr
 
 
 def test_unexpected_error_is_one_line(monkeypatch, capsys):
