@@ -129,7 +129,7 @@ def _triangle_frames(P: np.ndarray):
     return area2, n, heights, valid
 
 
-def _candidates(P: np.ndarray, w: int, h: int, conservative: bool):
+def _candidates(P: np.ndarray, w: int, h: int, conservative: bool, rows=None):
     """Yield batches of candidate pairs: dict with tri, x, y, dist (texels from
     centre to triangle, 0 inside), bary (M,3), strict (centre well inside)."""
     T = len(P)
@@ -144,8 +144,9 @@ def _candidates(P: np.ndarray, w: int, h: int, conservative: bool):
         x0, y0 = np.ceil(lo - 0.5 - _INSIDE_TOL).T
         x1, y1 = np.floor(hi - 0.5 + _INSIDE_TOL).T
     # Clip to the image; a box wholly outside gets a negative extent -> 0.
+    r0, r1 = (0, h) if rows is None else rows
     x0, x1 = np.maximum(x0, 0), np.minimum(x1, w - 1)
-    y0, y1 = np.maximum(y0, 0), np.minimum(y1, h - 1)
+    y0, y1 = np.maximum(y0, r0), np.minimum(y1, r1 - 1)
     nx = np.where(valid, x1 - x0 + 1, 0).clip(0).astype(np.int64)
     ny = np.where(valid, y1 - y0 + 1, 0).clip(0).astype(np.int64)
     count = nx * ny
@@ -258,7 +259,7 @@ def triangle_islands(uv, positions=None) -> np.ndarray:
 
 
 def rasterize(uv, positions, normals, resolution, margin: int = 16, conservative: bool = True,
-              islands=None) -> TexelSet:
+              islands=None, rows=None) -> TexelSet:
     """Rasterise per-triangle UVs (T,3,2) into texels; see the module docstring.
 
     ``positions`` (T,3,3) and ``normals`` (T,3,3) are world-space per-corner
@@ -266,7 +267,11 @@ def rasterize(uv, positions, normals, resolution, margin: int = 16, conservative
     a degenerate normal falls back to the triangle's geometric normal).
     ``margin`` is not used for coverage: it is carried for ``dilate``.
     ``islands`` (T,) optional island id per triangle (e.g. from the mesh's
-    own topology); by default ``triangle_islands(uv, positions)``."""
+    own topology); by default ``triangle_islands(uv, positions)``.
+    ``rows`` (r0, r1): only texel rows r0 <= y < r1. Bands of whole rows
+    give exactly the full raster's texels and ``prev`` links for those
+    rows, so a bake of any resolution can run band by band in bounded
+    memory."""
     uv = _tri_array("uv", uv, 2)
     positions = _tri_array("positions", positions, 3)
     normals = _tri_array("normals", normals, 3)
@@ -276,10 +281,14 @@ def rasterize(uv, positions, normals, resolution, margin: int = 16, conservative
     w, h = _resolution(resolution)
     if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
         raise ValueError(f"margin must be a non-negative integer (texels), got {margin!r}")
+    if rows is not None:
+        rows = (int(rows[0]), int(rows[1]))
+        if not 0 <= rows[0] < rows[1] <= h:
+            raise ValueError(f"rows must satisfy 0 <= r0 < r1 <= {h}, got {rows!r}")
     P = uv * np.array([w, h], dtype=np.float64)
 
     parts = []
-    for c in _candidates(P, w, h, bool(conservative)):
+    for c in _candidates(P, w, h, bool(conservative), rows):
         key = c["y"] * w + c["x"]
         parts.append(_best_per_texel(key, c["dist"], c["tri"], c["bary"]))
     if parts:

@@ -47,10 +47,35 @@ class BakeOutcome:
 
 @dataclass
 class _Receiver:
+    """One receiver, baked band by band: a band of whole texel rows is
+    rasterised, baked and written into the images, then dropped, so memory
+    stays bounded at any resolution (TDF's coherence runs along rows, so
+    bands never change an answer)."""
+
     name: str
-    texels: raster.TexelSet
-    baker: PointBaker
+    mesh: gather.ReceiverMesh
+    resolution: int
+    islands: np.ndarray  # (T,) UV island per triangle, computed once
     outputs: list  # [(array key, channel names, file path or None, image name)]
+    bands: list  # [(r0, r1)] rows per band
+    images: dict = field(default_factory=dict)  # key -> (h, w, C) float32, filled band by band
+    mask: np.ndarray = None  # (h, w) texels covered
+    next_band: int = 0
+    baker: PointBaker = None  # the band being baked
+    band_texels: raster.TexelSet = None
+    texels: int = 0
+    tests_sum: int = 0
+    tests_hist: np.ndarray = None
+    config_counts: dict = field(default_factory=dict)
+    dominant: np.ndarray = None  # texels per dominant configuration (8 base codes)
+    shade_seconds: float = 0.0
+
+    @property
+    def done(self) -> bool:
+        return self.next_band >= len(self.bands) and self.baker is None
+
+
+TESTS_HISTOGRAM_EDGES = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
 
 
 def settings_from_request(request: BakeRequest) -> Settings:
@@ -178,7 +203,9 @@ def _channel_outputs(request: BakeRequest, obj_name: str, light_names: list):
     if request.mode == "irradiance":
         return [(f"{obj_name}/irradiance", ["R", "G", "B"], f"{stem}_irradiance")]
     if request.mode == "shadowmask":
+        # RGBA, one light per channel as engines read it; unused channels stay 1.
         chans = [outputs.sanitize_name(n) for n in light_names[:4]]
+        chans += [f"unused{i}" for i in range(len(chans), 4)]
         return [(f"{obj_name}/shadowmask", chans, f"{stem}_shadowmask")]
     if request.per_light:
         return [
@@ -285,7 +312,8 @@ class BakeJob(SteppedJob):
         if self.output_dir:
             check_output_folder(self.output_dir, create=request.create_output_dir)
         self.receivers: list = []
-        light_names = [l.name for l in self.lights]
+        self.light_names = [l.name for l in self.lights]
+        rows_per_band_texels = request.chunk_points * self.workers
         for obj, rm in zip(objs, receiver_meshes):
             bad_uv = raster.uv_out_of_range(rm.uv)
             if np.any(bad_uv):
@@ -293,26 +321,24 @@ class BakeJob(SteppedJob):
                     f"receiver {obj.name!r}: {int(np.count_nonzero(bad_uv))} triangles of UV map {rm.uv_map!r} lie outside [0, 1]; "
                     "pack the UVs into the unit square"
                 )
+            uv_area = 0.5 * np.abs(np.cross(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
+            if not uv_area > 0:
+                raise BakeError(f"receiver {obj.name!r}: every triangle of UV map {rm.uv_map!r} has zero UV area; unwrap it")
             res = _resolution_for(request, rm)
             overlap = raster.uv_overlap_fraction(rm.uv, (res, res))
             if overlap > 0.001:
                 self.warnings.append(f"receiver {obj.name!r}: {overlap:.1%} of its texels are claimed by overlapping UVs in {rm.uv_map!r}")
-            texels = raster.rasterize(rm.uv, rm.positions, rm.normals, (res, res), margin=request.margin)
-            if len(texels) == 0:
-                raise BakeError(f"receiver {obj.name!r} covers no texel at {res}x{res}; raise the resolution or check its UVs")
-            pts = raster.offset_points(texels.points, texels.normals, self.scale)
-            ps = PointSet(pts, texels.normals, texels.query_ids, texels.prev)
-            baker = PointBaker(ps, self.lights, self.visibility, self.settings, request.chunk_points,
-                               occluder_bounds=self.occluder_bounds, workers=self.workers)
+            rows = max(1, rows_per_band_texels // res)
+            bands = [(r0, min(res, r0 + rows)) for r0 in range(0, res, rows)]
             outs = []
-            for key, chans, stem in _channel_outputs(request, obj.name, light_names):
+            for key, chans, stem in _channel_outputs(request, obj.name, self.light_names):
                 path = os.path.join(self.output_dir, f"{stem}.{request.file_format}") if self.output_dir else None
                 image_name = f"Penumbra {key.replace('/', ' ')}"
                 outs.append((key, chans, path, image_name))
-            self.receivers.append(_Receiver(obj.name, texels, baker, outs))
+            self.receivers.append(_Receiver(obj.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs, bands))
         self.seconds["rasterize"] = time.perf_counter() - t2
         self._plan_writes()
-        self.total_steps = sum(len(r.baker.chunks) for r in self.receivers)
+        self.total_steps = sum(len(r.bands) for r in self.receivers)
         self.done_steps = 0
         self._current = 0
         self._t_start = time.perf_counter()
@@ -353,17 +379,87 @@ class BakeJob(SteppedJob):
     def current_object(self) -> str:
         return self.receivers[min(self._current, len(self.receivers) - 1)].name
 
+    @property
+    def progress(self) -> float:
+        if self.total_steps == 0:
+            return 1.0
+        r = self.receivers[min(self._current, len(self.receivers) - 1)]
+        part = r.baker.progress if r.baker is not None else 0.0
+        return min(1.0, (self.done_steps + part) / self.total_steps)
+
     def step(self) -> bool:
-        """Bake one chunk; True once every chunk of every receiver is done."""
+        """Bake the next chunk(s) of the current band; True once every band
+        of every receiver is done."""
         if self.cancelled:
             raise BakeError("the bake was cancelled")
-        while self._current < len(self.receivers) and self.receivers[self._current].baker.done:
+        while self._current < len(self.receivers) and self.receivers[self._current].done:
             self._current += 1
         if self._current >= len(self.receivers):
             return True
-        self.receivers[self._current].baker.step()
-        self.done_steps = sum(r.baker.next_chunk for r in self.receivers)  # a step may bake several chunks
+        r = self.receivers[self._current]
+        if r.baker is None:
+            self._start_band(r)
+        if r.baker.step():
+            self._finish_band(r)
+            self.done_steps += 1
         return self.done_steps >= self.total_steps
+
+    def _start_band(self, r: _Receiver) -> None:
+        rm = r.mesh
+        t0 = time.perf_counter()
+        tex = raster.rasterize(rm.uv, rm.positions, rm.normals, (r.resolution, r.resolution),
+                               margin=self.request.margin, islands=r.islands, rows=r.bands[r.next_band])
+        self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + time.perf_counter() - t0
+        r.next_band += 1
+        if r.mask is None:
+            r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
+            r.tests_hist = np.zeros(len(TESTS_HISTOGRAM_EDGES) - 1, dtype=np.int64)
+            r.dominant = np.zeros(8, dtype=np.int64)
+            for key, chans, _, _ in r.outputs:
+                fill = 0.0 if self.request.mode == "irradiance" else 1.0
+                r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
+        r.band_texels = tex
+        pts = raster.offset_points(tex.points, tex.normals, self.scale)
+        ps = PointSet(pts, tex.normals, tex.query_ids, tex.prev)
+        # An empty band (no texel in these rows) still takes one step.
+        r.baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
+                             occluder_bounds=self.occluder_bounds, workers=self.workers) if len(tex) else _EmptyBaker()
+
+    def _finish_band(self, r: _Receiver) -> None:
+        tex, baker = r.band_texels, r.baker
+        r.baker, r.band_texels = None, None
+        if not len(tex):
+            return
+        baker.close()
+        res = baker.result()
+        x, y = tex.xy[:, 0], tex.xy[:, 1]
+        r.mask[y, x] = True
+        for key, values in self._values(r, res).items():
+            r.images[key][y, x] = values
+        r.texels += len(tex)
+        r.tests_sum += int(res.tests.sum())
+        r.tests_hist += np.histogram(res.tests, bins=TESTS_HISTOGRAM_EDGES)[0]
+        r.dominant += np.bincount(res.config & 7, minlength=8)[:8]
+        for k, v in res.config_counts.items():
+            r.config_counts[k] = r.config_counts.get(k, 0) + v
+        r.shade_seconds += res.seconds.get("shade", 0.0)
+
+    def _values(self, r: _Receiver, res) -> dict:
+        """Per-texel values (N, C) of each output of ``r`` from a band's result."""
+        out = {}
+        for key, chans, _, _ in r.outputs:
+            if self.request.mode == "irradiance":
+                values = res.irradiance()
+            elif self.request.mode == "shadowmask":
+                values = np.ones((len(res.tests), 4))  # unused channels stay unshadowed
+                for i in range(min(4, len(res.light_names))):
+                    values[:, i] = res.shadow_factor(i)
+            elif key.startswith(f"{r.name}/shadow/"):
+                values = res.shadow_factor(res.light_names.index(key.rsplit("/", 1)[1]))[:, None]
+            else:
+                values = res.shadow_factor()[:, None]
+            out[key] = values.astype(np.float32)
+        return out
 
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
@@ -374,26 +470,6 @@ class BakeJob(SteppedJob):
             r.baker = None
 
     # -- results ----------------------------------------------------------
-    def _arrays(self, r: _Receiver):
-        res = r.baker.result()
-        tex = r.texels
-        out = {}
-        for key, chans, _, _ in r.outputs:
-            if self.request.mode == "irradiance":
-                values = res.irradiance()
-            elif self.request.mode == "shadowmask":
-                values = np.stack([res.shadow_factor(i) for i in range(len(chans))], axis=1)
-                if values.shape[1] < 4:  # unused channels stay unshadowed
-                    values = np.concatenate([values, np.ones((len(values), 4 - values.shape[1]))], axis=1)
-            elif key.startswith(f"{r.name}/shadow/"):
-                values = res.shadow_factor(res.light_names.index(key.rsplit("/", 1)[1]))[:, None]
-            else:
-                values = res.shadow_factor()[:, None]
-            fill = 0.0 if self.request.mode == "irradiance" else 1.0
-            img = tex.dilate(tex.scatter(values.astype(np.float32), fill=fill))
-            out[key] = np.ascontiguousarray(img, dtype=np.float32)
-        return res, out
-
     def finish(self) -> BakeOutcome:
         for r in self.receivers:
             if r.baker is not None:
@@ -404,27 +480,12 @@ class BakeJob(SteppedJob):
             raise BakeError("the bake is not done yet")
         t0 = time.perf_counter()
         outcome = BakeOutcome(warnings=list(self.warnings))
-        per_receiver = []
-        tests_all, configs_all, counts = [], [], {}
         for r in self.receivers:
-            res, arrays = self._arrays(r)
-            outcome.arrays.update(arrays)
-            tests_all.append(res.tests)
-            configs_all.append(res.config)
-            for k, v in res.config_counts.items():
-                counts[k] = counts.get(k, 0) + v
-            per_receiver.append(
-                {
-                    "name": r.name,
-                    "resolution": list(r.texels.resolution),
-                    "texels": len(r.texels),
-                    "tests_per_texel_mean": float(res.tests.mean()),
-                    "files": [p for (_, _, p, _) in r.outputs if p],
-                }
-            )
-            self.seconds["shade"] = self.seconds.get("shade", 0.0) + res.seconds.get("shade", 0.0)
-            self.result_by_receiver = getattr(self, "result_by_receiver", {})
-            self.result_by_receiver[r.name] = res
+            for key, _, _, _ in r.outputs:
+                # Dilate the margin so mip-maps and bilinear filtering do not bleed.
+                outcome.arrays[key] = np.ascontiguousarray(raster.dilate(r.images[key], r.mask, self.request.margin))
+            r.images = {}
+            self.seconds["shade"] = self.seconds.get("shade", 0.0) + r.shade_seconds
         self.seconds["assemble"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         if self.output_dir and not os.path.isdir(self.output_dir):
@@ -434,6 +495,7 @@ class BakeJob(SteppedJob):
                 for key, chans, _, name in r.outputs:
                     img = outputs.store_image_datablock(name, outcome.arrays[key], non_color=self.request.mode != "irradiance")
                     img[IMAGE_TAG] = True
+                    img.use_fake_user = True  # kept in the .blend even before a material uses it
                     outcome.images.append(img.name)
         if self.output_dir:
             for r in self.receivers:
@@ -445,8 +507,7 @@ class BakeJob(SteppedJob):
                     )
                     outcome.files.append(path)
         self.seconds["write"] = time.perf_counter() - t1
-        tests = np.concatenate(tests_all)
-        outcome.stats = self._stats(tests, np.concatenate(configs_all), counts, per_receiver)
+        outcome.stats = self._stats()
         if self.stats_path:
             os.makedirs(os.path.dirname(self.stats_path), exist_ok=True)  # checked in _plan_writes
             outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
@@ -454,12 +515,17 @@ class BakeJob(SteppedJob):
         self.finished = True
         return outcome
 
-    def _stats(self, tests, configs, counts, per_receiver) -> dict:
+    def _stats(self) -> dict:
         import bpy
 
-        hist_edges = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
-        hist, _ = np.histogram(tests, bins=hist_edges)
-        dominant = {name: int(np.count_nonzero((configs & 7) == code)) for code, name in enumerate(CONFIG_NAMES)}
+        texels = sum(r.texels for r in self.receivers)
+        tests = sum(r.tests_sum for r in self.receivers)
+        hist = sum(r.tests_hist for r in self.receivers)
+        dominant = sum(r.dominant for r in self.receivers)
+        counts = {}
+        for r in self.receivers:
+            for k, v in r.config_counts.items():
+                counts[k] = counts.get(k, 0) + v
         total = time.perf_counter() - self._t_start + self._t_init
         s = self.settings
         return {
@@ -467,23 +533,45 @@ class BakeJob(SteppedJob):
             "blender_version": bpy.app.version_string,
             "scene": self.scene.name,
             "mode": self.request.mode,
-            "texels": int(len(tests)),
-            "tests_per_texel_mean": float(tests.mean()) if len(tests) else 0.0,
-            "tests_per_texel_histogram": {"bin_edges": hist_edges[:-1], "counts": hist.tolist()},
+            "texels": int(texels),
+            "tests_per_texel_mean": tests / texels if texels else 0.0,
+            "tests_per_texel_histogram": {"bin_edges": TESTS_HISTOGRAM_EDGES[:-1], "counts": hist.tolist()},
             "configuration_counts": counts,
-            "dominant_configuration_texels": dominant,
+            "dominant_configuration_texels": {name: int(dominant[code]) for code, name in enumerate(CONFIG_NAMES)},
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
             "seconds_total": round(total, 4),
             "settings": {
                 "quality": self.request.quality, "epsilon": s.epsilon, "nu": s.nu, "mu": s.mu,
-                "max_depth": s.max_depth, "subdivision_tolerance": s.subdivision_tolerance,
-                "margin": self.request.margin, "backend": self.backend_name,
+                "chord_refinement": s.chord_refinement, "max_depth": s.max_depth,
+                "subdivision_tolerance": s.subdivision_tolerance, "margin": self.request.margin,
+                "backend": self.backend_name, "workers": self.workers,
             },
             "seed": s.seed,
-            "lights": [l.name for l in self.lights],
-            "receivers": per_receiver,
+            "lights": list(self.light_names),
+            "receivers": [
+                {
+                    "name": r.name,
+                    "resolution": [r.resolution, r.resolution],
+                    "texels": r.texels,
+                    "tests_per_texel_mean": r.tests_sum / r.texels if r.texels else 0.0,
+                    "files": [p for (_, _, p, _) in r.outputs if p],
+                }
+                for r in self.receivers
+            ],
             "warnings": list(self.warnings),
         }
+
+
+class _EmptyBaker:
+    """Stands in for a band with no texel: done after one step."""
+
+    progress = 1.0
+
+    def step(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        pass
 
 
 # -- pre-bake checks for the panel ----------------------------------------

@@ -11,7 +11,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from penumbra.core import raster  # noqa: E402
 from penumbra.core.reference import exact_shadow_factor  # noqa: E402
+from penumbra.operators import gather  # noqa: E402
 from penumbra.operators import demo  # noqa: E402
 from penumbra.operators.bake_job import BakeJob  # noqa: E402
 from penumbra.operators.bake_request import BakeRequest  # noqa: E402
@@ -22,34 +24,48 @@ RES = 64
 @pytest.fixture(scope="module")
 def baked():
     demo.build_fig7_scene("triangle")
-    job = BakeJob(bpy.context, BakeRequest(objects=["Floor"], resolution=RES, write_images=False, seed=5))
+    # Small chunks: the receiver is baked in many bands of rows.
+    job = BakeJob(bpy.context, BakeRequest(objects=["Floor"], resolution=RES, write_images=False, seed=5,
+                                           chunk_points=512, workers=1))
     outcome = job.run()
     return job, outcome
 
 
+def _texels(job):
+    """The floor's texels, rasterised independently of the bake."""
+    rm = gather.gather_receiver(bpy.context.evaluated_depsgraph_get(), bpy.data.objects["Floor"])
+    tex = raster.rasterize(rm.uv, rm.positions, rm.normals, (RES, RES))
+    return tex, raster.offset_points(tex.points, tex.normals, job.scale)
+
+
 def test_texels_sit_where_the_uv_map_says(baked):
     job, _ = baked
-    tex = job.receivers[0].texels
+    tex, _ = _texels(job)
     assert len(tex) == RES * RES  # the floor's UVs cover the whole square
     expected = (tex.xy + 0.5) / RES * 4.0 - 2.0  # u = (x + 2) / 4 on the 4 m floor
     assert np.abs(tex.points[:, :2] - expected).max() < 1e-9
     assert np.allclose(tex.normals, [0, 0, 1])
+    assert len(job.receivers[0].bands) > 4
 
 
 def test_lightmap_matches_the_exact_reference(baked):
     job, outcome = baked
-    tex = job.receivers[0].texels
-    res = job.result_by_receiver["Floor"]
-    ours = res.shadow_factor()
-    points = job.receivers[0].baker.pointset.points  # the offset points the core shaded
+    tex, points = _texels(job)
+    img = outcome.arrays["Floor/shadow"][..., 0]
+    ours = img[tex.xy[:, 1], tex.xy[:, 0]].astype(np.float64)
     exact = exact_shadow_factor(points, tex.normals, job.lights[0], demo.fig7_occluder_hulls())
     pen = (exact > 0.01) & (exact < 0.99)
     rmse = np.sqrt(np.mean((ours[pen] - exact[pen]) ** 2))
     print(f"demo lightmap {RES}²: penumbra texels {pen.sum()}, RMSE {rmse:.4f}, "
-          f"max {np.abs(ours - exact).max():.3f}, tests/texel {res.tests.mean():.1f}")
+          f"max {np.abs(ours - exact).max():.3f}, tests/texel {outcome.stats['tests_per_texel_mean']:.1f}")
     assert pen.sum() > 200
     assert rmse < 0.02
     assert np.abs(ours[~pen] - exact[~pen]).max() < 0.05
-    # The image is the texels in place (row 0 = v = 0), unchanged by dilation.
-    img = outcome.arrays["Floor/shadow"][..., 0]
-    assert np.array_equal(img[tex.xy[:, 1], tex.xy[:, 0]], ours.astype(np.float32))
+
+
+def test_bands_do_not_change_the_pixels(baked):
+    job, outcome = baked
+    whole = BakeJob(bpy.context, BakeRequest(objects=["Floor"], resolution=RES, write_images=False, seed=5,
+                                             chunk_points=RES * RES, workers=2)).run()
+    assert np.array_equal(whole.arrays["Floor/shadow"], outcome.arrays["Floor/shadow"])
+    assert whole.stats["tests_per_texel_mean"] == outcome.stats["tests_per_texel_mean"]

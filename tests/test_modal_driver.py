@@ -78,7 +78,7 @@ def test_tick_until_done(scene, tmp_path):
         assert driver.running and driver.progress >= last
         last = driver.progress
         assert "%" in driver.status_line()
-    assert ticks >= -(-driver.job.total_steps // driver.job.workers) - 1  # each tick bakes `workers` chunks
+    assert ticks >= driver.job.total_steps - 1  # at least one step per band of rows
     out = driver.outcome
     assert driver.done and driver.progress == 1.0
     assert out.files and all((tmp_path / f).exists() for f in out.files)

@@ -186,3 +186,20 @@ def test_offset_points_and_validation():
     assert len(empty) == 0 and not empty.coverage_mask.any()
     ts = raster.rasterize(uv, pos, up(2), (4, 4), margin=2)
     assert ts.scatter(np.ones(len(ts))).shape == (4, 4) and ts.dilate(np.ones((4, 4))).shape == (4, 4)
+
+
+def test_bands_of_rows_are_the_full_raster_cut_in_pieces():
+    from penumbra.core.raster import rasterize
+
+    rng = np.random.default_rng(7)
+    uv = rng.uniform(0.05, 0.95, (40, 3, 2))
+    pos = np.concatenate([uv, np.zeros((40, 3, 1))], axis=2)
+    nrm = np.tile([0.0, 0.0, 1.0], (40, 3, 1))
+    full = rasterize(uv, pos, nrm, (37, 29))
+    parts = [rasterize(uv, pos, nrm, (37, 29), rows=(r0, min(29, r0 + 6))) for r0 in range(0, 29, 6)]
+    assert np.array_equal(np.concatenate([p.xy for p in parts]), full.xy)
+    assert np.array_equal(np.concatenate([p.points for p in parts]), full.points)
+    # prev links point inside each band, to the same neighbours as in the full raster
+    offsets = np.cumsum([0] + [len(p) for p in parts[:-1]])
+    prev = np.concatenate([np.where(p.prev >= 0, p.prev + o, -1) for p, o in zip(parts, offsets)])
+    assert np.array_equal(prev, full.prev)
