@@ -104,10 +104,13 @@ def request_for(objects, lights=None, settings: BakeSettings | None = None, writ
     values["resolution"] = int(preferences.default_resolution) if s.resolution is None else s.resolution
     values["backend"] = preferences.backend if s.backend is None else s.backend
     values["chunk_points"] = int(preferences.chunk_points) if s.chunk_points is None else s.chunk_points
-    values["output_dir"] = os.path.abspath(os.path.expanduser(out_dir)) if (write and out_dir) else ""
+    # "//" paths stay relative to the .blend (BakeJob resolves them); the
+    # folder is made when the bake ends, as the command line does.
+    values["output_dir"] = os.path.expanduser(out_dir) if (write and out_dir) else ""
     if not write:
         values["stats_path"] = ""
-    return BakeRequest(objects=_names(objects) or [], lights=_names(lights), camera=camera, **values)
+    return BakeRequest(objects=_names(objects) or [], lights=_names(lights), camera=camera,
+                       create_output_dir=bool(write), **values)
 
 
 def _run(request, scene, progress):
