@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import math
 
+import numpy as np
+
 QUALITY_PRESETS = ("draft", "paper", "high")
 
 
@@ -60,7 +62,18 @@ class Settings:
         }
         if quality not in table:
             raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY_PRESETS)}")
-        return cls(**{**table[quality], **overrides})
+        values = {**table[quality], **overrides}
+        if quality == "high" and "subdivision_tolerance" in overrides:
+            # One knob for the high preset: as the outline tolerance shrinks,
+            # the depth limit and RSB's tolerance follow it, so no other error
+            # source puts a floor under the answer (it converges).
+            tol = float(overrides["subdivision_tolerance"])
+            ratio = max(tol, 1e-6) / table["high"]["subdivision_tolerance"]
+            if "max_depth" not in overrides:
+                values["max_depth"] = int(np.clip(3 + np.ceil(np.log2(1.0 / ratio)), 3, 6))
+            if "epsilon" not in overrides:
+                values["epsilon"] = float(np.clip(table["high"]["epsilon"] * np.sqrt(ratio), 0.004, 0.02))
+        return cls(**values)
 
     def with_(self, **changes) -> "Settings":
         return replace(self, **changes)
