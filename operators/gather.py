@@ -8,7 +8,7 @@ depsgraph (modifiers, geometry nodes, instances applied), with per-vertex
 data read via ``foreach_get`` (no Python loop per vertex or texel; loops run
 per object, instance or light only).
 
-Units match Cycles (see DEVELOPERS_CONTRACT.md): a light's ``radiance`` is
+Units match Cycles (see docs/ARCHITECTURE.md): a light's ``radiance`` is
 what Cycles' DIFFUSE direct bake (colour off) divides by the form factor F.
  - Area light: L = colour x power x 2^exposure / (pi x A), A the world-space
    area of its shape when "Normalize" is on (Cycles' default), else

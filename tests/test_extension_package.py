@@ -24,7 +24,7 @@ PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64
             ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
     (platform.system(), platform.machine()))
 EXCLUDED_TOP = ("tests/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/")
-EXCLUDED_FILES = ("penumbra", "requirements.txt", "DEVELOPERS_CONTRACT.md")
+EXCLUDED_FILES = ("penumbra", "requirements.txt")
 
 
 def ext_tool() -> pathlib.Path:
