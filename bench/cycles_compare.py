@@ -264,6 +264,13 @@ def score(est, ref, known, edge=None):
                 laplacian_texels=int(lm.sum()))
 
 
+def lit_mean(img, ref):
+    """Units check: the mean Cycles shadow factor over scored texels in full
+    light (exact half-texel value >= 0.999) near the penumbra; 1 expected."""
+    m = ref["known"] & (ref["half"] >= 0.999)
+    return float(np.mean(img[m])) if m.any() else None
+
+
 def run_timed(fn, max_runs):
     """Median wall seconds: 5 runs if one takes < 2 s, 3 if < 20 s, else 1 (capped)."""
     t0 = time.perf_counter()
@@ -444,11 +451,8 @@ def run_block(light, n, args):
                 return v / (radiance * ref["F_half"]), s
             e = record(f"cycles_{s}", f"Cycles, {s} samples", fn, against="half",
                        max_runs=min(max_runs, 3 if s <= 64 else 1))
-            if e is not None and s == args.cycles_samples[0]:
-                # Units check: in full light the Cycles shadow factor must be ~1.
-                v = crops[f"cycles_{s}"]
-                data["methods"][f"cycles_{s}"]["lit_crop_mean"] = float(
-                    np.mean(v[crops["exact_half"] >= 0.999])) if (crops["exact_half"] >= 0.999).any() else None
+            if e is not None:
+                e["lit_mean"] = lit_mean(np.load(IMAGES / f"{light}_{n}" / f"cycles_{s}.npy"), ref)
                 save_results(light, n, data)
     return data
 
@@ -469,6 +473,9 @@ def rescore(light, n):
         img = IMAGES / f"{light}_{n}" / f"{key}.npy"
         if "rmse" in e and img.exists():
             e.update(score(np.load(img).astype(np.float64), ref[e["against"]], ref["known"], ref["refined"]))
+            e.pop("lit_crop_mean", None)
+            if key.startswith("cycles_"):
+                e["lit_mean"] = lit_mean(np.load(img), ref)
             log(f"rescored {light} {n}² {key}: RMSE {e['rmse']:.5f} max {e['max_error']:.4f}")
     save_results(light, n, data)
     np.savez(crop_path, **crops)
@@ -595,10 +602,13 @@ def write_plots(blocks, sweeps):
         if not cp.exists():
             continue
         c = dict(np.load(cp))
+        if n > 256:  # only the central crop is fully scored at 1024²
+            h, w = c["exact"].shape
+            c = {k: v[h // 4:h - h // 4, w // 4:w - w // 4] for k, v in c.items()}
         keys = [("exact", "EXACT"), ("penumbra_paper", "PENUMBRA PAPER"), ("penumbra_high", "PENUMBRA HIGH"),
                 ("strat_matched", "STRATIFIED MATCHED"), ("regular_matched", "REGULAR GRID"),
                 ("cycles_256", "CYCLES 256")]
-        scale = 4 if n == 256 else 1
+        scale = 4 if n == 256 else 2
         vals, errs = [], []
         for k, _ in keys:
             if k not in c:
@@ -748,11 +758,11 @@ def write_report(command):
                          f"{e['mean_error']:+.5f} | "
                          f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
             L += summary(d["methods"])
-            lit = [d["methods"][k].get("lit_crop_mean") for k in d["methods"] if k.startswith("cycles_")]
-            lit = [v for v in lit if v is not None]
+            lit = [(k, d["methods"][k].get("lit_mean")) for k in ORDER if k.startswith("cycles_") and k in d["methods"]]
+            lit = [f"{SHORT[k]}: {v:.4f}" for k, v in lit if v is not None]
             if lit:
-                L += ["", f"Units check: Cycles' shadow factor in fully lit texels of the crop averages {lit[0]:.4f} "
-                      "(1 expected)."]
+                L += ["", "Units check: Cycles' mean shadow factor over scored texels in full light (exact "
+                      "≥ 0.999, near the penumbra), 1 expected: " + ", ".join(lit) + "."]
             L.append("")
     if sweeps:
         L += ["## High preset: error as `subdivision_tolerance` shrinks (256²)", "",
