@@ -151,14 +151,11 @@ def test_against_exact_reference(baked):
     """Floor pixels against the exact visible-domain reference (convex
     occluders); a random 1000 of them keep the reference cheap (~7 s).
 
-    The core's own Fig. 7 figure (bench/core_fig7.py, floor grid 128², paper
-    settings) is a penumbra RMSE of 0.049 against this reference, above the
-    issue's ~0.03: that is the algorithm's (core/shade.py), and the camera
-    pass inherits it. What the pass must guarantee is that it adds nothing:
-    its error is that of a lightmap-style bake of the very same surface
-    points (other random ids, no scanline coherence), and it is exact
-    outside the penumbra. The penumbra RMSE of a 1000-pixel sample is noisy
-    (a few pixels with 0.2-0.3 errors dominate), hence the loose bound."""
+    The core's own Fig. 7 figure (bench/core_fig7.py, floor grid 256², paper
+    preset) is a penumbra RMSE of about 0.008 against this reference; the
+    camera pass must add nothing to it: its error is that of a lightmap-style
+    bake of the very same surface points (other random ids, no scanline
+    coherence), within the core's range, and exact outside the penumbra."""
     _, job, out, _ = baked
     floor = np.flatnonzero(_floor(job))
     pick = np.random.default_rng(0).choice(floor, 1000, replace=False)
@@ -179,8 +176,8 @@ def test_against_exact_reference(baked):
           f"lightmap-style {rmse(lm, pen):.4f}, all {rmse(lm, everywhere):.4f}")
     assert np.abs(est[~pen] - ref[~pen]).max() < 0.02  # lit and umbra: exact
     assert rmse(est, pen) <= 1.3 * rmse(lm, pen) + 0.005
-    assert rmse(est, pen) < 0.09
-    assert rmse(est, everywhere) < 0.04
+    assert rmse(est, pen) < 0.02
+    assert rmse(est, everywhere) < 0.01
 
 
 def test_compositor_helper(baked):
