@@ -113,11 +113,11 @@ class BVHTreeVisibility(Visibility):
         hit, dist, normal, face = no_hits(n)
         if self._tree is None or n == 0:
             return hit, dist, normal, face
-        u, ok = directions, np.ones(n, dtype=bool)  # unit length (Visibility.first_hit)
+        u = directions  # unit length (Visibility.first_hit)
         cast = self._tree.ray_cast
         with _gc_paused():
             res = [cast(o, v, max_distance) for o, v in zip(origins.tolist(), u.tolist())]
-        idx = np.fromiter((r[2] is not None for r in res), dtype=bool, count=n) & ok
+        idx = np.fromiter((r[2] is not None for r in res), dtype=bool, count=n)
         sel = np.flatnonzero(idx)
         if len(sel):
             hit[sel] = True

@@ -70,12 +70,12 @@ class EmbreeVisibility(Visibility):
         hit, dist, normal, face = no_hits(n)
         if self._scene is None or n == 0:
             return hit, dist, normal, face
-        u, ok = directions, np.ones(n, dtype=bool)  # unit length (Visibility.first_hit)
+        u = directions  # unit length (Visibility.first_hit)
         o = np.ascontiguousarray(origins - self._shift, dtype=np.float32)
         tfar = np.full(n, min(max_distance, 3.0e38), dtype=np.float32)
         res = self._scene.run(o, np.ascontiguousarray(u, dtype=np.float32), dists=tfar, query="INTERSECT", output=1)
         prim = np.asarray(res["primID"])
-        sel = np.flatnonzero((prim != -1) & ok)
+        sel = np.flatnonzero(prim != -1)
         if len(sel):
             hit[sel] = True
             dist[sel] = res["tfar"][sel]
