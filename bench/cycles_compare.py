@@ -499,15 +499,20 @@ def run_sweep(light, args):
         log(f"sweep {light}: subdivision_tolerance {tol} ...")
         try:
             t0 = time.perf_counter()
-            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, base.with_(subdivision_tolerance=tol),
-                            **bounds_kw(bounds))
+            # The high preset's one knob: its depth limit and RSB tolerance follow
+            # the outline tolerance (Settings.preset), so the error keeps falling.
+            settings = Settings.preset("high", subdivision_tolerance=tol)
+            if args.sweep_max_depth is not None:
+                settings = settings.with_(max_depth=args.sweep_max_depth)
+            r = bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings, **bounds_kw(bounds))
             sec = time.perf_counter() - t0
         except Exception as exc:
             traceback.print_exc()
             rows.append(dict(tolerance=tol, error=f"{type(exc).__name__}: {exc}"))
             continue
         s = score(r.shadow_factor().reshape(n, n), ref["centre"], ref["known"], ref["refined"])
-        rows.append(dict(tolerance=tol, seconds=sec, tests_per_texel=float(r.tests.mean()), **s))
+        rows.append(dict(tolerance=tol, max_depth=settings.max_depth, epsilon=settings.epsilon, seconds=sec,
+                         tests_per_texel=float(r.tests.mean()), **s))
         log(f"   RMSE {s['rmse']:.5f} max {s['max_error']:.4f} tests {r.tests.mean():.1f} {sec:.1f} s")
         RESULTS.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(dict(light=light, n=n, base=repr(base), rows=rows), indent=1))

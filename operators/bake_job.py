@@ -75,6 +75,7 @@ class _Receiver:
         return self.next_band >= len(self.bands) and self.baker is None
 
 
+OVERLAP_GRID_MAX = 1024  # texels per side for the overlapping-UV estimate
 TESTS_HISTOGRAM_EDGES = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
 
 
@@ -325,7 +326,10 @@ class BakeJob(SteppedJob):
             if not uv_area > 0:
                 raise BakeError(f"receiver {obj.name!r}: every triangle of UV map {rm.uv_map!r} has zero UV area; unwrap it")
             res = _resolution_for(request, rm)
-            overlap = raster.uv_overlap_fraction(rm.uv, (res, res))
+            # An estimate is enough for the warning; capped so a 16k bake does
+            # not rasterise its whole map just to count overlaps.
+            grid = min(res, OVERLAP_GRID_MAX)
+            overlap = raster.uv_overlap_fraction(rm.uv, (grid, grid))
             if overlap > 0.001:
                 self.warnings.append(f"receiver {obj.name!r}: {overlap:.1%} of its texels are claimed by overlapping UVs in {rm.uv_map!r}")
             rows = max(1, rows_per_band_texels // res)
