@@ -101,15 +101,18 @@ class PointBaker:
     """Steps through the chunks of one point set; ``step()`` bakes one chunk."""
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None, workers: int = 1):
+                 occluder_bounds=None, workers: int = 1, executor=None):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
         no tests; needed for the C000 blind-spot repair). ``workers``:
-        chunks baked at once in threads (never changes the answer)."""
+        chunks baked at once in threads (never changes the answer);
+        ``executor``: a thread pool to use (and leave running) instead of
+        one of its own, so a job baking many point sets reuses its threads."""
         if not (isinstance(workers, int) and 1 <= workers <= 64):
             raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
         self.workers = workers
-        self._executor = None
+        self._executor = executor
+        self._own_executor = executor is None
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -221,10 +224,10 @@ class PointBaker:
         return self._result
 
     def close(self) -> None:
-        """Stop the worker threads (also done by ``run``)."""
-        if self._executor is not None:
+        """Stop the worker threads it started (also done by ``run``)."""
+        if self._executor is not None and self._own_executor:
             self._executor.shutdown(wait=True)
-            self._executor = None
+        self._executor = None
 
     def result(self) -> PointBakeResult:
         if not self.done:

@@ -306,6 +306,7 @@ class BakeJob(SteppedJob):
         # are fully lit without a single ray (exact), and C000 blind spots show.
         self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
         self.workers = worker_count(request, self.visibility)
+        self._executor = None
         self.seconds["gather_occluders"] = time.perf_counter() - t1
 
         t2 = time.perf_counter()
@@ -426,8 +427,14 @@ class BakeJob(SteppedJob):
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         ps = PointSet(pts, tex.normals, tex.query_ids, tex.prev)
         # An empty band (no texel in these rows) still takes one step.
+        if self.workers > 1 and self._executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            # One pool for the whole job: bands reuse its threads (and their memory).
+            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
         r.baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                             occluder_bounds=self.occluder_bounds, workers=self.workers) if len(tex) else _EmptyBaker()
+                             occluder_bounds=self.occluder_bounds, workers=self.workers,
+                             executor=self._executor) if len(tex) else _EmptyBaker()
 
     def _finish_band(self, r: _Receiver) -> None:
         tex, baker = r.band_texels, r.baker
@@ -468,16 +475,21 @@ class BakeJob(SteppedJob):
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
+        self._close_threads()
         for r in self.receivers:
-            if r.baker is not None:
-                r.baker.close()
             r.baker = None
 
     # -- results ----------------------------------------------------------
-    def finish(self) -> BakeOutcome:
+    def _close_threads(self) -> None:
         for r in self.receivers:
             if r.baker is not None:
                 r.baker.close()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+
+    def finish(self) -> BakeOutcome:
+        self._close_threads()
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:
