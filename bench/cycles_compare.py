@@ -771,17 +771,18 @@ def write_report(command):
             L.append("")
     if sweeps:
         L += ["## High preset: error as `subdivision_tolerance` shrinks (256²)", "",
-              "`Settings.preset(\"high\")` with only `subdivision_tolerance` changed (the preset's own value is "
-              f"{Settings.preset('high').subdivision_tolerance}; base settings of the run: "
-              f"`{next(iter(sweep_base.values()), '?')}`); one run each.", "",
-              "| light | tolerance | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
+              "`Settings.preset(\"high\", subdivision_tolerance=τ)`: the preset's one knob (its own value is "
+              f"{Settings.preset('high').subdivision_tolerance}); the depth limit and RSB's ε follow τ (rows that "
+              "lack them in the table were run before that, with depth 3 and ε 0.02 fixed); one run each.", "",
+              "| light | tolerance | max depth | ε | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for light, rows in sorted(sweeps.items()):
             for r in rows:
                 if "rmse" not in r:
-                    L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | |")
+                    L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | | | |")
                     continue
-                L.append(f"| {light} | {r['tolerance']} | {r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
+                L.append(f"| {light} | {r['tolerance']} | {r.get('max_depth', '–')} | {_fmt(r.get('epsilon'), '.4f')} | "
+                         f"{r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
                          f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
         L.append("")
     if pngs:
