@@ -10,6 +10,10 @@ from package_loader import load_package  # noqa: E402
 
 penumbra = load_package()
 
+# The bpy wheel makes mathutils (the BVHTree backend) importable only after
+# bpy itself; core never imports it, so the benchmarks do.
+import bpy  # noqa: E402,F401
+
 
 def timed(fn, repeats=1):
     """(result of the last run, median wall seconds over ``repeats`` runs)."""

@@ -54,17 +54,16 @@ _CHUNK = 1 << 16
 
 
 def _import_bvhtree():
+    # core never imports bpy; inside Blender mathutils is always there, and
+    # with the bpy wheel the caller (operators/, tests, benchmarks) has
+    # imported bpy already, which is what makes mathutils importable.
     try:
         from mathutils.bvhtree import BVHTree
-    except ImportError:
-        try:  # the bpy wheel registers mathutils only once bpy is imported
-            import bpy  # noqa: F401
-            from mathutils.bvhtree import BVHTree
-        except ImportError as exc:
-            raise RuntimeError(
-                "BVHTreeVisibility needs Blender's mathutils (run inside Blender, "
-                "or 'import bpy' from the bpy wheel first)"
-            ) from exc
+    except ImportError as exc:
+        raise RuntimeError(
+            "BVHTreeVisibility needs Blender's mathutils: run inside Blender, "
+            "or 'import bpy' from the bpy wheel before using this backend"
+        ) from exc
     return BVHTree
 
 

@@ -16,7 +16,7 @@ from .rsb import rsb
 from .tdf import NO_STATE, tdf
 
 
-def chain_depth(parent: np.ndarray) -> np.ndarray:  # kept for tests and diagnostics
+def chain_depth(parent: np.ndarray) -> np.ndarray:
     """Length of each element's parent chain (parent < 0 is a root), by
     pointer jumping: O(n log depth) with no Python loop over elements."""
     parent = np.asarray(parent, dtype=np.int64)

@@ -146,6 +146,18 @@ def worker_count(request: BakeRequest, visibility) -> int:
     return max(1, min(8, os.cpu_count() or 1)) if isinstance(visibility, EmbreeVisibility) else 1
 
 
+def _nearest_existing(path: str) -> str:
+    """``path`` or its nearest ancestor that exists (where a missing folder
+    would be created)."""
+    probe = path
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    return probe
+
+
 def check_output_folder(path: str, create: bool = False) -> None:
     """An existing writable folder or, with ``create``, one that can be made
     in its nearest existing parent (as Blender's render output does); it is
@@ -153,12 +165,7 @@ def check_output_folder(path: str, create: bool = False) -> None:
     nothing behind."""
     if not create and not os.path.exists(path):
         raise BakeError(f"output folder {path!r} does not exist; create it or choose another folder")
-    probe = path
-    while not os.path.exists(probe):
-        parent = os.path.dirname(probe)
-        if parent == probe:
-            break
-        probe = parent
+    probe = _nearest_existing(path)
     try:
         outputs.check_output_dir(probe)
     except (OSError, ValueError) as exc:
@@ -553,7 +560,7 @@ class BakeJob(SteppedJob):
             "tests_per_texel_mean": tests / texels if texels else 0.0,
             "tests_per_texel_histogram": {"bin_edges": TESTS_HISTOGRAM_EDGES[:-1], "counts": hist.tolist()},
             "configuration_counts": counts,
-            "dominant_configuration_texels": {name: int(dominant[code]) for code, name in enumerate(CONFIG_NAMES)},
+            "dominant_configuration_texels": {name: int(dominant[code]) for code, name in CONFIG_NAMES.items()},
             "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
             "seconds_total": round(total, 4),
             "settings": {
@@ -612,12 +619,7 @@ def _precheck_output_folder(path: str, create: bool):
         return f"output path {path!r} is not a folder"
     if not create:
         return f"output folder {path!r} does not exist; create it or choose another folder"
-    probe = path
-    while not os.path.exists(probe):
-        parent = os.path.dirname(probe)
-        if parent == probe:
-            break
-        probe = parent
+    probe = _nearest_existing(path)
     if not os.path.isdir(probe):
         return f"output path {probe!r} is not a folder (needed to create {path!r})"
     if not os.access(probe, os.W_OK | os.X_OK):

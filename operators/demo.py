@@ -8,7 +8,7 @@ cone, slightly rotated cube) so the exact convex-polyhedra reference applies
 a square Blender area light of similar brightness (for benchmarks).
 
 ``main`` is the ``./penumbra demo`` entry: build, save, then hand over to the
-bake pipeline (``operators/bake_job.bake_lightmaps_for_demo``).
+bake pipeline (``operators/bake_job.BakeJob``), 512² floor lightmap, EXR, PNG and stats.
 """
 from __future__ import annotations
 

@@ -69,3 +69,12 @@ def test_bands_do_not_change_the_pixels(baked):
                                              chunk_points=RES * RES, workers=2)).run()
     assert np.array_equal(whole.arrays["Floor/shadow"], outcome.arrays["Floor/shadow"])
     assert whole.stats["tests_per_texel_mean"] == outcome.stats["tests_per_texel_mean"]
+
+
+def test_stats_count_every_texel_once(baked):
+    job, outcome = baked
+    st = outcome.stats
+    assert st["texels"] == RES * RES and sum(st["tests_per_texel_histogram"]["counts"]) == RES * RES
+    dom = st["dominant_configuration_texels"]
+    assert set(dom) == {"C000", "C002", "C022", "C222", "C011", "C112"}
+    assert sum(dom.values()) == RES * RES and dom["C011"] > 0
