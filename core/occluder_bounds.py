@@ -13,13 +13,19 @@ of their centroids along the longest axis (numpy only) into at most
 ``max_leaves`` leaves (default 256); each leaf keeps the AABB of its
 triangles' vertices (slightly padded).
 
-Test (separating-axis theorem, restricted to a subset of the axes, so it is
-conservative): the box and the frustum are disjoint if they are separated
-along (1) one of the box's axes x, y, z (the frustum's AABB misses the box),
-(2) the polygon's plane normal, or (3) the outward normal of one of the
-frustum's side planes (through the point and one polygon edge). Axes built
-from edge-edge cross products are not tried: skipping an axis can only turn
-a "no" into a "maybe".
+Test (separating-axis theorem): boxes are culled with a subset of the axes
+(conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
+the box's axes x, y, z (the frustum's AABB misses the box), (2) the
+polygon's plane normal, (3) the outward normals of the frustum's side
+planes (through the point and one polygon edge). The triangles of the
+surviving leaves then get the complete test for two convex polytopes: also
+(4) the triangle's own plane and (5) the cross product of every frustum
+edge (point to vertex, polygon edge) with every triangle edge. With all
+axes the test is exact (up to a round-off margin that errs towards
+"maybe"): "maybe" then means an occluder triangle really meets the
+frustum, i.e. blocks some segment from the point to the polygon, so points
+next to a shadow are not sent to the ray tracer (or subdivided) for
+nothing. The per-point axes are computed once per call (``_Frusta``).
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
 no box is fully lit -- its shadowed value is the unshadowed one, with zero
@@ -51,7 +57,9 @@ class OccluderBounds:
             raise ValueError(f"max_leaves must be a positive integer, got {max_leaves!r}")
         self.n_triangles = len(tris)
         if not len(tris):
-            self.leaf_tris = np.zeros((0, 1, 3, 3))
+            self.corners = np.zeros((0, 3, 3))
+            self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
+            self.leaf_tri = np.zeros((0, 1), dtype=np.int64)
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
@@ -79,8 +87,10 @@ class OccluderBounds:
             bounds = nxt
         # Per leaf its triangles, padded to the largest leaf by repeating one.
         size = max(b - a for a, b in bounds)
-        leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])
-        self.leaf_tris = corners[leaf_tri]  # (B, L, 3, 3)
+        self.corners = corners  # (T, 3, 3)
+        self.centre = corners.mean(axis=1)
+        self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
+        self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
         lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
         hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
@@ -111,9 +121,10 @@ class OccluderBounds:
         """(N,) bool: may an occluder meet the convex hull of ``points[i]``
         and ``polygons[i]``? ``polygons`` (N, K, 3) planar convex polygons
         (or one (K, 3) polygon shared by all points). With ``triangles``
-        (default) a box that may meet the frustum is refined by the same
-        separating-axis test on each of its triangles (plus the triangle's
-        own plane as an axis), else the boxes alone answer."""
+        (default) a box that may meet the frustum is settled triangle by
+        triangle with the complete separating-axis test (exact: "maybe"
+        means an occluder triangle does meet the frustum), else the boxes
+        alone answer (conservative)."""
         points = as_points("points", points)
         polys = np.asarray(polygons, dtype=np.float64)
         if polys.ndim == 2:
@@ -124,15 +135,15 @@ class OccluderBounds:
         out = np.zeros(n, dtype=bool)
         if n == 0 or self.n_boxes == 0:
             return out
+        fr = _Frusta(points, polys)
         # Walk the box hierarchy from the root: a (point, box) pair survives a
-        # level when the frustum's AABB meets the box and no frustum plane
-        # separates them (1)-(3); survivors expand to the box's children.
-        flo = np.minimum(points, polys.min(axis=1))
-        fhi = np.maximum(points, polys.max(axis=1))
+        # level when no frustum axis separates them; survivors expand to the
+        # box's children.
         pi = np.arange(n)
         bi = np.zeros(n, dtype=np.int64)
         for lo, hi, child_start, child_count in self.levels:
-            pi, bi = self._survivors(points, polys, flo, fhi, pi, bi, lo, hi)
+            keep = fr.box_maybe(pi, lo[bi], hi[bi])
+            pi, bi = pi[keep], bi[keep]
             if not pi.size:
                 return out
             if child_start is not None:  # expand each surviving box into its children
@@ -140,86 +151,120 @@ class OccluderBounds:
                 offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
                 bi = np.repeat(child_start[bi], num) + offset
                 pi = np.repeat(pi, num)
-        if triangles and pi.size:
-            # Leaf by leaf per point, in rounds: a point that meets a triangle
-            # is settled and drops out (shadowed points meet one quickly), so
-            # the triangle tests concentrate on the near misses.
-            order = np.argsort(pi, kind="stable")
-            pi, bi = pi[order], bi[order]
-            run_start = np.r_[0, np.flatnonzero(np.diff(pi)) + 1]
-            rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
-            per_round = 4
-            for r in range(0, int(rank.max()) + 1, per_round):
-                sel = np.flatnonzero((rank >= r) & (rank < r + per_round))
-                sel = sel[~out[pi[sel]]]
-                sub = max(1, _CHUNK // (8 * self.leaf_tris.shape[1]))
-                for t in range(0, sel.size, sub):
-                    ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
-                    hit = self._triangles_overlap(points[ps], polys[ps], self.leaf_tris[bs])
-                    out[ps[hit]] = True
-            return out
-        else:
+        if not triangles:
             out[pi] = True
+            return out
+        # Leaf by leaf per point, in rounds: a point that meets a triangle is
+        # settled and drops out (shadowed points meet one quickly), so the
+        # triangle tests concentrate on the near misses.
+        order = np.argsort(pi, kind="stable")
+        pi, bi = pi[order], bi[order]
+        run_start = np.r_[0, np.flatnonzero(np.diff(pi)) + 1]
+        rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
+        per_leaf = self.leaf_tri.shape[1]
+        sub = max(1, _CHUNK // (8 * per_leaf))
+        per_round = 4
+        for r in range(0, int(rank.max()) + 1, per_round):
+            sel = np.flatnonzero((rank >= r) & (rank < r + per_round))
+            sel = sel[~out[pi[sel]]]
+            for t in range(0, sel.size, sub):
+                ps = np.repeat(pi[sel[t:t + sub]], per_leaf)
+                ts = self.leaf_tri[bi[sel[t:t + sub]]].reshape(-1)
+                # Bounding spheres first (one dot per plane), the exact test on what is left.
+                near = fr.sphere_maybe(ps, self.centre[ts], self.radius[ts])
+                ps, ts = ps[near], ts[near]
+                hit = fr.triangle_meets(ps, self.corners[ts])
+                out[ps[hit]] = True
         return out
 
-    def _survivors(self, points, polys, flo, fhi, pi, bi, lo, hi):
-        keep = np.all((flo[pi] <= hi[bi]) & (fhi[pi] >= lo[bi]), axis=1)
-        pi, bi = pi[keep], bi[keep]
-        if pi.size:
-            alive = self._planes_overlap(points[pi], polys[pi], 0.5 * (lo[bi] + hi[bi]), 0.5 * (hi[bi] - lo[bi]))
-            pi, bi = pi[alive], bi[alive]
-        return pi, bi
 
-    @staticmethod
-    def _triangles_overlap(p, poly, tri):
-        """(M,) bool: may any triangle of tri (M, L, 3, 3) meet the frustum
-        (p, poly)? Axes: polygon plane, side planes, each triangle's plane."""
+class _Frusta:
+    """The frusta (convex hull of a point p and a planar convex polygon) of
+    N (point, polygon) pairs, with every separating axis precomputed once:
+    the polygon's plane (a slab), the K side planes through p and an edge,
+    and the 2K frustum edges (p -> vertex, polygon edges) for the
+    edge-edge axes of the complete test."""
+
+    def __init__(self, p, poly):
         k = poly.shape[1]
-        nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # (M, 3)
+        self.lo = np.minimum(p, poly.min(axis=1))
+        self.hi = np.maximum(p, poly.max(axis=1))
+        nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
         pc = np.einsum("ij,ij->i", p, nrm)
         vc = np.einsum("ikj,ij->ik", poly, nrm)
-        f_lo = np.minimum(pc, vc.min(axis=1))[:, None]
-        f_hi = np.maximum(pc, vc.max(axis=1))[:, None]
-        tc = np.einsum("iltj,ij->ilt", tri, nrm)  # (M, L, 3)
-        keep = (tc.max(axis=2) >= f_lo) & (tc.min(axis=2) <= f_hi)
-        cen = poly.mean(axis=1)
-        for i in range(k):
-            n_i = np.cross(poly[:, i] - p, poly[:, (i + 1) % k] - p)
-            inward = np.einsum("ij,ij->i", cen - p, n_i)
-            n_i = np.where((inward > 0)[:, None], -n_i, n_i)
-            top = np.einsum("ij,ij->i", p, n_i)[:, None]
-            keep &= ~(np.einsum("iltj,ij->ilt", tri, n_i).min(axis=2) > top)
-        # The triangle's plane: all frustum vertices strictly on one side.
-        tn = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])  # (M, L, 3)
-        t0 = np.einsum("ilj,ilj->il", tn, tri[:, :, 0])
-        fv = np.concatenate([p[:, None], poly], axis=1)  # (M, K+1, 3)
-        d = np.einsum("ilj,ikj->ilk", tn, fv) - t0[:, :, None]
-        scale = 1e-9 * np.linalg.norm(tn, axis=2) * (np.abs(fv).max(axis=(1, 2))[:, None] + 1.0)
-        keep &= ~((d.min(axis=2) > scale) | (d.max(axis=2) < -scale))
-        return keep.any(axis=1)
+        self.nrm = nrm
+        self.slab_lo = np.minimum(pc, vc.min(axis=1))
+        self.slab_hi = np.maximum(pc, vc.max(axis=1))
+        a = poly - p[:, None]
+        side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
+        inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
+        self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
+        self.top = np.einsum("ikj,ij->ik", self.side, p)
+        self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3)
+        self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
+        self.scale = np.abs(self.verts).max(axis=(1, 2)) + 1.0  # for round-off margins
+        self.nrm_len = np.linalg.norm(nrm, axis=1)
+        self.side_len = np.linalg.norm(self.side, axis=2)
+        self.k = k
 
-    @staticmethod
-    def _planes_overlap(p, poly, c, h):
-        """(M,) bool: not separated by the polygon plane or a side plane."""
-        k = poly.shape[1]
-        # (2) the polygon's plane (Newell normal).
-        nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)
-        pc = np.einsum("ij,ij->i", p, nrm)
-        vc = np.einsum("ikj,ij->ik", poly, nrm)
-        f_lo = np.minimum(pc, vc.min(axis=1))
-        f_hi = np.maximum(pc, vc.max(axis=1))
-        bc = np.einsum("ij,ij->i", c, nrm)
-        br = np.einsum("ij,ij->i", h, np.abs(nrm))
-        keep = (bc + br >= f_lo) & (bc - br <= f_hi)
-        # (3) side planes through p and each polygon edge, oriented outward.
-        cen = poly.mean(axis=1)
-        for i in range(k):
-            a = poly[:, i] - p
-            b = poly[:, (i + 1) % k] - p
-            n_i = np.cross(a, b)
-            inward = np.einsum("ij,ij->i", cen - p, n_i)
-            n_i = np.where((inward > 0)[:, None], -n_i, n_i)  # outward: frustum is on n_i . x <= n_i . p
-            top = np.einsum("ij,ij->i", p, n_i)
-            box_min = np.einsum("ij,ij->i", c, n_i) - np.einsum("ij,ij->i", h, np.abs(n_i))
-            keep &= ~(box_min > top)
+    def box_maybe(self, pi, lo, hi) -> np.ndarray:
+        """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
+        polygon's plane and the side planes (a subset: conservative)."""
+        keep = np.all((self.lo[pi] <= hi) & (self.hi[pi] >= lo), axis=1)
+        idx = np.flatnonzero(keep)
+        if idx.size:
+            q = pi[idx]
+            c, h = 0.5 * (lo[idx] + hi[idx]), 0.5 * (hi[idx] - lo[idx])
+            nrm = self.nrm[q]
+            bc = np.einsum("ij,ij->i", c, nrm)
+            br = np.einsum("ij,ij->i", h, np.abs(nrm))
+            ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
+            side = self.side[q]
+            box_min = np.einsum("ikj,ij->ik", side, c) - np.einsum("ikj,ij->ik", np.abs(side), h)
+            ok &= ~np.any(box_min > self.top[q], axis=1)
+            keep[idx] = ok
+        return keep
+
+    def sphere_maybe(self, pi, c, r) -> np.ndarray:
+        """(M,) bool: may the ball (c, r) meet frustum pi? The polygon's
+        plane and the side planes (conservative)."""
+        bc = np.einsum("ij,ij->i", c, self.nrm[pi])
+        br = r * self.nrm_len[pi]
+        keep = (bc + br >= self.slab_lo[pi]) & (bc - br <= self.slab_hi[pi])
+        d = np.einsum("ikj,ij->ik", self.side[pi], c) - r[:, None] * self.side_len[pi]
+        return keep & ~np.any(d > self.top[pi], axis=1)
+
+    def triangle_meets(self, pi, tri) -> np.ndarray:
+        """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
+        complete separating-axis test for two convex polytopes: the face
+        normals of both (polygon plane, side planes, triangle plane) and the
+        cross products of every frustum edge with every triangle edge. Cheap
+        axes first (and a triangle vertex inside the frustum settles a pair
+        at once); each stage runs only on what the last left undecided."""
+        keep = np.zeros(len(pi), bool)
+        tc = np.einsum("mvj,mj->mv", tri, self.nrm[pi])
+        in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
+        alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
+        q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
+        below = np.einsum("mvj,mkj->mkv", t, self.side[q]) <= self.top[q][:, :, None]  # (M, K, 3)
+        # A vertex inside the frustum settles the pair (most pairs in shadow).
+        inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
+        keep[alive[inside]] = True
+        ok = ~inside & ~np.any(~np.any(below, axis=2), axis=1)
+        alive, q, t = alive[ok], q[ok], t[ok]
+        # The triangle's plane: every frustum vertex strictly on one side.
+        tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - np.einsum("mj,mj->m", t[:, 0], tn)[:, None]
+        eps = 1e-9 * np.linalg.norm(tn, axis=1) * self.scale[q]
+        ok = ~((d.min(axis=1) > eps) | (d.max(axis=1) < -eps))
+        alive, q, t = alive[ok], q[ok], t[ok]
+        if alive.size:
+            # Edge x edge axes (2K frustum edges x 3 triangle edges).
+            te = t[:, [1, 2, 0]] - t  # (M, 3, 3)
+            ax = np.cross(self.edges[q][:, :, None, :], te[:, None, :, :]).reshape(len(q), -1, 3)
+            fp = np.einsum("maj,mvj->mav", ax, self.verts[q])
+            tp = np.einsum("maj,mvj->mav", ax, t)
+            eps = 1e-9 * np.linalg.norm(ax, axis=2) * self.scale[q][:, None]
+            sep = (fp.max(axis=2) < tp.min(axis=2) - eps) | (tp.max(axis=2) < fp.min(axis=2) - eps)
+            keep[alive[~np.any(sep, axis=1)]] = True
         return keep

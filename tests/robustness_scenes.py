@@ -113,6 +113,35 @@ def table(n=28):
                  convex=[p[0] for p in parts])
 
 
+def suzanne_mesh():
+    """Blender's built-in monkey (``bmesh.ops.create_monkey``, what Add >
+    Mesh > Monkey makes), triangulated: (vertices (V, 3), triangles (T, 3))."""
+    import bpy  # noqa: F401  (bmesh comes with the bpy module)
+    import bmesh
+
+    bm = bmesh.new()
+    try:
+        bmesh.ops.create_monkey(bm)
+        bmesh.ops.triangulate(bm, faces=bm.faces[:])
+        bm.verts.index_update()
+        v = np.array([x.co[:] for x in bm.verts], dtype=np.float64)
+        t = np.array([[x.index for x in f.verts] for f in bm.faces], dtype=np.int64)
+    finally:
+        bm.free()
+    return v, t
+
+
+def suzanne(n=28):
+    # Non-convex character: eyes, ears and brow overhangs; facing the floor
+    # sideways so the ears and the brow both cut the light.
+    v, t = suzanne_mesh()
+    v = v * 0.45
+    v = v @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]).T  # face looks up (-y -> +z)
+    v = v + np.array([0.0, 0.0, 0.75])
+    light = down_quad(0.2, 0.3, 2.0, 0.4, 0.3)
+    return Scene("Suzanne (non-convex character)", light, v, t, *_floor(n, 1.2), convex=None)
+
+
 def fence(n=28):
     slats = [box((-0.6 + 0.11 * k, 0.0, 0.5), (0.03, 0.03, 1.0)) for k in range(12)]
     v, t = merge(slats)
@@ -160,4 +189,4 @@ def horizon(n=28):
                  *plane_grid([-1.0, -1.0, 0.0], [2.0, 0, 0], [0, 2.0, 0], n), convex=[b[0]])
 
 
-SCENES = (multi_convex, torus, table, fence, blind_spot, room_corner, horizon)
+SCENES = (multi_convex, torus, table, suzanne, fence, blind_spot, room_corner, horizon)

@@ -61,3 +61,61 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
         np.testing.assert_allclose(res.shadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(res.unshadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         assert res.config_counts["bounds_lit"] >= free.sum()
+
+
+def _clip_meets(p, poly, tri) -> bool:
+    """Independent reference: clip the triangle by the frustum's half-spaces
+    (Sutherland-Hodgman in 3-D); it meets the frustum iff something is left."""
+    cen = poly.mean(axis=0)
+    planes = []  # (n, d): keep n . x <= d
+    for i in range(len(poly)):
+        n = np.cross(poly[i] - p, poly[(i + 1) % len(poly)] - p)
+        if n @ (cen - p) > 0:
+            n = -n
+        planes.append((n, n @ p))
+    nb = np.cross(poly[1] - poly[0], poly[2] - poly[0])
+    if nb @ (p - poly[0]) < 0:
+        nb = -nb
+    planes.append((-nb, -nb @ poly[0]))  # on the point's side of the light's plane
+    pts = [np.asarray(v, float) for v in tri]
+    for n, d in planes:
+        out = []
+        for a, b in zip(pts, pts[1:] + pts[:1]):
+            da, db = n @ a - d, n @ b - d
+            if da <= 0:
+                out.append(a)
+            if (da < 0) != (db < 0) and da != db:
+                out.append(a + (b - a) * (da / (da - db)))
+        pts = out
+        if not pts:
+            return False
+    return True
+
+
+def test_triangle_level_test_is_exact_against_clipping():
+    # With every separating axis the answer is exact: "maybe" exactly where
+    # an occluder triangle meets the frustum (the clipping reference). Frusta
+    # are placed near the triangle so near misses across edges and corners
+    # (the cases a partial axis set gets wrong) are common.
+    rng = np.random.default_rng(11)
+    disagree = 0
+    near_misses = 0
+    for trial in range(40):
+        tri = rng.uniform(-0.5, 0.5, (3, 3))
+        ob = OccluderBounds(tri, np.array([[0, 1, 2]]))
+        n = 60
+        pts = rng.uniform(-1.5, 1.5, (n, 3))
+        kk = 3 + trial % 2
+        c = rng.uniform(-1.0, 1.0, (n, 3))
+        a1 = rng.normal(size=(n, 3))
+        a1 *= rng.uniform(0.1, 0.8, (n, 1)) / np.linalg.norm(a1, axis=1, keepdims=True)
+        a2 = np.cross(a1, rng.normal(size=(n, 3)))
+        a2 *= np.linalg.norm(a1, axis=1, keepdims=True) / np.linalg.norm(a2, axis=1, keepdims=True)
+        quad = np.stack([c + a1, c + a2, c - a1, c - a2], axis=1)[:, :kk]
+        exact = ob.frustum_maybe(pts, quad)
+        boxes = ob.frustum_maybe(pts, quad, triangles=False)
+        ref = np.array([_clip_meets(pts[i], quad[i], tri) for i in range(n)])
+        disagree += int(np.count_nonzero(exact != ref))
+        near_misses += int(np.count_nonzero(boxes & ~ref))
+    assert disagree == 0
+    assert near_misses > 50  # the boxes alone would have said "maybe" there
