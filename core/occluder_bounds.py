@@ -38,7 +38,8 @@ import numpy as np
 
 from .visibility import as_points
 
-_CHUNK = 1 << 21  # (pair, box) candidates per batch
+_CHUNK = 1 << 19  # (pair, box) candidates per batch
+_POINT_BLOCK = 4096  # points per walk of the box hierarchy
 
 
 class OccluderBounds:
@@ -134,6 +135,11 @@ class OccluderBounds:
         n = len(points)
         out = np.zeros(n, dtype=bool)
         if n == 0 or self.n_boxes == 0:
+            return out
+        if n > _POINT_BLOCK:  # blocks of points bound the (point, box) pair arrays
+            for i in range(0, n, _POINT_BLOCK):
+                out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], polys[i:i + _POINT_BLOCK],
+                                                             triangles)
             return out
         fr = _Frusta(points, polys)
         # Walk the box hierarchy from the root: a (point, box) pair survives a
