@@ -61,6 +61,7 @@ class BakeSettings:
     nu: float | None = None
     mu: float | None = None
     seed: int = 0
+    light_threshold: float = 0.0  # skip lights below this fraction of a texel's strongest light
     margin: int = 16
     disk_sides: int = 16
     backend: str | None = None  # None = the add-on preference

@@ -82,7 +82,8 @@ TESTS_HISTOGRAM_EDGES = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1
 def settings_from_request(request: BakeRequest) -> Settings:
     overrides = {k: getattr(request, k) for k in ("epsilon", "nu", "mu") if getattr(request, k) is not None}
     try:
-        return Settings.preset(request.quality, seed=int(request.seed), **overrides)
+        return Settings.preset(request.quality, seed=int(request.seed),
+                               light_threshold=float(request.light_threshold), **overrides)
     except (ValueError, TypeError) as exc:
         raise BakeError(str(exc)) from None
 
@@ -108,6 +109,8 @@ def validate_request(request: BakeRequest) -> None:
         raise BakeError("chunk_points must be at least 1")
     if not isinstance(request.workers, (int, np.integer)) or not 0 <= request.workers <= 64:
         raise BakeError(f"workers must be 0 (automatic) or a thread count up to 64, got {request.workers!r}")
+    if not (isinstance(request.light_threshold, (int, float)) and 0.0 <= request.light_threshold < 1.0):
+        raise BakeError(f"light threshold must be a fraction in [0, 1), got {request.light_threshold!r}")
     settings_from_request(request)
 
 

@@ -30,6 +30,9 @@ class BakeRequest:
     nu: float | None = None
     mu: float | None = None
     seed: int = 0
+    # Skip, per texel, a light whose unshadowed light there is below this
+    # fraction of the texel's strongest light (0 = bake every light everywhere).
+    light_threshold: float = 0.0
     margin: int = 16  # dilation margin in texels
     disk_sides: int = 16  # polygon sides for disk/ellipse area lights
     backend: str = "auto"  # visibility backend

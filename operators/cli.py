@@ -71,6 +71,16 @@ def _open_unit(text):
     return v
 
 
+def _fraction(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number in [0, 1), got {text!r}") from None
+    if not (math.isfinite(v) and 0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"must be a number from 0 up to (not including) 1, got {text}")
+    return v
+
+
 def _positive(text):
     try:
         v = float(text)
@@ -138,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="minimum-finding tolerance in (0, 1), overrides the preset (paper: 0.333)")
     g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
+    g.add_argument("--light-threshold", type=_fraction, metavar="F",
+                   help="per texel, skip lights below F x the texel's strongest light: no shadow rays, "
+                        "added unshadowed (default 0: every light everywhere)")
     g.add_argument("--backend", type=_choice(BACKENDS), metavar="|".join(BACKENDS),
                    help="ray tracer: embree (fast, needs the Embree wheel), bvh (Blender's own), "
                         "auto picks embree when available (default)")
@@ -188,7 +201,8 @@ def request_from_args(args, scene) -> BakeRequest:
     }
     if args.quality is not None:
         ch.update(quality=args.quality, epsilon=None, nu=None, mu=None)
-    for flag in ("epsilon", "nu", "mu", "mode", "uv_map", "seed", "margin", "backend", "file_format"):
+    for flag in ("epsilon", "nu", "mu", "mode", "uv_map", "seed", "light_threshold", "margin", "backend",
+                 "file_format"):
         v = getattr(args, flag)
         if v is not None:
             ch[flag] = v

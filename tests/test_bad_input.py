@@ -429,6 +429,13 @@ def test_per_object_resolution_out_of_range(out):
     refused(request(out, resolutions={"Floor": 0}), ["'Floor'", "resolution"], ["'Floor'", "resolution"])
 
 
+@pytest.mark.parametrize("value", [1.0, -0.01, float("nan")])
+def test_light_threshold_out_of_range(out, value):
+    receiver()
+    area_light()
+    refused(request(out, light_threshold=value), ["light threshold", "[0, 1)"], ["light threshold"])
+
+
 def test_largest_resolution_is_accepted_by_precheck(out):
     receiver()
     area_light()

@@ -49,3 +49,20 @@ def test_c000_blind_spot_repair():
     sf1, _, r1 = _run(sc, Settings.preset("paper", max_depth=2))
     assert np.abs(sf1 - ref).max() < 0.1  # blind-spot subdivision finds it
     assert r1.config_counts["subdivided"] > 0
+
+
+def test_cluttered_faces_fall_back_at_once(monkeypatch):
+    # The fence fails validation everywhere: falling back where the clutter
+    # is first seen (at the depth limit's sample density) must spend far
+    # fewer tests than subdividing down to the limit first, and stay as
+    # accurate against the exact reference.
+    import penumbra.core.subdivision as subdivision
+
+    sc = fence()
+    sf, ref, r = _run(sc, DEFAULT)
+    monkeypatch.setattr(subdivision, "CLUTTER_MIN", 10 ** 9)  # never cluttered: subdivide to the limit
+    sf_deep, _, r_deep = _run(sc, DEFAULT)
+    assert r.tests.mean() < 0.6 * r_deep.tests.mean()
+    assert np.abs(sf - ref).max() < 0.1
+    rmse = lambda x: np.sqrt(np.mean((x - ref) ** 2))  # noqa: E731
+    assert rmse(sf) < 1.5 * rmse(sf_deep)

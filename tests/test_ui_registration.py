@@ -74,17 +74,18 @@ def test_request_from_scene_maps_settings(registered, tmp_path):
         s.file_format = "PNG"
         s.output_dir = str(tmp_path)
         s.seed, s.margin, s.uv_map = 5, 3, "Bake"
+        s.light_threshold = 0.05
         s.overwrite = s.camera = s.per_light = s.half_float = True
         req = properties.request_from_scene(scene)
         assert req.objects == ["PRecv"]
         assert req.texel_density == 10.0 and req.mode == "irradiance" and req.file_format == "png"
         assert req.output_dir == str(tmp_path) and req.seed == 5 and req.margin == 3 and req.uv_map == "Bake"
         assert req.overwrite and req.camera and req.per_light and req.half_float and req.write_images
-        assert req.lights is None and req.backend == "auto"
+        assert req.lights is None and req.backend == "auto" and req.light_threshold == 0.05
     finally:
         for prop in ("receivers_source", "receivers_collection", "resolution_mode", "texel_density", "mode",
                      "file_format", "output_dir", "seed", "margin", "uv_map", "overwrite", "camera",
-                     "per_light", "half_float"):
+                     "per_light", "half_float", "light_threshold"):
             s.property_unset(prop)
         bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)

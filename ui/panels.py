@@ -166,6 +166,7 @@ def draw_quality(layout, context):
     col.prop(settings, "nu")
     col.prop(settings, "mu")
     layout.prop(settings, "seed")
+    layout.prop(settings, "light_threshold")
     layout.prop(settings, "camera")
 
 

@@ -250,6 +250,18 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
         min=0,
         description="Starting number for the random choices. The same seed always gives the same lightmap",
     )
+    light_threshold: FloatProperty(
+        name="Skip Weak Lights",
+        default=0.0,
+        min=0.0,
+        max=0.5,
+        soft_max=0.1,
+        precision=3,
+        subtype="FACTOR",
+        description="Per texel, skip a light whose unshadowed light there is below this fraction of the texel's "
+                    "strongest light (no shadow rays are spent on it; its light is added unshadowed). "
+                    "0 bakes every light everywhere",
+    )
     margin: IntProperty(
         name="Margin",
         default=16,
@@ -413,6 +425,7 @@ def request_from_scene(scene, context=None) -> BakeRequest:
         nu=_tolerance(settings.nu),
         mu=_tolerance(settings.mu),
         seed=int(settings.seed),
+        light_threshold=round(float(settings.light_threshold), 6),
         margin=int(settings.margin),
         backend=prefs.backend,
         output_dir=resolve_output_dir(settings.output_dir),
