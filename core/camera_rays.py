@@ -106,18 +106,23 @@ class CameraModel:
         return x, y
 
 
-def pixel_grid(resolution):
-    """(H*W, 2) int64 pixel (x, y), rows bottom-up, left to right."""
+def pixel_grid(resolution, rows=None):
+    """(H*W, 2) int64 pixel (x, y), rows bottom-up, left to right; with
+    ``rows`` = (r0, r1) only the scanlines r0 <= y < r1."""
     w, h = resolution
-    y, x = np.divmod(np.arange(w * h, dtype=np.int64), w)
+    r0, r1 = (0, h) if rows is None else rows
+    y, x = np.divmod(np.arange(r0 * w, r1 * w, dtype=np.int64), w)
     return np.stack([x, y], axis=1)
 
 
-def primary_rays(camera: CameraModel):
-    """(origins (H*W, 3), unit directions (H*W, 3), pixel_xy (H*W, 2) int64)
-    through the pixel centres; origins on the near clip plane."""
+def primary_rays(camera: CameraModel, rows=None):
+    """(origins (M, 3), unit directions (M, 3), pixel_xy (M, 2) int64)
+    through the pixel centres (M = H*W, or W*(r1-r0) for ``rows`` = (r0, r1):
+    a band of scanlines); origins on the near clip plane."""
     w, h = camera.resolution
-    xy = pixel_grid((w, h))
+    if rows is not None and not (0 <= rows[0] <= rows[1] <= h):
+        raise ValueError(f"rows must satisfy 0 <= r0 <= r1 <= {h}, got {rows!r}")
+    xy = pixel_grid((w, h), rows)
     cx, cy = camera.plane_coordinates(xy[:, 0] + 0.5, xy[:, 1] + 0.5)
     axes, eye = camera.rotation_and_origin()
     n = len(xy)

@@ -5,16 +5,19 @@ everything and plans every write before any work (no active camera, a
 panoramic camera, a camera inside a closed mesh, a render size of 0 or over
 16384 pixels per side, no lights: a ``BakeError``, nothing written), traces
 one primary ray per pixel centre through the scene's visibility backend
-(``core/camera_rays.py`` matches Blender's projection: perspective and
-orthographic, shift, sensor fit, pixel aspect, clipping), and lifts each hit
-point off its surface along the normal facing the camera
-(``core/raster.offset_points``, the lightmap rule). ``step()`` bakes one
-chunk of whole scanlines with ``core/bake.PointBaker`` -- the same
-computation as a lightmap, the paper's algorithm, with TDF coherence (paper
-Section 2.2) running along each scanline (``scanline_prev``). Random draws
-are keyed by the pixel index ``y * W + x``, so the result is bit-identical
-whatever the chunk size. ``finish()`` assembles the passes as (H, W, C)
-bottom-up arrays and writes:
+band by band of whole scanlines (``camera_hits``: ``core/camera_rays.py``
+matches Blender's projection: perspective and orthographic, shift, sensor
+fit, pixel aspect, clipping), and lifts each hit point off its surface along
+the normal facing the camera (``core/raster.offset_points``, the lightmap
+rule). ``step()`` bakes the next chunk of the current band with
+``core/bake.PointBaker`` -- the same computation as a lightmap, the paper's
+algorithm, with TDF coherence (paper Section 2.2) running along each
+scanline (``scanline_prev``) -- and scatters a finished band into the
+passes, so only the passes themselves are whole-frame arrays (memory
+bounded at any render size, like the lightmaps' bands). Random draws are
+keyed by the pixel index ``y * W + x``, so the result is bit-identical
+whatever the band or chunk size. ``finish()`` assembles the passes as
+(H, W, C) bottom-up arrays and writes:
 
 - ``<scene>_camera.exr``: one multi-channel EXR with named channels
   ``Shadow.Y``, ``Shadow.<light>.Y`` (one per light), ``Irradiance.R/G/B``
@@ -36,6 +39,7 @@ the 4.x ``scene.node_tree``).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import os
 import re
 import time
@@ -149,10 +153,58 @@ def camera_inside(visibility, vertices, triangles, eye) -> bool:
     return bool(np.mean(back) >= 0.75)
 
 
-def _histogram(values):
-    edges = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
-    hist, _ = np.histogram(values, bins=edges)
-    return {"bin_edges": edges[:-1], "counts": hist.tolist()}
+HISTOGRAM_EDGES = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
+
+
+@dataclass
+class CameraHits:
+    """The first surface seen through each pixel centre of a band of
+    scanlines (``camera_hits``), in row-major bottom-up order."""
+
+    pixel_index: np.ndarray  # (M,) y * W + x of the pixels whose ray hit
+    points: np.ndarray  # (M, 3) hit points on the surface
+    normals: np.ndarray  # (M, 3) unit normals facing the camera
+    depth: np.ndarray  # (M,) camera-space depth along the view axis
+    pointset: PointSet  # shading points: lifted off the surface, ids = pixel index, scanline prev
+
+
+def camera_hits(camera: CameraModel, visibility, scale: float, rows=None) -> CameraHits:
+    """Primary rays through the pixel centres of scanlines ``rows`` = (r0, r1)
+    (all when None), traced through ``visibility``; each hit point is lifted
+    off its surface along the normal facing the camera
+    (``core/raster.offset_points``, the lightmap rule). TDF's coherence runs
+    along each scanline (``scanline_prev``), never across one, so a band of
+    whole scanlines bakes exactly as it would inside the whole frame."""
+    w, h = camera.resolution
+    r0, r1 = (0, h) if rows is None else rows
+    origins, dirs, _xy = primary_rays(camera, (r0, r1))
+    limit = ray_limits(camera, dirs)
+    if len(dirs):
+        hit, dist, normal, _face = visibility.first_hit(origins, dirs, float(limit.max()))
+    else:
+        hit, dist, normal = np.zeros(0, bool), np.zeros(0), np.zeros((0, 3))
+    hit &= dist <= limit  # the far clip plane, per ray
+    sel = np.flatnonzero(hit)
+    points = origins[sel] + dist[sel, None] * dirs[sel]
+    normals = normal[sel]  # first_hit faces them towards the ray origin
+    axes, eye = camera.rotation_and_origin()
+    depth = (points - eye) @ -axes[:, 2]
+    pts = raster.offset_points(points, normals, scale) if len(sel) else points
+    index = (sel + r0 * w).astype(np.int64)
+    prev = scanline_prev(hit.reshape(r1 - r0, w))
+    return CameraHits(index, points, normals, depth, PointSet(pts, normals, index, prev))
+
+
+class _NoPixels:
+    """A band whose rays all missed: one step, nothing to bake."""
+
+    progress = 1.0
+
+    def step(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        pass
 
 
 class CameraJob(SteppedJob):
@@ -216,29 +268,37 @@ class CameraJob(SteppedJob):
 
         self._plan_writes()
 
-        t2 = time.perf_counter()
+        # Bands of whole scanlines, each one PointBaker: memory stays bounded
+        # at any render size (the passes themselves are the only whole-frame
+        # arrays); pixel-index random keys make the bands invisible.
         w, h = self.camera.resolution
-        origins, dirs, _xy = primary_rays(self.camera)
-        hit, dist, normal, _face = self.visibility.first_hit(origins, dirs, float(ray_limits(self.camera, dirs).max()))
-        hit &= dist <= ray_limits(self.camera, dirs)  # the far clip plane, per ray
-        self.hit_mask = hit.reshape(h, w)
-        sel = np.flatnonzero(hit)
-        self.pixel_index = sel
-        points = origins[sel] + dist[sel, None] * dirs[sel]
-        normals = normal[sel]  # first_hit faces them towards the ray origin
-        axes, _ = self.camera.rotation_and_origin()
-        self.depth = (points - eye) @ -axes[:, 2]
-        self.hit_points = points
-        self.hit_normals = normals
-        pts = raster.offset_points(points, normals, self.scale) if len(sel) else points
-        self.pointset = PointSet(pts, normals, sel.astype(np.int64), scanline_prev(self.hit_mask))
-        if len(sel) == 0:
-            self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
-        bounds = OccluderBounds(verts, tris) if len(tris) else None
-        self.baker = PointBaker(self.pointset, self.lights, self.visibility, self.settings, request.chunk_points,
-                                occluder_bounds=bounds, workers=worker_count(request, self.visibility))
-        self.seconds["primary_rays"] = time.perf_counter() - t2
-        self.total_steps = len(self.baker.chunks)
+        self.workers = worker_count(request, self.visibility)
+        rows = max(1, request.chunk_points * self.workers // w)
+        self.bands = [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
+        self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
+        self._executor = None
+        self._band = 0
+        self._baker = None
+        self._hits = None
+        nl = len(self.lights)
+        miss = 65504.0 if request.half_float else MISS_DEPTH  # half floats top out at 65504
+        self._frame = {  # (H*W, C) float32 passes, filled band by band
+            "Shadow": np.ones((h * w, 1 + nl), np.float32),  # combined, then one per light
+            "Irradiance": np.zeros((h * w, 3), np.float32),
+            "Config": np.full((h * w, 1), -1.0, np.float32),
+            "Tests": np.zeros((h * w, 1), np.float32),
+            "Depth": np.full((h * w, 1), miss, np.float32),
+            "Normal": np.zeros((h * w, 3), np.float32),
+            "Alpha": np.zeros((h * w, 1), np.float32),
+        }
+        self._tests_sum = 0
+        self._hit_count = 0
+        self._tests_hist = np.zeros(len(HISTOGRAM_EDGES) - 1, np.int64)
+        self._dominant = {name: 0 for name in CONFIG_NAMES.values()}
+        self._config_counts = {}
+        self.seconds["primary_rays"] = 0.0
+        self.seconds["shade"] = 0.0
+        self.total_steps = len(self.bands)
         self.done_steps = 0
         self._t_start = time.perf_counter()
         self._t_init = self._t_start - t0
@@ -289,66 +349,115 @@ class CameraJob(SteppedJob):
     def current_object(self) -> str:
         return self.camera_name
 
+    @property
+    def progress(self) -> float:
+        if self.total_steps == 0:
+            return 1.0
+        part = self._baker.progress if self._baker is not None else 0.0
+        return min(1.0, (self.done_steps + part) / self.total_steps)
+
     def step(self) -> bool:
-        """Bake one chunk of scanlines; True once all are done."""
+        """Bake the next chunk(s) of the current band of scanlines; True once
+        every band is done."""
         if self.cancelled:
             raise BakeError("the bake was cancelled")
-        if self.baker.done:
+        if self.done_steps >= self.total_steps:
             return True
-        self.baker.step()
-        self.done_steps = self.baker.next_chunk  # a step may bake several chunks
+        if self._baker is None:
+            self._start_band()
+        if self._baker.step():
+            self._finish_band()
         return self.done_steps >= self.total_steps
+
+    def _start_band(self) -> None:
+        t0 = time.perf_counter()
+        self._hits = camera_hits(self.camera, self.visibility, self.scale, self.bands[self._band])
+        self.seconds["primary_rays"] += time.perf_counter() - t0
+        if self.workers > 1 and self._executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            # One pool for the whole job: bands reuse its threads (and their memory).
+            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
+        ps = self._hits.pointset
+        self._baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
+                                 occluder_bounds=self.occluder_bounds, workers=self.workers,
+                                 executor=self._executor) if len(ps) else _NoPixels()
+
+    def _finish_band(self) -> None:
+        hits, baker = self._hits, self._baker
+        self._hits = self._baker = None
+        self._band += 1
+        self.done_steps += 1
+        if not len(hits.pixel_index):
+            return
+        baker.close()
+        res = baker.result()
+        i, f = hits.pixel_index, self._frame
+        f["Shadow"][i, 0] = res.shadow_factor()
+        for li in range(len(self.lights)):
+            f["Shadow"][i, 1 + li] = res.shadow_factor(li)
+        f["Irradiance"][i] = res.irradiance()
+        f["Config"][i, 0] = res.config
+        f["Tests"][i, 0] = res.tests
+        f["Depth"][i, 0] = hits.depth
+        f["Normal"][i] = hits.normals
+        f["Alpha"][i, 0] = 1.0
+        self._hit_count += len(i)
+        self._tests_sum += int(res.tests.sum())
+        self._tests_hist += np.histogram(res.tests, bins=HISTOGRAM_EDGES)[0]
+        base = res.config & CONFIG_MASK
+        for code, name in CONFIG_NAMES.items():
+            self._dominant[name] += int(np.count_nonzero(base == code))
+        for k, v in res.config_counts.items():
+            self._config_counts[k] = self._config_counts.get(k, 0) + v
+        self.seconds["shade"] += res.seconds.get("shade", 0.0)
 
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
-        if self.baker is not None:
-            self.baker.close()
-        self.baker = None
+        self._close_threads()
+
+    def _close_threads(self) -> None:
+        if self._baker is not None:
+            self._baker.close()
+        self._baker = None
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     # -- results ----------------------------------------------------------
-    def _scatter(self, values, fill):
-        w, h = self.camera.resolution
-        values = np.asarray(values, dtype=np.float32)
-        if values.ndim == 1:
-            values = values[:, None]
-        img = np.full((h * w, values.shape[1]), fill, dtype=np.float32)
-        img[self.pixel_index] = values
-        return img.reshape(h, w, values.shape[1])
-
-    def _passes(self, res):
+    def _passes(self):
         """{pass name: ((H, W, C) float32, channel names)} in file order."""
-        p = {}
-        p["Shadow"] = (self._scatter(res.shadow_factor(), 1.0), ["Shadow.Y"])
-        for i, c in enumerate(self.light_channels):
-            p[f"Shadow {c}"] = (self._scatter(res.shadow_factor(i), 1.0), [f"Shadow.{c}.Y"])
-        p["Irradiance"] = (self._scatter(res.irradiance(), 0.0), ["Irradiance.R", "Irradiance.G", "Irradiance.B"])
-        p["Config"] = (self._scatter(res.config.astype(np.float32), -1.0), ["Config.Y"])
-        p["Tests"] = (self._scatter(res.tests.astype(np.float32), 0.0), ["Tests.Y"])
-        # Half floats top out at 65504: a half EXR marks misses with that.
-        miss = 65504.0 if self.request.half_float else MISS_DEPTH
-        p["Depth"] = (self._scatter(self.depth, miss), ["Depth.Z"])
-        p["Normal"] = (self._scatter(self.hit_normals, 0.0), ["Normal.X", "Normal.Y", "Normal.Z"])
-        p["Alpha"] = (self.hit_mask[..., None].astype(np.float32), ["A"])
-        return p
+        w, h = self.camera.resolution
+        f = self._frame
+        p = {"Shadow": (f["Shadow"][:, :1], ["Shadow.Y"])}
+        for li, c in enumerate(self.light_channels):
+            p[f"Shadow {c}"] = (f["Shadow"][:, 1 + li:2 + li], [f"Shadow.{c}.Y"])
+        p["Irradiance"] = (f["Irradiance"], ["Irradiance.R", "Irradiance.G", "Irradiance.B"])
+        p["Config"] = (f["Config"], ["Config.Y"])
+        p["Tests"] = (f["Tests"], ["Tests.Y"])
+        p["Depth"] = (f["Depth"], ["Depth.Z"])
+        p["Normal"] = (f["Normal"], ["Normal.X", "Normal.Y", "Normal.Z"])
+        p["Alpha"] = (f["Alpha"], ["A"])
+        return {k: (np.ascontiguousarray(a.reshape(h, w, a.shape[1])), names) for k, (a, names) in p.items()}
 
     def finish(self) -> BakeOutcome:
+        self._close_threads()
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:
             raise BakeError("the bake is not done yet")
         t0 = time.perf_counter()
-        self.baker.close()
-        res = self.baker.result()
-        self.result = res
+        if self._hit_count == 0:
+            self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
         outcome = BakeOutcome(warnings=list(self.warnings))
-        passes = self._passes(res)
+        passes = self._passes()
+        self._frame = {}
         for name, (arr, _) in passes.items():
-            outcome.arrays[name] = np.ascontiguousarray(arr)
-        config_img = self._scatter(res.config.astype(np.int64), -1)[..., 0].astype(np.int64)
-        colours = np.concatenate([config_colours(config_img), self.hit_mask[..., None].astype(np.float32)], axis=2)
+            outcome.arrays[name] = arr
+        config_img = passes["Config"][0][..., 0].astype(np.int64)
+        colours = np.concatenate([config_colours(config_img), passes["Alpha"][0]], axis=2)
         outcome.arrays["Config colour"] = colours
-        self.seconds["shade"] = res.seconds.get("shade", 0.0)
         self.seconds["assemble"] = time.perf_counter() - t0
 
         t1 = time.perf_counter()
@@ -368,37 +477,36 @@ class CameraJob(SteppedJob):
                                      overwrite=self.request.overwrite)
             outcome.files.append(self.png_path)
         self.seconds["write"] = time.perf_counter() - t1
-        outcome.stats = self._stats(res)
+        outcome.stats = self._stats()
         if self.stats_path:
             outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
             outcome.files.append(self.stats_path)
         self.finished = True
         return outcome
 
-    def _stats(self, res) -> dict:
+    def _stats(self) -> dict:
         import bpy
 
-        tests = res.tests
-        configs = res.config
-        dominant = {name: int(np.count_nonzero((configs & CONFIG_MASK) == code)) for code, name in CONFIG_NAMES.items()}
+        dominant = dict(self._dominant)
+        hist = {"bin_edges": HISTOGRAM_EDGES[:-1], "counts": self._tests_hist.tolist()}
         total = time.perf_counter() - self._t_start + self._t_init
         s = self.settings
         w, h = self.camera.resolution
-        mean = float(tests.mean()) if len(tests) else 0.0
+        mean = self._tests_sum / self._hit_count if self._hit_count else 0.0
         c = self.camera
         return {
             "penumbra_version": PENUMBRA_VERSION,
             "blender_version": bpy.app.version_string,
             "scene": self.scene.name,
             "mode": "camera",
-            "texels": int(len(tests)),
+            "texels": int(self._hit_count),
             "tests_per_texel_mean": mean,
-            "tests_per_texel_histogram": _histogram(tests),
+            "tests_per_texel_histogram": hist,
             "pixels": int(w * h),
-            "hit_pixels": int(len(tests)),
+            "hit_pixels": int(self._hit_count),
             "tests_per_pixel_mean": mean,
-            "tests_per_pixel_histogram": _histogram(tests),
-            "configuration_counts": dict(res.config_counts),
+            "tests_per_pixel_histogram": hist,
+            "configuration_counts": dict(self._config_counts),
             "dominant_configuration_texels": dominant,
             "dominant_configuration_pixels": dominant,
             "config_palette": {k: list(v) for k, v in CONFIG_PALETTE.items()},

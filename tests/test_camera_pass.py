@@ -12,7 +12,7 @@ from penumbra.operators import outputs  # noqa: E402
 from penumbra.operators.bake_job import BakeError  # noqa: E402
 from penumbra.operators.bake_request import BakeRequest  # noqa: E402
 from penumbra.operators.camera_pass import (  # noqa: E402
-    CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, config_colours, gather_camera,
+    CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, camera_hits, config_colours, gather_camera,
 )
 from penumbra.operators.demo import build_fig7_scene, fig7_occluder_hulls  # noqa: E402
 
@@ -34,14 +34,25 @@ def _fig7():
 def baked(tmp_path_factory):
     sc = _fig7()
     out_dir = tmp_path_factory.mktemp("camera")
-    job = CameraJob(sc, BakeRequest(camera=True, output_dir=str(out_dir), seed=3))
+    # Small chunks: the frame is baked in several bands of scanlines.
+    job = CameraJob(sc, BakeRequest(camera=True, output_dir=str(out_dir), seed=3, chunk_points=2500))
+    assert len(job.bands) > 2
     outcome = job.run()
     return sc, job, outcome, out_dir
 
 
-def _floor(job):
-    p, n = job.hit_points, job.hit_normals
+def _hits(job):
+    """Every pixel's first hit, traced again for the whole frame at once."""
+    return camera_hits(job.camera, job.visibility, job.scale)
+
+
+def _floor(hits):
+    p, n = hits.points, hits.normals
     return (np.abs(p[:, 2]) < 1e-5) & (n[:, 2] > 0.999) & (np.abs(p[:, :2]).max(axis=1) < 2.0)
+
+
+def _at_hits(out, name, hits, channel=0):
+    return out.arrays[name].reshape(-1, out.arrays[name].shape[2])[hits.pixel_index, channel]
 
 
 def test_passes_and_outputs(baked):
@@ -116,21 +127,26 @@ def test_config_palette_fixed():
 
 def test_agrees_with_lightmap_point_baker(baked):
     """The camera pass IS a PointBaker run over the hit points: the same points,
-    query ids (pixel index) and scanline order give bit-identical results. A
+    query ids (pixel index) and scanline order give bit-identical results,
+    however the frame was cut into bands of scanlines and chunks. A
     lightmap-style run over the same surface points with different ids and no
     scanline coherence (every point its own row, like isolated texels) draws
     other random first probes, so it agrees only to the algorithm's own
     tolerance (RSB error ~ epsilon): tight on average, not per pixel."""
     _, job, out, _ = baked
-    ps = job.pointset
+    hits = _hits(job)
+    ps = hits.pointset
+    assert len(ps) == int(out.arrays["Alpha"].sum())
     same = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids, ps.prev), job.lights, job.visibility,
-                      job.settings, chunk_points=777, occluder_bounds=job.baker.occluder_bounds).run()
-    np.testing.assert_array_equal(same.shadow_factor(), job.result.shadow_factor())
-    np.testing.assert_array_equal(same.tests, job.result.tests)
+                      job.settings, chunk_points=777, occluder_bounds=job.occluder_bounds).run()
+    np.testing.assert_array_equal(same.shadow_factor().astype(np.float32), _at_hits(out, "Shadow", hits))
+    np.testing.assert_array_equal(same.tests.astype(np.float32), _at_hits(out, "Tests", hits))
+    np.testing.assert_array_equal(same.irradiance().astype(np.float32)[:, 1], _at_hits(out, "Irradiance", hits, 1))
+    np.testing.assert_array_equal(hits.depth.astype(np.float32), _at_hits(out, "Depth", hits))
     other = PointBaker(PointSet(ps.points, ps.normals, ps.query_ids + 10**7, np.full(len(ps), -1)), job.lights,
-                       job.visibility, job.settings, occluder_bounds=job.baker.occluder_bounds).run()
-    floor = _floor(job)
-    d = other.shadow_factor()[floor] - job.result.shadow_factor()[floor]
+                       job.visibility, job.settings, occluder_bounds=job.occluder_bounds).run()
+    floor = _floor(hits)
+    d = other.shadow_factor()[floor] - same.shadow_factor()[floor]
     assert np.abs(d).mean() < 0.01
     assert np.sqrt(np.mean(d ** 2)) < 0.03
     assert np.mean(np.abs(d) < 0.05) > 0.95
@@ -139,7 +155,7 @@ def test_agrees_with_lightmap_point_baker(baked):
 def test_chunking_is_invisible(baked):
     sc, job, out, _ = baked
     j2 = CameraJob(sc, BakeRequest(camera=True, seed=3, chunk_points=1000, write_images=False))
-    assert j2.total_steps > 3
+    assert j2.total_steps > len(job.bands)  # more and smaller bands
     steps = []
     o2 = j2.run(report=lambda j: steps.append(j.progress))
     assert steps == sorted(steps) and j2.progress == 1.0
@@ -157,12 +173,13 @@ def test_against_exact_reference(baked):
     bake of the very same surface points (other random ids, no scanline
     coherence), within the core's range, and exact outside the penumbra."""
     _, job, out, _ = baked
-    floor = np.flatnonzero(_floor(job))
+    hits = _hits(job)
+    floor = np.flatnonzero(_floor(hits))
     pick = np.random.default_rng(0).choice(floor, 1000, replace=False)
-    ref = exact_shadow_factor(job.hit_points[pick], job.hit_normals[pick], job.lights[0], fig7_occluder_hulls(),
+    ref = exact_shadow_factor(hits.points[pick], hits.normals[pick], job.lights[0], fig7_occluder_hulls(),
                               segment_epsilon=job.settings.segment_epsilon)
-    est = job.result.shadow_factor()[pick]
-    ps = job.pointset
+    est = _at_hits(out, "Shadow", hits).astype(np.float64)[pick]
+    ps = hits.pointset
     lm = PointBaker(PointSet(ps.points[pick], ps.normals[pick], ps.query_ids[pick] + 10**7, np.full(len(pick), -1)),
                     job.lights, job.visibility, job.settings).run().shadow_factor()
     pen = (ref > 0.01) & (ref < 0.99)
@@ -206,11 +223,12 @@ def test_ortho_camera_looking_down():
     job = CameraJob(sc, BakeRequest(camera=True, write_images=False))
     out = job.run()
     assert out.arrays["Alpha"].min() == 1.0  # the floor fills the frame
-    floor = _floor(job)
+    hits = _hits(job)
+    floor = _floor(hits)
     assert floor.mean() > 0.5
-    np.testing.assert_allclose(out.arrays["Depth"].reshape(-1)[job.pixel_index][floor], 5.0, atol=1e-5)
+    np.testing.assert_allclose(out.arrays["Depth"].reshape(-1)[hits.pixel_index][floor], 5.0, atol=1e-5)
     # Pixel centres land where the orthographic frame puts them.
-    p = job.hit_points[floor]
+    p = hits.points[floor]
     assert p[:, 0].min() > -1.0 and p[:, 0].max() < 1.0
 
 

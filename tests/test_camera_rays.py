@@ -62,6 +62,14 @@ def test_rays_match_world_to_camera_view(case):
     assert o.shape == d.shape == (w * h, 3) and xy.shape == (w * h, 2)
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-12)
     assert tuple(xy[0]) == (0, 0) and tuple(xy[w]) == (0, 1)  # rows bottom-up
+    # A band of scanlines is exactly that slice of the whole frame's rays.
+    r0, r1 = h // 3, h // 3 + 2
+    ob, db, xyb = primary_rays(model, (r0, r1))
+    np.testing.assert_array_equal(ob, o[r0 * w:r1 * w])
+    np.testing.assert_array_equal(db, d[r0 * w:r1 * w])
+    np.testing.assert_array_equal(xyb, xy[r0 * w:r1 * w])
+    with pytest.raises(ValueError, match="rows"):
+        primary_rays(model, (0, h + 1))
     rng = np.random.default_rng(7)
     pick = rng.choice(w * h, 200, replace=False)
     pick[:4] = [0, w - 1, w * (h - 1), w * h - 1]  # the corners
