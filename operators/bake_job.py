@@ -444,7 +444,7 @@ class BakeJob(SteppedJob):
             self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
         r.baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
                              occluder_bounds=self.occluder_bounds, workers=self.workers,
-                             executor=self._executor) if len(tex) else _EmptyBaker()
+                             executor=self._executor) if len(tex) else EmptyBaker()
 
     def _finish_band(self, r: _Receiver) -> None:
         tex, baker = r.band_texels, r.baker
@@ -588,8 +588,9 @@ class BakeJob(SteppedJob):
         }
 
 
-class _EmptyBaker:
-    """Stands in for a band with no texel: done after one step."""
+class EmptyBaker:
+    """Stands in for a band with nothing to bake (no texel, no camera hit):
+    done after one step."""
 
     progress = 1.0
 

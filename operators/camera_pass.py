@@ -53,7 +53,7 @@ from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_
 from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
-from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
+from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, EmptyBaker, SteppedJob, _scene_and_depsgraph
 from .bake_job import resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
 
@@ -193,18 +193,6 @@ def camera_hits(camera: CameraModel, visibility, scale: float, rows=None) -> Cam
     index = (sel + r0 * w).astype(np.int64)
     prev = scanline_prev(hit.reshape(r1 - r0, w))
     return CameraHits(index, points, normals, depth, PointSet(pts, normals, index, prev))
-
-
-class _NoPixels:
-    """A band whose rays all missed: one step, nothing to bake."""
-
-    progress = 1.0
-
-    def step(self) -> bool:
-        return True
-
-    def close(self) -> None:
-        pass
 
 
 class CameraJob(SteppedJob):
@@ -381,7 +369,7 @@ class CameraJob(SteppedJob):
         ps = self._hits.pointset
         self._baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
                                  occluder_bounds=self.occluder_bounds, workers=self.workers,
-                                 executor=self._executor) if len(ps) else _NoPixels()
+                                 executor=self._executor) if len(ps) else EmptyBaker()
 
     def _finish_band(self) -> None:
         hits, baker = self._hits, self._baker

@@ -311,3 +311,15 @@ def test_half_float_exr(tmp_path):
     depth = px[..., names.index("Depth.Z")]
     alpha = px[..., names.index("A")]
     assert np.all(depth[alpha == 0] == 65504.0) and np.any(alpha == 0)
+
+
+def test_camera_seeing_nothing_warns_and_writes_empty_passes():
+    sc = _fig7()
+    sc.render.resolution_x, sc.render.resolution_y = 16, 9
+    sc.camera.location = (0.0, 0.0, 20.0)
+    sc.camera.rotation_euler = (np.pi, 0.0, 0.0)  # looking straight up, above everything
+    bpy.context.view_layer.update()
+    out = CameraJob(sc, BakeRequest(camera=True, write_images=False, chunk_points=50)).run()
+    assert any("sees no surface" in w for w in out.warnings)
+    assert out.arrays["Alpha"].max() == 0.0 and np.all(out.arrays["Shadow"] == 1.0)
+    assert out.stats["hit_pixels"] == 0 and out.stats["tests_per_pixel_mean"] == 0.0
