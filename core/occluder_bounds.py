@@ -169,7 +169,7 @@ class OccluderBounds:
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        per_round = 4
+        per_round = 1  # leaves per point per round (measured: 1 beats 2 and 4)
         for r in range(0, int(rank.max()) + 1, per_round):
             sel = np.flatnonzero((rank >= r) & (rank < r + per_round))
             sel = sel[~out[pi[sel]]]
