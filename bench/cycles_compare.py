@@ -667,8 +667,18 @@ def summary(m):
                             f"its RMSE")
         cyc = sorted((int(k.split("_")[1]), v) for k, v in ok.items() if k.startswith("cycles_"))
         reach = [s for s, v in cyc if v["rmse"] <= e["rmse"]]
-        bits.append(f"Cycles reaches its RMSE at {reach[0]} samples" if reach else
-                    (f"no Cycles run up to {cyc[-1][0]} samples reaches its RMSE" if cyc else ""))
+        if reach:
+            hit = dict(cyc)[reach[0]]
+            bits.append(f"Cycles reaches its RMSE at {reach[0]} samples ({hit['seconds']:.2f} s, "
+                        f"{e['seconds'] / hit['seconds']:.2f}x Penumbra's time)")
+        elif cyc:
+            # Monte Carlo error falls as 1/sqrt(samples) (the table's Cycles rows
+            # follow it): extrapolate the largest run to Penumbra's RMSE.
+            n, last = cyc[-1]
+            factor = (last["rmse"] / e["rmse"]) ** 2
+            bits.append(f"no Cycles run up to {n} samples reaches its RMSE; at 1/sqrt(samples) Cycles would need "
+                        f"about {n * factor:,.0f} samples, about {last['seconds'] * factor:,.0f} s (extrapolated "
+                        f"from its {n}-sample run), {last['seconds'] * factor / e['seconds']:,.0f}x Penumbra's time")
         bits = [b for b in bits if b]
         if not bits:
             continue
