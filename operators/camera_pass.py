@@ -54,7 +54,7 @@ from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
 from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, EmptyBaker, SteppedJob, _scene_and_depsgraph
-from .bake_job import resolve_output_dir, settings_from_request, validate_request, worker_count
+from .bake_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
 
 MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
@@ -300,15 +300,15 @@ class CameraJob(SteppedJob):
         stem = outputs.sanitize_name(self.scene.name)
         self.exr_path = self.png_path = self.stats_path = None
         if self.output_dir:
-            try:
-                outputs.check_output_dir(self.output_dir)
-            except (OSError, ValueError) as exc:
-                raise BakeError(str(exc)) from None
+            # Like the lightmaps: a missing folder is made when the bake ends
+            # (with ``create_output_dir``), so a refused bake leaves nothing.
+            check_output_folder(self.output_dir, create=req.create_output_dir)
             self.exr_path = os.path.join(self.output_dir, f"{stem}_camera.exr")
             self.png_path = os.path.join(self.output_dir, f"{stem}_camera_config.png")
             self.stats_path = os.path.join(self.output_dir, f"{stem}_camera_stats.json")
         if req.stats_path:
             self.stats_path = os.path.abspath(bpy.path.abspath(req.stats_path))
+            check_output_folder(os.path.dirname(self.stats_path), create=req.create_output_dir)
         paths = [p for p in (self.exr_path, self.png_path, self.stats_path) if p]
         if len(set(paths)) != len(paths):
             raise BakeError("two outputs would be written to the same file; choose another stats path")
@@ -449,6 +449,8 @@ class CameraJob(SteppedJob):
         self.seconds["assemble"] = time.perf_counter() - t0
 
         t1 = time.perf_counter()
+        if self.output_dir and not os.path.isdir(self.output_dir):
+            os.makedirs(self.output_dir, exist_ok=True)  # checked creatable in __init__
         if self.request.write_images:
             for name, (arr, _) in passes.items():
                 img = outputs.store_image_datablock(self.image_names[name], arr, non_color=name != "Irradiance")
@@ -467,6 +469,7 @@ class CameraJob(SteppedJob):
         self.seconds["write"] = time.perf_counter() - t1
         outcome.stats = self._stats()
         if self.stats_path:
+            os.makedirs(os.path.dirname(self.stats_path), exist_ok=True)  # checked in _plan_writes
             outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
             outcome.files.append(self.stats_path)
         self.finished = True

@@ -323,3 +323,17 @@ def test_camera_seeing_nothing_warns_and_writes_empty_passes():
     assert any("sees no surface" in w for w in out.warnings)
     assert out.arrays["Alpha"].max() == 0.0 and np.all(out.arrays["Shadow"] == 1.0)
     assert out.stats["hit_pixels"] == 0 and out.stats["tests_per_pixel_mean"] == 0.0
+
+
+def test_missing_output_folder_is_made_only_when_asked(tmp_path):
+    sc = _fig7()
+    sc.render.resolution_x, sc.render.resolution_y = 16, 9
+    target = tmp_path / "new" / "camera"
+    with pytest.raises(BakeError, match="does not exist"):
+        CameraJob(sc, BakeRequest(camera=True, output_dir=str(target), write_images=False))
+    job = CameraJob(sc, BakeRequest(camera=True, output_dir=str(target), write_images=False, create_output_dir=True,
+                                    stats_path=str(tmp_path / "elsewhere" / "s.json")))
+    assert not target.exists()  # nothing is made before the bake ends
+    job.run()
+    assert sorted(os.listdir(target)) == ["Scene_camera.exr", "Scene_camera_config.png"]
+    assert (tmp_path / "elsewhere" / "s.json").is_file()
