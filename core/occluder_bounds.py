@@ -192,7 +192,6 @@ class _Frusta:
     edge-edge axes of the complete test."""
 
     def __init__(self, p, poly):
-        k = poly.shape[1]
         self.lo = np.minimum(p, poly.min(axis=1))
         self.hi = np.maximum(p, poly.max(axis=1))
         nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
@@ -211,7 +210,6 @@ class _Frusta:
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + 1.0  # for round-off margins
         self.nrm_len = np.linalg.norm(nrm, axis=1)
         self.side_len = np.linalg.norm(self.side, axis=2)
-        self.k = k
 
     def box_maybe(self, pi, lo, hi) -> np.ndarray:
         """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the

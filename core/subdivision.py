@@ -77,7 +77,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import rng
-from .configurations import CONFIG_MASK, FALLBACK, FULLY_OCCLUDED, MF_USED, SUBDIVIDED, Config
+from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .lambert import form_factor
 from .light import PolygonLight
 from .polygon_source import light_domains, light_layout
@@ -384,7 +384,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         share = un / np.where(total > 0, total, 1.0)[:, None]
         refine |= f_disc & (share > settings.subdivision_tolerance)
     refine &= run & ~clutter
-    fall = clutter | (f_bad if last else False)
+    fall = f_bad if last else clutter
     grid = FALLBACK_GRID * 2 ** (settings.max_depth - depth)  # a child per level splits the face in 4
 
     for fi in range(n_faces):

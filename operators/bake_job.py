@@ -232,6 +232,27 @@ class SteppedJob:
     ``current_object``."""
 
     message_prefix = ""
+    _executor = None  # the job's thread pool, made by the first band that needs it
+
+    def _band_baker(self, pointset):
+        """The baker of one band: a PointBaker sharing the job's thread pool
+        (bands reuse its threads and their memory), or an EmptyBaker for a
+        band with nothing in it (it still takes one step). Subclasses set
+        ``lights``, ``visibility``, ``settings``, ``request``,
+        ``occluder_bounds`` and ``workers``."""
+        if not len(pointset):
+            return EmptyBaker()
+        if self.workers > 1 and self._executor is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
+        return PointBaker(pointset, self.lights, self.visibility, self.settings, self.request.chunk_points,
+                          occluder_bounds=self.occluder_bounds, workers=self.workers, executor=self._executor)
+
+    def _stop_pool(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     @property
     def progress(self) -> float:
@@ -436,15 +457,7 @@ class BakeJob(SteppedJob):
         r.band_texels = tex
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         ps = PointSet(pts, tex.normals, tex.query_ids, tex.prev)
-        # An empty band (no texel in these rows) still takes one step.
-        if self.workers > 1 and self._executor is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            # One pool for the whole job: bands reuse its threads (and their memory).
-            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
-        r.baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                             occluder_bounds=self.occluder_bounds, workers=self.workers,
-                             executor=self._executor) if len(tex) else EmptyBaker()
+        r.baker = self._band_baker(ps)
 
     def _finish_band(self, r: _Receiver) -> None:
         tex, baker = r.band_texels, r.baker
@@ -494,9 +507,7 @@ class BakeJob(SteppedJob):
         for r in self.receivers:
             if r.baker is not None:
                 r.baker.close()
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        self._stop_pool()
 
     def finish(self) -> BakeOutcome:
         self._close_threads()

@@ -47,13 +47,13 @@ import time
 import numpy as np
 
 from ..core import raster
-from ..core.bake import PointBaker, PointSet
+from ..core.bake import PointSet
 from ..core.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_limits, scanline_prev
 from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
 from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
-from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, EmptyBaker, SteppedJob, _scene_and_depsgraph
+from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
 from .bake_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
 
@@ -178,11 +178,8 @@ def camera_hits(camera: CameraModel, visibility, scale: float, rows=None) -> Cam
     w, h = camera.resolution
     r0, r1 = (0, h) if rows is None else rows
     origins, dirs, _xy = primary_rays(camera, (r0, r1))
-    limit = ray_limits(camera, dirs)
-    if len(dirs):
-        hit, dist, normal, _face = visibility.first_hit(origins, dirs, float(limit.max()))
-    else:
-        hit, dist, normal = np.zeros(0, bool), np.zeros(0), np.zeros((0, 3))
+    limit = ray_limits(camera, dirs)  # a band holds at least one scanline
+    hit, dist, normal, _face = visibility.first_hit(origins, dirs, float(limit.max()))
     hit &= dist <= limit  # the far clip plane, per ray
     sel = np.flatnonzero(hit)
     points = origins[sel] + dist[sel, None] * dirs[sel]
@@ -361,15 +358,7 @@ class CameraJob(SteppedJob):
         t0 = time.perf_counter()
         self._hits = camera_hits(self.camera, self.visibility, self.scale, self.bands[self._band])
         self.seconds["primary_rays"] += time.perf_counter() - t0
-        if self.workers > 1 and self._executor is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            # One pool for the whole job: bands reuse its threads (and their memory).
-            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
-        ps = self._hits.pointset
-        self._baker = PointBaker(ps, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                                 occluder_bounds=self.occluder_bounds, workers=self.workers,
-                                 executor=self._executor) if len(ps) else EmptyBaker()
+        self._baker = self._band_baker(self._hits.pointset)
 
     def _finish_band(self) -> None:
         hits, baker = self._hits, self._baker
@@ -409,9 +398,7 @@ class CameraJob(SteppedJob):
         if self._baker is not None:
             self._baker.close()
         self._baker = None
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        self._stop_pool()
 
     # -- results ----------------------------------------------------------
     def _passes(self):
