@@ -32,3 +32,35 @@ def penumbra_rmse(estimate, exact, lo=0.01, hi=0.99):
     m = (exact > lo) & (exact < hi)
     err = estimate[m] - exact[m]
     return float(np.sqrt(np.mean(err ** 2))), float(np.abs(err).max()), int(m.sum())
+
+
+def _marks(name):
+    return f"<!-- section:{name} -->", f"<!-- /section:{name} -->"
+
+
+def kept_sections(path):
+    """The marked sections (``write_doc_section``) of the page at ``path``, as
+    lines, so a script that rewrites the whole page can keep other scripts'."""
+    import re
+
+    if not path.exists():
+        return []
+    text = path.read_text()
+    blocks = re.findall(r"<!-- section:(\S+) -->.*?<!-- /section:\1 -->", text, flags=re.S)
+    out = []
+    for name in blocks:
+        a, b = _marks(name)
+        out += text[text.index(a):text.index(b) + len(b)].split("\n") + [""]
+    return out
+
+
+def write_doc_section(path, name, lines):
+    """Replace (or append) the marked section ``name`` of the page at ``path``."""
+    a, b = _marks(name)
+    block = "\n".join([a, *lines, b])
+    text = path.read_text() if path.exists() else ""
+    if a in text and b in text:
+        text = text[:text.index(a)] + block + text[text.index(b) + len(b):]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    path.write_text(text)

@@ -51,7 +51,7 @@ import traceback
 
 import numpy as np
 
-from _common import ROOT
+from _common import ROOT, kept_sections
 
 import plots
 
@@ -805,6 +805,7 @@ def write_report(command):
                          f"{r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
                          f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
         L.append("")
+    L += kept_sections(DOCS / "benchmark.md")  # other scripts' sections (bench/room.py)
     if pngs:
         L += ["## Plots", ""]
         for p in pngs:
