@@ -38,7 +38,7 @@ def _marks(name):
     return f"<!-- section:{name} -->", f"<!-- /section:{name} -->"
 
 
-def kept_sections(path):
+def kept_sections(path, skip=()):
     """The marked sections (``write_doc_section``) of the page at ``path``, as
     lines, so a script that rewrites the whole page can keep other scripts'."""
     import re
@@ -49,6 +49,8 @@ def kept_sections(path):
     blocks = re.findall(r"<!-- section:(\S+) -->.*?<!-- /section:\1 -->", text, flags=re.S)
     out = []
     for name in blocks:
+        if name in skip:
+            continue
         a, b = _marks(name)
         out += text[text.index(a):text.index(b) + len(b)].split("\n") + [""]
     return out

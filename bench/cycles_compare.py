@@ -6,7 +6,12 @@
 
 On the paper's Fig. 7 floor (``core/procedural_scenes.fig7_scene``) with the
 triangular and the square light, at 256² (and 1024² with ``--full``), it
-times and scores
+times and scores the following. By default the scene is built as users
+build it (``--scene user``): the sphere rests on the floor like the cone and
+the box, and the emissive triangle keeps Blender's default Visibility >
+Shadow on, so it is among the occluders Penumbra gets (as the lightmap job
+gathers them) and casts shadows in Cycles; ``--scene paper`` is the paper's
+set-up (sphere 2 cm up, no light shadow).
 
 - Penumbra at ``Settings.preset("paper")`` and ``("high")``;
 - jittered stratified and regular-grid supersampling of the light
@@ -49,15 +54,17 @@ import sys
 import time
 import traceback
 
+import hashlib
+
 import numpy as np
 
-from _common import ROOT, kept_sections
+from _common import ROOT, kept_sections, write_doc_section
 
 import plots
 
 from penumbra.core import lambert
 from penumbra.core.bake import PointSet, bake_points
-from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.procedural_scenes import fig7_scene, merge
 from penumbra.core.reference import exact_form_factor, stratified_estimate
 from penumbra.core.settings import Settings
 from penumbra.core.visibility_backends import make_visibility
@@ -77,6 +84,47 @@ BACKEND = "embree"
 CROP256 = (96, 160, 168, 232)
 MASK_SAMPLES, MASK_DILATE = 256, 3
 LO, HI = 0.01, 0.99
+# The scene as users build it in Blender (the default) or as the paper drew
+# it: "user" = the sphere rests on the floor (the cone and the box always
+# stand on it) and the emissive triangle keeps Blender's default
+# Visibility > Shadow on, so it is one of the occluders, as the lightmap job
+# gathers them; "paper" = the sphere floats 2 cm up, the light casts no shadow.
+SCENES = {"user": dict(resting=True, light_shadow=True), "paper": dict(resting=False, light_shadow=False)}
+SCENE = "user"  # set by main(--scene)
+
+
+def the_scene(light, scene=None):
+    return fig7_scene(light, resting=SCENES[scene or SCENE]["resting"])
+
+
+def occluders(scene, light):
+    """(vertices, triangles) of everything that casts shadows in the Blender
+    scene: the occluders, plus the emissive triangle when its shadow is on.
+    The exact reference uses the convex occluders alone: a light cannot
+    block a segment that ends on itself."""
+    v, t = scene.occluder_mesh()
+    if SCENES[SCENE]["light_shadow"] and light == "triangle":
+        v, t = merge([(v, t), (scene.light.vertices, np.array(scene.light.faces, dtype=np.int64))])
+    return v, t
+
+
+def tag(light, n, scene=None):
+    """File-name stem of one (scene, light, resolution) block; the paper
+    scene keeps the names it had before there was a choice."""
+    scene = scene or SCENE
+    return f"{light}_{n}" if scene == "paper" else f"{scene}_{light}_{n}"
+
+
+def geometry_key(light):
+    """Hash of the geometry a reference depends on (occluders and light)."""
+    sc = the_scene(light)
+    h = hashlib.sha256()
+    for v, t in sc.occluders:
+        h.update(np.ascontiguousarray(v, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(t, dtype=np.int64).tobytes())
+    h.update(np.ascontiguousarray(sc.light.vertices, dtype=np.float64).tobytes())
+    h.update(repr((sc.light.faces, sc.light.one_sided, sc.floor_half_size)).encode())
+    return h.hexdigest()[:12]
 
 
 def log(*a):
@@ -143,18 +191,18 @@ def unoccluded_half_texel(scene, pts, n):
 
 def candidates256(light):
     """Texels (256, 256) bool that may lie in the penumbra."""
-    path = CACHE / f"mask_{light}_256.npy"
+    path = CACHE / f"mask_{light}_256_{geometry_key(light)}.npy"
     if path.exists():
         return np.load(path)
     log(f"penumbra candidates: {light} 256², {MASK_SAMPLES} jittered samples")
-    scene = fig7_scene(light)
+    scene = the_scene(light)
     pts, nrm, _, _ = scene.floor_grid(256)
-    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
+    vis, _ = make_visibility(*occluders(scene, light), backend=BACKEND)
     _, sf, _ = stratified_estimate(pts, nrm, scene.light, vis, MASK_SAMPLES, seed=12345)
     sf = sf.reshape(256, 256)
     m = dilate((sf > 0.0) & (sf < 1.0), MASK_DILATE)
     np.save(path, m)
-    np.save(CACHE / f"mask_estimate_{light}_256.npy", sf)
+    np.save(CACHE / f"mask_estimate_{light}_256_{geometry_key(light)}.npy", sf)
     return m
 
 
@@ -162,14 +210,14 @@ def reference(light, n):
     """dict: centre, half (n, n) exact shadow factors (NaN where not
     computed), known (n, n) bool, fill (n, n) (0/1 guess where not computed,
     for pictures only), F_half (n, n) unoccluded half-texel form factor."""
-    path = CACHE / f"ref_{light}_{n}.npz"
+    path = CACHE / f"ref_{light}_{n}_{geometry_key(light)}.npz"
     if path.exists():
         out = dict(np.load(path))
         if "refined" not in out:
             out = refine_half(light, n, out)
             np.savez(path, **out)
         return out
-    scene = fig7_scene(light)
+    scene = the_scene(light)
     pts, nrm, _, _ = scene.floor_grid(n)
     cand = candidates256(light)
     k = n // 256
@@ -196,7 +244,7 @@ def reference(light, n):
     half[idx] = np.where(su > 0, ss / np.where(su > 0, su, 1.0), 1.0)
     # Outside the candidates: umbra (0) or full light (1); guess from the
     # mask estimate, upsampled (pictures only, never scored).
-    est = np.load(CACHE / f"mask_estimate_{light}_256.npy")
+    est = np.load(CACHE / f"mask_estimate_{light}_256_{geometry_key(light)}.npy")
     est = np.kron(est, np.ones((k, k))) if k > 1 else est
     fill = np.where(np.isfinite(centre.reshape(n, n)), centre.reshape(n, n), np.round(est))
     out = dict(centre=centre.reshape(n, n), half=half.reshape(n, n), known=known, fill=fill,
@@ -230,7 +278,7 @@ def refine_half(light, n, ref):
             jump[:, :-1] |= d
     sel = known & ((np.abs(c - h) > 0.002) | jump)
     idx = np.flatnonzero(sel.ravel())
-    scene = fig7_scene(light)
+    scene = the_scene(light)
     pts, _, _, _ = scene.floor_grid(n)
     texel = 2 * scene.floor_half_size / n
     o = ((np.arange(REFINE) + 0.5) / REFINE - 0.5) * 0.5 * texel
@@ -284,14 +332,14 @@ def run_timed(fn, max_runs):
     return out, statistics.median(times), len(times)
 
 
-def occluder_bounds(scene):
+def occluder_bounds(scene, light):
     """The occluder bounds the lightmap job gives the core (operators/bake_job),
     so Penumbra is measured as the product runs it; None where the core has none."""
     try:
         from penumbra.core.occluder_bounds import OccluderBounds
     except ImportError:
         return None
-    return OccluderBounds(*scene.occluder_mesh())
+    return OccluderBounds(*occluders(scene, light))
 
 
 def bounds_kw(bounds):
@@ -310,7 +358,7 @@ class CyclesBaker:
 
         self.bpy, self.n = bpy, n
         bpy.ops.wm.read_factory_settings(use_empty=True)
-        build_fig7_scene(light)
+        build_fig7_scene(light, resting=SCENES[SCENE]["resting"], light_shadow=SCENES[SCENE]["light_shadow"])
         sc = bpy.context.scene
         sc.render.engine = "CYCLES"
         sc.cycles.device = "CPU"
@@ -325,7 +373,8 @@ class CyclesBaker:
         tex.image = self.img
         mat.node_tree.nodes.active = tex
         self.scene = sc
-        self.info = dict(sampling_pattern=str(sc.cycles.sampling_pattern), threads=sc.render.threads,
+        self.info = dict(sampling_pattern=str(sc.cycles.sampling_pattern), threads=sc.render.threads, scene=SCENE,
+                         light_visible_shadow=bool(getattr(bpy.data.objects.get("TriangleLight"), "visible_shadow", False)),
                          light_tree=bool(getattr(sc.cycles, "use_light_tree", False)))
 
     def bake(self, samples):
@@ -342,8 +391,8 @@ class CyclesBaker:
 # ----------------------------------------------------------------- one block
 
 
-def results_path(light, n):
-    return RESULTS / f"{light}_{n}.json"
+def results_path(light, n, scene=None):
+    return RESULTS / f"{tag(light, n, scene)}.json"
 
 
 def load_results(light, n):
@@ -361,7 +410,7 @@ def run_block(light, n, args):
     known = ref["known"]
     data = load_results(light, n)
     prev_meta = data.get("meta", {})
-    data["meta"] = dict(light=light, n=n, known_texels=int(known.sum()), mode=args.mode,
+    data["meta"] = dict(light=light, n=n, scene=SCENE, known_texels=int(known.sum()), mode=args.mode,
                         reference_seconds=ref["seconds"].tolist(), command=args.command,
                         date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"), commit=commit())
     if args.only and prev_meta.get("command"):
@@ -375,13 +424,13 @@ def run_block(light, n, args):
     r0, r1, c0, c1 = crop_box(n)
     crops["exact"] = ref["fill"][r0:r1, c0:c1]
     crops["exact_half"] = np.where(known, ref["half"], ref["fill"])[r0:r1, c0:c1]
-    crop_path = OUT / f"crops_{light}_{n}.npz"
+    crop_path = OUT / f"crops_{tag(light, n)}.npz"
     if crop_path.exists():
         crops = {**dict(np.load(crop_path)), **crops}
 
-    scene = fig7_scene(light)
+    scene = the_scene(light)
     pts, nrm, qid, prev = scene.floor_grid(n)
-    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
+    vis, _ = make_visibility(*occluders(scene, light), backend=BACKEND)
     data["meta"]["backend"] = type(vis).__name__
     max_runs = 3 if args.quick else 5
 
@@ -401,15 +450,15 @@ def run_block(light, n, args):
         entry = dict(label=label, seconds=sec, runs=runs, tests_per_texel=float(tests), against=against, **s, **extra)
         data["methods"][key] = entry
         crops[key] = sf[r0:r1, c0:c1]
-        (IMAGES / f"{light}_{n}").mkdir(parents=True, exist_ok=True)
-        np.save(IMAGES / f"{light}_{n}" / f"{key}.npy", sf.astype(np.float32))
+        (IMAGES / tag(light, n)).mkdir(parents=True, exist_ok=True)
+        np.save(IMAGES / tag(light, n) / f"{key}.npy", sf.astype(np.float32))
         save_results(light, n, data)
         np.savez(crop_path, **crops)
         log(f"   {sec:.2f} s x{runs}, {tests:.1f} tests, RMSE {s['rmse']:.5f}, max {s['max_error']:.4f}, "
             f"lap {s['laplacian_rmse'] or float('nan'):.5f}")
         return entry
 
-    bounds = occluder_bounds(scene)
+    bounds = occluder_bounds(scene, light)
     data["meta"]["penumbra_occluder_bounds"] = bounds is not None
 
     def penumbra(q):
@@ -452,7 +501,7 @@ def run_block(light, n, args):
             e = record(f"cycles_{s}", f"Cycles, {s} samples", fn, against="half",
                        max_runs=min(max_runs, 3 if s <= 64 else 1))
             if e is not None:
-                e["lit_mean"] = lit_mean(np.load(IMAGES / f"{light}_{n}" / f"cycles_{s}.npy"), ref)
+                e["lit_mean"] = lit_mean(np.load(IMAGES / tag(light, n) / f"cycles_{s}.npy"), ref)
                 save_results(light, n, data)
     return data
 
@@ -465,12 +514,12 @@ def rescore(light, n):
     ref = reference(light, n)
     data.setdefault("meta", {})["refined_texels"] = int(ref["refined"].sum())
     r0, r1, c0, c1 = crop_box(n)
-    crop_path = OUT / f"crops_{light}_{n}.npz"
+    crop_path = OUT / f"crops_{tag(light, n)}.npz"
     crops = dict(np.load(crop_path)) if crop_path.exists() else {}
     crops["exact"] = ref["fill"][r0:r1, c0:c1]
     crops["exact_half"] = np.where(ref["known"], ref["half"], ref["fill"])[r0:r1, c0:c1]
     for key, e in data["methods"].items():
-        img = IMAGES / f"{light}_{n}" / f"{key}.npy"
+        img = IMAGES / tag(light, n) / f"{key}.npy"
         if "rmse" in e and img.exists():
             e.update(score(np.load(img).astype(np.float64), ref[e["against"]], ref["known"], ref["refined"]))
             e.pop("lit_crop_mean", None)
@@ -484,11 +533,11 @@ def rescore(light, n):
 def run_sweep(light, args):
     n = 256
     ref = reference(light, n)
-    scene = fig7_scene(light)
+    scene = the_scene(light)
     pts, nrm, qid, prev = scene.floor_grid(n)
-    vis, _ = make_visibility(*scene.occluder_mesh(), backend=BACKEND)
-    path = RESULTS / f"sweep_{light}_{n}.json"
-    bounds = occluder_bounds(scene)
+    vis, _ = make_visibility(*occluders(scene, light), backend=BACKEND)
+    path = RESULTS / f"sweep_{tag(light, n)}.json"
+    bounds = occluder_bounds(scene, light)
     rows = []
     base = Settings.preset("high")
     if args.sweep_max_depth is not None:
@@ -573,9 +622,11 @@ def _fmt(v, f):
     return "–" if v is None else format(v, f)
 
 
-def write_plots(blocks, sweeps):
+def write_plots(blocks, sweeps, scene="paper"):
     DOCS.mkdir(exist_ok=True)
     written = []
+    pre = "" if scene == "paper" else f"{scene}_"  # file names
+    what_scene = "FIG. 7 FLOOR" if scene == "paper" else "FIG. 7 AS USERS BUILD IT"
     for n in sorted({k[1] for k in blocks}):
         for what, xkey, xlabel in (("tests", "tests_per_texel", "VISIBILITY TESTS (SAMPLES) PER TEXEL"),
                                    ("time", "seconds", "WALL SECONDS")):
@@ -601,14 +652,14 @@ def write_plots(blocks, sweeps):
                    ("JITTERED STRATIFIED (MATCHED, = HIGH, 4X)", COLOURS["strat_matched"], "s"),
                    ("REGULAR GRID (MATCHED, 4X)", COLOURS["regular_matched"], "^"),
                    ("CYCLES BAKE (16, 64, 256, 1024 SAMPLES)", COLOURS["cycles_16"], "d")]
-            img = plots.loglog_figure(panels, xlabel, "PENUMBRA RMSE", f"FIG. 7 FLOOR {n}x{n}: ERROR VS "
+            img = plots.loglog_figure(panels, xlabel, "PENUMBRA RMSE", f"{what_scene} {n}x{n}: ERROR VS "
                                       + ("TESTS PER TEXEL" if what == "tests" else "WALL TIME"), leg)
-            p = DOCS / f"bench_error_vs_{what}_{n}.png"
+            p = DOCS / f"bench_{pre}error_vs_{what}_{n}.png"
             plots.save_png(p, img)
             written.append(p)
     # Crops side by side (256², or the largest resolution available).
     for (light, n), d in sorted(blocks.items()):
-        cp = OUT / f"crops_{light}_{n}.npz"
+        cp = OUT / f"crops_{tag(light, n, scene)}.npz"
         if not cp.exists():
             continue
         c = dict(np.load(cp))
@@ -630,7 +681,7 @@ def write_plots(blocks, sweeps):
             errs.append(None if k == "exact" else plots.diverging_panel(c[k] - refk, 0.05, scale))
         img = plots.panel_grid([vals, errs], [t for _, t in keys], ["SHADOW", "ERROR"],
                                f"{light.upper()} LIGHT {n}x{n}, CROP (ERROR: BLUE -0.05 .. RED +0.05)")
-        p = DOCS / f"bench_crops_{light}_{n}.png"
+        p = DOCS / f"bench_{pre}crops_{light}_{n}.png"
         plots.save_png(p, img)
         written.append(p)
     if sweeps:
@@ -646,7 +697,7 @@ def write_plots(blocks, sweeps):
         if ser:
             img = plots.loglog_figure([("HIGH PRESET, 256x256", ser)], "SUBDIVISION_TOLERANCE",
                                       "PENUMBRA ERROR", "HIGH PRESET: ERROR VS SUBDIVISION TOLERANCE", leg)
-            p = DOCS / "bench_tolerance_sweep.png"
+            p = DOCS / f"bench_{pre}tolerance_sweep.png"
             plots.save_png(p, img)
             written.append(p)
     return written
@@ -687,21 +738,129 @@ def summary(m):
     return ([""] + out) if out else []
 
 
-def write_report(command):
+# Issue 17's "done when" for the user-built scene: the paper preset's tests
+# per texel, and the high preset's speed against Cycles at its error.
+TARGET_TESTS = {"triangle": 26.2, "square": 52.4}
+TARGET_SPEEDUP = 10.0
+
+
+def cycles_seconds_at(methods, rmse):
+    """Cycles' seconds to reach ``rmse``: its first measured run that does, else
+    its largest run extrapolated at 1/sqrt(samples); (seconds, how)."""
+    cyc = sorted((int(k.split("_")[1]), v) for k, v in methods.items() if k.startswith("cycles_") and "rmse" in v)
+    if not cyc:
+        return None, None
+    for n, v in cyc:
+        if v["rmse"] <= rmse:
+            return v["seconds"], f"measured, {n} samples"
+    n, last = cyc[-1]
+    f = (last["rmse"] / rmse) ** 2
+    return last["seconds"] * f, f"extrapolated from {n} samples to about {n * f:,.0f}"
+
+
+def targets(light, methods):
+    """The issue-17 targets, checked against one table."""
+    out = []
+    p, h = methods.get("penumbra_paper"), methods.get("penumbra_high")
+    old = results_path(light, 256, "paper")
+    old = json.loads(old.read_text())["methods"].get("penumbra_paper") if old.exists() else None
+    if p and "rmse" in p:
+        ok = p["tests_per_texel"] <= TARGET_TESTS[light]
+        out.append(f"- Target: paper preset ≤ {TARGET_TESTS[light]} tests per texel: {p['tests_per_texel']:.1f} "
+                   f"({'met' if ok else 'NOT met'}); its RMSE {p['rmse']:.5f}"
+                   + (f" (paper scene: {old['rmse']:.5f}, {old['tests_per_texel']:.1f} tests)" if old and "rmse" in old else "")
+                   + ".")
+    if h and "rmse" in h:
+        sec, how = cycles_seconds_at(methods, h["rmse"])
+        if sec is not None:
+            x = sec / h["seconds"]
+            out.append(f"- Target: high preset ≥ {TARGET_SPEEDUP:.0f}x faster than Cycles at its RMSE "
+                       f"({h['rmse']:.5f}): Cycles {sec:,.1f} s ({how}) / Penumbra {h['seconds']:.2f} s = {x:,.1f}x "
+                       f"({'met' if x >= TARGET_SPEEDUP else 'NOT met'}).")
+    return out
+
+
+def scene_report(scene):
+    """The tables of one scene variant (and its plots, written): (lines, pngs)."""
     blocks = {}
     for light in LIGHTS:
         for n in (256, 1024):
-            p = results_path(light, n)
+            p = results_path(light, n, scene)
             if p.exists():
                 blocks[(light, n)] = json.loads(p.read_text())
     sweeps, sweep_base, sweep_notes = {}, {}, {}
     for light in LIGHTS:
-        p = RESULTS / f"sweep_{light}_256.json"
+        p = RESULTS / f"sweep_{tag(light, 256, scene)}.json"
         if p.exists():
             sweeps[light] = json.loads(p.read_text())["rows"]
             sweep_base[light] = json.loads(p.read_text())["base"]
             sweep_notes[light] = json.loads(p.read_text()).get("note", "")
-    pngs = write_plots(blocks, sweeps)
+    pngs = write_plots(blocks, sweeps, scene)
+    title = "Fig. 7 as users build it: " if scene == "user" else ""
+    L = []
+    for n in (256, 1024):
+        for light in LIGHTS:
+            d = blocks.get((light, n))
+            if not d:
+                continue
+            meta = d.get("meta", {})
+            L += [f"## {title}{light.capitalize()} light, {n}×{n}", "",
+                  f"Exact reference on {meta.get('known_texels')} texels "
+                  f"({_fmt(meta.get('reference_seconds', [None])[0], '.0f')} s centres + "
+                  f"{_fmt((meta.get('reference_seconds') or [0, None])[1], '.0f')} s half-texel points, cached)"
+                  + (f"; half-texel reference refined to 8×8 sub-points in {meta['refined_texels']} texels "
+                     "with a jump inside" if "refined_texels" in meta else "")
+                  + (f"; ring check: {meta['mask_ring_penumbra_texels']} penumbra texels on the outer ring"
+                     if "mask_ring_penumbra_texels" in meta else "")
+                  + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")
+                  + f"; mode `{meta.get('mode')}`. Run by `{meta.get('command')}` on {meta.get('date')} at "
+                  f"commit `{meta.get('commit')}`.", "",
+                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | max error off edges | mean error | Laplacian RMSE | scored texels |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+            for k in ORDER:
+                e = d["methods"].get(k)
+                if e is None:
+                    continue
+                if "error" in e and "rmse" not in e:
+                    L.append(f"| {e['label']} | failed: {e['error']} | | | | | | | | |")
+                    continue
+                L.append(f"| {e['label']} | {e['seconds']:.2f} | {e['runs']} | {e['tests_per_texel']:.1f} | "
+                         f"{e['rmse']:.5f} | {e['max_error']:.4f} | {_fmt(e.get('max_error_smooth'), '.4f')} | "
+                         f"{e['mean_error']:+.5f} | "
+                         f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
+            L += summary(d["methods"])
+            if scene == "user":
+                L += targets(light, d["methods"])
+            lit = [(k, d["methods"][k].get("lit_mean")) for k in ORDER if k.startswith("cycles_") and k in d["methods"]]
+            lit = [f"{SHORT[k]}: {v:.4f}" for k, v in lit if v is not None]
+            if lit:
+                L += ["", "Units check: Cycles' mean shadow factor over scored texels in full light (exact "
+                      "≥ 0.999, near the penumbra), 1 expected: " + ", ".join(lit) + "."]
+            L.append("")
+    if sweeps:
+        L += [f"## {title}High preset: error as `subdivision_tolerance` shrinks (256²)", "",
+              "`Settings.preset(\"high\", subdivision_tolerance=τ)`: the preset's one knob (its own value is "
+              f"{Settings.preset('high').subdivision_tolerance}); the depth limit and RSB's ε follow τ"
+              + (" (rows that lack them in the table were run before that, with depth 3 and ε 0.02 fixed)"
+                 if any("max_depth" not in r for rows in sweeps.values() for r in rows) else "")
+              + "; one run each."]
+        notes = sorted({n for n in sweep_notes.values() if n})
+        L += [f"{n}" for n in notes] + ["",
+              "| light | tolerance | max depth | ε | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for light, rows in sorted(sweeps.items()):
+            for r in rows:
+                if "rmse" not in r:
+                    L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | | | |")
+                    continue
+                L.append(f"| {light} | {r['tolerance']} | {r.get('max_depth', '–')} | {_fmt(r.get('epsilon'), '.4f')} | "
+                         f"{r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
+                         f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
+        L.append("")
+    return L, pngs
+
+
+def write_report(command):
     L = ["# Benchmark: Penumbra against supersampling and Cycles (Fig. 7 floor)", "",
          "Generated by `bench/cycles_compare.py` (issue 6); do not edit by hand: rerun it.", "",
          "- Command (reruns everything and rewrites this page and its plots): "
@@ -747,65 +906,21 @@ def write_report(command):
          "that set: 0 means the set is wide enough). At 1024² (too slow in full) it is computed on a sub-set: "
          "the lattice of every 4th row and column plus all texels of a central crop "
          f"(rows {crop_box(1024, True)[0]}–{crop_box(1024, True)[1]}, cols {crop_box(1024, True)[2]}–"
-         f"{crop_box(1024, True)[3]}); the Laplacian there comes from the crop only.", ""]
-    for n in (256, 1024):
-        for light in LIGHTS:
-            d = blocks.get((light, n))
-            if not d:
-                continue
-            meta = d.get("meta", {})
-            L += [f"## {light.capitalize()} light, {n}×{n}", "",
-                  f"Exact reference on {meta.get('known_texels')} texels "
-                  f"({_fmt(meta.get('reference_seconds', [None])[0], '.0f')} s centres + "
-                  f"{_fmt((meta.get('reference_seconds') or [0, None])[1], '.0f')} s half-texel points, cached)"
-                  + (f"; half-texel reference refined to 8×8 sub-points in {meta['refined_texels']} texels "
-                     "with a jump inside" if "refined_texels" in meta else "")
-                  + (f"; ring check: {meta['mask_ring_penumbra_texels']} penumbra texels on the outer ring"
-                     if "mask_ring_penumbra_texels" in meta else "")
-                  + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")
-                  + f"; mode `{meta.get('mode')}`. Run by `{meta.get('command')}` on {meta.get('date')} at "
-                  f"commit `{meta.get('commit')}`.", "",
-                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | max error off edges | mean error | Laplacian RMSE | scored texels |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-            for k in ORDER:
-                e = d["methods"].get(k)
-                if e is None:
-                    continue
-                if "error" in e and "rmse" not in e:
-                    L.append(f"| {e['label']} | failed: {e['error']} | | | | | | | | |")
-                    continue
-                L.append(f"| {e['label']} | {e['seconds']:.2f} | {e['runs']} | {e['tests_per_texel']:.1f} | "
-                         f"{e['rmse']:.5f} | {e['max_error']:.4f} | {_fmt(e.get('max_error_smooth'), '.4f')} | "
-                         f"{e['mean_error']:+.5f} | "
-                         f"{_fmt(e.get('laplacian_rmse'), '.5f')} | {e['penumbra_texels']} |")
-            L += summary(d["methods"])
-            lit = [(k, d["methods"][k].get("lit_mean")) for k in ORDER if k.startswith("cycles_") and k in d["methods"]]
-            lit = [f"{SHORT[k]}: {v:.4f}" for k, v in lit if v is not None]
-            if lit:
-                L += ["", "Units check: Cycles' mean shadow factor over scored texels in full light (exact "
-                      "≥ 0.999, near the penumbra), 1 expected: " + ", ".join(lit) + "."]
-            L.append("")
-    if sweeps:
-        L += ["## High preset: error as `subdivision_tolerance` shrinks (256²)", "",
-              "`Settings.preset(\"high\", subdivision_tolerance=τ)`: the preset's one knob (its own value is "
-              f"{Settings.preset('high').subdivision_tolerance}); the depth limit and RSB's ε follow τ"
-              + (" (rows that lack them in the table were run before that, with depth 3 and ε 0.02 fixed)"
-                 if any("max_depth" not in r for rows in sweeps.values() for r in rows) else "")
-              + "; one run each."]
-        notes = sorted({n for n in sweep_notes.values() if n})
-        L += [f"{n}" for n in notes] + ["",
-              "| light | tolerance | max depth | ε | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for light, rows in sorted(sweeps.items()):
-            for r in rows:
-                if "rmse" not in r:
-                    L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | | | |")
-                    continue
-                L.append(f"| {light} | {r['tolerance']} | {r.get('max_depth', '–')} | {_fmt(r.get('epsilon'), '.4f')} | "
-                         f"{r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
-                         f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
-        L.append("")
-    L += kept_sections(DOCS / "benchmark.md")  # other scripts' sections (bench/room.py)
+         f"{crop_box(1024, True)[3]}); the Laplacian there comes from the crop only.",
+         "- Two versions of the scene. **As users build it** (the default, `--scene user`): the sphere rests "
+         "on the floor like the cone and the box, and the emissive triangle keeps Blender's default "
+         "*Visibility › Shadow* on, so in Cycles it casts shadows and Penumbra gets it among the occluders, as "
+         "the lightmap job gathers them (the exact reference is unchanged by it: a light cannot block a segment "
+         "that ends on itself). **As the paper drew it** (`--scene paper`, the tables without a prefix): the "
+         "sphere floats 2 cm above the floor and the triangle's shadow is off. Cached references are keyed by a "
+         "hash of the geometry.", ""]
+    pngs = []
+    for scene in SCENES:
+        lines, p = scene_report(scene)
+        L += lines
+        pngs += p
+    # Other scripts' sections (bench/room.py); not this script's own partial ones (--section-only).
+    L += kept_sections(DOCS / "benchmark.md", skip=tuple(f"fig7_{sc}" for sc in SCENES))
     if pngs:
         L += ["## Plots", ""]
         for p in pngs:
@@ -823,10 +938,14 @@ def main(argv=None):
     g.add_argument("--quick", action="store_true", help="256² only, at most 3 runs per timing")
     g.add_argument("--full", action="store_true", help="256² and 1024² (default)")
     g.add_argument("--report", action="store_true", help="only rewrite docs/benchmark.md and plots from saved results")
+    g.add_argument("--section-only", action="store_true", help="write only the --scene's tables from saved results, "
+                   "as a section of the existing page (the rest of the page is left as it is)")
     g.add_argument("--rescore", action="store_true", help="score the saved images again (after a reference change), "
                    "then rewrite the report")
     ap.add_argument("--res", type=int, nargs="+", choices=(256, 1024), help="override the resolutions")
     ap.add_argument("--lights", nargs="+", choices=LIGHTS, default=list(LIGHTS))
+    ap.add_argument("--scene", choices=tuple(SCENES), default="user", help="user: as users build it in Blender "
+                    "(sphere resting on the floor, the light's shadow on; the default); paper: as the paper drew it")
     ap.add_argument("--only", nargs="+", help="run only methods whose key starts with one of these "
                     "(penumbra_paper, penumbra_high, strat_, regular_, cycles_)")
     ap.add_argument("--skip-cycles", action="store_true")
@@ -839,9 +958,17 @@ def main(argv=None):
     ap.add_argument("--sweep-max-depth", type=int, help="override the high preset's max_depth in the sweep")
     args = ap.parse_args(argv)
     args.mode = "quick" if args.quick else "full"
+    global SCENE
+    SCENE = args.scene
     command = " ".join([".venv/bin/python", "bench/cycles_compare.py", *(argv if argv is not None else sys.argv[1:])])
     args.command = command
     CACHE.mkdir(parents=True, exist_ok=True)
+    if args.section_only:
+        lines, _ = scene_report(SCENE)
+        write_doc_section(DOCS / "benchmark.md", f"fig7_{SCENE}",
+                          [f"Tables of `{command}` (a partial run, inserted into the page as it was; the full run "
+                           "rewrites the page).", "", *lines])
+        return
     if args.rescore:
         for n in (256, 1024):
             for light in args.lights:

@@ -96,12 +96,14 @@ class Fig7Scene:
         return points, normals, np.arange(n * n, dtype=np.int64), prev
 
 
-def fig7_scene(light: str = "triangle", radiance: float = 10.0) -> Fig7Scene:
+def fig7_scene(light: str = "triangle", radiance: float = 10.0, resting: bool = False) -> Fig7Scene:
     """The Fig. 7 set-up: floor 4 m × 4 m at z = 0; sphere, cone and box in a
     row; the light 2.4 m up, parallel to the floor and 0.9 m behind (+y) the
-    objects, so their penumbrae fall on the floor in front of them (−y)."""
+    objects, so their penumbrae fall on the floor in front of them (−y).
+    The cone and the box stand on the floor; the sphere floats 2 cm above it,
+    unless ``resting`` (it then touches the floor, as a user would place it)."""
     occluders = (
-        uv_sphere((-1.0, 0.25, 0.47), 0.45, segments=48, rings=24),
+        uv_sphere((-1.0, 0.25, 0.45 if resting else 0.47), 0.45, segments=48, rings=24),
         cone((0.05, 0.25, 0.0), 0.4, 1.1, sides=48),
         box((1.05, 0.25, 0.35), (0.6, 0.6, 0.7), angle_z=np.radians(25)),
     )

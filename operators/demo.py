@@ -89,7 +89,7 @@ def _mesh_object(bpy, name, vertices, triangles, material):
     return _link(bpy, name, me)
 
 
-def build_fig7_scene(light: str = "triangle") -> None:
+def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shadow: bool = False) -> None:
     """Replace the current scene's objects by the Fig. 7 scene of
     ``core/procedural_scenes.fig7_scene`` (the same geometry the core tests
     and benchmarks use): "Floor" (4 × 4 m at z = 0, UV map "Lightmap" over
@@ -97,10 +97,13 @@ def build_fig7_scene(light: str = "triangle") -> None:
     "TriangleLight" (an emissive triangle whose Emission strength is the
     scene's radiance) or, for ``light="square"``, "SquareLight" (a Blender
     square area light whose power gives the same radiance).
+    ``resting``: the sphere touches the floor (``fig7_scene(resting=True)``);
+    ``light_shadow``: the emissive triangle keeps Blender's default
+    *Visibility › Shadow* on (it then casts shadows, as any glowing mesh).
     """
     import bpy
 
-    spec = fig7_scene(light)  # validates ``light``
+    spec = fig7_scene(light, resting=resting)  # validates ``light``
     _clear_scene(bpy)
     scene = bpy.context.scene
     _floor(bpy, 2 * spec.floor_half_size)
@@ -112,7 +115,7 @@ def build_fig7_scene(light: str = "triangle") -> None:
     if light == "triangle":
         tri = np.array([lamp.faces[0]])
         ob = _mesh_object(bpy, "TriangleLight", lamp.vertices, tri, _emission_material(bpy, "TriangleEmission", radiance))
-        ob.visible_shadow = False  # a light does not shadow the floor it lights
+        ob.visible_shadow = bool(light_shadow)  # off: a light does not shadow the floor it lights
     else:
         corners = lamp.vertices
         size = float(np.ptp(corners[:, 0]))
