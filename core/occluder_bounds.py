@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .visibility import as_points
+from .visibility import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
@@ -45,8 +45,16 @@ _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
-    def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7):
+    def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7,
+                 segment_epsilon: float = SEGMENT_EPSILON):
+        """``segment_epsilon``: the relative trim of both ends of every
+        visibility segment (``Visibility.occluded``); the frusta are trimmed
+        the same way, so they hold exactly the segments the ray tracer is
+        asked about."""
         verts = as_points("vertices", vertices)
+        if not (0.0 <= segment_epsilon < 0.5):
+            raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
+        self.segment_epsilon = float(segment_epsilon)
         tris = np.asarray(triangles)
         if tris.size == 0:
             tris = np.zeros((0, 3), dtype=np.int64)
@@ -141,7 +149,7 @@ class OccluderBounds:
                 out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], polys[i:i + _POINT_BLOCK],
                                                              triangles)
             return out
-        fr = _Frusta(points, polys)
+        fr = _Frusta(points, polys, self.segment_epsilon)
         # Walk the box hierarchy from the root: a (point, box) pair survives a
         # level when no frustum axis separates them; survivors expand to the
         # box's children.
@@ -185,21 +193,30 @@ class OccluderBounds:
 
 
 class _Frusta:
-    """The frusta (convex hull of a point p and a planar convex polygon) of
-    N (point, polygon) pairs, with every separating axis precomputed once:
-    the polygon's plane (a slab), the K side planes through p and an edge,
-    and the 2K frustum edges (p -> vertex, polygon edges) for the
-    edge-edge axes of the complete test."""
+    """The frusta of N (point, polygon) pairs, with every separating axis
+    precomputed once: the polygon's plane (a slab), the K side planes
+    through p and an edge, and the 2K frustum edges (p -> vertex, polygon
+    edges) for the edge-edge axes of the complete test.
 
-    def __init__(self, p, poly):
+    A frustum is the union of the segments the ray tracer is asked about:
+    p + t (x - p) for x on the polygon and t in [trim, 1 - trim], the
+    convex hull of p and the polygon cut by two planes parallel to the
+    polygon. The cut at the base keeps the light's own faces (and any face
+    that touches the frustum only in the polygon's plane) out of it: a
+    glowing mesh never blocks its own frustum, exactly as its own surface
+    never blocks the trimmed rays (``Visibility.occluded``)."""
+
+    def __init__(self, p, poly, trim: float = 0.0):
         self.lo = np.minimum(p, poly.min(axis=1))
         self.hi = np.maximum(p, poly.max(axis=1))
         nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
         pc = np.einsum("ij,ij->i", p, nrm)
-        vc = np.einsum("ikj,ij->ik", poly, nrm)
+        vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
+        near, far = pc + trim * (vc - pc), vc + trim * (pc - vc)  # the trimmed segments' ends
+        margin = 1e-12 * (np.abs(pc) + np.abs(vc))  # round-off errs towards "maybe"
         self.nrm = nrm
-        self.slab_lo = np.minimum(pc, vc.min(axis=1))
-        self.slab_hi = np.maximum(pc, vc.max(axis=1))
+        self.slab_lo = np.minimum(near, far) - margin
+        self.slab_hi = np.maximum(near, far) + margin
         a = poly - p[:, None]
         side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)

@@ -75,13 +75,21 @@ class Fig7Scene:
     light: PolygonLight
     occluders: tuple  # ((vertices, triangles), ...) convex meshes
     floor_half_size: float  # the floor is the square |x|, |y| <= this, z = 0
+    # The triangle light is a glowing mesh; Blender leaves its Visibility >
+    # Shadow on, so it is an occluder like any other mesh (an area lamp is not).
+    light_is_mesh: bool = False
 
     @property
     def occluder_vertices(self):
         return [v for v, _ in self.occluders]
 
     def occluder_mesh(self):
-        return merge(self.occluders)
+        """Every shadow-casting triangle, as the Blender scene has them."""
+        meshes = list(self.occluders)
+        if self.light_is_mesh:
+            lamp = self.light
+            meshes.append((lamp.vertices, np.array([f for f in lamp.faces], dtype=np.int64)))
+        return merge(meshes)
 
     def floor_grid(self, n: int):
         """n×n texel centres of the floor in lightmap order (rows of constant y,
@@ -118,4 +126,4 @@ def fig7_scene(light: str = "triangle", radiance: float = 10.0) -> Fig7Scene:
     else:
         raise ValueError(f"unknown Fig. 7 light {light!r}; choose 'triangle' or 'square'")
     lamp = PolygonLight(f"Fig7 {light} light", verts, faces, np.full(3, radiance), one_sided=light == "square")
-    return Fig7Scene(lamp, occluders, floor_half_size=2.0)
+    return Fig7Scene(lamp, occluders, floor_half_size=2.0, light_is_mesh=light == "triangle")

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .visibility import SEGMENT_EPSILON
+
 QUALITY_PRESETS = ("draft", "paper", "high")
 
 
@@ -25,7 +27,7 @@ class Settings:
     seed: int = 0
     # Relative trim of both ends of every visibility segment, so a light's
     # own surface and the receiver do not shadow themselves.
-    segment_epsilon: float = 1e-4
+    segment_epsilon: float = SEGMENT_EPSILON
     # Source subdivision (issues 6/7): 0 = the paper's algorithm as is.
     max_depth: int = 0
     subdivision_tolerance: float = 0.0

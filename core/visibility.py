@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+# Relative trim of both ends of every visibility segment (the default of
+# ``Settings.segment_epsilon``, the backends and the occluder bounds).
+SEGMENT_EPSILON = 1e-4
+
 
 def as_points(name: str, a) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
@@ -29,7 +33,7 @@ class Visibility:
     trimmed). They may also implement ``_first_hit`` for primary rays.
     """
 
-    def __init__(self, segment_epsilon: float = 1e-4):
+    def __init__(self, segment_epsilon: float = SEGMENT_EPSILON):
         self.segment_epsilon = float(segment_epsilon)
         self.tests = 0  # segment queries answered so far
         self.calls = 0  # batches answered so far

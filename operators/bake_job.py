@@ -335,7 +335,7 @@ class BakeJob(SteppedJob):
         self.backend_name = type(self.visibility).__name__
         # Boxes around the occluders: points whose light frusta miss them all
         # are fully lit without a single ray (exact), and C000 blind spots show.
-        self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
+        self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
         self.workers = worker_count(request, self.visibility)
         self._executor = None
         self.seconds["gather_occluders"] = time.perf_counter() - t1

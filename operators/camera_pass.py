@@ -260,7 +260,7 @@ class CameraJob(SteppedJob):
         self.workers = worker_count(request, self.visibility)
         rows = max(1, request.chunk_points * self.workers // w)
         self.bands = [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
-        self.occluder_bounds = OccluderBounds(verts, tris) if len(tris) else None
+        self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
         self._executor = None
         self._band = 0
         self._baker = None

@@ -111,8 +111,8 @@ def build_fig7_scene(light: str = "triangle") -> None:
     radiance = float(lamp.radiance[0, 0])
     if light == "triangle":
         tri = np.array([lamp.faces[0]])
-        ob = _mesh_object(bpy, "TriangleLight", lamp.vertices, tri, _emission_material(bpy, "TriangleEmission", radiance))
-        ob.visible_shadow = False  # a light does not shadow the floor it lights
+        # Blender's defaults: the glowing mesh keeps Visibility > Shadow on.
+        _mesh_object(bpy, "TriangleLight", lamp.vertices, tri, _emission_material(bpy, "TriangleEmission", radiance))
     else:
         corners = lamp.vertices
         size = float(np.ptp(corners[:, 0]))

@@ -277,6 +277,8 @@ def test_fig7_demo_scene(light):
     for h in hulls:  # resting on (or just above) the floor, below the light
         assert -1e-6 <= h[:, 2].min() < 0.05 and h[:, 2].max() < top
     v, t = gather.gather_occluders(dg())
-    # The emissive triangle has shadow casting off, so only floor + 3 objects.
-    assert len(t) == 128 + sum(len(ob.data.loop_triangles) for ob in bpy.data.objects
-                               if ob.name in demo.OCCLUDERS)
+    # Floor + 3 objects, and the glowing triangle itself (Blender's default:
+    # it casts shadows); an area lamp is never an occluder.
+    light_tris = 1 if light == "triangle" else 0
+    assert len(t) == 128 + light_tris + sum(len(ob.data.loop_triangles) for ob in bpy.data.objects
+                                            if ob.name in demo.OCCLUDERS)

@@ -119,3 +119,48 @@ def test_triangle_level_test_is_exact_against_clipping():
         near_misses += int(np.count_nonzero(boxes & ~ref))
     assert disagree == 0
     assert near_misses > 50  # the boxes alone would have said "maybe" there
+
+
+def test_a_glowing_mesh_never_blocks_its_own_frustum():
+    # Blender's default: a glowing mesh keeps casting shadows, so its faces
+    # are in the occluder set. The frusta are trimmed like the rays
+    # (Visibility.occluded), so the light's own face, and the faces of the
+    # same mesh that touch it only along its edges, never make a frustum
+    # "maybe"; an occluder just in front of the light (beyond the trim)
+    # still does, and the ray tracer agrees on both.
+    cube_v, cube_t = box((0.0, 0.0, 2.0), (0.6, 0.6, 0.6))
+    bottom = cube_v[[0, 2, 3, 1]]  # z = 1.7, the face the floor sees
+    rng = np.random.default_rng(3)
+    pts = np.c_[rng.uniform(-2, 2, (200, 2)), np.zeros(200)]
+    ob = OccluderBounds(cube_v, cube_t)
+    assert not ob.frustum_maybe(pts, bottom).any()
+    assert OccluderBounds(cube_v, cube_t, segment_epsilon=0.0).frustum_maybe(pts, bottom).all()
+    vis, _ = make_visibility(cube_v, cube_t, "embree")
+    w = rng.dirichlet(np.ones(4), size=(200, 50))
+    y = np.einsum("nsk,kj->nsj", w, bottom).reshape(-1, 3)
+    assert not vis.occluded(np.repeat(pts, 50, axis=0), y).any()
+    # A thin sheet 1 mm below the light's face: inside every frustum, blocked by rays too.
+    sheet_v = np.array([[-0.2, -0.2, 1.699], [0.2, -0.2, 1.699], [0.0, 0.3, 1.699]])
+    v, t = merge([(cube_v, cube_t), (sheet_v, np.array([[0, 1, 2]]))])
+    centre = np.zeros((1, 3))
+    assert OccluderBounds(v, t).frustum_maybe(centre, bottom).all()
+    assert make_visibility(v, t, "embree")[0].occluded(centre, [[0.0, 0.0, 1.7]]).all()
+
+
+def test_light_in_the_occluder_set_changes_neither_pixels_nor_cost():
+    # The Fig. 7 triangle light is a glowing mesh: with its own triangle in
+    # the occluder set (as Blender leaves it) the bake must give the same
+    # pixels at the same number of tests as without it.
+    sc = fig7_scene("triangle")
+    assert sc.light_is_mesh
+    pts, nrm, q, prev = sc.floor_grid(32)
+    results = []
+    for v, t in (sc.occluder_mesh(), merge(sc.occluders)):
+        vis, _ = make_visibility(v, t, "embree")
+        res = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("paper"),
+                          occluder_bounds=OccluderBounds(v, t))
+        results.append(res)
+    with_light, without = results
+    assert len(sc.occluder_mesh()[1]) == len(merge(sc.occluders)[1]) + 1
+    assert np.array_equal(with_light.tests, without.tests)
+    np.testing.assert_allclose(with_light.shadowed, without.shadowed, rtol=0, atol=1e-12)
