@@ -102,10 +102,9 @@ def occluders(scene, light):
     scene: the occluders, plus the emissive triangle when its shadow is on.
     The exact reference uses the convex occluders alone: a light cannot
     block a segment that ends on itself."""
-    v, t = scene.occluder_mesh()
-    if SCENES[SCENE]["light_shadow"] and light == "triangle":
-        v, t = merge([(v, t), (scene.light.vertices, np.array(scene.light.faces, dtype=np.int64))])
-    return v, t
+    if SCENES[SCENE]["light_shadow"]:
+        return scene.occluder_mesh()  # with the glowing triangle (Fig7Scene.light_is_mesh)
+    return merge(scene.occluders)
 
 
 def tag(light, n, scene=None):

@@ -89,7 +89,7 @@ def _mesh_object(bpy, name, vertices, triangles, material):
     return _link(bpy, name, me)
 
 
-def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shadow: bool = False) -> None:
+def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shadow: bool = True) -> None:
     """Replace the current scene's objects by the Fig. 7 scene of
     ``core/procedural_scenes.fig7_scene`` (the same geometry the core tests
     and benchmarks use): "Floor" (4 × 4 m at z = 0, UV map "Lightmap" over
@@ -99,7 +99,8 @@ def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shado
     square area light whose power gives the same radiance).
     ``resting``: the sphere touches the floor (``fig7_scene(resting=True)``);
     ``light_shadow``: the emissive triangle keeps Blender's default
-    *Visibility › Shadow* on (it then casts shadows, as any glowing mesh).
+    *Visibility › Shadow* on (it casts shadows, as any glowing mesh); False
+    turns it off (the paper's set-up, for comparisons).
     """
     import bpy
 
@@ -114,8 +115,9 @@ def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shado
     radiance = float(lamp.radiance[0, 0])
     if light == "triangle":
         tri = np.array([lamp.faces[0]])
+        # Blender's defaults: the glowing mesh keeps Visibility > Shadow on.
         ob = _mesh_object(bpy, "TriangleLight", lamp.vertices, tri, _emission_material(bpy, "TriangleEmission", radiance))
-        ob.visible_shadow = bool(light_shadow)  # off: a light does not shadow the floor it lights
+        ob.visible_shadow = bool(light_shadow)
     else:
         corners = lamp.vertices
         size = float(np.ptp(corners[:, 0]))
