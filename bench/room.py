@@ -391,6 +391,9 @@ def report_lines():
             L.append(f"| {n} | {mk['scored']} / {mk['inside']} | {mk['contact']} | {mk['border']} | "
                      f"{mk['texel_size_mm']:.0f} | {p['receivers'][n]['tests_per_texel']:.1f} | "
                      f"{e['mean_ratio']:.4f} | {e['rel_rmse']:.4f} ({e['rel_rmse_corrected']:.4f}) | {e['rel_max']:.3f} |")
+        worst = max(abs(e["mean_ratio"] - 1) for e in d["penumbra_scores"]["receivers"].values())
+        L += ["", f"Mean irradiance ratio Penumbra / Cycles within 1 % on every receiver: "
+              f"{'yes' if worst <= 0.01 else 'NO'} (largest deviation {100 * worst:.2f} %)."]
         cc = p.get("dominant_configuration_texels") or {}
         if cc:
             L += ["", "Texels by dominant configuration: " + ", ".join(f"{k} {v}" for k, v in cc.items() if v) + "."]
