@@ -406,8 +406,41 @@ def report_lines():
     return L
 
 
+def write_plot():
+    """docs/bench_room_error_vs_time.png: relative RMSE (noise-corrected) against
+    wall seconds, Penumbra and Cycles' runs with the 1/sqrt(samples) line."""
+    import plots
+
+    panels = []
+    for p in sorted(RESULTS.glob("room_*.json")):
+        d = json.loads(p.read_text())
+        if "memory" in p.name or "cycles" not in d:
+            continue
+        cyc = sorted((c["seconds"], c["rel_rmse_corrected"]) for c in d["cycles"].values())
+        eq = d["equal_error"]
+        e_p = d["penumbra_scores"]["rel_rmse_corrected"]
+        ser = [([c[0] for c in cyc], [c[1] for c in cyc], plots.PALETTE[3], "d", False),
+               ([cyc[-1][0], eq["seconds"]], [cyc[-1][1], e_p], plots.PALETTE[3], "d", True),
+               ([d["penumbra"]["seconds"]], [e_p], plots.PALETTE[0], "o", False)]
+        if e_p > 0:
+            panels.append((f"ROOM {d['meta']['res']}X{d['meta']['res']} X 3", ser))
+    if not panels:
+        return []
+    img = plots.loglog_figure(panels, "WALL SECONDS", "RELATIVE RMSE (NOISE-CORRECTED)", "ROOM: ERROR VS WALL TIME",
+                              [("PENUMBRA (PAPER PRESET)", plots.PALETTE[0], "o"),
+                               ("CYCLES, LINE: 1/SQRT(N) EXTRAPOLATION", plots.PALETTE[3], "d")])
+    path = DOCS / "bench_room_error_vs_time.png"
+    plots.save_png(path, img)
+    return [path]
+
+
 def write_report():
-    write_doc_section(DOCS / "benchmark.md", "room", report_lines())
+    lines = report_lines()
+    try:
+        lines += [f"![{p.stem}]({p.name})" for p in write_plot()] + [""]
+    except Exception as exc:  # a plot is optional: report, go on
+        log(f"room plot failed: {type(exc).__name__}: {exc}")
+    write_doc_section(DOCS / "benchmark.md", "room", lines)
     log(f"wrote the room section of {DOCS / 'benchmark.md'}")
 
 
