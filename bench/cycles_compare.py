@@ -963,10 +963,10 @@ def main(argv=None):
     args.command = command
     CACHE.mkdir(parents=True, exist_ok=True)
     if args.section_only:
-        lines, _ = scene_report(SCENE)
+        lines, pngs = scene_report(SCENE)
         write_doc_section(DOCS / "benchmark.md", f"fig7_{SCENE}",
                           [f"Tables of `{command}` (a partial run, inserted into the page as it was; the full run "
-                           "rewrites the page).", "", *lines])
+                           "rewrites the page).", "", *lines, *[f"![{p.stem}]({p.name})\n" for p in pngs]])
         return
     if args.rescore:
         for n in (256, 1024):
