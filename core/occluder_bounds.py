@@ -34,23 +34,27 @@ subdivided (the blind-spot repair).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .visibility import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
+_TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
 
 
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
     def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7,
-                 segment_epsilon: float = SEGMENT_EPSILON):
+                 segment_epsilon: float = SEGMENT_EPSILON, tile_size: float | None = None):
         """``segment_epsilon``: the relative trim of both ends of every
         visibility segment (``Visibility.occluded``); the frusta are trimmed
         the same way, so they hold exactly the segments the ray tracer is
-        asked about."""
+        asked about. ``tile_size``: the side of the world-space tiles of
+        ``tiles_maybe`` (default: the occluders' largest extent / 32)."""
         verts = as_points("vertices", vertices)
         if not (0.0 <= segment_epsilon < 0.5):
             raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
@@ -65,6 +69,12 @@ class OccluderBounds:
         if not (isinstance(max_leaves, (int, np.integer)) and max_leaves >= 1):
             raise ValueError(f"max_leaves must be a positive integer, got {max_leaves!r}")
         self.n_triangles = len(tris)
+        if tile_size is None:
+            extent = float(np.ptp(verts[np.unique(tris)], axis=0).max()) if tris.size else 1.0
+            tile_size = extent / _TILES_PER_EXTENT if extent > 0 else 1.0
+        if not (math.isfinite(tile_size) and tile_size > 0):
+            raise ValueError(f"tile_size must be a positive number, got {tile_size!r}")
+        self.tile_size = float(tile_size)
         if not len(tris):
             self.corners = np.zeros((0, 3, 3))
             self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
@@ -126,6 +136,40 @@ class OccluderBounds:
     def n_boxes(self) -> int:
         return len(self.lo)
 
+    def tiles_maybe(self, points, polygon) -> np.ndarray:
+        """(N,) bool, conservative: may an occluder meet the frustum of the
+        tile (a cube of side ``tile_size`` on a fixed world grid) that
+        ``points[i]`` lies in, towards the one planar convex ``polygon``
+        (K, 3)? One frustum from the tile's bounding ball holds the frustum of
+        every point in it, so False settles all the tile's points at once (no
+        occluder meets their frusta); True says nothing. The tiles are fixed
+        in space, so the answer for a point never depends on which other
+        points are asked with it (chunking changes nothing)."""
+        points = as_points("points", points)
+        poly = np.asarray(polygon, dtype=np.float64)
+        out = np.zeros(len(points), dtype=bool)
+        if not len(points) or self.n_boxes == 0:
+            return out
+        h = self.tile_size
+        cells, inverse = np.unique(np.floor(points / h).astype(np.int64), axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        centre = (cells + 0.5) * h
+        radius = np.full(len(cells), 0.5 * np.sqrt(3.0) * h * (1 + 1e-9))
+        maybe = np.zeros(len(cells), dtype=bool)
+        for i in range(0, len(cells), _POINT_BLOCK):
+            c = slice(i, i + _POINT_BLOCK)
+            tf = _Frusta(centre[c], np.broadcast_to(poly, (len(centre[c]),) + poly.shape), self.segment_epsilon,
+                         radius[c])
+            ti, tb = self._walk(tf, np.arange(len(centre[c])))
+            if ti.size:  # a tile whose leaves' triangles all miss its frustum is settled too
+                per_leaf = self.leaf_tri.shape[1]
+                ts = self.leaf_tri[tb].reshape(-1)
+                q = np.repeat(ti, per_leaf)
+                near = tf.sphere_maybe(q, self.centre[ts], self.radius[ts])
+                meets = tf.triangle_meets(q[near], self.corners[ts[near]])
+                maybe[i + q[near][meets]] = True
+        return maybe[inverse]
+
     def frustum_maybe(self, points, polygons, triangles: bool = True) -> np.ndarray:
         """(N,) bool: may an occluder meet the convex hull of ``points[i]``
         and ``polygons[i]``? ``polygons`` (N, K, 3) planar convex polygons
@@ -135,7 +179,8 @@ class OccluderBounds:
         means an occluder triangle does meet the frustum), else the boxes
         alone answer (conservative)."""
         points = as_points("points", points)
-        polys = np.asarray(polygons, dtype=np.float64)
+        polygons = np.asarray(polygons, dtype=np.float64)
+        polys = polygons
         if polys.ndim == 2:
             polys = np.broadcast_to(polys, (len(points),) + polys.shape)
         if polys.ndim != 3 or polys.shape[0] != len(points) or polys.shape[2] != 3 or polys.shape[1] < 3:
@@ -146,25 +191,13 @@ class OccluderBounds:
             return out
         if n > _POINT_BLOCK:  # blocks of points bound the (point, box) pair arrays
             for i in range(0, n, _POINT_BLOCK):
-                out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], polys[i:i + _POINT_BLOCK],
-                                                             triangles)
+                poly = polygons if polygons.ndim == 2 else polys[i:i + _POINT_BLOCK]
+                out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], poly, triangles)
             return out
         fr = _Frusta(points, polys, self.segment_epsilon)
-        # Walk the box hierarchy from the root: a (point, box) pair survives a
-        # level when no frustum axis separates them; survivors expand to the
-        # box's children.
-        pi = np.arange(n)
-        bi = np.zeros(n, dtype=np.int64)
-        for lo, hi, child_start, child_count in self.levels:
-            keep = fr.box_maybe(pi, lo[bi], hi[bi])
-            pi, bi = pi[keep], bi[keep]
-            if not pi.size:
-                return out
-            if child_start is not None:  # expand each surviving box into its children
-                num = child_count[bi]
-                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
-                bi = np.repeat(child_start[bi], num) + offset
-                pi = np.repeat(pi, num)
+        pi, bi = self._walk(fr, np.arange(n))
+        if not pi.size:
+            return out
         if not triangles:
             out[pi] = True
             return out
@@ -192,6 +225,24 @@ class OccluderBounds:
         return out
 
 
+    def _walk(self, fr, pi):
+        """(point, leaf) pairs no box of the hierarchy separates: the walk
+        from the root, a pair expanding into the box's children while no
+        frustum axis separates them."""
+        bi = np.zeros(len(pi), dtype=np.int64)
+        for lo, hi, child_start, child_count in self.levels:
+            keep = fr.box_maybe(pi, lo[bi], hi[bi])
+            pi, bi = pi[keep], bi[keep]
+            if not pi.size:
+                break
+            if child_start is not None:  # expand each surviving box into its children
+                num = child_count[bi]
+                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
+                bi = np.repeat(child_start[bi], num) + offset
+                pi = np.repeat(pi, num)
+        return pi, bi
+
+
 class _Frusta:
     """The frusta of N (point, polygon) pairs, with every separating axis
     precomputed once: the polygon's plane (a slab), the K side planes
@@ -204,29 +255,40 @@ class _Frusta:
     polygon. The cut at the base keeps the light's own faces (and any face
     that touches the frustum only in the polygon's plane) out of it: a
     glowing mesh never blocks its own frustum, exactly as its own surface
-    never blocks the trimmed rays (``Visibility.occluded``)."""
+    never blocks the trimmed rays (``Visibility.occluded``).
 
-    def __init__(self, p, poly, trim: float = 0.0):
-        self.lo = np.minimum(p, poly.min(axis=1))
-        self.hi = np.maximum(p, poly.max(axis=1))
+    With ``radius`` r > 0 the apex is the ball of radius r about p (a tile
+    of points, ``tiles_maybe``): every plane is pushed out by r, so the frustum
+    holds the segments from any point of the ball. Exact for r = 0,
+    conservative (a superset) for r > 0."""
+
+    def __init__(self, p, poly, trim: float = 0.0, radius=None):
+        r = np.zeros(len(p)) if radius is None else radius
+        self.r = r
+        self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
+        self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
         nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
+        self.nrm_len = np.linalg.norm(nrm, axis=1)
         pc = np.einsum("ij,ij->i", p, nrm)
         vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
-        near, far = pc + trim * (vc - pc), vc + trim * (pc - vc)  # the trimmed segments' ends
+        # A segment point's height over the polygon's plane is (1 - t) d, with
+        # t in [trim, 1 - trim] and d the apex's height: the extremes lie at
+        # the corners of that box.
+        d = np.stack([pc - vc - r * self.nrm_len, pc - vc + r * self.nrm_len])
+        ends = np.concatenate([trim * d, (1.0 - trim) * d])
         margin = 1e-12 * (np.abs(pc) + np.abs(vc))  # round-off errs towards "maybe"
         self.nrm = nrm
-        self.slab_lo = np.minimum(near, far) - margin
-        self.slab_hi = np.maximum(near, far) + margin
+        self.slab_lo = vc + ends.min(axis=0) - margin
+        self.slab_hi = vc + ends.max(axis=0) + margin
         a = poly - p[:, None]
         side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
-        self.top = np.einsum("ikj,ij->ik", self.side, p)
-        self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3)
-        self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
-        self.scale = np.abs(self.verts).max(axis=(1, 2)) + 1.0  # for round-off margins
-        self.nrm_len = np.linalg.norm(nrm, axis=1)
         self.side_len = np.linalg.norm(self.side, axis=2)
+        self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
+        self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
+        self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
+        self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
 
     def box_maybe(self, pi, lo, hi) -> np.ndarray:
         """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
@@ -276,8 +338,12 @@ class _Frusta:
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         d = np.einsum("mvj,mj->mv", self.verts[q], tn) - np.einsum("mj,mj->m", t[:, 0], tn)[:, None]
-        eps = 1e-9 * np.linalg.norm(tn, axis=1) * self.scale[q]
-        ok = ~((d.min(axis=1) > eps) | (d.max(axis=1) < -eps))
+        tn_len = np.linalg.norm(tn, axis=1)
+        eps = 1e-9 * tn_len * self.scale[q]
+        ball = self.r[q] * tn_len  # the apex ball's reach along the axis
+        d_min = np.minimum(d[:, 1:].min(axis=1), d[:, 0] - ball)
+        d_max = np.maximum(d[:, 1:].max(axis=1), d[:, 0] + ball)
+        ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
         if alive.size:
             # Edge x edge axes (2K frustum edges x 3 triangle edges).
@@ -285,7 +351,12 @@ class _Frusta:
             ax = np.cross(self.edges[q][:, :, None, :], te[:, None, :, :]).reshape(len(q), -1, 3)
             fp = np.einsum("maj,mvj->mav", ax, self.verts[q])
             tp = np.einsum("maj,mvj->mav", ax, t)
-            eps = 1e-9 * np.linalg.norm(ax, axis=2) * self.scale[q][:, None]
-            sep = (fp.max(axis=2) < tp.min(axis=2) - eps) | (tp.max(axis=2) < fp.min(axis=2) - eps)
+            ax_len = np.linalg.norm(ax, axis=2)
+            eps = 1e-9 * ax_len * self.scale[q][:, None]
+            ball = self.r[q][:, None] * ax_len
+            f_max = np.maximum(fp[..., 1:].max(axis=2), fp[..., 0] + ball)
+            f_min = np.minimum(fp[..., 1:].min(axis=2), fp[..., 0] - ball)
+            sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
             keep[alive[~np.any(sep, axis=1)]] = True
         return keep
+

@@ -152,24 +152,37 @@ def _quad_crossing(x):
     return x[:, 0] + s[:, None] * d0, s, u
 
 
-def light_domains(light, layout: LightLayout, visibility, points, face_active, query, prev, settings,
-                  use_minimum_finding: bool = True) -> LightDomains:
-    """Phases 1-4 of shading one light for N points (``face_active`` (N, F))."""
-    X = light.vertices
-    n = len(points)
-    n_v = layout.n_vertices
-    n_faces = len(light.faces)
-    tests = np.zeros(n, dtype=np.int64)
-
-    # --- Phase 1: visibility at every unique light vertex any active face uses.
-    incidence = np.zeros((n_faces, n_v), dtype=bool)
+def vertex_visibility(light, visibility, points, face_active):
+    """Phase 1: visibility at every unique light vertex an active face uses
+    (the edges and faces share these results, Section 3.1): (visible (N, V)
+    bool, tests (N,) int64)."""
+    n, n_v = len(points), len(light.vertices)
+    incidence = np.zeros((len(light.faces), n_v), dtype=bool)
     for fi, f in enumerate(light.faces):
         incidence[fi, f] = True
     need_v = (face_active.astype(np.int64) @ incidence.astype(np.int64)) > 0
     vp, vv = np.nonzero(need_v)
     vis = np.zeros((n, n_v), dtype=bool)
-    vis[vp, vv] = ~visibility.occluded(points[vp], X[vv])
-    np.add.at(tests, vp, 1)
+    vis[vp, vv] = ~visibility.occluded(points[vp], light.vertices[vv])
+    return vis, np.bincount(vp, minlength=n).astype(np.int64)
+
+
+def light_domains(light, layout: LightLayout, visibility, points, face_active, query, prev, settings,
+                  use_minimum_finding: bool = True, vertex_vis=None) -> LightDomains:
+    """Phases 1-4 of shading one light for N points (``face_active`` (N, F)).
+    ``vertex_vis``: Phase 1's answer when the caller has traced it already
+    (at least for every vertex of an active face; its tests are the
+    caller's), else it is traced here."""
+    X = light.vertices
+    n = len(points)
+    n_v = layout.n_vertices
+    tests = np.zeros(n, dtype=np.int64)
+
+    # --- Phase 1: visibility at every unique light vertex any active face uses.
+    if vertex_vis is None:
+        vis, tests = vertex_visibility(light, visibility, points, face_active)
+    else:
+        vis = vertex_vis
 
     # --- Phase 2: Section 4 diagonal choice for every (point, quad).
     n_q = len(layout.quads)

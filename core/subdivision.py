@@ -80,7 +80,7 @@ from . import rng
 from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .lambert import form_factor
 from .light import PolygonLight
-from .polygon_source import light_domains, light_layout
+from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
 FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
@@ -210,64 +210,74 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
         return wrong, tests
+    # Only the used points, flat: (pair row, lattice index) per test point.
     L = VALIDATION_POINTS
     lat = _lattice(L)
+    use = np.arange(L)[None, :] < kp[rows][:, None]
+    rr, ll = np.nonzero(use)
     pp = ld.pair_point[rows]
-    q = query[pp][:, None]
-    slot = ld.pair_slot[rows][:, None]
+    q = query[pp]
+    slot = ld.pair_slot[rows]
     du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
     dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
-    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
-    t = (lat[None, :, 1] + dv) % 1.0
+    s = (lat[ll, 0] + du[rr]) % 1.0
+    t = (lat[ll, 1] + dv[rr]) % 1.0
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
     tri = dom.triangles[rows]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    x = a[:, None] + s[..., None] * (b - a)[:, None] + t[..., None] * (c - a)[:, None]  # (R, L, 3)
+    x = a[rr] + s[:, None] * (b - a)[rr] + t[:, None] * (c - a)[rr]  # (M, 3)
     nrm = np.cross(b - a, c - a)
     size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
     nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    use = np.arange(L)[None, :] < kp[rows][:, None]
     # 2-D frame of the triangle's plane (counter-clockwise about nrm_u).
     e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
     e2 = np.cross(nrm_u, e1)
-    xu = np.einsum("rlj,rj->rl", x - a[:, None], e1)
-    xv = np.einsum("rlj,rj->rl", x - a[:, None], e2)
-    weight = dom.base_visible[rows][:, None].astype(np.int64) * np.ones(use.shape, np.int64)
-    sign = np.where(dom.minority_visible[rows], 1, -1)[:, None]
+    xu = np.einsum("mj,mj->m", x - a[rr], e1[rr])
+    xv = np.einsum("mj,mj->m", x - a[rr], e2[rr])
+    weight = dom.base_visible[rows][rr].astype(np.int64)
+    keep = np.ones(rr.size, bool)
+    sign = np.where(dom.minority_visible[rows], 1, -1)
     for sl in range(2):
-        poly = dom.minority[rows, sl]
         cnt = dom.minority_counts[rows, sl]
-        kk = poly.shape[1]
+        if not np.any(cnt >= 3):
+            continue
+        kk = int(cnt.max())
+        poly = dom.minority[rows, sl, :kk]
         pu = np.einsum("rkj,rj->rk", poly - a[:, None], e1)
         pv = np.einsum("rkj,rj->rk", poly - a[:, None], e2)
-        wind = np.zeros(use.shape, np.int64)
-        dmin = np.full(use.shape, np.inf)
-        for e in range(kk):
-            real = (e < cnt)[:, None]  # edge e -> e+1 (the last real one wraps to vertex 0)
-            nx = np.where(e + 1 < cnt, (e + 1) % kk, 0)
-            u0, v0 = pu[:, e][:, None], pv[:, e][:, None]
-            u1 = np.take_along_axis(pu, nx[:, None], axis=1)
-            v1 = np.take_along_axis(pv, nx[:, None], axis=1)
-            left = (u1 - u0) * (xv - v0) - (xu - u0) * (v1 - v0)
-            up = (v0 <= xv) & (xv < v1) & (left > 0)
-            down = (v1 <= xv) & (xv < v0) & (left < 0)
-            wind += np.where(real, up.astype(np.int64) - down.astype(np.int64), 0)
+        e = np.arange(kk)
+        nx = np.where(e[None, :] + 1 < cnt[:, None], e[None, :] + 1, 0)  # edge e -> e+1, the last wraps to 0
+        real = e[None, :] < cnt[:, None]
+        pu1, pv1 = np.take_along_axis(pu, nx, axis=1), np.take_along_axis(pv, nx, axis=1)
+        # Winding number and distance to the polygon's edges, all edges at once (blocks bound memory).
+        wind = np.zeros(rr.size, np.int64)
+        dmin = np.full(rr.size, np.inf)
+        block = max(1, (1 << 20) // kk)
+        for m0 in range(0, rr.size, block):
+            r_ = rr[m0:m0 + block]
+            X, Y = xu[m0:m0 + block, None], xv[m0:m0 + block, None]
+            u0, v0, u1, v1 = pu[r_], pv[r_], pu1[r_], pv1[r_]
+            left = (u1 - u0) * (Y - v0) - (X - u0) * (v1 - v0)
+            up = (v0 <= Y) & (Y < v1) & (left > 0)
+            down = (v1 <= Y) & (Y < v0) & (left < 0)
+            re = real[r_]
+            wind[m0:m0 + block] = (up & re).sum(axis=1) - (down & re).sum(axis=1)
             du_, dv_ = u1 - u0, v1 - v0
             dd = du_ * du_ + dv_ * dv_
-            h = np.clip(((xu - u0) * du_ + (xv - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            dist = np.hypot(xu - u0 - h * du_, xv - v0 - h * dv_)
-            dmin = np.where(real, np.minimum(dmin, dist), dmin)
-        has = (cnt >= 3)[:, None]
-        weight += np.where(has, sign * wind, 0)
-        use &= ~has | (dmin > VALIDATION_MARGIN * size[:, None])
+            h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            dist = np.hypot(X - u0 - h * du_, Y - v0 - h * dv_)
+            dmin[m0:m0 + block] = np.where(re, dist, np.inf).min(axis=1)
+        has = cnt[rr] >= 3
+        weight += np.where(has, sign[rr] * wind, 0)
+        keep &= ~has | (dmin > VALIDATION_MARGIN * size[rr])
     # The predicted domain counts each point weight times (0 or 1 when the
     # prediction is a valid domain): it expects visibility where weight > 0.
     expect = weight > 0
-    rr, ll = np.nonzero(use)
+    rr, x, expect = rr[keep], x[keep], expect[keep]
     if rr.size:
-        seen = ~visibility.occluded(points[pp[rr]], x[rr, ll])
-        np.add.at(wrong, rows[rr], seen != expect[rr, ll])
+        seen = ~visibility.occluded(points[pp[rr]], x)
+        np.add.at(wrong, rows[rr], seen != expect)
         np.add.at(tests, rows[rr], 1)
     return wrong, tests
 
@@ -334,9 +344,20 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     tests = np.zeros(n, dtype=np.int64)
     flags = np.zeros(n, dtype=np.uint8)
     run = active.copy()
+    vertex_vis = None
     if bounds is not None:
+        # Which pairs may meet an occluder, cheapest proof first: a tile of
+        # neighbouring points whose frustum meets none settles them all; a
+        # blocked ray to a light vertex (Phase 1, needed anyway) proves a
+        # point's frustum meets one; only the rest get the exact test.
         for fi, f in enumerate(light.faces):
             r = np.flatnonzero(active[:, fi])
+            if r.size:
+                run[r, fi] = bounds.tiles_maybe(points[r], light.vertices[f])
+        vertex_vis, v_tests = vertex_visibility(light, visibility, points, run)
+        tests += v_tests
+        for fi, f in enumerate(light.faces):
+            r = np.flatnonzero(run[:, fi] & vertex_vis[:, f].all(axis=1))
             if r.size:
                 run[r, fi] = bounds.frustum_maybe(points[r], light.vertices[f])
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
@@ -344,7 +365,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     if not run.any():
         return FaceShading(un, sh, tests, flags, None, counts)
     ld = light_domains(light, light_layout(light), visibility, points, run, query, prev, settings,
-                       use_minimum_finding=minimum_finding)
+                       use_minimum_finding=minimum_finding, vertex_vis=vertex_vis)
     tests += ld.tests
     dom = ld.domains
     f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
@@ -359,6 +380,11 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     blind = np.zeros(len(base), bool)
     if bounds is not None:
         lit = np.flatnonzero((base == Config.C000) & dom.base_visible)
+        # A triangular face is its own triangle: its exact test said "maybe"
+        # already (every vertex is visible, so no ray proved it).
+        whole = np.array([len(f) == 3 for f in light.faces])[ld.pair_face[lit]]
+        blind[lit[whole]] = True
+        lit = lit[~whole]
         if lit.size:
             blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
     last = depth >= settings.max_depth

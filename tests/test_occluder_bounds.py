@@ -56,8 +56,14 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
         lam = form_factor(pts, nrm, poly, np.full(len(pts), 4))[:, None] * sc.light.radiance[0][None]
         lam = np.maximum(lam, 0.0)
         free = ~ob.frustum_maybe(pts, sc.light.vertices[f])
-        assert free.sum() > 100
-        assert np.all(res.tests[free] == 0)
+        tile_free = ~ob.tiles_maybe(pts, sc.light.vertices[f])
+        assert free.sum() > 100 and tile_free.sum() > 50
+        assert np.all(free[tile_free])  # the tile test is conservative
+        # A clear tile settles its points with no ray; a point in a tile that
+        # may meet an occluder spends at most its light-vertex rays before
+        # its own (exact) test settles it.
+        assert np.all(res.tests[tile_free] == 0)
+        assert np.all(res.tests[free] <= len(f)) and np.any(res.tests[free & ~tile_free] > 0)
         np.testing.assert_allclose(res.shadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(res.unshadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         assert res.config_counts["bounds_lit"] >= free.sum()
@@ -164,3 +170,21 @@ def test_light_in_the_occluder_set_changes_neither_pixels_nor_cost():
     assert len(sc.occluder_mesh()[1]) == len(merge(sc.occluders)[1]) + 1
     assert np.array_equal(with_light.tests, without.tests)
     np.testing.assert_allclose(with_light.shadowed, without.shadowed, rtol=0, atol=1e-12)
+
+
+def test_tile_test_is_conservative_and_ignores_its_neighbours():
+    # Against the exact per-point test on random boxes: a point whose tile is
+    # clear must have a clear frustum. The tiles are fixed in space, so asking
+    # about a point alone or among others gives the same answer (chunking
+    # can never change a bake).
+    rng = np.random.default_rng(5)
+    v, t = _random_boxes(rng, 25)
+    ob = OccluderBounds(v, t, tile_size=0.2)
+    pts = rng.uniform(-2, 2, (3000, 3))
+    poly = np.array([[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]])
+    exact = ob.frustum_maybe(pts, poly)
+    tiles = ob.tiles_maybe(pts, poly)
+    assert not np.any(exact & ~tiles)
+    assert (~tiles).sum() > 100 and (tiles & ~exact).sum() > 0  # settles many, and is not exact
+    alone = np.array([ob.tiles_maybe(pts[i:i + 1], poly)[0] for i in range(0, 3000, 97)])
+    assert np.array_equal(alone, tiles[::97])
