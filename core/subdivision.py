@@ -210,74 +210,61 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
         return wrong, tests
-    # Only the used points, flat: (pair row, lattice index) per test point.
     L = VALIDATION_POINTS
     lat = _lattice(L)
-    use = np.arange(L)[None, :] < kp[rows][:, None]
-    rr, ll = np.nonzero(use)
     pp = ld.pair_point[rows]
-    q = query[pp]
-    slot = ld.pair_slot[rows]
+    q = query[pp][:, None]
+    slot = ld.pair_slot[rows][:, None]
     du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
     dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
-    s = (lat[ll, 0] + du[rr]) % 1.0
-    t = (lat[ll, 1] + dv[rr]) % 1.0
+    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
+    t = (lat[None, :, 1] + dv) % 1.0
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
     tri = dom.triangles[rows]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    x = a[rr] + s[:, None] * (b - a)[rr] + t[:, None] * (c - a)[rr]  # (M, 3)
+    # The points in the triangle's own 2-D frame (counter-clockwise about its normal).
     nrm = np.cross(b - a, c - a)
     size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
     nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    # 2-D frame of the triangle's plane (counter-clockwise about nrm_u).
     e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
     e2 = np.cross(nrm_u, e1)
-    xu = np.einsum("mj,mj->m", x - a[rr], e1[rr])
-    xv = np.einsum("mj,mj->m", x - a[rr], e2[rr])
-    weight = dom.base_visible[rows][rr].astype(np.int64)
-    keep = np.ones(rr.size, bool)
+    bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
+    bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
+    xu = s * bu[:, None] + t * cu[:, None]
+    xv = s * bv[:, None] + t * cv[:, None]
+    use = np.arange(L)[None, :] < kp[rows][:, None]
+    weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
+    margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
-        if not np.any(cnt >= 3):
-            continue
-        kk = int(cnt.max())
-        poly = dom.minority[rows, sl, :kk]
-        pu = np.einsum("rkj,rj->rk", poly - a[:, None], e1)
-        pv = np.einsum("rkj,rj->rk", poly - a[:, None], e2)
-        e = np.arange(kk)
-        nx = np.where(e[None, :] + 1 < cnt[:, None], e[None, :] + 1, 0)  # edge e -> e+1, the last wraps to 0
-        real = e[None, :] < cnt[:, None]
-        pu1, pv1 = np.take_along_axis(pu, nx, axis=1), np.take_along_axis(pv, nx, axis=1)
-        # Winding number and distance to the polygon's edges, all edges at once (blocks bound memory).
-        wind = np.zeros(rr.size, np.int64)
-        dmin = np.full(rr.size, np.inf)
-        block = max(1, (1 << 20) // kk)
-        for m0 in range(0, rr.size, block):
-            r_ = rr[m0:m0 + block]
-            X, Y = xu[m0:m0 + block, None], xv[m0:m0 + block, None]
-            u0, v0, u1, v1 = pu[r_], pv[r_], pu1[r_], pv1[r_]
-            left = (u1 - u0) * (Y - v0) - (X - u0) * (v1 - v0)
-            up = (v0 <= Y) & (Y < v1) & (left > 0)
-            down = (v1 <= Y) & (Y < v0) & (left < 0)
-            re = real[r_]
-            wind[m0:m0 + block] = (up & re).sum(axis=1) - (down & re).sum(axis=1)
+        # Rows grouped by their polygon's vertex count: every array is
+        # (rows, points, edges) with no padding edges.
+        for k in np.unique(cnt[cnt >= 3]):
+            rb = np.flatnonzero(cnt == k)
+            poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
+            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])[:, None, :]  # (Rb, 1, k): edge e -> e+1, the last wraps to 0
+            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])[:, None, :]
+            u1, v1 = np.roll(u0, -1, axis=2), np.roll(v0, -1, axis=2)
+            X, Y = xu[rb][:, :, None], xv[rb][:, :, None]
             du_, dv_ = u1 - u0, v1 - v0
+            left = du_ * (Y - v0) - (X - u0) * dv_
+            wind = (((v0 <= Y) & (Y < v1) & (left > 0)).sum(axis=2)
+                    - ((v1 <= Y) & (Y < v0) & (left < 0)).sum(axis=2))
             dd = du_ * du_ + dv_ * dv_
             h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            dist = np.hypot(X - u0 - h * du_, Y - v0 - h * dv_)
-            dmin[m0:m0 + block] = np.where(re, dist, np.inf).min(axis=1)
-        has = cnt[rr] >= 3
-        weight += np.where(has, sign[rr] * wind, 0)
-        keep &= ~has | (dmin > VALIDATION_MARGIN * size[rr])
+            ex, ey = X - u0 - h * du_, Y - v0 - h * dv_
+            d2 = (ex * ex + ey * ey).min(axis=2)
+            weight[rb] += sign[rb, None] * wind
+            use[rb] &= d2 > margin2[rb, None]
     # The predicted domain counts each point weight times (0 or 1 when the
     # prediction is a valid domain): it expects visibility where weight > 0.
-    expect = weight > 0
-    rr, x, expect = rr[keep], x[keep], expect[keep]
+    rr, ll = np.nonzero(use)
     if rr.size:
+        x = a[rr] + s[rr, ll, None] * (b - a)[rr] + t[rr, ll, None] * (c - a)[rr]
         seen = ~visibility.occluded(points[pp[rr]], x)
-        np.add.at(wrong, rows[rr], seen != expect)
+        np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
         np.add.at(tests, rows[rr], 1)
     return wrong, tests
 
@@ -350,16 +337,19 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         # neighbouring points whose frustum meets none settles them all; a
         # blocked ray to a light vertex (Phase 1, needed anyway) proves a
         # point's frustum meets one; only the rest get the exact test.
+        tiles = {}
         for fi, f in enumerate(light.faces):
             r = np.flatnonzero(active[:, fi])
             if r.size:
-                run[r, fi] = bounds.tiles_maybe(points[r], light.vertices[f])
+                tiles[fi] = r, bounds.tiles(points[r], light.vertices[f])
+                run[r, fi] = tiles[fi][1].maybe
         vertex_vis, v_tests = vertex_visibility(light, visibility, points, run)
         tests += v_tests
-        for fi, f in enumerate(light.faces):
-            r = np.flatnonzero(run[:, fi] & vertex_vis[:, f].all(axis=1))
-            if r.size:
-                run[r, fi] = bounds.frustum_maybe(points[r], light.vertices[f])
+        for fi, (r, hits) in tiles.items():
+            m = run[r, fi] & vertex_vis[r][:, light.faces[fi]].all(axis=1)
+            if m.any():
+                run[r[m], fi] = bounds.frustum_maybe(points[r[m]], light.vertices[light.faces[fi]],
+                                                     tiles=hits.subset(m))
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
     if not run.any():
