@@ -35,7 +35,6 @@ subdivided (the blind-spot repair).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,7 +54,7 @@ class OccluderBounds:
         visibility segment (``Visibility.occluded``); the frusta are trimmed
         the same way, so they hold exactly the segments the ray tracer is
         asked about. ``tile_size``: the side of the world-space tiles of
-        ``tiles`` (default: the occluders' largest extent / 32)."""
+        ``tiles_maybe`` (default: the occluders' largest extent / 32)."""
         verts = as_points("vertices", vertices)
         if not (0.0 <= segment_epsilon < 0.5):
             raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
@@ -137,53 +136,39 @@ class OccluderBounds:
     def n_boxes(self) -> int:
         return len(self.lo)
 
-    def tiles(self, points, polygon) -> "TileHits":
-        """The tiles (cubes of side ``tile_size`` on a fixed world grid) that
-        ``points`` lie in, with the occluder triangles that meet each tile's
-        frustum towards the one planar convex ``polygon`` (K, 3). One frustum
-        from the tile's bounding ball holds the frustum of every point in
-        it, so a tile no triangle meets settles all its points at once, and
-        a point of any other tile need only be tested against its tile's
-        triangles. The tiles are fixed in space, so the answer for a point
-        never depends on which other points are asked with it (chunking
-        changes nothing)."""
+    def tiles_maybe(self, points, polygon) -> np.ndarray:
+        """(N,) bool, conservative: may an occluder meet the frustum of the
+        tile (a cube of side ``tile_size`` on a fixed world grid) that
+        ``points[i]`` lies in, towards the one planar convex ``polygon``
+        (K, 3)? One frustum from the tile's bounding ball holds the frustum of
+        every point in it, so False settles all the tile's points at once (no
+        occluder meets their frusta); True says nothing. The tiles are fixed
+        in space, so the answer for a point never depends on which other
+        points are asked with it (chunking changes nothing)."""
         points = as_points("points", points)
         poly = np.asarray(polygon, dtype=np.float64)
-        n = len(points)
-        if not n or self.n_boxes == 0:
-            return TileHits(np.zeros(n, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64))
+        if not len(points) or self.n_boxes == 0:
+            return np.zeros(len(points), dtype=bool)
         h = self.tile_size
         cells, inverse = np.unique(np.floor(points / h).astype(np.int64), axis=0, return_inverse=True)
         centre = (cells + 0.5) * h
         radius = np.full(len(cells), 0.5 * np.sqrt(3.0) * h * (1 + 1e-9))
-        hit_cell, hit_tri = [], []
+        maybe = np.zeros(len(cells), dtype=bool)
         for i in range(0, len(cells), _POINT_BLOCK):
             c = slice(i, i + _POINT_BLOCK)
             tf = _Frusta(centre[c], np.broadcast_to(poly, (len(centre[c]),) + poly.shape), self.segment_epsilon,
                          radius[c])
-            ti, tb = self._walk(tf, np.arange(len(centre[c])))
-            if ti.size:
-                ts = self.leaf_tri[tb].reshape(-1)
-                q = np.repeat(ti, self.leaf_tri.shape[1])
-                near = tf.sphere_maybe(q, self.centre[ts], self.radius[ts])
-                meets = tf.triangle_meets(q[near], self.corners[ts[near]])
-                hit_cell.append(i + q[near][meets])
-                hit_tri.append(ts[near][meets])
-        # One list of distinct triangles per tile (leaves repeat a triangle to pad).
-        key = np.unique(np.concatenate(hit_cell + [np.zeros(0, np.int64)]) * self.n_triangles
-                        + np.concatenate(hit_tri + [np.zeros(0, np.int64)]))
-        start = np.searchsorted(key // self.n_triangles, np.arange(len(cells) + 1))
-        return TileHits(inverse.reshape(-1), start, key % self.n_triangles)
+            maybe[c] = self._meets(tf, *self._walk(tf, np.arange(len(centre[c]))))
+        return maybe[inverse.reshape(-1)]
 
-    def frustum_maybe(self, points, polygons, triangles: bool = True, tiles=None) -> np.ndarray:
+    def frustum_maybe(self, points, polygons, triangles: bool = True) -> np.ndarray:
         """(N,) bool: may an occluder meet the convex hull of ``points[i]``
         and ``polygons[i]``? ``polygons`` (N, K, 3) planar convex polygons
         (or one (K, 3) polygon shared by all points). With ``triangles``
         (default) a box that may meet the frustum is settled triangle by
         triangle with the complete separating-axis test (exact: "maybe"
         means an occluder triangle does meet the frustum), else the boxes
-        alone answer (conservative). ``tiles``: the points' ``TileHits``
-        (same polygon): only their tiles' triangles are tested, no walk."""
+        alone answer (conservative)."""
         points = as_points("points", points)
         polygons = np.asarray(polygons, dtype=np.float64)
         polys = polygons
@@ -195,8 +180,6 @@ class OccluderBounds:
         out = np.zeros(n, dtype=bool)
         if n == 0 or self.n_boxes == 0:
             return out
-        if tiles is not None:
-            return self._tile_candidates_meet(points, polys, tiles)
         if n > _POINT_BLOCK:  # blocks of points bound the (point, box) pair arrays
             for i in range(0, n, _POINT_BLOCK):
                 poly = polygons if polygons.ndim == 2 else polys[i:i + _POINT_BLOCK]
@@ -209,18 +192,24 @@ class OccluderBounds:
         if not triangles:
             out[pi] = True
             return out
-        # Leaf by leaf per point, in rounds: a point that meets a triangle is
-        # settled and drops out (shadowed points meet one quickly), so the
-        # triangle tests concentrate on the near misses.
+        return self._meets(fr, pi, bi)
+
+    def _meets(self, fr, pi, bi) -> np.ndarray:
+        """(N,) bool from (frustum, leaf) pairs: does a triangle of the leaf
+        meet the frustum? Leaf by leaf per frustum, in rounds: a frustum
+        that meets a triangle is settled and drops out (shadowed points meet
+        one quickly), so the triangle tests concentrate on the near misses."""
+        out = np.zeros(len(fr.r), dtype=bool)
+        if not pi.size:
+            return out
         order = np.argsort(pi, kind="stable")
         pi, bi = pi[order], bi[order]
         run_start = np.r_[0, np.flatnonzero(np.diff(pi)) + 1]
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        per_round = 1  # leaves per point per round (measured: 1 beats 2 and 4)
-        for r in range(0, int(rank.max()) + 1, per_round):
-            sel = np.flatnonzero((rank >= r) & (rank < r + per_round))
+        for r in range(int(rank.max()) + 1):  # one leaf per frustum per round (measured best)
+            sel = np.flatnonzero(rank == r)
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
                 ps = np.repeat(pi[sel[t:t + sub]], per_leaf)
@@ -230,31 +219,6 @@ class OccluderBounds:
                 ps, ts = ps[near], ts[near]
                 hit = fr.triangle_meets(ps, self.corners[ts])
                 out[ps[hit]] = True
-        return out
-
-
-    def _tile_candidates_meet(self, points, polys, tiles):
-        """The exact test against each point's tile triangles, in rounds of a
-        few triangles per point: a point that meets one is settled and drops
-        out."""
-        n = len(points)
-        out = np.zeros(n, dtype=bool)
-        first, count = tiles.start[tiles.cell], np.diff(tiles.start)[tiles.cell]
-        per_round = 8
-        for block in range(0, n, _POINT_BLOCK):
-            idx = np.arange(block, min(n, block + _POINT_BLOCK))
-            fr = _Frusta(points[idx], polys[idx], self.segment_epsilon)
-            local = np.arange(idx.size)
-            for r in range(0, int(count[idx].max(initial=0)), per_round):
-                live = local[(count[idx] > r) & ~out[idx]]
-                if not live.size:
-                    break
-                k = np.minimum(count[idx][live] - r, per_round)
-                ps = np.repeat(live, k)
-                ts = tiles.tris[np.repeat(first[idx][live] + r, k) + np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)]
-                near = fr.sphere_maybe(ps, self.centre[ts], self.radius[ts])
-                hit = fr.triangle_meets(ps[near], self.corners[ts[near]])
-                out[idx[ps[near][hit]]] = True
         return out
 
     def _walk(self, fr, pi):
@@ -276,23 +240,6 @@ class OccluderBounds:
 
 
 
-@dataclass(frozen=True)
-class TileHits:
-    """``OccluderBounds.tiles``' answer for N points: ``cell`` (N,) each
-    point's tile; ``start`` (C + 1,) and ``tris`` the occluder triangles that
-    meet tile c's frustum, ``tris[start[c]:start[c + 1]]``."""
-
-    cell: np.ndarray
-    start: np.ndarray
-    tris: np.ndarray
-
-    @property
-    def maybe(self) -> np.ndarray:
-        """(N,) bool: False where the point's tile meets no occluder."""
-        return np.diff(self.start)[self.cell] > 0
-
-    def subset(self, sel) -> "TileHits":
-        return TileHits(self.cell[sel], self.start, self.tris)
 
 class _Frusta:
     """The frusta of N (point, polygon) pairs, with every separating axis
@@ -309,7 +256,7 @@ class _Frusta:
     never blocks the trimmed rays (``Visibility.occluded``).
 
     With ``radius`` r > 0 the apex is the ball of radius r about p (a tile
-    of points, ``tiles``): every plane is pushed out by r, so the frustum
+    of points, ``tiles_maybe``): every plane is pushed out by r, so the frustum
     holds the segments from any point of the ball. Exact for r = 0,
     conservative (a superset) for r > 0."""
 

@@ -337,19 +337,16 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         # neighbouring points whose frustum meets none settles them all; a
         # blocked ray to a light vertex (Phase 1, needed anyway) proves a
         # point's frustum meets one; only the rest get the exact test.
-        tiles = {}
         for fi, f in enumerate(light.faces):
             r = np.flatnonzero(active[:, fi])
             if r.size:
-                tiles[fi] = r, bounds.tiles(points[r], light.vertices[f])
-                run[r, fi] = tiles[fi][1].maybe
+                run[r, fi] = bounds.tiles_maybe(points[r], light.vertices[f])
         vertex_vis, v_tests = vertex_visibility(light, visibility, points, run)
         tests += v_tests
-        for fi, (r, hits) in tiles.items():
-            m = run[r, fi] & vertex_vis[r][:, light.faces[fi]].all(axis=1)
-            if m.any():
-                run[r[m], fi] = bounds.frustum_maybe(points[r[m]], light.vertices[light.faces[fi]],
-                                                     tiles=hits.subset(m))
+        for fi, f in enumerate(light.faces):
+            r = np.flatnonzero(run[:, fi] & vertex_vis[:, f].all(axis=1))
+            if r.size:
+                run[r, fi] = bounds.frustum_maybe(points[r], light.vertices[f])
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
     if not run.any():

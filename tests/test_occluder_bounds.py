@@ -56,7 +56,7 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
         lam = form_factor(pts, nrm, poly, np.full(len(pts), 4))[:, None] * sc.light.radiance[0][None]
         lam = np.maximum(lam, 0.0)
         free = ~ob.frustum_maybe(pts, sc.light.vertices[f])
-        tile_free = ~ob.tiles(pts, sc.light.vertices[f]).maybe
+        tile_free = ~ob.tiles_maybe(pts, sc.light.vertices[f])
         assert free.sum() > 100 and tile_free.sum() > 50
         assert np.all(free[tile_free])  # the tile test is conservative
         # A clear tile settles its points with no ray; a point in a tile that
@@ -183,11 +183,8 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     pts = rng.uniform(-2, 2, (3000, 3))
     poly = np.array([[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]])
     exact = ob.frustum_maybe(pts, poly)
-    hits = ob.tiles(pts, poly)
-    tiles = hits.maybe
+    tiles = ob.tiles_maybe(pts, poly)
     assert not np.any(exact & ~tiles)
     assert (~tiles).sum() > 100 and (tiles & ~exact).sum() > 0  # settles many, and is not exact
-    alone = np.array([ob.tiles(pts[i:i + 1], poly).maybe[0] for i in range(0, 3000, 97)])
+    alone = np.array([ob.tiles_maybe(pts[i:i + 1], poly)[0] for i in range(0, 3000, 97)])
     assert np.array_equal(alone, tiles[::97])
-    # The exact test among the tile's triangles alone equals the full walk.
-    assert np.array_equal(ob.frustum_maybe(pts, poly, tiles=hits), exact)
