@@ -137,29 +137,43 @@ class OccluderBounds:
         return len(self.lo)
 
     def tiles_maybe(self, points, polygon) -> np.ndarray:
-        """(N,) bool, conservative: may an occluder meet the frustum of the
-        tile (a cube of side ``tile_size`` on a fixed world grid) that
-        ``points[i]`` lies in, towards the one planar convex ``polygon``
-        (K, 3)? One frustum from the tile's bounding ball holds the frustum of
-        every point in it, so False settles all the tile's points at once (no
-        occluder meets their frusta); True says nothing. The tiles are fixed
-        in space, so the answer for a point never depends on which other
-        points are asked with it (chunking changes nothing)."""
+        """(N,) bool, conservative: may an occluder meet the frustum from
+        the tile ``points[i]`` lies in towards the one planar convex
+        ``polygon`` (K, 3)? A tile is the points given that share a cube of
+        a fixed world grid (side ``tile_size``); its frustum is the hull of
+        those points and the polygon, so it holds every point's frustum and
+        False settles them all at once (no occluder meets their frusta);
+        True says nothing. A tile hugs its points (a patch of a receiver
+        never meets the receiver's own surface), so it depends on which
+        points are asked together: use it only to skip work whose answer is
+        the same either way (``subdivision.shade_faces``)."""
         points = as_points("points", points)
         poly = np.asarray(polygon, dtype=np.float64)
-        if not len(points) or self.n_boxes == 0:
-            return np.zeros(len(points), dtype=bool)
-        h = self.tile_size
-        cells, inverse = np.unique(np.floor(points / h).astype(np.int64), axis=0, return_inverse=True)
-        centre = (cells + 0.5) * h
-        radius = np.full(len(cells), 0.5 * np.sqrt(3.0) * h * (1 + 1e-9))
-        maybe = np.zeros(len(cells), dtype=bool)
-        for i in range(0, len(cells), _POINT_BLOCK):
-            c = slice(i, i + _POINT_BLOCK)
-            tf = _Frusta(centre[c], np.broadcast_to(poly, (len(centre[c]),) + poly.shape), self.segment_epsilon,
-                         radius[c])
-            maybe[c] = self._meets(tf, *self._walk(tf, np.arange(len(centre[c]))))
-        return maybe[inverse.reshape(-1)]
+        n = len(points)
+        if not n or self.n_boxes == 0:
+            return np.zeros(n, dtype=bool)
+        cell = np.unique(np.floor(points / self.tile_size).astype(np.int64), axis=0, return_inverse=True)[1]
+        cell = cell.reshape(-1)
+        order = np.argsort(cell, kind="stable")
+        group = cell[order]
+        pts = points[order]
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        count = np.diff(np.r_[starts, n])
+        maybe = np.zeros(len(starts), dtype=bool)
+        for i in range(0, len(starts), _POINT_BLOCK):
+            c = np.arange(i, min(len(starts), i + _POINT_BLOCK))
+            a, b = starts[c[0]], (starts[c[-1]] + count[c[-1]])
+            local = np.repeat(np.arange(c.size), count[c])
+            p, st = pts[a:b], starts[c] - a
+            centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
+            radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
+            tf = _Frusta(centre, np.broadcast_to(poly, (c.size,) + poly.shape), self.segment_epsilon,
+                         radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
+            tf.hug(p, st, local)
+            maybe[c] = self._meets(tf, *self._walk(tf, np.arange(c.size)))
+        out = np.empty(n, dtype=bool)
+        out[order] = np.repeat(maybe, count)
+        return out
 
     def frustum_maybe(self, points, polygons, triangles: bool = True) -> np.ndarray:
         """(N,) bool: may an occluder meet the convex hull of ``points[i]``
@@ -257,8 +271,9 @@ class _Frusta:
 
     With ``radius`` r > 0 the apex is the ball of radius r about p (a tile
     of points, ``tiles_maybe``): every plane is pushed out by r, so the frustum
-    holds the segments from any point of the ball. Exact for r = 0,
-    conservative (a superset) for r > 0."""
+    holds the segments from any point of the ball; ``hug`` then fits the
+    planes to the tile's own points. Exact for r = 0, conservative (a
+    superset) for r > 0."""
 
     def __init__(self, p, poly, trim: float = 0.0, radius=None):
         r = np.zeros(len(p)) if radius is None else radius
@@ -275,6 +290,8 @@ class _Frusta:
         d = np.stack([pc - vc - r * self.nrm_len, pc - vc + r * self.nrm_len])
         ends = np.concatenate([trim * d, (1.0 - trim) * d])
         margin = 1e-12 * (np.abs(pc) + np.abs(vc))  # round-off errs towards "maybe"
+        self._poly_lo, self._poly_hi = poly.min(axis=1), poly.max(axis=1)
+        self._vc, self._trim, self._margin = vc, trim, margin
         self.nrm = nrm
         self.slab_lo = vc + ends.min(axis=0) - margin
         self.slab_hi = vc + ends.max(axis=0) + margin
@@ -287,6 +304,20 @@ class _Frusta:
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
+
+    def hug(self, pts, starts, group):
+        """Fit the box, slab and side planes to each apex's own points
+        (``pts[starts[i]:starts[i + 1]]``, ``group`` their apex) instead of
+        its ball: their hull with the polygon is what the segments fill. The
+        ball still bounds the axes that depend on the occluder triangle."""
+        self.lo = np.minimum(np.minimum.reduceat(pts, starts, axis=0), self._poly_lo)
+        self.hi = np.maximum(np.maximum.reduceat(pts, starts, axis=0), self._poly_hi)
+        pc = np.einsum("mj,mj->m", pts, self.nrm[group])
+        d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
+        ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
+        self.slab_lo = self._vc + ends.min(axis=0) - self._margin
+        self.slab_hi = self._vc + ends.max(axis=0) + self._margin
+        self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
 
     def box_maybe(self, pi, lo, hi) -> np.ndarray:
         """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the

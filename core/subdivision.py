@@ -333,20 +333,20 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     run = active.copy()
     vertex_vis = None
     if bounds is not None:
-        # Which pairs may meet an occluder, cheapest proof first: a tile of
-        # neighbouring points whose frustum meets none settles them all; a
-        # blocked ray to a light vertex (Phase 1, needed anyway) proves a
-        # point's frustum meets one; only the rest get the exact test.
-        for fi, f in enumerate(light.faces):
-            r = np.flatnonzero(active[:, fi])
-            if r.size:
-                run[r, fi] = bounds.tiles_maybe(points[r], light.vertices[f])
-        vertex_vis, v_tests = vertex_visibility(light, visibility, points, run)
+        # Which pairs may meet an occluder, cheapest proof first: a blocked
+        # ray to a light vertex (Phase 1, needed anyway) proves the frustum
+        # meets one; a tile of neighbouring points whose frustum meets none
+        # settles them all; only the rest get the exact test. Every way
+        # gives the exact test's answer at the same cost in rays, so how the
+        # points were chunked changes nothing.
+        vertex_vis, v_tests = vertex_visibility(light, visibility, points, active)
         tests += v_tests
         for fi, f in enumerate(light.faces):
-            r = np.flatnonzero(run[:, fi] & vertex_vis[:, f].all(axis=1))
+            r = np.flatnonzero(active[:, fi] & vertex_vis[:, f].all(axis=1))  # no ray proved an occluder
             if r.size:
-                run[r, fi] = bounds.frustum_maybe(points[r], light.vertices[f])
+                maybe = bounds.tiles_maybe(points[r], light.vertices[f])
+                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], light.vertices[f])
+                run[r, fi] = maybe
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
     if not run.any():

@@ -56,14 +56,10 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
         lam = form_factor(pts, nrm, poly, np.full(len(pts), 4))[:, None] * sc.light.radiance[0][None]
         lam = np.maximum(lam, 0.0)
         free = ~ob.frustum_maybe(pts, sc.light.vertices[f])
-        tile_free = ~ob.tiles_maybe(pts, sc.light.vertices[f])
-        assert free.sum() > 100 and tile_free.sum() > 50
-        assert np.all(free[tile_free])  # the tile test is conservative
-        # A clear tile settles its points with no ray; a point in a tile that
-        # may meet an occluder spends at most its light-vertex rays before
-        # its own (exact) test settles it.
-        assert np.all(res.tests[tile_free] == 0)
-        assert np.all(res.tests[free] <= len(f)) and np.any(res.tests[free & ~tile_free] > 0)
+        assert free.sum() > 100
+        # A fully lit point spends its light-vertex rays (Phase 1, which
+        # every point needs) and nothing else.
+        assert np.all(res.tests[free] == len(f))
         np.testing.assert_allclose(res.shadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(res.unshadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         assert res.config_counts["bounds_lit"] >= free.sum()
@@ -186,5 +182,21 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     tiles = ob.tiles_maybe(pts, poly)
     assert not np.any(exact & ~tiles)
     assert (~tiles).sum() > 100 and (tiles & ~exact).sum() > 0  # settles many, and is not exact
-    alone = np.array([ob.tiles_maybe(pts[i:i + 1], poly)[0] for i in range(0, 3000, 97)])
-    assert np.array_equal(alone, tiles[::97])
+    # A receiver's own surface never makes its tiles "maybe": the tile hugs
+    # the points above it.
+    floor_v = np.array([[-3.0, -3.0, 0.0], [3.0, -3.0, 0.0], [3.0, 3.0, 0.0], [-3.0, 3.0, 0.0]])
+    floor = OccluderBounds(floor_v, np.array([[0, 1, 2], [0, 2, 3]]), tile_size=0.5)
+    on_floor = np.c_[rng.uniform(-2, 2, (500, 2)), np.full(500, 1e-4)]
+    assert not floor.tiles_maybe(on_floor, poly).any()
+
+
+def test_chunking_changes_neither_pixels_nor_tests():
+    sc = fig7_scene("square")
+    pts, nrm, q, prev = sc.floor_grid(40)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    runs = [bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("paper"), chunk_points=c,
+                        occluder_bounds=OccluderBounds(v, t)) for c in (40, 7 * 40, 10**6)]
+    for r in runs[1:]:
+        assert np.array_equal(r.tests, runs[0].tests)
+        assert np.array_equal(r.shadowed, runs[0].shadowed)
