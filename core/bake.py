@@ -4,8 +4,9 @@ The sweep order that TDF's coherence follows (paper Section 2.2: "the
 previous adjacent pixel") is given by ``prev``: each point's predecessor in
 its row, or −1 at the start of a row. Chunks are cut only at row starts, and
 every random draw is keyed by the point's ``query_id``, so the result is
-bit-identical whatever the chunk size: chunking bounds memory and lets the
-UI stay responsive, it never changes an answer.
+bit-identical whatever the chunk size and whichever process bakes a chunk:
+chunking bounds memory, lets the UI stay responsive and spreads the work
+over worker processes (``process_pool``); it never changes an answer.
 """
 from __future__ import annotations
 
@@ -14,8 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .configurations import dominant_config
-from .shade import shade_light, unshadowed_light
+from .tasks import make_task, scene_payload, shade_chunk
 from .visibility import as_points
 
 
@@ -98,21 +98,26 @@ class PointBakeResult:
 
 
 class PointBaker:
-    """Steps through the chunks of one point set; ``step()`` bakes one chunk."""
+    """Steps through the chunks of one point set; ``step()`` bakes one chunk
+    here, or with a ``pool`` hands every chunk to the worker processes and
+    collects what came back."""
+
+    # Tasks a pool's worker should get per point set at least, so the last
+    # chunk of a band does not leave the other workers idle for long ...
+    TASKS_PER_WORKER = 4
+    # ... but no smaller than this: small arrays are what the GIL-bound numpy
+    # code is slow at, and each task has a fixed cost (pickling, a round trip).
+    MIN_TASK_POINTS = 2048
+    POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None, workers: int = 1, executor=None):
+                 occluder_bounds=None, pool=None):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
-        no tests; needed for the C000 blind-spot repair). ``workers``:
-        chunks baked at once in threads (never changes the answer);
-        ``executor``: a thread pool to use (and leave running) instead of
-        one of its own, so a job baking many point sets reuses its threads."""
-        if not (isinstance(workers, int) and 1 <= workers <= 64):
-            raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
-        self.workers = workers
-        self._executor = executor
-        self._own_executor = executor is None
+        no tests; needed for the C000 blind-spot repair). ``pool``: a
+        ``process_pool.ProcessPool`` over the same scene (``tasks.scene_payload``)
+        to bake the chunks in, left running for the next point set; None
+        bakes in this process. Neither changes the answer."""
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -120,8 +125,14 @@ class PointBaker:
         self.visibility = visibility
         self.settings = settings
         self.occluder_bounds = occluder_bounds
+        self.pool = pool
+        if pool is not None:
+            share = -(-len(pointset) // (pool.workers * self.TASKS_PER_WORKER))
+            chunk_points = min(chunk_points, max(self.MIN_TASK_POINTS, share))
         self.chunks = chunk_bounds(pointset.prev, chunk_points)
-        self.next_chunk = 0
+        self.next_chunk = 0  # chunks before it are merged into the result
+        self._submitted = 0
+        self._arrived = {}  # chunk index -> result waiting for its predecessors
         n, nl = len(pointset), len(self.lights)
         self._result = PointBakeResult(
             light_names=[l.name for l in self.lights],
@@ -141,93 +152,52 @@ class PointBaker:
     def progress(self) -> float:
         return 1.0 if not self.chunks else self.next_chunk / len(self.chunks)
 
+    def task(self, index: int) -> dict:
+        """The self-contained task of chunk ``index`` (``tasks.make_task``)."""
+        start, stop = self.chunks[index]
+        ps = self.pointset
+        prev = ps.prev[start:stop]
+        return make_task(index, ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop],
+                         np.where(prev >= 0, prev - start, -1))
+
     def step(self) -> bool:
-        """Bake the next chunk (``workers`` chunks at once, in threads);
-        True once every chunk is done."""
+        """Bake the next chunk (in-process), or queue every chunk on the pool
+        and merge the results that arrive within ``POLL_SECONDS``; True once
+        every chunk is done."""
         if self.done:
             return True
         t0 = time.perf_counter()
-        batch = list(range(self.next_chunk, min(len(self.chunks), self.next_chunk + self.workers)))
-        if len(batch) > 1:
-            # Chunks are independent rows writing disjoint slices, so threads
-            # change nothing in the answer; Embree and numpy's large array
-            # operations release the GIL (BVHTree's Python loop does not).
-            counts = list(self._pool().map(self._bake_chunk, batch))
+        if self.pool is None:
+            self._merge(shade_chunk(self.task(self.next_chunk), self.lights, self.visibility, self.settings,
+                                    self.occluder_bounds))
         else:
-            counts = [self._bake_chunk(batch[0])]
-        r = self._result
-        for c in counts:  # merged in chunk order: deterministic
-            for k, v in c.items():
-                r.config_counts[k] = r.config_counts.get(k, 0) + v
-        r.seconds["shade"] += time.perf_counter() - t0
-        self.next_chunk = batch[-1] + 1
+            while self._submitted < len(self.chunks):
+                self.pool.submit(self.task(self._submitted))
+                self._submitted += 1
+            for res in self.pool.poll(self.POLL_SECONDS):
+                self._arrived[res["index"]] = res
+            while self.next_chunk in self._arrived:  # in chunk order: deterministic stats
+                self._merge(self._arrived.pop(self.next_chunk))
+        self._result.seconds["shade"] += time.perf_counter() - t0
         return self.done
 
-    def _pool(self):
-        if self._executor is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
-        return self._executor
-
-    def _bake_chunk(self, index: int) -> dict:
-        start, stop = self.chunks[index]
-        ps, r = self.pointset, self._result
-        counts = {}
-        local_prev = np.where(ps.prev[start:stop] >= 0, ps.prev[start:stop] - start, -1)
-        pts, nrm, qid = ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop]
-        m = stop - start
-        # Many lights (issue 7): a light whose unshadowed contribution at a
-        # point is below light_threshold x the point's strongest light is
-        # not shaded there; it counts as unshadowed (error <= the threshold
-        # times the strongest light) and costs no test.
-        keep = np.ones((len(self.lights), m), dtype=bool)
-        if self.settings.light_threshold > 0.0 and len(self.lights) > 1:
-            un = np.stack([unshadowed_light(pts, nrm, light) for light in self.lights])  # (L, m, 3)
-            w = un.mean(axis=2)
-            keep = w >= self.settings.light_threshold * w.max(axis=0)[None, :]
-        codes = []
-        for li, light in enumerate(self.lights):
-            sel = np.flatnonzero(keep[li])
-            code = np.zeros(m, dtype=np.uint8)
-            if sel.size < m:
-                r.unshadowed[li, start:stop] = un[li]
-                r.shadowed[li, start:stop] = un[li]
-                counts["light_skipped"] = counts.get("light_skipped", 0) + int(m - sel.size)
-            if sel.size:
-                if sel.size < m:  # restrict the rows' sweep order to the shaded points
-                    pos = np.full(m, -1, dtype=np.int64)
-                    pos[sel] = np.arange(sel.size)
-                    sub_prev = np.where(local_prev[sel] >= 0, pos[np.maximum(local_prev[sel], 0)], -1)
-                else:
-                    sub_prev = local_prev
-                lr = shade_light(
-                    pts[sel], nrm[sel], light, self.visibility, self.settings, qid[sel], sub_prev,
-                    occluder_bounds=self.occluder_bounds,
-                )
-                r.unshadowed[li, start + sel] = lr.unshadowed
-                r.shadowed[li, start + sel] = lr.shadowed
-                r.tests[start + sel] += lr.tests
-                code[sel] = lr.config
-                for k, v in lr.config_counts.items():
-                    counts[k] = counts.get(k, 0) + int(v)
-            codes.append(code)
-        r.config[start:stop] = dominant_config(np.stack(codes, axis=1))
-        return counts
+    def _merge(self, res: dict) -> None:
+        if res["index"] != self.next_chunk:
+            raise RuntimeError(f"chunk {res['index']} merged out of order (expected {self.next_chunk})")
+        start, stop = self.chunks[self.next_chunk]
+        r = self._result
+        r.unshadowed[:, start:stop] = res["unshadowed"]
+        r.shadowed[:, start:stop] = res["shadowed"]
+        r.tests[start:stop] = res["tests"]
+        r.config[start:stop] = res["config"]
+        for k, v in res["config_counts"].items():
+            r.config_counts[k] = r.config_counts.get(k, 0) + v
+        self.next_chunk += 1
 
     def run(self) -> PointBakeResult:
-        try:
-            while not self.step():
-                pass
-        finally:
-            self.close()
+        while not self.step():
+            pass
         return self._result
-
-    def close(self) -> None:
-        """Stop the worker threads it started (also done by ``run``)."""
-        if self._executor is not None and self._own_executor:
-            self._executor.shutdown(wait=True)
-        self._executor = None
 
     def result(self) -> PointBakeResult:
         if not self.done:
@@ -237,5 +207,29 @@ class PointBaker:
 
 def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
                 occluder_bounds=None, workers: int = 1) -> PointBakeResult:
-    """Bake every point against every light (blocking)."""
-    return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, workers).run()
+    """Bake every point against every light (blocking). ``workers`` > 1:
+    that many worker processes (``process_pool``) bake the chunks, started
+    and stopped here; the backend must be one a process can rebuild
+    (``tasks.PROCESS_BACKENDS``: Embree). The answer is the same."""
+    if not (isinstance(workers, int) and 1 <= workers <= 64):
+        raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
+    if workers == 1:
+        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds).run()
+    from .process_pool import ProcessPool
+
+    payload = scene_payload_for(visibility, lights, settings, occluder_bounds)
+    with ProcessPool(workers, payload) as pool:
+        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, pool).run()
+
+
+def scene_payload_for(visibility, lights, settings, occluder_bounds=None) -> dict:
+    """The ``tasks.scene_payload`` that rebuilds ``visibility`` (and, if
+    given, the occluder bounds, with their default leaves) in a worker."""
+    from .embree_visibility import EmbreeVisibility
+
+    if not isinstance(visibility, EmbreeVisibility):
+        raise ValueError(f"worker processes can rebuild only an Embree backend, not {type(visibility).__name__}; "
+                         "bake with workers=1")
+    return scene_payload(visibility.vertices, visibility.triangles, lights, settings, "embree",
+                         visibility.segment_epsilon,
+                         None if occluder_bounds is None else occluder_bounds.segment_epsilon)

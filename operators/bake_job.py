@@ -108,7 +108,7 @@ def validate_request(request: BakeRequest) -> None:
     if request.chunk_points < 1:
         raise BakeError("chunk_points must be at least 1")
     if not isinstance(request.workers, (int, np.integer)) or not 0 <= request.workers <= 64:
-        raise BakeError(f"workers must be 0 (automatic) or a thread count up to 64, got {request.workers!r}")
+        raise BakeError(f"workers must be 0 (automatic) or a process count up to 64, got {request.workers!r}")
     if not (isinstance(request.light_threshold, (int, float)) and 0.0 <= request.light_threshold < 1.0):
         raise BakeError(f"light threshold must be a fraction in [0, 1), got {request.light_threshold!r}")
     settings_from_request(request)
@@ -140,13 +140,17 @@ def resolve_output_dir(path: str) -> str:
 
 
 def worker_count(request: BakeRequest, visibility) -> int:
-    """Threads for the bake: all cores where the backend releases the GIL
-    (Embree), one for mathutils' BVHTree (a Python loop gains nothing)."""
-    if request.workers:
-        return int(request.workers)
+    """Worker processes for the bake (1: it runs in this process alone):
+    ``request.workers``, or all cores (up to 8) for 0. Only with Embree: a
+    worker is a plain Python without Blender, so it cannot build mathutils'
+    BVHTree, which then bakes in Blender's process."""
     from ..core.embree_visibility import EmbreeVisibility
 
-    return max(1, min(8, os.cpu_count() or 1)) if isinstance(visibility, EmbreeVisibility) else 1
+    if not isinstance(visibility, EmbreeVisibility):
+        return 1
+    if request.workers:
+        return int(request.workers)
+    return max(1, min(8, os.cpu_count() or 1))
 
 
 def _nearest_existing(path: str) -> str:
@@ -232,27 +236,63 @@ class SteppedJob:
     ``current_object``."""
 
     message_prefix = ""
-    _executor = None  # the job's thread pool, made by the first band that needs it
+    _pool = None  # the job's worker processes, started by the first band that needs them
+    # Fewer points than this in a whole job bake in Blender's process:
+    # starting a worker (an interpreter, numpy, the scene) costs about as
+    # much as baking this many points.
+    PROCESS_MIN_POINTS = 16384
+
+    def _plan_workers(self, request: BakeRequest, points: int, vertices, triangles) -> None:
+        """Decide, once per job, how many worker processes bake it
+        (``self.workers``; 1 = none, in this process). Subclasses call it
+        after making ``visibility``; ``points`` is the job's estimated total."""
+        self.workers = worker_count(request, self.visibility)
+        self._occluders = (vertices, triangles)
+        self._use_pool = self.workers > 1 and points >= self.PROCESS_MIN_POINTS
 
     def _band_baker(self, pointset):
-        """The baker of one band: a PointBaker sharing the job's thread pool
-        (bands reuse its threads and their memory), or an EmptyBaker for a
+        """The baker of one band: a PointBaker on the job's worker processes
+        (started by the first band, shared by every band and receiver, so each
+        worker builds the scene once), or in this process; an EmptyBaker for a
         band with nothing in it (it still takes one step). Subclasses set
-        ``lights``, ``visibility``, ``settings``, ``request``,
-        ``occluder_bounds`` and ``workers``."""
+        ``lights``, ``visibility``, ``settings``, ``request`` and
+        ``occluder_bounds`` and call ``_plan_workers``."""
         if not len(pointset):
             return EmptyBaker()
-        if self.workers > 1 and self._executor is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._executor = ThreadPoolExecutor(max_workers=self.workers, thread_name_prefix="penumbra")
+        if self._use_pool and self._pool is None:
+            self._pool = self._start_pool()
         return PointBaker(pointset, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                          occluder_bounds=self.occluder_bounds, workers=self.workers, executor=self._executor)
+                          occluder_bounds=self.occluder_bounds, pool=self._pool)
+
+    def _start_pool(self):
+        from ..core import tasks
+        from ..core.process_pool import ProcessPool
+
+        verts, tris = self._occluders
+        bounds_eps = None if self.occluder_bounds is None else self.occluder_bounds.segment_epsilon
+        payload = tasks.scene_payload(verts, tris, self.lights, self.settings, "embree",
+                                      self.visibility.segment_epsilon, bounds_eps)
+        try:
+            return ProcessPool(self.workers, payload)
+        except OSError as exc:  # no usable interpreter to start: bake here, slower but the same
+            self.warnings.append(f"cannot start worker processes ({exc}); baking on one core")
+            self._use_pool = False
+            return None
+
+    def _baker_step(self, baker) -> bool:
+        """``baker.step()``, a failed worker process as a BakeError."""
+        from ..core.process_pool import WorkerError
+
+        try:
+            return baker.step()
+        except WorkerError as exc:
+            raise BakeError(str(exc)) from None
 
     def _stop_pool(self) -> None:
-        if self._executor is not None:
-            self._executor.shutdown(wait=True)
-            self._executor = None
+        """Kill the worker processes (finish, cancel or error): none is left running."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool = None
 
     @property
     def progress(self) -> float:
@@ -272,11 +312,17 @@ class SteppedJob:
         return f"{self.message_prefix}{self.current_object} {self.progress:.0%}{tail}"
 
     def run(self, report=None) -> "BakeOutcome":
-        """Step to the end (calling ``report(job)`` after each step), then finish."""
-        while not self.step():
-            if report:
-                report(self)
-        return self.finish()
+        """Step to the end (calling ``report(job)`` after each step), then
+        finish; on any error the job is cancelled (no worker left running)."""
+        try:
+            while not self.step():
+                if report:
+                    report(self)
+            return self.finish()
+        except BaseException:
+            if not self.finished:
+                self.cancel()
+            raise
 
 
 class BakeJob(SteppedJob):
@@ -336,8 +382,6 @@ class BakeJob(SteppedJob):
         # Boxes around the occluders: points whose light frusta miss them all
         # are fully lit without a single ray (exact), and C000 blind spots show.
         self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
-        self.workers = worker_count(request, self.visibility)
-        self._executor = None
         self.seconds["gather_occluders"] = time.perf_counter() - t1
 
         t2 = time.perf_counter()
@@ -346,6 +390,7 @@ class BakeJob(SteppedJob):
             check_output_folder(self.output_dir, create=request.create_output_dir)
         self.receivers: list = []
         self.light_names = [l.name for l in self.lights]
+        self._plan_workers(request, sum(_resolution_for(request, rm) ** 2 for rm in receiver_meshes), verts, tris)
         rows_per_band_texels = request.chunk_points * self.workers
         for obj, rm in zip(objs, receiver_meshes):
             bad_uv = raster.uv_out_of_range(rm.uv)
@@ -435,7 +480,7 @@ class BakeJob(SteppedJob):
         r = self.receivers[self._current]
         if r.baker is None:
             self._start_band(r)
-        if r.baker.step():
+        if self._baker_step(r.baker):
             self._finish_band(r)
             self.done_steps += 1
         return self.done_steps >= self.total_steps
@@ -464,7 +509,6 @@ class BakeJob(SteppedJob):
         r.baker, r.band_texels = None, None
         if not len(tex):
             return
-        baker.close()
         res = baker.result()
         x, y = tex.xy[:, 0], tex.xy[:, 1]
         r.mask[y, x] = True
@@ -498,19 +542,13 @@ class BakeJob(SteppedJob):
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
-        self._close_threads()
+        self._stop_pool()
         for r in self.receivers:
             r.baker = None
 
     # -- results ----------------------------------------------------------
-    def _close_threads(self) -> None:
-        for r in self.receivers:
-            if r.baker is not None:
-                r.baker.close()
-        self._stop_pool()
-
     def finish(self) -> BakeOutcome:
-        self._close_threads()
+        self._stop_pool()
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:
@@ -607,9 +645,6 @@ class EmptyBaker:
 
     def step(self) -> bool:
         return True
-
-    def close(self) -> None:
-        pass
 
 
 # -- pre-bake checks for the panel ----------------------------------------

@@ -46,4 +46,4 @@ class BakeRequest:
     stats_path: str = ""  # "" = <output_dir>/<scene>_stats.json when writing files
     camera: bool = False  # bake the camera render pass instead of lightmaps
     chunk_points: int = 32768  # work unit; never changes the result
-    workers: int = 0  # chunks baked at once in threads; 0 = all cores with Embree, 1 with BVHTree
+    workers: int = 0  # worker processes baking chunks (Embree only); 0 = all cores, 1 = in this process alone

@@ -54,7 +54,7 @@ from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
 from . import gather, outputs
 from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
-from .bake_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request, worker_count
+from .bake_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request
 from .bake_request import BakeRequest
 
 MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
@@ -257,11 +257,10 @@ class CameraJob(SteppedJob):
         # at any render size (the passes themselves are the only whole-frame
         # arrays); pixel-index random keys make the bands invisible.
         w, h = self.camera.resolution
-        self.workers = worker_count(request, self.visibility)
+        self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
+        self._plan_workers(request, w * h, verts, tris)
         rows = max(1, request.chunk_points * self.workers // w)
         self.bands = [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
-        self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
-        self._executor = None
         self._band = 0
         self._baker = None
         self._hits = None
@@ -350,7 +349,7 @@ class CameraJob(SteppedJob):
             return True
         if self._baker is None:
             self._start_band()
-        if self._baker.step():
+        if self._baker_step(self._baker):
             self._finish_band()
         return self.done_steps >= self.total_steps
 
@@ -367,7 +366,6 @@ class CameraJob(SteppedJob):
         self.done_steps += 1
         if not len(hits.pixel_index):
             return
-        baker.close()
         res = baker.result()
         i, f = hits.pixel_index, self._frame
         f["Shadow"][i, 0] = res.shadow_factor()
@@ -392,11 +390,6 @@ class CameraJob(SteppedJob):
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
-        self._close_threads()
-
-    def _close_threads(self) -> None:
-        if self._baker is not None:
-            self._baker.close()
         self._baker = None
         self._stop_pool()
 
@@ -417,7 +410,7 @@ class CameraJob(SteppedJob):
         return {k: (np.ascontiguousarray(a.reshape(h, w, a.shape[1])), names) for k, (a, names) in p.items()}
 
     def finish(self) -> BakeOutcome:
-        self._close_threads()
+        self._stop_pool()
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:
