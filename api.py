@@ -73,6 +73,7 @@ class BakeSettings:
     write_images: bool = False
     stats_path: str = ""
     chunk_points: int | None = None  # None = the add-on preference
+    workers: int = 0  # worker processes (Embree); 0 = all cores, 1 = Blender's process alone
 
 
 def _names(items) -> list:

@@ -107,7 +107,7 @@ class PointBaker:
     TASKS_PER_WORKER = 4
     # ... but no smaller than this: small arrays are what the GIL-bound numpy
     # code is slow at, and each task has a fixed cost (pickling, a round trip).
-    MIN_TASK_POINTS = 2048
+    MIN_TASK_POINTS = 4096
     POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,

@@ -20,7 +20,8 @@ the main thread never blocks on a pipe -- it only ``poll``s the results, so
 a Blender timer keeps the UI live and Esc is seen at once. ``close`` kills
 the children (the work is disposable: nothing is written by them), so a
 cancel stops within milliseconds and leaves nothing running. A child that
-dies or raises turns into ``WorkerError`` with its exit status or traceback.
+dies or raises turns into ``WorkerError`` with its exit status or error
+(the child prints the traceback on its stderr: Blender's console).
 """
 from __future__ import annotations
 
@@ -37,6 +38,18 @@ _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the
 
 class WorkerError(RuntimeError):
     """A worker process failed (died, or raised while baking)."""
+
+
+def python_executable() -> str:
+    """The interpreter to start workers with: ``sys.executable``, which is
+    Blender's bundled Python inside Blender (4.2 and newer); OSError when it
+    is missing or is Blender itself (it would open a second Blender)."""
+    exe = sys.executable
+    if not exe or not os.path.isfile(exe):
+        raise OSError(f"no Python interpreter to start (sys.executable is {exe!r})")
+    if os.path.basename(exe).lower().startswith("blender"):
+        raise OSError(f"sys.executable is Blender itself ({exe}), not a Python interpreter")
+    return exe
 
 
 def _send(stream, obj) -> None:
@@ -58,12 +71,12 @@ class ProcessPool:
                             protocol=pickle.HIGHEST_PROTOCOL)
         payload = pickle.dumps(scene_payload, protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
+        command = [python_executable(), "-I", os.path.abspath(__file__)]
         self.processes = []
         self._threads = []
         try:
             for i in range(workers):
-                proc = subprocess.Popen([sys.executable, "-I", os.path.abspath(__file__)], stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, close_fds=True, creationflags=flags)
+                proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, creationflags=flags)
                 self.processes.append(proc)
                 t = threading.Thread(target=self._feed, args=(i, proc, boot + payload), daemon=True,
                                      name=f"penumbra-worker-{i}")

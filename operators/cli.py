@@ -154,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--backend", type=_choice(BACKENDS), metavar="|".join(BACKENDS),
                    help="ray tracer: embree (fast, needs the Embree wheel), bvh (Blender's own), "
                         "auto picks embree when available (default)")
+    g.add_argument("--workers", type=_int_range(0, 64, "workers"), metavar="N",
+                   help="worker processes baking at once with Embree (default 0: one per core, up to 8; "
+                        "1: this process alone); the pixels are the same")
     g = p.add_argument_group("files")
     g.add_argument("--format", dest="file_format", type=_choice(FORMATS), metavar="|".join(FORMATS),
                    help="file type: exr (float, default) or png (16-bit, clamped to 0..1)")
@@ -202,7 +205,7 @@ def request_from_args(args, scene) -> BakeRequest:
     if args.quality is not None:
         ch.update(quality=args.quality, epsilon=None, nu=None, mu=None)
     for flag in ("epsilon", "nu", "mu", "mode", "uv_map", "seed", "light_threshold", "margin", "backend",
-                 "file_format"):
+                 "file_format", "workers"):
         v = getattr(args, flag)
         if v is not None:
             ch[flag] = v

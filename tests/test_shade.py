@@ -177,17 +177,3 @@ def test_empty_input():
     assert res.shadowed.shape == (0, 3) and res.tests.shape == (0,) and res.config.shape == (0,)
     assert set(res.config_counts) >= {"C000", "C002", "C022", "C222", "C011", "C112", "MF"}
 
-
-def test_worker_threads_change_nothing():
-    from penumbra.core.bake import PointSet, bake_points
-    from penumbra.core.procedural_scenes import fig7_scene
-    from penumbra.core.visibility_backends import make_visibility
-
-    sc = fig7_scene("triangle")
-    pts, nrm, q, prev = sc.floor_grid(24)
-    vis, _ = make_visibility(*sc.occluder_mesh(), backend="embree")
-    ps = PointSet(pts, nrm, q, prev)
-    one = bake_points(ps, [sc.light], vis, Settings.preset("paper"), chunk_points=48)
-    two = bake_points(ps, [sc.light], vis, Settings.preset("paper"), chunk_points=48, workers=2)
-    assert np.array_equal(one.shadowed, two.shadowed) and np.array_equal(one.tests, two.tests)
-    assert one.config_counts == two.config_counts

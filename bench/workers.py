@@ -1,0 +1,137 @@
+"""Does a second core pay? The Fig. 7 floor baked in 1 process and with 2 worker processes.
+
+    .venv/bin/python bench/workers.py [--n 256] [--workers 2] [--repeats 3] [--chunk 8192]
+
+Chunks of rows are independent, so worker processes (``core/process_pool.py``)
+bake them at once; the answer is bit-identical (checked here). Prints, for
+the Embree backend and the paper preset, the best of ``--repeats`` wall
+times of each, interleaved (1, W, 1, W, ...) so drift in the machine's load
+hits both, their ratio, what ``--workers`` processes of pure Python gain
+on the machine meanwhile (its ceiling under the current load), the CPU seconds of each (which the load of other
+programs does not change), and the cost of the processes themselves:
+starting the pool (interpreters, numpy, the scene) and the round trip of a
+task (pickling, pipes, wake-ups) beyond its baking.
+"""
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from _common import penumbra  # noqa: F401  (loads the package)
+
+from penumbra.core.bake import PointBaker, PointSet, bake_points, scene_payload_for
+from penumbra.core.occluder_bounds import OccluderBounds
+from penumbra.core.process_pool import ProcessPool
+from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.settings import Settings
+from penumbra.core.tasks import make_task
+from penumbra.core.visibility_backends import make_visibility
+
+
+def _wall(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+_SPIN = "x = 0\nfor i in range(6_000_000): x += i"
+
+
+def _ceiling(w: int) -> float:
+    """What ``w`` processes get from this machine right now: ``w`` x the wall
+    time of one pure-Python spin over that of ``w`` spins at once (2.0 on two
+    idle cores; less while other programs share them)."""
+    def spins(k):
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN]) for _ in range(k)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - t0
+    return w * spins(1) / spins(w)
+
+
+def _cpu():
+    """CPU seconds of this process and of its finished (waited-for) children."""
+    t = os.times()
+    return t.user + t.system, t.children_user + t.children_system
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=256)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--chunk", type=int, default=8192, help="points per chunk (= per task)")
+    ap.add_argument("--quality", default="paper")
+    args = ap.parse_args()
+    scene = fig7_scene("triangle")
+    pts, nrm, qid, prev = scene.floor_grid(args.n)
+    verts, tris = scene.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    bounds = OccluderBounds(verts, tris)
+    ps = PointSet(pts, nrm, qid, prev)
+    s = Settings.preset(args.quality)
+    lights = [scene.light]
+    w = args.workers
+    times, cpu, results, ceilings = {1: [], w: []}, {1: [], w: []}, {}, []
+    for _ in range(args.repeats):
+        ceilings.append(_ceiling(w))
+        for k in (1, w):  # the pool's start-up is in W's time: a bake pays it too
+            c0 = _cpu()
+            results[k], sec = _wall(lambda: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
+            c1 = _cpu()
+            times[k].append(sec)
+            cpu[k].append((c1[0] - c0[0], c1[1] - c0[1]))
+    t1, tw = min(times[1]), min(times[w])
+    cpu1 = min(a + b for a, b in cpu[1])
+    cpu_parent, cpu_children = min(cpu[w], key=sum)
+    a, b = results[1], results[w]
+    same = (np.array_equal(a.shadowed, b.shadowed) and np.array_equal(a.unshadowed, b.unshadowed)
+            and np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)
+            and list(a.config_counts.items()) == list(b.config_counts.items()))
+    n_tasks = len(PointBaker(ps, lights, vis, s, args.chunk, bounds).chunks)
+    with ProcessPool(w, scene_payload_for(vis, lights, s, bounds)) as pool:
+        n_pool_tasks = len(PointBaker(ps, lights, vis, s, args.chunk, bounds, pool).chunks)
+
+    # The processes' own cost: start-up (to the first answer of a 1-point
+    # task on every worker), and per task the round trip (pickling, pipes,
+    # the feeder thread, waking up) = wall time of a task sent alone to a
+    # warm worker minus the time the worker spent baking it.
+    payload = scene_payload_for(vis, lights, s, bounds)
+    one_point = make_task(0, pts[:1], nrm[:1], qid[:1], np.full(1, -1))
+    starts, trips = [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        with ProcessPool(w, payload) as pool:
+            for i in range(w):
+                pool.submit(dict(one_point, index=i))
+            got = 0
+            while got < w:
+                got += len(pool.poll(1.0))
+            starts.append(time.perf_counter() - t0)
+            baker = PointBaker(ps, lights, vis, s, args.chunk, bounds)  # in-process chunks: the sizes timed above
+            for i in range(min(4, len(baker.chunks))):
+                t0 = time.perf_counter()
+                pool.submit(baker.task(i))
+                res = []
+                while not res:
+                    res = pool.poll(1.0)
+                trips.append(time.perf_counter() - t0 - res[0]["seconds"])
+    print(f"Fig. 7 {args.n}², {type(vis).__name__}, {args.quality}, chunks of <= {args.chunk} points "
+          f"({n_tasks} in 1 process, {n_pool_tasks} tasks for {w} workers): "
+          f"1 process {t1:.2f} s, {w} workers {tw:.2f} s, speed-up x{t1 / tw:.2f}, bit-identical: {same}")
+    print(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
+          f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle)")
+    print(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
+          f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work; "
+          f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_children + cpu_parent):.2f})")
+    print(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
+          f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
+          f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")
+
+
+if __name__ == "__main__":
+    main()

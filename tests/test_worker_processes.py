@@ -1,0 +1,213 @@
+"""Chunks baked in worker processes (``core/tasks.py``, ``core/process_pool.py``).
+
+The answer must not depend on who bakes a chunk: the same arrays and stats
+for 1 and 2 workers, through the core, a real BakeJob, the camera pass and
+the Python API. A cancel kills the workers at once; a worker that dies is a
+clear BakeError, not a hang; a task runs in a bare interpreter without bpy.
+"""
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from penumbra.core import tasks
+from penumbra.core.bake import PointSet, bake_points
+from penumbra.core.occluder_bounds import OccluderBounds
+from penumbra.core.process_pool import ProcessPool, WorkerError
+from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.settings import Settings
+from penumbra.core.visibility_backends import make_visibility
+
+pytest.importorskip("embreex")
+
+
+def _fig7_points(n):
+    sc = fig7_scene("triangle")
+    verts, tris = sc.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    return sc, vis, OccluderBounds(verts, tris), PointSet(*sc.floor_grid(n))
+
+
+def _same(a, b):
+    assert np.array_equal(a.unshadowed, b.unshadowed) and np.array_equal(a.shadowed, b.shadowed)
+    assert np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)
+    assert list(a.config_counts.items()) == list(b.config_counts.items())  # order too: the stats JSON
+
+
+def test_two_workers_give_the_same_bits_through_the_core():
+    sc, vis, bounds, ps = _fig7_points(32)
+    s = Settings.preset("paper")
+    one = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds)
+    two = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds, workers=2)
+    _same(one, two)
+
+
+def test_a_task_runs_in_a_bare_interpreter_without_bpy(tmp_path):
+    """``-I`` (no environment, no user site), no add-on package, bpy and
+    mathutils made unimportable, only numpy's site-packages on the path: the
+    core loads by file path and bakes a chunk, bit for bit as here."""
+    import numpy
+
+    sc, vis, bounds, ps = _fig7_points(16)
+    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("paper"),
+                                  bounds_epsilon=bounds.segment_epsilon)
+    task = tasks.make_task(0, ps.points, ps.normals, ps.query_ids, ps.prev)
+    expected = bake_points(ps, [sc.light], vis, Settings.preset("paper"), occluder_bounds=bounds)
+    inp, out = tmp_path / "in.pickle", tmp_path / "out.pickle"
+    inp.write_bytes(pickle.dumps((payload, task)))
+    core = os.path.join(os.path.dirname(tasks.__file__))
+    script = f"""
+import importlib, importlib.util, pickle, sys
+sys.modules["bpy"] = sys.modules["mathutils"] = None  # importing either now fails
+sys.path[:] = [p for p in sys.path if "site-packages" not in p] + [{os.path.dirname(os.path.dirname(numpy.__file__))!r}]
+spec = importlib.util.spec_from_file_location("_bare_core", {core!r} + "/__init__.py",
+                                              submodule_search_locations=[{core!r}])
+sys.modules["_bare_core"] = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(sys.modules["_bare_core"])
+tasks = importlib.import_module("_bare_core.tasks")
+payload, task = pickle.load(open({str(inp)!r}, "rb"))
+res = tasks.run_task(payload, task)
+loaded = sorted(m for m, mod in sys.modules.items() if mod is not None and m.split(".")[0] in ("bpy", "mathutils", "penumbra"))
+pickle.dump((res, loaded), open({str(out)!r}, "wb"))
+"""
+    subprocess.run([sys.executable, "-I", "-c", script], check=True, timeout=120)
+    res, loaded = pickle.loads(out.read_bytes())
+    assert loaded == []
+    assert np.array_equal(res["shadowed"], expected.shadowed) and np.array_equal(res["tests"], expected.tests)
+    assert np.array_equal(res["config"], expected.config)
+
+
+def test_a_failing_task_is_a_clear_error():
+    sc, vis, bounds, ps = _fig7_points(4)
+    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("paper"))
+    with ProcessPool(1, payload) as pool:
+        pool.submit(tasks.make_task(7, ps.points[:, :2], ps.normals, ps.query_ids, ps.prev))
+        with pytest.raises(WorkerError, match=r"failed on chunk 7: ValueError: points must be an \(N, 3\) array"):
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < 60:
+                pool.poll()
+    assert pool.alive() == []
+
+
+def test_only_embree_is_rebuilt_in_a_worker():
+    sc = fig7_scene("triangle")
+    with pytest.raises(ValueError, match="embree"):
+        tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings(), backend="bvh")
+
+
+# -- through Blender: BakeJob, the camera pass, the API -----------------------
+
+bpy = pytest.importorskip("bpy")
+
+from penumbra import api  # noqa: E402
+from penumbra.operators import bake_job, demo  # noqa: E402
+from penumbra.operators.bake_job import BakeError, BakeJob, SteppedJob  # noqa: E402
+from penumbra.operators.bake_operator import ModalBakeDriver  # noqa: E402
+from penumbra.operators.bake_request import BakeRequest  # noqa: E402
+from penumbra.operators.camera_pass import CameraJob  # noqa: E402
+
+
+@pytest.fixture
+def fig7(monkeypatch):
+    demo.build_fig7_scene("triangle")
+    sc = bpy.context.scene
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 96, 64, 100
+    # Small test bakes would otherwise stay in this process.
+    monkeypatch.setattr(SteppedJob, "PROCESS_MIN_POINTS", 0)
+    return sc
+
+
+def _request(workers, **kw):
+    return BakeRequest(**{"objects": ["Floor"], "resolution": 48, "write_images": False, "seed": 2,
+                          "chunk_points": 512, "workers": workers, **kw})
+
+
+def _stats(st):
+    """The stats that must not depend on the workers."""
+    drop = {"seconds", "seconds_total"}
+    out = {k: v for k, v in st.items() if k not in drop}
+    out["settings"] = {k: v for k, v in st["settings"].items() if k != "workers"}
+    return out
+
+
+def _children():
+    """Live child processes of this one that run the worker (Linux /proc)."""
+    if not os.path.isdir("/proc"):
+        return []
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == os.getpid() and b"process_pool.py" in cmd:
+            found.append(int(pid))
+    return found
+
+
+def test_two_workers_give_the_same_lightmap_and_stats(fig7):
+    one_job = BakeJob(bpy.context, _request(1))
+    one = one_job.run()
+    two_job = BakeJob(bpy.context, _request(2))
+    two = two_job.run()
+    assert one_job._use_pool is False and two_job._use_pool is True and two_job.workers == 2
+    assert np.array_equal(one.arrays["Floor/shadow"], two.arrays["Floor/shadow"])
+    assert _stats(one.stats) == _stats(two.stats)
+    assert _children() == []
+
+
+def test_two_workers_give_the_same_camera_pass(fig7):
+    one = CameraJob(bpy.context, _request(1, camera=True)).run()
+    two = CameraJob(bpy.context, _request(2, camera=True)).run()
+    for key in one.arrays:
+        assert np.array_equal(one.arrays[key], two.arrays[key]), key
+    assert _stats(one.stats) == _stats(two.stats)
+
+
+def test_two_workers_through_the_api(fig7):
+    out = [api.bake_lightmaps(["Floor"], settings=api.BakeSettings(resolution=40, chunk_points=400, seed=1,
+                                                                   mode="irradiance", workers=w))
+           for w in (1, 2)]
+    assert np.array_equal(out[0].arrays["Floor/irradiance"], out[1].arrays["Floor/irradiance"])
+    assert out[1].stats["settings"]["workers"] == 2
+    assert _stats(out[0].stats) == _stats(out[1].stats)
+
+
+def test_cancel_kills_the_workers_at_once(fig7):
+    driver = ModalBakeDriver(bpy.context, _request(2, resolution=128, chunk_points=4096), budget=0.0)
+    assert not driver.tick()  # the first band: the workers start and take its chunks
+    pool = driver.job._pool
+    assert pool is not None and len(pool.alive()) == 2
+    time.sleep(1.0)  # well into the chunks
+    t0 = time.perf_counter()
+    driver.cancel()
+    assert time.perf_counter() - t0 < 2.0
+    assert pool.alive() == [] and _children() == []
+    assert driver.job._pool is None
+
+
+def test_a_killed_worker_stops_the_bake_with_a_clear_error(fig7):
+    job = BakeJob(bpy.context, _request(2, resolution=128, chunk_points=4096))
+    job.step()
+    pool = job._pool
+    time.sleep(0.5)
+    os.kill(pool.processes[0].pid, signal.SIGKILL)
+    t0 = time.perf_counter()
+    with pytest.raises(BakeError, match=r"worker process \d+ was killed by signal 9 while"):
+        job.run()
+    assert time.perf_counter() - t0 < 10.0
+    assert pool.alive() == [] and _children() == []
+
+
+def test_bvh_bakes_in_this_process(fig7):
+    job = BakeJob(bpy.context, _request(2, backend="bvh"))
+    assert job.workers == 1 and not job._use_pool
+    assert bake_job.worker_count(BakeRequest(workers=3), job.visibility) == 1
