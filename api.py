@@ -73,7 +73,7 @@ class BakeSettings:
     write_images: bool = False
     stats_path: str = ""
     chunk_points: int | None = None  # None = the add-on preference
-    workers: int = 0  # worker processes (Embree); 0 = all cores, 1 = Blender's process alone
+    workers: int | None = None  # worker processes (Embree): None = the add-on preference, 0 = one per core, 1 = none
 
 
 def _names(items) -> list:
@@ -106,6 +106,7 @@ def request_for(objects, lights=None, settings: BakeSettings | None = None, writ
     values["resolution"] = int(preferences.default_resolution) if s.resolution is None else s.resolution
     values["backend"] = preferences.backend if s.backend is None else s.backend
     values["chunk_points"] = int(preferences.chunk_points) if s.chunk_points is None else s.chunk_points
+    values["workers"] = int(getattr(preferences, "workers", 0)) if s.workers is None else s.workers
     # "//" paths stay relative to the .blend (BakeJob resolves them); the
     # folder is made when the bake ends, as the command line does.
     values["output_dir"] = os.path.expanduser(out_dir) if (write and out_dir) else ""

@@ -52,6 +52,15 @@ def python_executable() -> str:
     return exe
 
 
+def _has_stderr() -> bool:
+    """Whether this process has a real stderr for the children to share (a
+    Windows GUI program may have none)."""
+    try:
+        return sys.__stderr__ is not None and sys.__stderr__.fileno() >= 0
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _send(stream, obj) -> None:
     pickle.dump(obj, stream, protocol=pickle.HIGHEST_PROTOCOL)
     stream.flush()
@@ -64,6 +73,8 @@ class ProcessPool:
         if not (isinstance(workers, int) and 1 <= workers <= 64):
             raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
         self.workers = workers
+        self.processes = []
+        self._threads = []
         self._tasks: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._closing = False
@@ -72,11 +83,10 @@ class ProcessPool:
         payload = pickle.dumps(scene_payload, protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
         command = [python_executable(), "-I", os.path.abspath(__file__)]
-        self.processes = []
-        self._threads = []
         try:
             for i in range(workers):
-                proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, creationflags=flags)
+                proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                        stderr=None if _has_stderr() else subprocess.DEVNULL, creationflags=flags)
                 self.processes.append(proc)
                 t = threading.Thread(target=self._feed, args=(i, proc, boot + payload), daemon=True,
                                      name=f"penumbra-worker-{i}")
@@ -160,13 +170,14 @@ class ProcessPool:
                 p.wait(timeout=5.0)
             except subprocess.TimeoutExpired:  # pragma: no cover - a kill is not refused
                 pass
+        for t in self._threads:  # their pipes broke with the children: they return
+            t.join(timeout=1.0)
+        for p in self.processes:
             for s in (p.stdin, p.stdout):
                 try:
                     s.close()
-                except OSError:
+                except (OSError, ValueError):
                     pass
-        for t in self._threads:
-            t.join(timeout=1.0)
 
     def __enter__(self):
         return self
@@ -199,7 +210,8 @@ def _error(exc: BaseException) -> dict:
     (Blender's console, the terminal)."""
     import traceback
 
-    traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
+    if sys.stderr is not None:
+        traceback.print_exception(type(exc), exc, exc.__traceback__, file=sys.stderr)
     return {"error": f"{type(exc).__name__}: {exc}"}
 
 

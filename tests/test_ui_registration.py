@@ -149,6 +149,7 @@ def test_preferences_bl_idname_is_top_package(registered):
     assert preferences.ADDON_PACKAGE == penumbra.__name__
     prefs = preferences.get_preferences()  # not enabled as an add-on: defaults
     assert prefs.backend == "auto" and prefs.chunk_points == 32768 and prefs.default_resolution == 512
+    assert prefs.workers == 0
 
 
 def test_precheck_cache_reports_no_receivers(registered):

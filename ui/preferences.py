@@ -1,8 +1,9 @@
 """Add-on preferences: machine-wide defaults for Penumbra bakes.
 
 The visibility backend (Embree when its wheel is present, else the mathutils
-BVH), the work-unit size of a bake step (never changes the result) and the
-resolution the Python API uses when none is given.
+BVH), the work-unit size of a bake step and the number of worker processes
+(neither changes the result), and the resolution the Python API uses when
+none is given.
 """
 from __future__ import annotations
 
@@ -41,6 +42,16 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
             "responsive during a bake; the result is the same either way"
         ),
     )
+    workers: IntProperty(
+        name="Worker Processes",
+        default=0,
+        min=0,
+        max=64,
+        description=(
+            "Processes baking at once with Embree, each on its own core (0: one per core, up to 8; "
+            "1: only Blender itself). Fewer leave cores free for other work; the result is the same"
+        ),
+    )
     default_resolution: IntProperty(
         name="Default Resolution",
         default=512,
@@ -55,6 +66,7 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
         layout.use_property_split = True
         layout.prop(self, "backend")
         layout.prop(self, "chunk_points")
+        layout.prop(self, "workers")
         layout.prop(self, "default_resolution")
 
 
@@ -64,6 +76,7 @@ class _Defaults:
 
     backend = "auto"
     chunk_points = 32768
+    workers = 0
     default_resolution = 512
 
 
