@@ -249,6 +249,8 @@ class SteppedJob:
         self.workers = worker_count(request, self.visibility)
         self._occluders = (vertices, triangles)
         self._use_pool = self.workers > 1 and points >= self.PROCESS_MIN_POINTS
+        if not self._use_pool:
+            self.workers = 1  # what the stats report: the processes that bake
 
     def _band_baker(self, pointset):
         """The baker of one band: a PointBaker on the job's worker processes
@@ -277,6 +279,7 @@ class SteppedJob:
         except OSError as exc:  # no usable interpreter to start: bake here, slower but the same
             self.warnings.append(f"cannot start worker processes ({exc}); baking on one core")
             self._use_pool = False
+            self.workers = 1
             return None
 
     def _baker_step(self, baker) -> bool:

@@ -16,7 +16,7 @@ LAUNCH = ROOT / "tools" / "launch.py"
 ALL_FLAGS = [
     "--output", "--scene", "--objects", "--lights", "--mode", "--per-light", "--camera", "--resolution",
     "--texel-density", "--uv-map", "--margin", "--quality", "--epsilon", "--nu", "--mu", "--seed", "--light-threshold",
-    "--backend", "--format", "--half", "--overwrite", "--stats", "--quiet",
+    "--backend", "--workers", "--format", "--half", "--overwrite", "--stats", "--quiet",
 ]
 
 
@@ -52,13 +52,13 @@ def test_every_flag_maps_into_request(scene, tmp_path):
             "--resolution", "256", "--uv-map", "Bake", "--quality", "high", "--epsilon", "0.07", "--nu", "0.3",
             "--mu", "0.4", "--seed", "9", "--format", "exr", "--half", "--overwrite", "--stats",
             str(tmp_path / "s.json"), "--camera", "--backend", "bvh", "--margin", "4",
-            "--light-threshold", "0.02")
+            "--light-threshold", "0.02", "--workers", "3")
     assert r.objects == ["A", "B"] and r.lights == ["L1", "L2"]
     assert r.mode == "irradiance" and r.per_light and r.resolution == 256 and r.texel_density == 0.0
     assert r.uv_map == "Bake" and r.quality == "high" and (r.epsilon, r.nu, r.mu) == (0.07, 0.3, 0.4)
     assert r.seed == 9 and r.file_format == "exr" and r.half_float and r.overwrite
     assert r.stats_path == str(tmp_path / "s.json") and r.camera and r.backend == "bvh" and r.margin == 4
-    assert r.output_dir == "/tmp/o" and r.write_images is False and r.light_threshold == 0.02
+    assert r.output_dir == "/tmp/o" and r.write_images is False and r.light_threshold == 0.02 and r.workers == 3
     r = req(scene, "--texel-density", "20", "--format", "PNG", "--quality", "draft")
     assert r.texel_density == 20.0 and r.file_format == "png"
     assert r.quality == "draft" and r.epsilon is None and r.nu is None and r.mu is None  # the preset's values

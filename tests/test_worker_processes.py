@@ -211,3 +211,32 @@ def test_bvh_bakes_in_this_process(fig7):
     job = BakeJob(bpy.context, _request(2, backend="bvh"))
     assert job.workers == 1 and not job._use_pool
     assert bake_job.worker_count(BakeRequest(workers=3), job.visibility) == 1
+
+
+def test_two_workers_headless(fig7, tmp_path):
+    """``./penumbra bake`` (tools/launch.py): the same file from 1 and 2 workers."""
+    import json
+    import pathlib
+
+    from penumbra.operators import outputs
+
+    blend = tmp_path / "fig7.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    launch = pathlib.Path(__file__).resolve().parents[1] / "tools" / "launch.py"
+    pixels, stats = {}, {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        p = subprocess.run([sys.executable, str(launch), "bake", str(blend), "--output", str(out), "--objects", "Floor",
+                            "--resolution", "128", "--quality", "draft", "--workers", str(w), "--quiet"],
+                           capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        inp = outputs._oiio().ImageInput.open(str(out / "Floor_shadow.exr"))
+        pixels[w] = inp.read_image()
+        inp.close()
+        stats[w] = json.loads((out / "Scene_stats.json").read_text())
+    assert stats[2]["settings"]["workers"] == 2 and stats[1]["settings"]["workers"] == 1  # 128² is enough for processes
+    assert np.array_equal(pixels[1], pixels[2])
+    for st in stats.values():
+        for r in st["receivers"]:
+            r["files"] = [os.path.basename(f) for f in r["files"]]  # w1/ and w2/
+    assert _stats(stats[1]) == _stats(stats[2])
