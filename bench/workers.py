@@ -94,7 +94,23 @@ def main():
             and list(a.config_counts.items()) == list(b.config_counts.items()))
     n_tasks = len(PointBaker(ps, lights, vis, s, args.chunk, bounds).chunks)
     with ProcessPool(w, scene_payload_for(vis, lights, s, bounds)) as pool:
-        n_pool_tasks = len(PointBaker(ps, lights, vis, s, args.chunk, bounds, pool).chunks)
+        pool_chunks = PointBaker(ps, lights, vis, s, args.chunk, bounds, pool).chunks
+    n_pool_tasks = len(pool_chunks)
+
+    # What two idle cores would give: the CPU seconds of each of the pool's
+    # tasks (baked here one by one), scheduled as the pool does (a free
+    # worker takes the next task), plus one worker's start-up.
+    here = PointBaker(ps, lights, vis, s, args.chunk, bounds)
+    here.chunks = pool_chunks
+    task_cpu = []
+    while not here.done:
+        c0 = time.process_time()
+        here.step()
+        task_cpu.append(time.process_time() - c0)
+    free = [0.0] * w
+    for c in task_cpu:
+        free[free.index(min(free))] += c
+    makespan = max(free)
 
     # The processes' own cost: start-up (to the first answer of a 1-point
     # task on every worker), and per task the round trip (pickling, pipes,
@@ -128,6 +144,11 @@ def main():
     print(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
           f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work; "
           f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_children + cpu_parent):.2f})")
+    start_cpu = (cpu_children - sum(task_cpu)) / w  # per worker, best run
+    print(f"on {w} idle cores (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s start-up "
+          f"per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
+          f"speed-up about x{cpu1 / (makespan + max(start_cpu, 0.0)):.2f}; tasks "
+          f"{' '.join(f'{c:.2f}' for c in task_cpu)} s")
     print(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")

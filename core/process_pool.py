@@ -88,7 +88,7 @@ class ProcessPool:
                 proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                         stderr=None if _has_stderr() else subprocess.DEVNULL, creationflags=flags)
                 self.processes.append(proc)
-                t = threading.Thread(target=self._feed, args=(i, proc, boot + payload), daemon=True,
+                t = threading.Thread(target=self._feed, args=(proc, boot + payload), daemon=True,
                                      name=f"penumbra-worker-{i}")
                 t.start()
                 self._threads.append(t)
@@ -97,8 +97,8 @@ class ProcessPool:
             raise
 
     # -- parent side ------------------------------------------------------
-    def _feed(self, i: int, proc, hello: bytes) -> None:
-        """Feeder thread of child ``i``: payload once, then task after task."""
+    def _feed(self, proc, hello: bytes) -> None:
+        """Feeder thread of one child: the payload once, then task after task."""
         task = None
         try:
             proc.stdin.write(hello)
