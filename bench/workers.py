@@ -118,9 +118,9 @@ def main():
     # warm worker minus the time the worker spent baking it.
     payload = scene_payload_for(vis, lights, s, bounds)
     one_point = make_task(0, pts[:1], nrm[:1], qid[:1], np.full(1, -1))
-    starts, trips = [], []
+    starts, start_cpus, trips = [], [], []
     for _ in range(args.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()[1]
         with ProcessPool(w, payload) as pool:
             for i in range(w):
                 pool.submit(dict(one_point, index=i))
@@ -128,6 +128,10 @@ def main():
             while got < w:
                 got += len(pool.poll(1.0))
             starts.append(time.perf_counter() - t0)
+        start_cpus.append((_cpu()[1] - c0) / w)  # the children are reaped on leaving the block
+        with ProcessPool(1, payload) as pool:
+            pool.submit(one_point)
+            pool.poll(60.0)  # warm
             baker = PointBaker(ps, lights, vis, s, args.chunk, bounds)  # in-process chunks: the sizes timed above
             for i in range(min(4, len(baker.chunks))):
                 t0 = time.perf_counter()
@@ -144,10 +148,10 @@ def main():
     print(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
           f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work; "
           f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_children + cpu_parent):.2f})")
-    start_cpu = (cpu_children - sum(task_cpu)) / w  # per worker, best run
+    start_cpu = min(start_cpus)
     print(f"on {w} idle cores (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s start-up "
           f"per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
-          f"speed-up about x{cpu1 / (makespan + max(start_cpu, 0.0)):.2f}; tasks "
+          f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}; tasks "
           f"{' '.join(f'{c:.2f}' for c in task_cpu)} s")
     print(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "

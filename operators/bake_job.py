@@ -251,6 +251,10 @@ class SteppedJob:
         self._use_pool = self.workers > 1 and points >= self.PROCESS_MIN_POINTS
         if not self._use_pool:
             self.workers = 1  # what the stats report: the processes that bake
+        # Points per band: a chunk each in this process; with workers, several
+        # tasks each, so a band's last task idles the others only briefly
+        # and the band changes (rasterised here, workers waiting) are few.
+        self.band_points = request.chunk_points * self.workers * (PointBaker.TASKS_PER_WORKER if self._use_pool else 1)
 
     def _band_baker(self, pointset):
         """The baker of one band: a PointBaker on the job's worker processes
@@ -394,7 +398,6 @@ class BakeJob(SteppedJob):
         self.receivers: list = []
         self.light_names = [l.name for l in self.lights]
         self._plan_workers(request, sum(_resolution_for(request, rm) ** 2 for rm in receiver_meshes), verts, tris)
-        rows_per_band_texels = request.chunk_points * self.workers
         for obj, rm in zip(objs, receiver_meshes):
             bad_uv = raster.uv_out_of_range(rm.uv)
             if np.any(bad_uv):
@@ -412,7 +415,7 @@ class BakeJob(SteppedJob):
             overlap = raster.uv_overlap_fraction(rm.uv, (grid, grid))
             if overlap > 0.001:
                 self.warnings.append(f"receiver {obj.name!r}: {overlap:.1%} of its texels are claimed by overlapping UVs in {rm.uv_map!r}")
-            rows = max(1, rows_per_band_texels // res)
+            rows = max(1, self.band_points // res)
             bands = [(r0, min(res, r0 + rows)) for r0 in range(0, res, rows)]
             outs = []
             for key, chans, stem in _channel_outputs(request, obj.name, self.light_names):

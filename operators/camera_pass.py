@@ -259,7 +259,7 @@ class CameraJob(SteppedJob):
         w, h = self.camera.resolution
         self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
         self._plan_workers(request, w * h, verts, tris)
-        rows = max(1, request.chunk_points * self.workers // w)
+        rows = max(1, self.band_points // w)
         self.bands = [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
         self._band = 0
         self._baker = None
