@@ -59,6 +59,28 @@ def _cpu():
     return t.user + t.system, t.children_user + t.children_system
 
 
+def _job(args):
+    """1 vs ``--workers`` through a real BakeJob on the demo's Fig. 7 scene."""
+    import bpy
+
+    from penumbra.operators import demo
+    from penumbra.operators.bake_job import BakeJob
+    from penumbra.operators.bake_request import BakeRequest
+
+    demo.build_fig7_scene("triangle")
+    times, out = {1: [], args.workers: []}, {}
+    for _ in range(args.repeats):
+        for k in times:
+            req = BakeRequest(objects=["Floor"], resolution=args.n, quality=args.quality, write_images=False,
+                              workers=k, backend="embree")
+            out[k], sec = _wall(lambda: BakeJob(bpy.context, req).run())
+            times[k].append(sec)
+    t1, tw = min(times[1]), min(times[args.workers])
+    same = np.array_equal(out[1].arrays["Floor/shadow"], out[args.workers].arrays["Floor/shadow"])
+    print(f"BakeJob, demo floor {args.n}², {args.quality}: 1 process {t1:.2f} s, {args.workers} workers {tw:.2f} s, "
+          f"speed-up x{t1 / tw:.2f}, bit-identical: {same}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=256)
@@ -66,6 +88,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--chunk", type=int, default=8192, help="points per chunk (= per task)")
     ap.add_argument("--quality", default="paper")
+    ap.add_argument("--job", action="store_true",
+                    help="also bake the floor of the demo's Blender scene through BakeJob (the panel's, the "
+                         "command line's and the API's path: bands, rasterising, default chunks)")
     args = ap.parse_args()
     scene = fig7_scene("triangle")
     pts, nrm, qid, prev = scene.floor_grid(args.n)
@@ -153,6 +178,8 @@ def main():
           f"per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
           f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}; tasks "
           f"{' '.join(f'{c:.2f}' for c in task_cpu)} s")
+    if args.job:
+        _job(args)
     print(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")
