@@ -3,8 +3,9 @@
 Threads gain little here: the per-light pipeline is mostly small-array
 numpy code that holds the GIL. So chunks go to child processes, each a
 fresh ``sys.executable`` (Blender's bundled Python inside Blender, the venv's
-Python headless) started with ``-I`` (isolated: no environment variables,
-no user site, not this folder on its path) running this very file. The
+Python headless) started with ``-I -S`` (isolated: no environment
+variables, no user site, not this folder on its path, no site module)
+running this very file. The
 child gets the parent's ``sys.path`` (where the extension's wheels such as
 embreex are) and loads ``core/`` by file path under a private package name,
 so it never imports bpy or the add-on's ``__init__``; then it receives the
@@ -82,7 +83,9 @@ class ProcessPool:
                             protocol=pickle.HIGHEST_PROTOCOL)
         payload = pickle.dumps(scene_payload, protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
-        command = [python_executable(), "-I", os.path.abspath(__file__)]
+        # -I: no PYTHON* variables, user site or script folder on the path; -S:
+        # no site (its .pth files cost start-up time): the path is the parent's.
+        command = [python_executable(), "-I", "-S", os.path.abspath(__file__)]
         try:
             for i in range(workers):
                 proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,

@@ -42,13 +42,13 @@ PROCESS_BACKENDS = ("embree",)
 
 
 def light_to_dict(light: PolygonLight) -> dict:
-    return {"name": str(light.name), "vertices": np.asarray(light.vertices, dtype=np.float64),
-            "faces": [np.asarray(f, dtype=np.int64) for f in light.faces],
-            "radiance": np.asarray(light.radiance, dtype=np.float64), "one_sided": bool(light.one_sided)}
+    """A light as its constructor's arguments (numpy arrays, a tuple of
+    them, str, bool): every field, so a field added later travels too."""
+    return {f.name: getattr(light, f.name) for f in dataclasses.fields(light) if f.init}
 
 
 def light_from_dict(d: dict) -> PolygonLight:
-    return PolygonLight(d["name"], d["vertices"], tuple(d["faces"]), d["radiance"], d["one_sided"])
+    return PolygonLight(**d)
 
 
 def settings_to_dict(settings: Settings) -> dict:
