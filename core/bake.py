@@ -105,8 +105,8 @@ class PointBaker:
     # Tasks a pool's worker should get per point set at least, so the last
     # chunk of a band does not leave the other workers idle for long ...
     TASKS_PER_WORKER = 4
-    # ... but no smaller than this: small arrays are what the GIL-bound numpy
-    # code is slow at, and each task has a fixed cost (pickling, a round trip).
+    # ... but no smaller than this: every chunk pays the pipeline's fixed
+    # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
     MIN_TASK_POINTS = 4096
     POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 

@@ -240,3 +240,18 @@ def test_two_workers_headless(fig7, tmp_path):
         for r in st["receivers"]:
             r["files"] = [os.path.basename(f) for f in r["files"]]  # w1/ and w2/
     assert _stats(stats[1]) == _stats(stats[2])
+
+
+def test_no_interpreter_to_start_bakes_here_with_a_warning(fig7, monkeypatch, tmp_path):
+    from penumbra.core import process_pool
+
+    blender = tmp_path / "blender"
+    blender.write_bytes(b"")
+    monkeypatch.setattr(process_pool.sys, "executable", str(blender))
+    with pytest.raises(OSError, match="Blender itself"):
+        process_pool.python_executable()
+    out = BakeJob(bpy.context, _request(2)).run()
+    assert out.stats["settings"]["workers"] == 1
+    assert any("cannot start worker processes" in w for w in out.warnings)
+    monkeypatch.undo()
+    assert np.array_equal(out.arrays["Floor/shadow"], BakeJob(bpy.context, _request(1)).run().arrays["Floor/shadow"])
