@@ -224,7 +224,7 @@ def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: 
 
 def scene_payload_for(visibility, lights, settings, occluder_bounds=None) -> dict:
     """The ``tasks.scene_payload`` that rebuilds ``visibility`` (and, if
-    given, the occluder bounds, with their default leaves) in a worker."""
+    given, the occluder bounds) in a worker."""
     from .embree_visibility import EmbreeVisibility
 
     if not isinstance(visibility, EmbreeVisibility):
@@ -232,4 +232,4 @@ def scene_payload_for(visibility, lights, settings, occluder_bounds=None) -> dic
                          "bake with workers=1")
     return scene_payload(visibility.vertices, visibility.triangles, lights, settings, "embree",
                          visibility.segment_epsilon,
-                         None if occluder_bounds is None else occluder_bounds.segment_epsilon)
+                         None if occluder_bounds is None else occluder_bounds.params)

@@ -59,6 +59,7 @@ class OccluderBounds:
         if not (0.0 <= segment_epsilon < 0.5):
             raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
         self.segment_epsilon = float(segment_epsilon)
+        self.max_leaves, self.pad = int(max_leaves), float(pad)
         tris = np.asarray(triangles)
         if tris.size == 0:
             tris = np.zeros((0, 3), dtype=np.int64)
@@ -131,6 +132,13 @@ class OccluderBounds:
             last = start + count - 1
             levels.append((np.minimum(lo[start], lo[last]), np.maximum(hi[start], hi[last]), start, count))
         self.levels = levels[::-1]
+
+    @property
+    def params(self) -> dict:
+        """The constructor's keyword arguments that rebuild these bounds
+        from the same triangles (in a worker process)."""
+        return {"max_leaves": self.max_leaves, "pad": self.pad, "segment_epsilon": self.segment_epsilon,
+                "tile_size": self.tile_size}
 
     @property
     def n_boxes(self) -> int:

@@ -56,11 +56,11 @@ def settings_to_dict(settings: Settings) -> dict:
 
 
 def scene_payload(vertices, triangles, lights, settings: Settings, backend: str = "embree",
-                  segment_epsilon: float | None = None, bounds_epsilon: float | None = None) -> dict:
+                  segment_epsilon: float | None = None, bounds: dict | None = None) -> dict:
     """What every process needs to bake any chunk of this scene.
     ``segment_epsilon``: the backend's trim (default: the settings');
-    ``bounds_epsilon``: build ``OccluderBounds`` (default leaves) with this
-    trim, None for none."""
+    ``bounds``: ``OccluderBounds.params`` of the bounds to rebuild, None
+    for none."""
     if backend not in PROCESS_BACKENDS:
         raise ValueError(f"worker processes need a backend they can build without Blender "
                          f"({', '.join(PROCESS_BACKENDS)}), got {backend!r}")
@@ -69,7 +69,7 @@ def scene_payload(vertices, triangles, lights, settings: Settings, backend: str 
     return {"key": uuid.uuid4().hex, "vertices": np.asarray(vertices, dtype=np.float64).reshape(-1, 3),
             "triangles": tris, "lights": [light_to_dict(l) for l in lights],
             "settings": settings_to_dict(settings), "backend": backend, "segment_epsilon": eps,
-            "bounds": None if bounds_epsilon is None or not len(tris) else {"segment_epsilon": float(bounds_epsilon)}}
+            "bounds": None if bounds is None or not len(tris) else dict(bounds)}
 
 
 def make_task(index: int, points, normals, query_ids, prev) -> dict:
@@ -141,7 +141,7 @@ def prepare(scene_payload: dict):
         vis, _ = make_visibility(p["vertices"], p["triangles"], backend=p["backend"],
                                  segment_epsilon=p["segment_epsilon"])
         b = p["bounds"]
-        bounds = None if b is None else OccluderBounds(p["vertices"], p["triangles"], segment_epsilon=b["segment_epsilon"])
+        bounds = None if b is None else OccluderBounds(p["vertices"], p["triangles"], **b)
         _scenes.clear()  # one scene at a time: a worker serves one job
         _scenes[key] = ([light_from_dict(d) for d in p["lights"]], vis, Settings(**p["settings"]), bounds)
     return _scenes[key]

@@ -275,9 +275,9 @@ class SteppedJob:
         from ..core.process_pool import ProcessPool
 
         verts, tris = self._occluders
-        bounds_eps = None if self.occluder_bounds is None else self.occluder_bounds.segment_epsilon
+        bounds = None if self.occluder_bounds is None else self.occluder_bounds.params
         payload = tasks.scene_payload(verts, tris, self.lights, self.settings, "embree",
-                                      self.visibility.segment_epsilon, bounds_eps)
+                                      self.visibility.segment_epsilon, bounds)
         try:
             return ProcessPool(self.workers, payload)
         except OSError as exc:  # no usable interpreter to start: bake here, slower but the same

@@ -55,7 +55,7 @@ def test_a_task_runs_in_a_bare_interpreter_without_bpy(tmp_path):
 
     sc, vis, bounds, ps = _fig7_points(16)
     payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("paper"),
-                                  bounds_epsilon=bounds.segment_epsilon)
+                                  bounds=bounds.params)
     task = tasks.make_task(0, ps.points, ps.normals, ps.query_ids, ps.prev)
     expected = bake_points(ps, [sc.light], vis, Settings.preset("paper"), occluder_bounds=bounds)
     inp, out = tmp_path / "in.pickle", tmp_path / "out.pickle"
