@@ -82,19 +82,54 @@ def penumbra_child(res, out_path):
         json.dump(stats, f, indent=1, default=str)
 
 
+def _tree_rss_kib(root):
+    """Summed VmRSS (KiB) of process ``root`` and all its descendants (Linux /proc)."""
+    kids, rss = {}, {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{d}/status") as f:
+                rss[int(d)] = next((int(ln.split()[1]) for ln in f if ln.startswith("VmRSS:")), 0)
+            kids.setdefault(ppid, []).append(int(d))
+        except (OSError, ValueError, IndexError):
+            continue
+    total, todo = 0, [root]
+    while todo:
+        p = todo.pop()
+        total += rss.get(p, 0)
+        todo += kids.get(p, [])
+    return total
+
+
 def run_penumbra(res):
-    """(arrays {receiver: (res, res, 3)}, stats with peak_rss_mib) from a child process."""
+    """(arrays {receiver: (res, res, 3)}, stats with peak_rss_mib) from a child process.
+
+    The bake may start worker processes: ``peak_tree_rss_mib`` is the peak of the
+    summed RSS of the child and its workers (sampled every 0.1 s), ``peak_rss_mib``
+    the largest single process's peak (``os.wait4``)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = OUT / f"room_penumbra_{res}.npz"
     cmd = [sys.executable, str(ROOT / "bench" / "room.py"), "--child", "--res", str(res), "--child-out", str(path)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
-    err = proc.stderr.read()
+    err_path = OUT / f"room_penumbra_{res}.stderr"
+    with open(err_path, "w") as err_file:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file)
+        tree = 0
+        while True:
+            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+            if pid:
+                break
+            tree = max(tree, _tree_rss_kib(proc.pid))
+            time.sleep(0.1)
+    err = err_path.read_text()
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise RuntimeError(f"Penumbra child failed ({proc.returncode}):\n{err[-3000:]}")
     stats = json.loads(open(str(path) + ".json").read())
     stats["peak_rss_mib"] = usage.ru_maxrss / 1024.0  # Linux: KiB
+    stats["peak_tree_rss_mib"] = max(tree, usage.ru_maxrss) / 1024.0
     stats["rss_before_bake_mib"] = stats.pop("rss_before_bake_kib") / 1024.0
     arrays = dict(np.load(path))
     return arrays, stats
@@ -261,12 +296,13 @@ def run(args):
     log(f"Penumbra: irradiance bake at {res}² x {len(room_scene.RECEIVERS)} (subprocess) ...")
     pen, pstats = run_penumbra(res)
     log(f"   {pstats['wall_seconds']:.1f} s, {pstats['tests_per_texel_mean']:.1f} tests/texel, "
-        f"peak RSS {pstats['peak_rss_mib']:.0f} MiB")
+        f"peak RSS {pstats['peak_rss_mib']:.0f} MiB (process tree {pstats['peak_tree_rss_mib']:.0f} MiB)")
     data = dict(meta=dict(res=res, command=args.command, commit=commit(),
                           date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                           contact_texels=args.contact, ref_samples=args.ref_samples),
                 penumbra=dict(seconds=pstats["wall_seconds"], tests_per_texel=pstats["tests_per_texel_mean"],
-                              peak_rss_mib=pstats["peak_rss_mib"], rss_before_bake_mib=pstats["rss_before_bake_mib"],
+                              peak_rss_mib=pstats["peak_rss_mib"], peak_tree_rss_mib=pstats["peak_tree_rss_mib"],
+                              rss_before_bake_mib=pstats["rss_before_bake_mib"],
                               workers=pstats["settings"]["workers"], backend=pstats["settings"]["backend"],
                               quality=pstats["settings"]["quality"], seconds_stages=pstats.get("seconds"),
                               configuration_counts=pstats.get("configuration_counts"),
@@ -370,7 +406,9 @@ def report_lines():
         L += [f"### {m['res']}² per receiver", "",
               f"Run by `{m['command']}` on {m['date']} at commit `{m['commit']}`; reference {m['ref_samples']} "
               f"samples ({m['reference_seconds']:.0f} s when baked). Penumbra: backend {p['backend']}, "
-              f"{p['workers']} worker threads, quality {p['quality']}.", "",
+              f"workers {p['workers']}, quality {p['quality']}"
+              + (f"; peak RSS of the bake's process tree (child and worker processes, summed, sampled every "
+                 f"0.1 s): {p['peak_tree_rss_mib']:.0f} MiB" if "peak_tree_rss_mib" in p else "") + ".", "",
               "| method | wall s | tests / texel | rel. RMSE | corrected | rel. max | peak RSS MiB |",
               "|---|---:|---:|---:|---:|---:|---:|",
               f"| Penumbra (paper) | {p['seconds']:.1f} | {p['tests_per_texel']:.1f} | "
@@ -400,8 +438,10 @@ def report_lines():
         L.append("")
     for d in mem:
         m, p = d["meta"], d["penumbra"]
+        tree = (f", process tree with its workers {p['peak_tree_rss_mib']:.0f} MiB" if "peak_tree_rss_mib" in p
+                else " (one process: measured before the bake used worker processes)")
         L += [f"Memory at {m['res']}² × 3 receivers (`{m['command']}`, commit `{m['commit']}`, {m['date']}): peak RSS "
-              f"{p['peak_rss_mib']:.0f} MiB ({p['rss_before_bake_mib']:.0f} MiB before the bake: bpy and the "
+              f"{p['peak_rss_mib']:.0f} MiB{tree} ({p['rss_before_bake_mib']:.0f} MiB before the bake: bpy and the "
               f"scene), {p['seconds']:.0f} s, {p['tests_per_texel']:.1f} tests per texel.", ""]
     return L
 

@@ -57,7 +57,9 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
         lam = np.maximum(lam, 0.0)
         free = ~ob.frustum_maybe(pts, sc.light.vertices[f])
         assert free.sum() > 100
-        assert np.all(res.tests[free] == 0)
+        # A fully lit point spends its light-vertex rays (Phase 1, which
+        # every point needs) and nothing else.
+        assert np.all(res.tests[free] == len(f))
         np.testing.assert_allclose(res.shadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(res.unshadowed[0][free], lam[free], rtol=1e-12, atol=1e-15)
         assert res.config_counts["bounds_lit"] >= free.sum()
@@ -164,3 +166,37 @@ def test_light_in_the_occluder_set_changes_neither_pixels_nor_cost():
     assert len(sc.occluder_mesh()[1]) == len(merge(sc.occluders)[1]) + 1
     assert np.array_equal(with_light.tests, without.tests)
     np.testing.assert_allclose(with_light.shadowed, without.shadowed, rtol=0, atol=1e-12)
+
+
+def test_tile_test_is_conservative_and_ignores_its_neighbours():
+    # Against the exact per-point test on random boxes: a point whose tile is
+    # clear must have a clear frustum. The tiles are fixed in space, so asking
+    # about a point alone or among others gives the same answer (chunking
+    # can never change a bake).
+    rng = np.random.default_rng(5)
+    v, t = _random_boxes(rng, 25)
+    ob = OccluderBounds(v, t, tile_size=0.2)
+    pts = rng.uniform(-2, 2, (3000, 3))
+    poly = np.array([[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]])
+    exact = ob.frustum_maybe(pts, poly)
+    tiles = ob.tiles_maybe(pts, poly)
+    assert not np.any(exact & ~tiles)
+    assert (~tiles).sum() > 100 and (tiles & ~exact).sum() > 0  # settles many, and is not exact
+    # A receiver's own surface never makes its tiles "maybe": the tile hugs
+    # the points above it.
+    floor_v = np.array([[-3.0, -3.0, 0.0], [3.0, -3.0, 0.0], [3.0, 3.0, 0.0], [-3.0, 3.0, 0.0]])
+    floor = OccluderBounds(floor_v, np.array([[0, 1, 2], [0, 2, 3]]), tile_size=0.5)
+    on_floor = np.c_[rng.uniform(-2, 2, (500, 2)), np.full(500, 1e-4)]
+    assert not floor.tiles_maybe(on_floor, poly).any()
+
+
+def test_chunking_changes_neither_pixels_nor_tests():
+    sc = fig7_scene("square")
+    pts, nrm, q, prev = sc.floor_grid(40)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    runs = [bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("paper"), chunk_points=c,
+                        occluder_bounds=OccluderBounds(v, t)) for c in (40, 7 * 40, 10**6)]
+    for r in runs[1:]:
+        assert np.array_equal(r.tests, runs[0].tests)
+        assert np.array_equal(r.shadowed, runs[0].shadowed)
