@@ -12,7 +12,8 @@ stools, objects in contact), built as a user would.
 
 Measured: Penumbra through ``api.bake_lightmaps`` (mode irradiance, the
 default "paper" preset, the bake's own thread count), in a subprocess whose
-peak RSS (``os.wait4``) is the bake's memory; Cycles' DIFFUSE bake with
+peak RSS is the bake's memory (``os.wait4``; with worker processes, the
+summed RSS of the process tree, sampled every 0.1 s); Cycles' DIFFUSE bake with
 pass_filter {DIRECT}, colour off (CPU, no denoising, adaptive sampling off,
 max bounces 0, margin 0) of all receivers in one call, at the requested
 sample counts, each with its own seed. The reference is Cycles at
@@ -388,7 +389,8 @@ def report_lines():
          "0.8 m disk area light and an emissive screen (Emission shader, default visibility: it casts shadows); a "
          "table on four legs, a torus and a Suzanne (Subdivision Surface level 2, as a modifier) on it, 24 "
          "linked-duplicate stools on the floor. Penumbra: `api.bake_lightmaps` in irradiance mode, default "
-         "(paper) preset, the bake's own worker threads, in a subprocess (peak RSS from `os.wait4`). Cycles: "
+         "(paper) preset, the bake's own workers, in a subprocess (peak RSS: the largest process's, from `os.wait4`, "
+         "and, with worker processes, the summed RSS of the process tree, sampled every 0.1 s). Cycles: "
          "DIFFUSE bake, pass_filter {DIRECT}, colour off, CPU, all cores, no denoising, adaptive sampling off, "
          "max bounces 0, all receivers in one bake call, a seed per run.", "",
          "- Reference: Cycles at the reference sample count (cached under `out/bench/cache/room_ref_*`, keyed by "
