@@ -11,7 +11,7 @@ an emissive screen; table, torus, subdivided Suzanne, 24 linked-duplicate
 stools, objects in contact), built as a user would.
 
 Measured: Penumbra through ``api.bake_lightmaps`` (mode irradiance, the
-default "paper" preset, the bake's own thread count), in a subprocess whose
+default "paper" preset, the bake's own workers), in a subprocess whose
 peak RSS is the bake's memory (``os.wait4``; with worker processes, the
 summed RSS of the process tree, sampled every 0.1 s); Cycles' DIFFUSE bake with
 pass_filter {DIRECT}, colour off (CPU, no denoising, adaptive sampling off,
