@@ -37,6 +37,7 @@ import dataclasses
 import os
 from dataclasses import dataclass
 
+from .core.settings import DEFAULT_QUALITY
 from .operators.bake_request import BakeRequest
 
 __all__ = ["BakeSettings", "bake_lightmaps", "bake_camera_pass", "request_for"]
@@ -56,7 +57,7 @@ class BakeSettings:
     resolutions: dict = dataclasses.field(default_factory=dict)
     texel_density: float = 0.0
     uv_map: str = ""
-    quality: str = "paper"
+    quality: str = DEFAULT_QUALITY  # one of core.settings.QUALITY_PRESETS
     epsilon: float | None = None
     nu: float | None = None
     mu: float | None = None

@@ -1,6 +1,6 @@
 """Issue 5's figure: a 1920×1080 camera pass of the paper's Fig. 7 scene.
 
-    .venv/bin/python bench/camera_pass.py [--width 1920 --height 1080] [--quality paper] [--backend auto]
+    .venv/bin/python bench/camera_pass.py [--width 1920 --height 1080] [--quality standard] [--backend auto]
 
 Builds the Fig. 7 scene in bpy (``operators/demo.build_fig7_scene``: floor,
 sphere, cone, box, the emissive triangle light, a camera above and in
@@ -21,6 +21,7 @@ from _common import ROOT, penumbra  # noqa: F401  (loads the package)
 
 import bpy  # noqa: E402
 
+from penumbra.core.settings import QUALITY_PRESETS  # noqa: E402
 from penumbra.operators.bake_request import BakeRequest  # noqa: E402
 from penumbra.operators.camera_pass import CameraJob  # noqa: E402
 from penumbra.operators.demo import build_fig7_scene  # noqa: E402
@@ -30,7 +31,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--width", type=int, default=1920)
     ap.add_argument("--height", type=int, default=1080)
-    ap.add_argument("--quality", default="paper", choices=("draft", "paper", "high"))
+    ap.add_argument("--quality", default="standard", choices=QUALITY_PRESETS)
     ap.add_argument("--backend", default="auto", choices=("auto", "embree", "bvh"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "out" / "bench" / "camera"))

@@ -20,7 +20,7 @@ from penumbra.core.bake import PointSet, bake_points
 from penumbra.core.occluder_bounds import OccluderBounds
 from penumbra.core.procedural_scenes import fig7_scene
 from penumbra.core.reference import exact_shadow_factor, stratified_estimate
-from penumbra.core.settings import Settings
+from penumbra.core.settings import QUALITY_PRESETS, Settings
 from penumbra.core.visibility_backends import make_visibility
 
 
@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--n", type=int, default=256, help="floor grid is n × n points")
     ap.add_argument("--backend", default="bvh", choices=("bvh", "embree"))
     ap.add_argument("--light", default="triangle", choices=("triangle", "square"))
-    ap.add_argument("--quality", default="paper", choices=("draft", "paper", "high"))
+    ap.add_argument("--quality", default="paper", choices=QUALITY_PRESETS)
     ap.add_argument("--set", default="", help="extra settings, e.g. 'epsilon=0.02,chord_refinement=3'")
     args = ap.parse_args()
 

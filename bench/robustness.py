@@ -17,7 +17,7 @@ from robustness_scenes import SCENES  # noqa: E402
 
 from penumbra.core.occluder_bounds import OccluderBounds  # noqa: E402
 from penumbra.core.reference import stratified_estimate  # noqa: E402
-from penumbra.core.settings import Settings  # noqa: E402
+from penumbra.core.settings import QUALITY_PRESETS, Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.visibility_backends import make_visibility  # noqa: E402
 
@@ -29,7 +29,7 @@ def _shadow_factor(r):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quality", default="high", choices=("draft", "paper", "high"))
+    ap.add_argument("--quality", default="high", choices=QUALITY_PRESETS)
     ap.add_argument("--backend", default="embree", choices=("bvh", "embree"))
     args = ap.parse_args()
     rows = []
@@ -39,7 +39,7 @@ def main():
         ob = OccluderBounds(sc.vertices, sc.triangles)
         ref = sc.reference(vis)
         line = [sc.name, len(sc.points), "exact" if sc.convex is not None else "stratified 4096"]
-        for quality in ("paper", args.quality):
+        for quality in ("standard", args.quality):
             s = Settings.preset(quality)
             r, sec = timed(lambda: shade_light(sc.points, sc.normals, sc.light, vis, s, sc.query_ids, sc.prev,
                                                occluder_bounds=ob))
@@ -54,7 +54,7 @@ def main():
             line += [f"{rmse:.4f}", f"{np.abs(_shadow_factor(r) - ref).max():.3f}", f"{r.tests.mean():.1f}", match]
         rows.append(line)
         print(" | ".join(str(x) for x in line), flush=True)
-    head = ("| scene | texels | reference | paper RMSE | paper max | paper tests | jittered n (same RMSE) "
+    head = ("| scene | texels | reference | standard RMSE | standard max | standard tests | jittered n (same RMSE) "
             f"| {args.quality} RMSE | {args.quality} max | {args.quality} tests | jittered n (same RMSE) |")
     md = ["# Robustness suite (issue 7)", "",
           f"`bench/robustness.py --quality {args.quality} --backend {args.backend}`; scenes in "

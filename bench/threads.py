@@ -34,7 +34,7 @@ def main():
     vis, _ = make_visibility(verts, tris, backend=args.backend)
     bounds = OccluderBounds(verts, tris)
     ps = PointSet(pts, nrm, qid, prev)
-    s = Settings.preset("paper")
+    s = Settings.preset("standard")
     out = {}
     for workers in (1, 2, 1, 2):  # interleaved, so drift in machine load hits both
         res, sec = timed(lambda: bake_points(ps, [scene.light], vis, s, args.chunk, bounds, workers), args.repeats)

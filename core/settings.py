@@ -10,7 +10,21 @@ import math
 
 import numpy as np
 
-QUALITY_PRESETS = ("draft", "paper", "high")
+# The quality presets, declared once: the panel's enum (ui/properties.py),
+# the command line (operators/cli.py) and the API derive their choices from
+# this table. "paper" is the paper's algorithm and nothing else (Fig. 7's
+# tolerances, no outline refinement, no validation, subdivision or
+# fallback); "standard", the default everywhere, adds those repairs.
+QUALITY_PRESETS = ("draft", "paper", "standard", "high")
+DEFAULT_QUALITY = "standard"
+PRESET_DESCRIPTIONS = {
+    "draft": "Fast preview: coarser tolerances, no outline refinement, visibly rougher penumbrae",
+    "paper": "The paper's algorithm exactly (RSB eps 0.05, VS nu 0.25, MF mu 0.333), with no repairs: "
+             "for comparisons with the paper",
+    "standard": "The paper's tolerances plus outline refinement and source subdivision with validation: "
+                "the default",
+    "high": "Finest tolerances plus adaptive light subdivision: slowest, for final bakes",
+}
 
 
 @dataclass(frozen=True)
@@ -53,11 +67,17 @@ class Settings:
 
     @classmethod
     def preset(cls, quality: str, **overrides) -> "Settings":
-        """draft: cheaper than the paper; paper: the paper's Fig. 7 settings;
-        high: finer tolerances plus adaptive source subdivision."""
+        """draft: cheaper than the paper; paper: the paper's algorithm and
+        nothing else (Fig. 7's tolerances; exact frustum culling may still
+        be passed to shade_light, it changes no answer); standard: the
+        paper's tolerances with the repairs on (outline refinement,
+        validation, subdivision to depth 2, stratified fallback); high:
+        finer tolerances plus adaptive source subdivision."""
         table = {
             "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0),
-            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),
+            "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=0, max_depth=0,
+                          subdivision_tolerance=0.0),
+            "standard": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),
             "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.1),
         }
         if quality not in table:

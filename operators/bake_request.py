@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..core.settings import DEFAULT_QUALITY
+
 MODES = ("shadow", "irradiance", "shadowmask")
 FORMATS = ("exr", "png")
 BACKENDS = ("auto", "embree", "bvh")
@@ -25,7 +27,7 @@ class BakeRequest:
     resolutions: dict = field(default_factory=dict)  # per-object override {name: N}
     texel_density: float = 0.0  # texels per metre (> 0 overrides resolution)
     uv_map: str = ""  # "" = "Lightmap" if present, else the active render UV map
-    quality: str = "paper"  # draft | paper | high
+    quality: str = DEFAULT_QUALITY  # one of core.settings.QUALITY_PRESETS
     epsilon: float | None = None  # overrides of the preset's tolerances
     nu: float | None = None
     mu: float | None = None

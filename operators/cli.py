@@ -17,6 +17,7 @@ import math
 import os
 import sys
 
+from ..core.settings import DEFAULT_QUALITY, QUALITY_PRESETS
 from .bake_request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
 PROG = "penumbra"
@@ -137,15 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--margin", type=_int_range(0, 1024, "margin"), metavar="N",
                    help="texels to extend colours past UV island edges (default 16)")
     g = p.add_argument_group("quality")
-    g.add_argument("--quality", type=_choice(("draft", "paper", "high")), metavar="draft|paper|high",
-                   help="tolerance preset: draft is fastest, paper is the paper's settings (default), "
-                        "high is finest")
+    g.add_argument("--quality", type=_choice(QUALITY_PRESETS), metavar="|".join(QUALITY_PRESETS),
+                   help=f"tolerance preset: draft is fastest, paper is the paper's algorithm alone (no "
+                        f"repairs), standard adds outline refinement and subdivision ({DEFAULT_QUALITY} "
+                        f"is the default), high is finest")
     g.add_argument("--epsilon", type=_open_unit, metavar="E",
-                   help="edge tolerance in (0, 1), overrides the preset (paper: 0.05)")
+                   help="edge tolerance in (0, 1), overrides the preset (paper and standard: 0.05)")
     g.add_argument("--nu", type=_open_unit, metavar="V",
-                   help="gap tolerance in (0, 1), overrides the preset (paper: 0.25)")
+                   help="gap tolerance in (0, 1), overrides the preset (paper and standard: 0.25)")
     g.add_argument("--mu", type=_open_unit, metavar="M",
-                   help="minimum-finding tolerance in (0, 1), overrides the preset (paper: 0.333)")
+                   help="minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: 0.333)")
     g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",

@@ -62,13 +62,15 @@ def test_every_flag_maps_into_request(scene, tmp_path):
     r = req(scene, "--texel-density", "20", "--format", "PNG", "--quality", "draft")
     assert r.texel_density == 20.0 and r.file_format == "png"
     assert r.quality == "draft" and r.epsilon is None and r.nu is None and r.mu is None  # the preset's values
+    r = req(scene, "--quality", "paper")
+    assert r.quality == "paper" and r.epsilon is None
 
 
 def test_defaults_come_from_scene(scene):
     r = req(scene)
     assert [o for o in r.objects if o.startswith("Cli")] == ["CliFloor", "CliWall"]  # "Lightmap" UV map
     assert "CliPlain" not in r.objects
-    assert r.lights is None and r.mode == "shadow" and r.quality == "paper"
+    assert r.lights is None and r.mode == "shadow" and r.quality == "standard"
     assert (r.epsilon, r.nu, r.mu) == (0.05, 0.25, 0.333)
     plain = req(scene, "--uv-map", "UVMap").objects
     assert "CliPlain" in plain and "CliFloor" not in plain

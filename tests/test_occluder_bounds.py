@@ -49,7 +49,7 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
     ob = OccluderBounds(v, t)
-    for settings in (Settings.preset("paper"), Settings.preset("high")):
+    for settings in (Settings.preset("standard"), Settings.preset("high")):
         res = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, settings, occluder_bounds=ob)
         f = sc.light.faces[0]
         poly = np.broadcast_to(sc.light.vertices[f], (len(pts), 4, 3))

@@ -8,7 +8,7 @@ from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
 from penumbra.core.visibility_backends import make_visibility
 
-DEFAULT = Settings.preset("paper")  # the product default: subdivision and the out-of-class repairs on
+DEFAULT = Settings.preset("standard")  # the product default: subdivision and the out-of-class repairs on
 ROBUST = Settings.preset("high")
 
 
@@ -44,9 +44,9 @@ def test_fence_thin_occluders_repaired():
 
 def test_c000_blind_spot_repair():
     sc = blind_spot()
-    sf0, ref, r0 = _run(sc, Settings.preset("paper", max_depth=0), bounds=False)
+    sf0, ref, r0 = _run(sc, Settings.preset("standard", max_depth=0), bounds=False)
     assert np.abs(sf0 - ref).max() > 0.1  # the paper's algorithm misses the occluder
-    sf1, _, r1 = _run(sc, Settings.preset("paper", max_depth=2))
+    sf1, _, r1 = _run(sc, Settings.preset("standard", max_depth=2))
     assert np.abs(sf1 - ref).max() < 0.1  # blind-spot subdivision finds it
     assert r1.config_counts["subdivided"] > 0
 

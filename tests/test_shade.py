@@ -187,7 +187,7 @@ def test_worker_threads_change_nothing():
     pts, nrm, q, prev = sc.floor_grid(24)
     vis, _ = make_visibility(*sc.occluder_mesh(), backend="embree")
     ps = PointSet(pts, nrm, q, prev)
-    one = bake_points(ps, [sc.light], vis, Settings.preset("paper"), chunk_points=48)
-    two = bake_points(ps, [sc.light], vis, Settings.preset("paper"), chunk_points=48, workers=2)
+    one = bake_points(ps, [sc.light], vis, Settings.preset("standard"), chunk_points=48)
+    two = bake_points(ps, [sc.light], vis, Settings.preset("standard"), chunk_points=48, workers=2)
     assert np.array_equal(one.shadowed, two.shadowed) and np.array_equal(one.tests, two.tests)
     assert one.config_counts == two.config_counts

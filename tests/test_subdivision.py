@@ -51,7 +51,7 @@ def test_high_preset_error_falls_with_the_tolerance():
     light, v, t, pts, nrm, q, prev, exact = _fig7_box_sphere()
     vis, _ = make_visibility(v, t, "embree")
     ob = OccluderBounds(v, t)
-    paper = _pen_rmse(shade_light(pts, nrm, light, vis, Settings.preset("paper"), q, prev), exact)
+    paper = _pen_rmse(shade_light(pts, nrm, light, vis, Settings.preset("standard"), q, prev), exact)
     errs, tests = [], []
     for tol in (0.5, 0.2, 0.05):
         # Depth and RSB tolerance must follow the outline tolerance down, or
@@ -91,7 +91,7 @@ def test_depth_zero_is_the_papers_algorithm():
     pts, nrm, q, prev = sc.floor_grid(16)
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
-    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("paper", max_depth=0), q, prev)
+    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("standard", max_depth=0), q, prev)
     assert a.config_counts["subdivided"] == 0 and not np.any(a.config & SUBDIVIDED)
 
 
@@ -101,7 +101,7 @@ def test_weak_light_is_skipped_at_zero_tests():
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
     weak = PolygonLight("weak", sc.light.vertices + [0.0, 0.0, 0.1], sc.light.faces, np.full(3, 1e-3))
-    s = Settings.preset("paper", light_threshold=0.01)
+    s = Settings.preset("standard", light_threshold=0.01)
     both = bake_points(PointSet(pts, nrm, q, prev), [sc.light, weak], vis, s)
     alone = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, s)
     assert np.array_equal(both.tests, alone.tests)  # the weak light costs nothing

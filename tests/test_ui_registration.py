@@ -21,7 +21,7 @@ def registered():
 def test_scene_settings_defaults(registered):
     s = bpy.context.scene.penumbra
     assert isinstance(s, properties.PenumbraSceneSettings)
-    assert s.quality == "PAPER"
+    assert s.quality == "STANDARD"
     assert s.epsilon == pytest.approx(0.05) and s.nu == pytest.approx(0.25) and s.mu == pytest.approx(0.333)
     assert s.mode == "shadow" and s.file_format == "EXR" and s.resolution == 512
     assert s.output_dir == "//lightmaps/"
@@ -41,16 +41,21 @@ def test_every_setting_has_a_tooltip(registered):
 def test_quality_preset_sets_tolerances(registered):
     s = bpy.context.scene.penumbra
     try:
-        for name, expected in (("HIGH", (0.02, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)), ("PAPER", (0.05, 0.25, 0.333))):
+        # The enum is derived from core.settings' one table of presets.
+        assert [i[0] for i in properties.QUALITY_ITEMS] == ["DRAFT", "PAPER", "STANDARD", "HIGH", "CUSTOM"]
+        for name, expected in (("HIGH", (0.02, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)), ("PAPER", (0.05, 0.25, 0.333)),
+                               ("STANDARD", (0.05, 0.25, 0.333))):
             s.quality = name
             assert (s.epsilon, s.nu, s.mu) == pytest.approx(expected, abs=1e-6)
             assert s.quality == name
         s.epsilon = 0.3  # hand edit -> Custom
         assert s.quality == "CUSTOM"
         req = properties.request_from_scene(bpy.context.scene)
-        assert req.quality == "paper" and req.epsilon == 0.3 and req.nu == 0.25
-    finally:
+        assert req.quality == "standard" and req.epsilon == 0.3 and req.nu == 0.25
         s.quality = "PAPER"
+        assert properties.request_from_scene(bpy.context.scene).quality == "paper"
+    finally:
+        s.quality = "STANDARD"
     req = properties.request_from_scene(bpy.context.scene)
     # float32 storage is rounded away: the same values the CLI passes.
     assert (req.epsilon, req.nu, req.mu) == (0.05, 0.25, 0.333)

@@ -20,7 +20,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.settings import Settings
+from ..core.settings import DEFAULT_QUALITY, PRESET_DESCRIPTIONS, QUALITY_PRESETS, Settings
 from ..operators.bake_request import MAX_RESOLUTION, BakeRequest
 
 DEFAULT_UV_MAP = "Lightmap"
@@ -76,12 +76,12 @@ class PenumbraLightItem(bpy.types.PropertyGroup):
 # Quality presets
 # --------------------------------------------------------------------------
 
-QUALITY_ITEMS = [
-    ("DRAFT", "Draft", "Fast preview: coarser tolerances, visibly rougher penumbrae"),
-    ("PAPER", "Paper", "The settings of the paper's results: a good balance of speed and accuracy"),
-    ("HIGH", "High", "Finest tolerances plus extra light subdivision: slowest, for final bakes"),
-    ("CUSTOM", "Custom", "Your own tolerance values (set below)"),
+# Derived from core.settings' one table of presets; Custom = the default
+# preset's repairs with your own tolerances.
+QUALITY_ITEMS = [(name.upper(), name.capitalize(), PRESET_DESCRIPTIONS[name]) for name in QUALITY_PRESETS] + [
+    ("CUSTOM", "Custom", f"Your own tolerance values (set below), with the {DEFAULT_QUALITY} preset's repairs"),
 ]
+CUSTOM_INDEX = len(QUALITY_PRESETS)  # the enum's integer value of CUSTOM
 
 
 def preset_values(quality: str) -> tuple[float, float, float]:
@@ -112,7 +112,7 @@ def _update_tolerance(self, context):
         return
     eps, nu, mu = preset_values(self.quality)
     if any(abs(a - b) > 1e-6 for a, b in ((self.epsilon, eps), (self.nu, nu), (self.mu, mu))):
-        self["quality"] = 3  # CUSTOM, without re-running the preset update
+        self["quality"] = CUSTOM_INDEX  # CUSTOM, without re-running the preset update
 
 
 # --------------------------------------------------------------------------
@@ -179,7 +179,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     quality: EnumProperty(
         name="Quality",
         items=QUALITY_ITEMS,
-        default="PAPER",
+        default=DEFAULT_QUALITY.upper(),
         update=_update_quality,
         description="How carefully the soft shadow edges are found. Higher is slower and smoother",
     )
@@ -418,7 +418,7 @@ def request_from_scene(scene, context=None) -> BakeRequest:
         resolution=int(settings.resolution),
         texel_density=float(settings.texel_density) if settings.resolution_mode == "DENSITY" else 0.0,
         uv_map=settings.uv_map,
-        quality="paper" if custom else quality,
+        quality=DEFAULT_QUALITY if custom else quality,
         # Stored as float32: round so 0.05 in the panel is 0.05 in the
         # request, exactly as the command line and the API pass it.
         epsilon=_tolerance(settings.epsilon),
