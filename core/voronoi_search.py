@@ -3,7 +3,8 @@
 Is there any t in [lo, hi] with V(t) ≠ V_ref? Probe a uniform random point
 first, then always the midpoint of the largest gap between known points
 (ties broken at random), succeeding as soon as a probe differs from V_ref and
-giving up when the largest gap is below ν. If V differs from V_ref on any
+giving up when the largest gap is below ν (after the first probe, which is
+always made). If V differs from V_ref on any
 interval wider than ν, VS finds it.
 
 Known points live in a fixed-width array per segment: gaps above ν are split
@@ -31,8 +32,12 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
     known = np.full((k, width), np.inf)
     known[:, 0] = lo
     known[:, 1] = hi
-    active = np.flatnonzero((hi - lo) >= nu)
-    # The random first probe.
+    # The random first probe x0 is made whatever the interval's width: the
+    # paper tests V(x0) before it looks at any gap (Section 2.2, "State
+    # P = 0"), so an interval narrower than nu (TDF's P = 1 search between
+    # p1 and t_v near an end) still gets one probe; only the gap-halving
+    # steps after it stop below nu.
+    active = np.flatnonzero(hi > lo)
     x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, salt)
     column = 2
     while active.size:
