@@ -83,26 +83,35 @@ class TriangleDomains:
                                               self.minority_counts[r, slot])
         return f
 
-    def visible_area(self) -> np.ndarray:
-        """Area of the visible domain per pair (for tests and diagnostics)."""
-        area = np.where(self.base_visible, _polygon_area(self.triangles, np.full(len(self.triangles), 3)), 0.0)
+    def visible_area(self, normal=None) -> np.ndarray:
+        """Signed area of the visible domain per pair (for tests and
+        diagnostics), measured against ``normal`` (P, 3) or (3,) (default:
+        each pair's own triangle normal, so the triangle counts +1 and a
+        minority polygon traversed against it counts negative)."""
+        tri = self.triangles
+        if normal is None:
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normal = np.broadcast_to(np.asarray(normal, dtype=np.float64), tri.shape[:1] + (3,))
+        unit = normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        area = np.where(self.base_visible, _polygon_area(tri, np.full(len(tri), 3), unit), 0.0)
         sign = np.where(self.minority_visible, 1.0, -1.0)
         for slot in range(2):
-            area = area + sign * _polygon_area(self.minority[:, slot], self.minority_counts[:, slot])
+            area = area + sign * _polygon_area(self.minority[:, slot], self.minority_counts[:, slot], unit)
         return area
 
 
-def _polygon_area(polys, counts):
-    """Signed area (orientation relative to the polygon's own plane normal,
-    taken from the Newell vector's length) — for planar, consistently oriented
-    pieces of one triangle the magnitudes add like the pieces."""
+def _polygon_area(polys, counts, unit_normal):
+    """Signed area of planar polygons (P, K, 3) with ``counts`` real
+    vertices: half the Newell vector projected on ``unit_normal`` (P, 3), so
+    a polygon traversed clockwise about the normal is negative (the sign
+    Lambert's contour integral gives it too)."""
     k = polys.shape[1]
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
     real = np.arange(k)[None, :] < counts[:, None]
     q = np.where(real[:, :, None], polys, 0.0)
     q1 = np.take_along_axis(q, nxt[:, :, None], axis=1)
     newell = np.where(real[:, :, None], np.cross(q, q1), 0.0).sum(axis=1)
-    return np.where(counts >= 3, 0.5 * np.linalg.norm(newell, axis=1), 0.0)
+    return np.where(counts >= 3, 0.5 * np.einsum("ij,ij->i", newell, unit_normal), 0.0)
 
 
 def _rotate(a, shift):

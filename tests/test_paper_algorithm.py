@@ -310,3 +310,149 @@ def test_vs_probes_an_interval_narrower_than_nu_once():
     rate = found.mean()
     assert abs(rate - 0.3) < 4 * np.sqrt(0.3 * 0.7 / m)
     assert np.all((x[found] >= 0.93) & (x[found] <= 0.96))
+
+
+# ---------------------------------------------------------------------------
+# Configurations (Section 3.1-3.3) at the paper's tolerances, against shapely
+# ---------------------------------------------------------------------------
+
+TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
+
+
+def _rsb_area_bound(tri, occluded, eps):
+    """First-order bound on the area error of the paper's polygon for an
+    outline that is straight inside ``tri``: every vertex of the exact
+    occluded region that lies on an edge e of the triangle (not a corner) is
+    an RSB answer, off by less than eps |e| along e (RSB's final interval is
+    below 2 eps, answer its midpoint: Section 2.1); moving it by delta
+    along unit e changes the area by 0.5 delta |e x (next - prev)|. Plus the
+    second-order term (two neighbours both moved) eps^2 |e|^2 per vertex."""
+    from shapely.geometry import Polygon
+    tri = np.asarray(tri, float)
+    geoms = [occluded] if occluded.geom_type == "Polygon" else list(getattr(occluded, "geoms", []))
+    bound = 0.0
+    for g in geoms:
+        if g.is_empty or g.area == 0:
+            continue
+        ring = np.asarray(g.exterior.coords)[:-1]
+        n = len(ring)
+        for i, v in enumerate(ring):
+            for k in range(3):
+                a, b = tri[k], tri[(k + 1) % 3]
+                e = b - a
+                L = np.linalg.norm(e)
+                u = e / L
+                w = v - a
+                on_edge = abs(u[0] * w[1] - u[1] * w[0]) < 1e-9 and 1e-9 < w @ u < L - 1e-9
+                if on_edge:
+                    d = ring[(i + 1) % n] - ring[i - 1]
+                    bound += 0.5 * eps * L * abs(u[0] * d[1] - u[1] * d[0]) + (eps * L) ** 2
+    assert Polygon(tri).area > 0
+    return bound
+
+
+def _rect(c0, c1, w):
+    c0, c1 = np.array(c0, float), np.array(c1, float)
+    d = (c1 - c0) / np.linalg.norm(c1 - c0)
+    p = np.array([-d[1], d[0]]) * w
+    return [c0 - p, c1 - p, c1 + p, c0 + p]
+
+
+STRAIGHT = {
+    # name: (occluder, configuration); every outline straight inside the triangle.
+    "C000_visible": (LightPlaneOccluder(), Config.C000),
+    "C000_occluded": (LightPlaneOccluder(polygons=[[(-5, -5), (5, -5), (5, 5), (-5, 5)]]), Config.C000),
+    "C011": (LightPlaneOccluder(polygons=[[(-3, -3), (4.2, -3), (-3, 4.4)]]), Config.C011),
+    "C011_odd_visible": (LightPlaneOccluder(polygons=[[(3.0333, -3), (9, -3), (9, 9), (-3, 9), (-3, 4.7571)]]), Config.C011),
+    "C112": (LightPlaneOccluder(polygons=[_rect((-1, -1), (3, 3), 0.3)]), Config.C112),
+    "C022": (LightPlaneOccluder(polygons=[[(-3, 3.5), (3.5, -3), (4, -3), (-3, 4)]]), Config.C022),
+    "C222": (LightPlaneOccluder(polygons=[[(1.5, 1.5), (-0.5, 0.8), (0.8, -0.5)]]), Config.C222),
+}
+
+
+def _points(n=16, seed=1):
+    return above_points(np.random.default_rng(seed).uniform(0.2, 0.6, (n, 2)), 1e3)
+
+
+@pytest.mark.parametrize("name", list(STRAIGHT))
+def test_configuration_at_paper_tolerances(name):
+    occ, expected = STRAIGHT[name]
+    light = plane_light(TRI)
+    pts, nrm = _points()
+    area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
+    visible = exact_visible(TRI, occ)
+    from shapely.geometry import Polygon
+    occluded = Polygon(TRI).difference(visible)
+    bound = _rsb_area_bound(TRI, occluded, PAPER.epsilon) + 1e-12
+    assert np.all((res.config & 7) == expected)
+    err = np.abs(area - visible.area)
+    assert err.max() <= bound, (err.max(), bound)
+    # The Lambert-integrated shadow factor (points far away: the area ratio).
+    ratio = res.shadowed[:, 0] / res.unshadowed[:, 0]
+    assert np.abs(ratio * 2.0 - area).max() < 2e-3
+    if name.startswith("C000"):
+        # Exact; three vertex tests plus one Voronoi Search per edge (P = 0:
+        # between 1/nu - 1 and 2/nu + 1 probes, test_finders), nothing else.
+        assert err.max() == 0.0
+        assert np.all((res.tests >= 3 + 3 * (1 / PAPER.nu - 1)) & (res.tests <= 3 + 3 * (2 / PAPER.nu + 1)))
+
+
+def test_c022_curved_outline_disc():
+    # A disc crossing e01 and e20 near v0 (v0 itself visible), clear of
+    # v1v2: C022 with a curved outline that bulges towards the empty edge.
+    # The paper's polygon is (d0, d1, d(m), d2, d3) removed from T; the
+    # reference polygon is the same built from the exact crossings and the
+    # exact nearest point c + r (1, 1)/sqrt2. The algorithm's area must be
+    # nearer the exact disc-cut area than the chord-only polygon, and
+    # within the RSB bound plus the caps the exact 5-gon leaves.
+    from shapely.geometry import Point, Polygon
+    c, r = np.array([0.35, 0.35]), 0.45
+    occ = LightPlaneOccluder(discs=[(c[0], c[1], r)])
+    light = plane_light(TRI)
+    pts, nrm = _points(32)
+    area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
+    area_no, _ = visible_area_per_point(light, occ, PAPER, pts, nrm, minimum_finding=False)
+    exact = exact_visible(TRI, occ, ).area
+    assert np.all((res.config & 7) == Config.C022)
+    assert np.mean((res.config & MF_USED) != 0) > 0.9
+    h = np.sqrt(r * r - c[1] ** 2)
+    d0, d1 = (c[0] - h, 0.0), (c[0] + h, 0.0)
+    d2, d3 = (0.0, c[1] + h), (0.0, c[1] - h)
+    star = tuple(c + r * np.array([1, 1]) / np.sqrt(2))
+    ideal = Polygon(TRI).area - Polygon([d0, d1, star, d2, d3]).area
+    chords = Polygon(TRI).area - Polygon([d0, d1, d2, d3]).area
+    assert exact < ideal < chords
+    err, err_no = np.abs(area - exact), np.abs(area_no - exact)
+    # RSB moves four edge points by < eps |e| = 0.1; each moves the area by
+    # at most 0.5 * 0.1 * |next - prev| (<= 0.5 * 0.1 * 0.9 here); MF's point
+    # lies on the arc within mu of the minimum in f.
+    assert err.max() <= (ideal - exact) + 4 * 0.5 * 0.1 * 0.9
+    assert err.mean() < 0.7 * err_no.mean()
+    assert np.all(area_no >= exact - 4 * 0.5 * 0.1 * 0.9)  # the chords are inscribed in the disc
+
+
+def test_c022_curved_outline_sphere_form_factor():
+    # A sphere between the point and the triangle light (not in its plane):
+    # its shadow outline is a conic crossing two edges (C022). Against the
+    # exact sphere-shadow form factor (reference.exact_shadow_factor_spheres),
+    # MF's vertex makes the paper's polygon nearer the truth than the chords.
+    light = plane_light(TRI)
+    centre, radius = np.array([0.35, 0.35, 0.5]), 0.2
+    vis = SphereOccluders([centre], [radius])
+    pts, nrm = above_points(np.random.default_rng(3).uniform(0.33, 0.37, (24, 2)), 1.0)
+    q, prev = np.arange(24), np.full(24, -1)
+    res = shade_light(pts, nrm, light, vis, PAPER, q, prev)
+    res_no = shade_light(pts, nrm, light, vis, PAPER, q, prev, minimum_finding=False)
+    ref = exact_shadow_factor_spheres(pts, nrm, light, [centre], [radius])
+    ours = res.shadowed[:, 0] / res.unshadowed[:, 0]
+    ours_no = res_no.shadowed[:, 0] / res_no.unshadowed[:, 0]
+    assert np.all((res.config & 7) == Config.C022)
+    err, err_no = np.abs(ours - ref), np.abs(ours_no - ref)
+    print("sphere C022: mean error with MF", err.mean(), "without", err_no.mean(), (ours - ref).min(), (ours_no - ref).min())
+    assert err.mean() < 0.7 * err_no.mean()
+    # Chords and d(m) lie inside the convex shadow: the paper's polygon
+    # under-estimates the occluded part (RSB's points lie within eps |e| of
+    # the outline, a first-order shift of at most 4 * 0.5 * 0.1 * 0.9 in
+    # area, over the area 2 of the light).
+    assert np.all(ours >= ref - 0.09) and np.all(ours_no >= ours - 0.09)
+    assert err.mean() < 0.15

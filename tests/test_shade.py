@@ -30,6 +30,16 @@ def _lambert_of(geom, pts, nrm):
     return total
 
 
+def _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, res):
+    kept = shade_light(pts, nrm, light, occ, settings, q, prev, keep_pieces=True).pieces
+    raw = np.zeros(len(pts))
+    f = kept.domains.form_factor(pts[kept.pair_point], nrm[kept.pair_point])
+    np.add.at(raw, kept.pair_point, f)
+    un = res.unshadowed[:, 0] / light.radiance[0, 0]
+    assert np.all(raw >= -1e-12) and np.all(raw <= un * (1 + 1e-12) + 1e-15)
+    np.testing.assert_allclose(raw * light.radiance[0, 0], res.shadowed[:, 0], rtol=1e-12, atol=1e-15)
+
+
 def test_shadowed_matches_exact_lambert_near_light():
     # Points close to the light (strongly varying cosines): Lambert on the
     # algorithm's polygon vs Lambert on shapely's exact polygon.
@@ -44,7 +54,10 @@ def test_shadowed_matches_exact_lambert_near_light():
     np.testing.assert_allclose(res.unshadowed, full[:, None] * [2.0, 1.0, 0.5], rtol=1e-12)
     # 3 discontinuities, each within eps * L of the truth: dF <= 3 eps L * max |dF/dx| ~ bounded by 0.03 * F
     np.testing.assert_allclose(res.shadowed[:, 0] / 2.0, exact, atol=0.03 * full.max())
-    assert np.all(res.shadowed <= res.unshadowed + 1e-15)
+    # shade_faces clips shadowed to [0, unshadowed]; the unclipped sum of the
+    # algorithm's pieces must already lie there (and match the result), or
+    # the clip would be hiding a polygon that overshoots the light.
+    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, res)
 
 
 def test_culling_one_and_two_sided():
@@ -100,7 +113,7 @@ def test_determinism_and_chunking():
         np.testing.assert_array_equal(tests, a.tests)
         np.testing.assert_array_equal(cfg, a.config)
     assert len(set((a.config & 7).tolist())) >= 3  # a mix of configurations was exercised
-    assert np.all(a.shadowed <= a.unshadowed + 1e-15)
+    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, a)
 
 
 def test_tdf_coherence_saves_tests():
