@@ -456,3 +456,151 @@ def test_c022_curved_outline_sphere_form_factor():
     # area, over the area 2 of the light).
     assert np.all(ours >= ref - 0.09) and np.all(ours_no >= ours - 0.09)
     assert err.mean() < 0.15
+
+
+def _pair_polygons_match(ld, occ, eps, skip_split=True):
+    """Per (point, triangle) pair: the algorithm's minority polygon against
+    shapely's exact piece of the triangle with the minority's visibility
+    (occluded part when the majority vertices are visible, else the visible
+    part), vertex by vertex: every exact vertex (the odd corner, each edge
+    crossing) has an algorithm vertex within eps |e_max| of it, every
+    algorithm vertex lies within eps |e_max| of the exact piece's boundary
+    (an MF point is a true outline point: it may be accepted on a straight
+    outline because RSB's d1, d2 lie up to eps inside it), and the signed
+    areas agree to the first-order RSB bound."""
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+    dom = ld.domains
+    mask = unary_union(occ.shapes())
+    worst = 0.0
+    for i in range(len(dom.triangles)):
+        tri = dom.triangles[i, :, :2]
+        if dom.minority_counts[i, 1] and skip_split:
+            continue
+        T = Polygon(tri)
+        piece = T.intersection(mask) if not dom.minority_visible[i] else T.difference(mask)
+        k = dom.minority_counts[i, 0]
+        ours = dom.minority[i, 0, :k, :2]
+        L = max(np.linalg.norm(tri[j] - tri[(j + 1) % 3]) for j in range(3))
+        if piece.area < 1e-12:
+            assert k == 0
+            continue
+        from shapely.geometry import Point
+        exact_v = np.asarray(piece.exterior.coords)[:-1]
+        d = np.linalg.norm(ours[:, None] - exact_v[None], axis=2)
+        to_boundary = max(piece.exterior.distance(Point(*v)) for v in ours)
+        worst = max(worst, to_boundary / (eps * L), d.min(axis=0).max() / (eps * L))
+        assert to_boundary <= eps * L + 1e-9 and d.min(axis=0).max() <= eps * L + 1e-9
+        unit = np.array([0, 0, 1.0]) * np.sign(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+        got = abs(dom.visible_area(unit)[i] - (T.area if dom.base_visible[i] else 0.0))
+        assert abs(got - piece.area) <= _rsb_area_bound(tri, piece, eps) + 1e-12
+    return worst
+
+
+@pytest.mark.parametrize("name", [n for n in STRAIGHT if not n.startswith("C000")])
+def test_configuration_polygons_vertex_by_vertex(name):
+    occ, _ = STRAIGHT[name]
+    pts, nrm = _points()
+    _, res = visible_area_per_point(plane_light(TRI), occ, PAPER, pts, nrm)
+    _pair_polygons_match(res.pieces, occ, PAPER.epsilon)
+
+
+SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
+QUADS = {
+    # name: (occluder, Section 4 case (a)..(d) as 0..3)
+    "a_band": (LightPlaneOccluder(polygons=[[(0.8, -1), (1.2, -1), (1.2, 3), (0.8, 3)]]), 0),
+    "a_clear": (LightPlaneOccluder(), 0),
+    "b_corner": (LightPlaneOccluder(polygons=[[(-3, -3), (4, -3), (-3, 4)]]), 1),
+    "b_corner_visible": (LightPlaneOccluder(polygons=[[(4.2, -3), (9, -3), (9, 9), (-3, 9), (-3, 3.0)]]), 1),
+    "c_half": (LightPlaneOccluder(polygons=[[(-1, -1), (0.7, -1), (0.7, 3), (-1, 3)]]), 2),
+    "d_band": (LightPlaneOccluder(polygons=[[(2.5, -1), (3.5, -1), (-1, 3.5), (-1, 2.5)]]), 3),
+    # q1 and q3 occluded by two corner wedges, q0, q2 and the crossing (1, 1)
+    # visible: the diagonal q1-q3 (its ends differ from V(i)).
+    "d_corners": (LightPlaneOccluder(polygons=[[(0.4, -1), (4, -1), (4, 2.6)], [(-1, 0.4), (-1, 4), (2.6, 4)]]), 3),
+}
+
+
+@pytest.mark.parametrize("name", list(QUADS))
+def test_quad_cases_at_paper_tolerances(name):
+    occ, case = QUADS[name]
+    light = plane_light(SQUARE)
+    pts, nrm = above_points(np.random.default_rng(2).uniform(0.2, 1.6, (16, 2)), 1e3)
+    area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
+    ld = res.pieces
+    assert np.all(ld.quad_case[:, 0] == case)
+    _pair_polygons_match(ld, occ, PAPER.epsilon)
+    exact = exact_visible(SQUARE, occ).area
+    # Summed over the two triangles of the chosen diagonal, each bounded as above.
+    from shapely.geometry import Polygon
+    from shapely.ops import unary_union
+    mask = unary_union(occ.shapes()) if occ.shapes() else Polygon()
+    for p in range(len(pts)):
+        bound = 0.0
+        for i in np.flatnonzero(ld.pair_point == p):
+            T = Polygon(ld.domains.triangles[i, :, :2])
+            bound += _rsb_area_bound(ld.domains.triangles[i, :, :2], T.intersection(mask), PAPER.epsilon)
+        assert abs(area[p] - exact) <= bound + 1e-12
+    if case == 1:  # the diagonal through the odd corner q0
+        assert np.all(ld.quad_choice[:, 0] == 0)
+    if case == 3:
+        # V(i) at the diagonals' crossing (1, 1) decides: the chosen
+        # diagonal's ends differ from V(i) (Section 4 (d)).
+        from shapely.geometry import Point
+        i_occluded = any(g.contains(Point(1, 1)) for g in occ.shapes())
+        q0_occluded = any(g.contains(Point(0, 0)) for g in occ.shapes())
+        want = 0 if q0_occluded != i_occluded else 1
+        assert np.all(ld.quad_choice[:, 0] == want)
+        assert name != "d_corners" or want == 1
+
+
+def test_reversed_polygons_have_negative_area():
+    # visible_area is signed (a contour integral, like Lambert's): measured
+    # against the light's normal a clockwise triangle counts negative, and a
+    # minority polygon traversed against its triangle adds instead of
+    # removing.
+    from penumbra.core.triangle_source import TriangleDomains
+    tri = np.array([[[0, 0, 0], [2, 0, 0], [0, 2, 0]]], float)
+    minority = np.zeros((1, 2, 7, 3))
+    minority[0, 0, :3] = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]  # area 0.5, same orientation
+    minority[0, 0, 3:] = [0, 1, 0]
+    def dom(t, m, vis=False):
+        return TriangleDomains(config=np.zeros(1, np.uint8), base_visible=np.array([True]), minority=m,
+                               minority_counts=np.array([[3, 0]]), minority_visible=np.array([vis]), triangles=t,
+                               tests=np.zeros(1, np.int64), mf_accepted=np.zeros(1, bool))
+    up = np.array([0, 0, 1.0])
+    assert dom(tri, minority).visible_area(up)[0] == pytest.approx(2.0 - 0.5)
+    rev = minority.copy()
+    rev[0, 0, :3] = minority[0, 0, 2::-1]
+    assert dom(tri[:, ::-1], rev).visible_area(up)[0] == pytest.approx(-(2.0 - 0.5))
+    flipped = minority.copy()
+    flipped[0, 0, :3] = flipped[0, 0, 2::-1]
+    assert dom(tri, flipped).visible_area()[0] == pytest.approx(2.0 + 0.5)
+
+
+# ---------------------------------------------------------------------------
+# Tests per texel, pinned
+# ---------------------------------------------------------------------------
+
+def test_tests_per_point_pinned():
+    # A DECISION, not a measurement to tolerate: these exact totals are what
+    # the paper preset spends on fixed scenes at seed 0 (rows of points with
+    # TDF coherence, a disc C022/C011/C112 mix on a triangle and a band on a
+    # square). Any change of cost (a finder probing more or less, coherence
+    # lost, an extra RSB) fails here; if the change is intended, update the
+    # figures in the same commit and say why.
+    n = 24
+    xy = np.column_stack([np.linspace(0.1, 1.4, n), np.full(n, 0.35)])
+    pts, nrm = above_points(xy, 3.0)
+    q = np.arange(n, dtype=np.int64)
+    prev = np.arange(n, dtype=np.int64) - 1
+    occ = LightPlaneOccluder(discs=[(0.4, 0.4, 0.3)], height=1.0)
+    res = shade_light(pts, nrm, plane_light(TRI), occ, PAPER, q, prev)
+    band = LightPlaneOccluder(polygons=[[(0.8, -1), (1.1, -1), (1.3, 3), (1.0, 3)]], height=1.0)
+    res_q = shade_light(pts, nrm, plane_light(SQUARE), band, PAPER, q, prev)
+    print("pinned totals", int(res.tests.sum()), int(res_q.tests.sum()), res.config_counts)
+    assert int(res.tests.sum()) == PINNED_TRIANGLE
+    assert int(res_q.tests.sum()) == PINNED_SQUARE
+
+
+PINNED_TRIANGLE = 1266  # decision: paper preset, 24 points, seed 0 (C000 1, C002 3, C022 11, C011 9)
+PINNED_SQUARE = 1236  # decision: paper preset, 24 points, seed 0
