@@ -94,3 +94,35 @@ def visible_area_per_point(light, visibility, settings, points, normals, minimum
     area = np.zeros(n)
     np.add.at(area, ld.pair_point, ld.domains.visible_area())
     return area, res
+
+
+def rsb_area_bound(tri, occluded, eps):
+    """First-order bound on the area error of the paper's polygon for an
+    outline that is straight inside ``tri``: every vertex of the exact
+    occluded region that lies on an edge e of the triangle (not a corner) is
+    an RSB answer, off by less than eps |e| along e (RSB's final interval is
+    below 2 eps, answer its midpoint: Section 2.1); moving it by delta
+    along unit e changes the area by 0.5 delta |e x (next - prev)|. Plus the
+    second-order term (two neighbours both moved) eps^2 |e|^2 per vertex."""
+    from shapely.geometry import Polygon
+    tri = np.asarray(tri, float)
+    geoms = [occluded] if occluded.geom_type == "Polygon" else list(getattr(occluded, "geoms", []))
+    bound = 0.0
+    for g in geoms:
+        if g.is_empty or g.area == 0:
+            continue
+        ring = np.asarray(g.exterior.coords)[:-1]
+        n = len(ring)
+        for i, v in enumerate(ring):
+            for k in range(3):
+                a, b = tri[k], tri[(k + 1) % 3]
+                e = b - a
+                L = np.linalg.norm(e)
+                u = e / L
+                w = v - a
+                on_edge = abs(u[0] * w[1] - u[1] * w[0]) < 1e-9 and 1e-9 < w @ u < L - 1e-9
+                if on_edge:
+                    d = ring[(i + 1) % n] - ring[i - 1]
+                    bound += 0.5 * eps * L * abs(u[0] * d[1] - u[1] * d[0]) + (eps * L) ** 2
+    assert Polygon(tri).area > 0
+    return bound

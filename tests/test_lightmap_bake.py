@@ -12,10 +12,12 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from penumbra.core import raster  # noqa: E402
+from penumbra.core.bake import PointSet, bake_points  # noqa: E402
+from penumbra.core.configurations import CONFIG_NAMES  # noqa: E402
 from penumbra.core.reference import exact_shadow_factor  # noqa: E402
 from penumbra.operators import gather  # noqa: E402
 from penumbra.operators import demo  # noqa: E402
-from penumbra.operators.bake_job import BakeJob  # noqa: E402
+from penumbra.operators.bake_job import TESTS_HISTOGRAM_EDGES, BakeJob  # noqa: E402
 from penumbra.operators.bake_request import BakeRequest  # noqa: E402
 
 RES = 64
@@ -78,3 +80,13 @@ def test_stats_count_every_texel_once(baked):
     dom = st["dominant_configuration_texels"]
     assert set(dom) == {"C000", "C002", "C022", "C222", "C011", "C112"}
     assert sum(dom.values()) == RES * RES and dom["C011"] > 0
+    # The figures themselves, against one core bake of all the floor's
+    # texels at once (no bands): the job's per-band sums must add up to it.
+    tex, points = _texels(job)
+    whole = bake_points(PointSet(points, tex.normals, tex.query_ids, tex.prev), job.lights, job.visibility,
+                        job.settings, chunk_points=RES * RES, occluder_bounds=job.occluder_bounds)
+    assert st["tests_per_texel_mean"] == pytest.approx(whole.tests.sum() / (RES * RES), rel=1e-12)
+    hist = np.histogram(whole.tests, bins=TESTS_HISTOGRAM_EDGES)[0]
+    assert st["tests_per_texel_histogram"]["counts"] == hist.tolist()
+    codes = np.bincount(whole.config & 7, minlength=8)
+    assert dom == {name: int(codes[code]) for code, name in CONFIG_NAMES.items()}

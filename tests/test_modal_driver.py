@@ -1,22 +1,15 @@
 """The modal bake path without an event loop: ModalBakeDriver.tick() to the
 end, cancel half-way (nothing written, no Image changed), the operator's
 script path and the API giving the same pixels."""
-import importlib
-
 import bpy
 import numpy as np
 import pytest
 
 import penumbra
-
-try:
-    importlib.import_module("penumbra.operators.bake_job")
-except ImportError:  # pragma: no cover - only until bake_job.py exists
-    pytest.skip("operators/bake_job.py not written yet", allow_module_level=True)
-
-from penumbra import api  # noqa: E402
-from penumbra.operators import bake_operator  # noqa: E402
-from penumbra.operators.bake_request import BakeRequest  # noqa: E402
+from penumbra import api
+from penumbra.operators import bake_job  # noqa: F401  (an import error must fail, not skip)
+from penumbra.operators import bake_operator
+from penumbra.operators.bake_request import BakeRequest
 
 NAMES = ("DrvFloor", "DrvBox", "DrvKey")
 

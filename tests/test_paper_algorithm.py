@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import penumbra.core.minimum_finding as mf_mod
-from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
+from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
+                        visible_area_per_point)
 from penumbra.core.configurations import MF_USED, Config
 from penumbra.core.reference import exact_shadow_factor_spheres
 from penumbra.core.analytic_visibility import SphereOccluders
@@ -319,38 +320,6 @@ def test_vs_probes_an_interval_narrower_than_nu_once():
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 
 
-def _rsb_area_bound(tri, occluded, eps):
-    """First-order bound on the area error of the paper's polygon for an
-    outline that is straight inside ``tri``: every vertex of the exact
-    occluded region that lies on an edge e of the triangle (not a corner) is
-    an RSB answer, off by less than eps |e| along e (RSB's final interval is
-    below 2 eps, answer its midpoint: Section 2.1); moving it by delta
-    along unit e changes the area by 0.5 delta |e x (next - prev)|. Plus the
-    second-order term (two neighbours both moved) eps^2 |e|^2 per vertex."""
-    from shapely.geometry import Polygon
-    tri = np.asarray(tri, float)
-    geoms = [occluded] if occluded.geom_type == "Polygon" else list(getattr(occluded, "geoms", []))
-    bound = 0.0
-    for g in geoms:
-        if g.is_empty or g.area == 0:
-            continue
-        ring = np.asarray(g.exterior.coords)[:-1]
-        n = len(ring)
-        for i, v in enumerate(ring):
-            for k in range(3):
-                a, b = tri[k], tri[(k + 1) % 3]
-                e = b - a
-                L = np.linalg.norm(e)
-                u = e / L
-                w = v - a
-                on_edge = abs(u[0] * w[1] - u[1] * w[0]) < 1e-9 and 1e-9 < w @ u < L - 1e-9
-                if on_edge:
-                    d = ring[(i + 1) % n] - ring[i - 1]
-                    bound += 0.5 * eps * L * abs(u[0] * d[1] - u[1] * d[0]) + (eps * L) ** 2
-    assert Polygon(tri).area > 0
-    return bound
-
-
 def _rect(c0, c1, w):
     c0, c1 = np.array(c0, float), np.array(c1, float)
     d = (c1 - c0) / np.linalg.norm(c1 - c0)
@@ -383,7 +352,7 @@ def test_configuration_at_paper_tolerances(name):
     visible = exact_visible(TRI, occ)
     from shapely.geometry import Polygon
     occluded = Polygon(TRI).difference(visible)
-    bound = _rsb_area_bound(TRI, occluded, PAPER.epsilon) + 1e-12
+    bound = rsb_area_bound(TRI, occluded, PAPER.epsilon) + 1e-12
     assert np.all((res.config & 7) == expected)
     err = np.abs(area - visible.area)
     assert err.max() <= bound, (err.max(), bound)
@@ -493,7 +462,7 @@ def _pair_polygons_match(ld, occ, eps, skip_split=True):
         assert to_boundary <= eps * L + 1e-9 and d.min(axis=0).max() <= eps * L + 1e-9
         unit = np.array([0, 0, 1.0]) * np.sign(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
         got = abs(dom.visible_area(unit)[i] - (T.area if dom.base_visible[i] else 0.0))
-        assert abs(got - piece.area) <= _rsb_area_bound(tri, piece, eps) + 1e-12
+        assert abs(got - piece.area) <= rsb_area_bound(tri, piece, eps) + 1e-12
     return worst
 
 
@@ -538,7 +507,7 @@ def test_quad_cases_at_paper_tolerances(name):
         bound = 0.0
         for i in np.flatnonzero(ld.pair_point == p):
             T = Polygon(ld.domains.triangles[i, :, :2])
-            bound += _rsb_area_bound(ld.domains.triangles[i, :, :2], T.intersection(mask), PAPER.epsilon)
+            bound += rsb_area_bound(ld.domains.triangles[i, :, :2], T.intersection(mask), PAPER.epsilon)
         assert abs(area[p] - exact) <= bound + 1e-12
     if case == 1:  # the diagonal through the odd corner q0
         assert np.all(ld.quad_choice[:, 0] == 0)

@@ -87,12 +87,36 @@ def test_chunking_is_bit_identical_with_subdivision():
 
 
 def test_depth_zero_is_the_papers_algorithm():
+    # The paper preset (max_depth 0, no chord refinement) is Sections 2-4
+    # and nothing else: shade_light's answer and tests are exactly those of
+    # the paper's per-light pipeline run by hand (light_domains, Lambert on
+    # its pieces, clipped), so no validation test, subdivision or fallback
+    # sample is added. The standard preset on the same points does add
+    # them (its tests differ), so the equality below can fail.
+    from penumbra.core.polygon_source import light_domains, light_layout
+    from penumbra.core.subdivision import face_geometry
+
     sc = fig7_scene("triangle")
     pts, nrm, q, prev = sc.floor_grid(16)
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
-    a = shade_light(pts, nrm, sc.light, vis, Settings.preset("standard", max_depth=0), q, prev)
+    paper = Settings.preset("paper")
+    a = shade_light(pts, nrm, sc.light, vis, paper, q, prev)
+    active, sign, un = face_geometry(pts, nrm, sc.light)
+    ld = light_domains(sc.light, light_layout(sc.light), vis, pts, active, q, prev, paper)
+    sh = np.zeros_like(un)
+    f = ld.domains.form_factor(pts[ld.pair_point], nrm[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
+    np.add.at(sh, (ld.pair_point, ld.pair_face), f)
+    np.testing.assert_array_equal(a.tests, ld.tests)
+    np.testing.assert_allclose(a.shadowed, np.clip(sh, 0.0, un) @ sc.light.radiance, rtol=1e-12, atol=0.0)
     assert a.config_counts["subdivided"] == 0 and not np.any(a.config & SUBDIVIDED)
+    assert a.config_counts["fallback"] == 0
+    std = shade_light(pts, nrm, sc.light, vis, Settings.preset("standard"), q, prev)
+    assert std.tests.sum() > a.tests.sum()
+    # And the paper's answer is close to the exact one on this in-class scene.
+    exact = exact_shadow_factor(pts, nrm, sc.light, sc.occluder_vertices)
+    print("paper preset penumbra RMSE", _pen_rmse(a, exact))
+    assert _pen_rmse(a, exact) < 0.05
 
 
 def test_weak_light_is_skipped_at_zero_tests():

@@ -10,7 +10,8 @@ shapely's exact "light minus occluder", n_d = number of discontinuities.
 import numpy as np
 import pytest
 
-from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
+from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
+                        visible_area_per_point)
 from penumbra.core.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
                                           dominant_config)
 from penumbra.core.settings import Settings
@@ -51,7 +52,11 @@ def test_configuration_area_within_bound(name):
     exact = exact_visible(TRI, occ).area
     assert np.all((res.config & 7) == expected)
     assert res.config_counts[expected.name] == len(pts)
-    bound = 0.5 * n_d * SETTINGS.epsilon * L_MAX * DIAM + 1e-9
+    # The first-order bound of each crossing's RSB error (lightplane.rsb_area_bound),
+    # not the loose 0.5 n_d eps L diam of the module docstring.
+    from shapely.geometry import Polygon
+    bound = rsb_area_bound(TRI, Polygon(TRI).difference(exact_visible(TRI, occ)), SETTINGS.epsilon) + 1e-12
+    assert n_d == 0 or bound < 0.5 * n_d * SETTINGS.epsilon * L_MAX * DIAM
     assert np.abs(area - exact).max() <= bound
     # The Lambert-integrated shadow factor (point far away: ~ area ratio) agrees too.
     ratio = res.shadowed[:, 0] / res.unshadowed[:, 0]
