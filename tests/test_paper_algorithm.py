@@ -573,3 +573,40 @@ def test_tests_per_point_pinned():
 
 PINNED_TRIANGLE = 1266  # decision: paper preset, 24 points, seed 0 (C000 1, C002 3, C022 11, C011 9)
 PINNED_SQUARE = 1236  # decision: paper preset, 24 points, seed 0
+
+
+def test_c002_split_at_paper_tolerances():
+    # Section 3.2: a wedge pierces e01 only (tip (1.0, 0.6) inside T). The
+    # two crossings d0, d1 on e01, m their midpoint (V(m) != V(v2)), RSB on
+    # m -> v2 gives d2, and T splits along m-v2 into (m, v2, v0) and
+    # (m, v1, v2), each a C011 with odd vertex m and its own MF.
+    from shapely.geometry import LineString, Polygon
+    wedge = [(0.0, -1), (2.0, -1), (1.0, 0.6)]  # crosses e01 over 0.75 > nu |e01|: VS always finds it
+    occ = LightPlaneOccluder(polygons=[wedge])
+    light = plane_light(TRI)
+    pts, nrm = _points()
+    area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
+    area_no, _ = visible_area_per_point(light, occ, PAPER, pts, nrm, minimum_finding=False)
+    dom = res.pieces.domains
+    assert np.all((res.config & 7) == Config.C002)
+    assert np.all(dom.minority_counts[:, 0] >= 3) and np.all(dom.minority_counts[:, 1] >= 3)
+    # Exact crossings of e01 (y = 0) with the wedge: x = 0.625 and 1.375, midpoint 1.
+    eps_l = PAPER.epsilon * 2.0
+    m = dom.minority[:, 0, 0, :2]  # each half starts at its odd vertex m
+    np.testing.assert_array_equal(m, dom.minority[:, 1, 0, :2])
+    assert np.all(np.abs(m[:, 0] - 1.0) <= eps_l) and np.all(m[:, 1] == 0.0)
+    # d2 on m -> v2, within eps |m v2| of where that segment leaves the wedge.
+    for i in range(len(pts)):
+        seg = LineString([m[i], (0.0, 2.0)])
+        cross = seg.intersection(Polygon(wedge).exterior)
+        pts_x = np.array([cross.coords[0]] if cross.geom_type == "Point" else [g.coords[0] for g in cross.geoms])
+        half_a = dom.minority[i, 0, : dom.minority_counts[i, 0], :2]
+        d = np.linalg.norm(half_a[:, None] - pts_x[None], axis=2).min()
+        assert d <= PAPER.epsilon * np.linalg.norm(m[i] - [0.0, 2.0]) + 1e-9
+    # Both halves carry MF (the tip is nearest v1v2 in half B); MF's vertex
+    # brings the polygon nearer the truth than the chords alone.
+    exact = exact_visible(TRI, occ).area
+    err, err_no = np.abs(area - exact), np.abs(area_no - exact)
+    assert np.all(err <= err_no + 1e-12)  # equal where MF finds no point nearer than d1, d2
+    assert err.mean() < 0.3 * err_no.mean() and err.max() < 0.5 * err_no.max()
+    assert np.mean(res.config & MF_USED != 0) > 0.8
