@@ -16,7 +16,8 @@ import numpy as np
 class PolygonLight:
     """One light: ``vertices`` (V, 3) in world space, ``faces`` a tuple of
     vertex-index arrays (each a planar convex polygon, counter-clockwise seen
-    from the emitting side), ``radiance`` (F, 3) per face in Cycles' units
+    from the emitting side; a non-convex or self-intersecting face is
+    refused with a ValueError), ``radiance`` (F, 3) per face in Cycles' units
     (emission colour × strength). ``one_sided`` lights emit only towards the
     side their face normals point to (Blender area lights); emissive meshes
     emit from both sides, as Cycles' mesh lights do."""
@@ -58,6 +59,20 @@ class PolygonLight:
             n = n / area
             if np.abs((p - p.mean(axis=0)) @ n).max() > 1e-6 * scale:
                 raise ValueError(f"light {self.name!r}: face {i} is not planar")
+            # Convex (Section 4 splits a quad along a diagonal and case (d)
+            # tests the diagonals' crossing, which lies outside a non-convex
+            # quad; the fixed fan of an n-gon likewise needs a convex face):
+            # every turn has the sign of the normal, and the turns add up
+            # to one revolution (a star polygon turns twice).
+            e = np.roll(p, -1, axis=0) - p
+            e_next = np.roll(e, -1, axis=0)
+            turn = np.cross(e, e_next) @ n
+            if turn.min() < -1e-9 * scale * scale:
+                raise ValueError(f"light {self.name!r}: face {i} is not convex (split it into convex "
+                                 f"polygons or triangles; emissive meshes are split by the gatherer)")
+            ang = np.arctan2(turn, np.einsum("ij,ij->i", e, e_next))
+            if abs(ang.sum() - 2.0 * np.pi) > 1e-6:
+                raise ValueError(f"light {self.name!r}: face {i} is self-intersecting (not a convex polygon)")
             normals.append(n)
             areas.append(area)
         object.__setattr__(self, "vertices", verts)

@@ -239,6 +239,10 @@ def _planar_convex(co, loop_vert, start, count):
     e1 = p[nxt] - p
     turn = np.einsum("ij,ij->i", np.cross(e1, e1[nxt]), n[poly])
     ok &= np.minimum.reduceat(turn, start) >= -1e-12 * np.maximum(ext, 1e-300) ** 2
+    # One revolution in all: a self-intersecting (star) polygon turns the
+    # same way at every corner but twice around; PolygonLight refuses it.
+    winding = np.add.reduceat(np.arctan2(turn, np.einsum("ij,ij->i", e1, e1[nxt])), start)
+    ok &= np.abs(winding - 2.0 * np.pi) <= 1e-6
     return ok
 
 

@@ -523,3 +523,20 @@ def test_precheck_module_cache_is_bounded():
     for res in range(1, 2 * bake_job._PRECHECK_CACHE_SIZE + 2):
         precheck(bpy.context.scene, request(None, resolution=res))
     assert len(bake_job._precheck_cache) <= bake_job._PRECHECK_CACHE_SIZE
+
+
+def test_light_faces_must_be_convex():
+    # The core works on convex faces only (Section 4: case (d) tests the
+    # diagonals' crossing, which a non-convex quad does not contain).
+    from penumbra.core.light import PolygonLight
+    dart = np.array([[0, 0, 0], [2, 1, 0], [0, 2, 0], [0.8, 1, 0]], float)
+    with pytest.raises(ValueError, match="face 0 is not convex"):
+        PolygonLight("dart", dart, (np.arange(4),), np.ones(3))
+    a = np.pi / 2 + 4 * np.pi / 5 * np.arange(5)
+    star = np.stack([np.cos(a), np.sin(a), np.zeros(5)], axis=1)
+    with pytest.raises(ValueError, match="face 0 is self-intersecting"):
+        PolygonLight("star", star, (np.arange(5),), np.ones(3))
+    # Convex, either orientation, and with a collinear (zero-turn) vertex: accepted.
+    sq = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0]], float)
+    assert PolygonLight("sq", sq, (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)
+    assert PolygonLight("sq", sq[::-1], (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)

@@ -280,3 +280,20 @@ def test_fig7_demo_scene(light):
     # The emissive triangle has shadow casting off, so only floor + 3 objects.
     assert len(t) == 128 + sum(len(ob.data.loop_triangles) for ob in bpy.data.objects
                                if ob.name in demo.OCCLUDERS)
+
+
+def test_emissive_mesh_with_non_convex_quad_and_star_face():
+    # PolygonLight refuses non-convex and self-intersecting faces (Section 4
+    # needs a convex quad: case (d) tests the diagonals' crossing), so the
+    # gatherer must split them: a dart-shaped quad and a pentagram become
+    # triangles, a convex quad stays whole.
+    dart = [(0, 0, 0), (2, 1, 0), (0, 2, 0), (0.8, 1, 0)]  # reflex corner at (0.8, 1)
+    star = [(np.cos(a) + 5, np.sin(a), 0) for a in np.pi / 2 + 4 * np.pi / 5 * np.arange(5)]
+    square = [(10, 0, 0), (11, 0, 0), (11, 1, 0), (10, 1, 0)]
+    ob = mesh_object("Dart", dart + star + square, [(0, 1, 2, 3), tuple(range(4, 9)), (9, 10, 11, 12)],
+                     [emission_material(1.0)])
+    (light,) = gather.gather_lights(dg())
+    sizes = sorted(len(f) for f in light.faces)
+    assert sizes.count(4) == 1 and all(s == 3 for s in sizes if s != 4)
+    assert len(sizes) == 1 + 2 + 3  # the square; the dart's 2 triangles; the star's 3
+    assert math.isclose(sum(light.areas[i] for i, f in enumerate(light.faces) if len(f) == 4), 1.0)
