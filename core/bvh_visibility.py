@@ -7,6 +7,13 @@ length. BVHTree has no batch query, so the per-ray Python loop is unavoidable;
 it is kept as tight as possible (directions and lengths precomputed with
 numpy, locals bound, one list comprehension over ``tolist()`` data).
 
+Precision: mathutils stores the tree and the rays in float32, so far from
+the origin the segment trim and the surface offsets fall below one ulp. As
+in ``embree_visibility.py``, the scene is translated so its bounding-box
+centre is the origin (a float64 subtraction, before mathutils rounds), and
+every ray origin is moved by the same amount; lengths and directions do not
+change, nor do hit distances and normals.
+
 ``mathutils`` is imported lazily: in the ``bpy`` wheel it exists only after
 ``import bpy``, and ``core`` itself never imports Blender.
 """
@@ -77,9 +84,10 @@ class BVHTreeVisibility(Visibility):
         self.vertices = verts
         self.triangles = tris
         self.n_triangles = len(tris)
+        self._shift = 0.5 * (verts.min(axis=0) + verts.max(axis=0)) if len(verts) else np.zeros(3)
         # epsilon=0: no fattening of triangles; the segment trim is the only slack.
         self._tree = (
-            BVHTree.FromPolygons(verts.tolist(), tris.tolist(), all_triangles=True, epsilon=0.0)
+            BVHTree.FromPolygons((verts - self._shift).tolist(), tris.tolist(), all_triangles=True, epsilon=0.0)
             if len(tris)
             else None
         )
@@ -89,6 +97,7 @@ class BVHTreeVisibility(Visibility):
         if self._tree is None:
             return np.zeros(n, dtype=bool)
         d = targets - origins
+        origins = origins - self._shift  # float64, before mathutils' float32
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
         ok = length > 0.0
         u = np.zeros_like(d)
@@ -113,6 +122,7 @@ class BVHTreeVisibility(Visibility):
         if self._tree is None or n == 0:
             return hit, dist, normal, face
         u = directions  # unit length (Visibility.first_hit)
+        origins = origins - self._shift
         cast = self._tree.ray_cast
         with _gc_paused():
             res = [cast(o, v, max_distance) for o, v in zip(origins.tolist(), u.tolist())]

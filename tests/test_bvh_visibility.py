@@ -164,3 +164,26 @@ def _seg_seg_dist(p0, p1, a0, a1):
     s = np.clip((b * tt - c) / a, 0, 1)
     diff = p0 + s[:, None] * d1 - (a0 + tt[:, None] * d2)
     return np.linalg.norm(diff, axis=1)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_far_from_the_origin(backend):
+    # mathutils and Embree are float32: 3e5 from the origin one ulp is
+    # 0.03, far above the 1e-4 segment trim and the surface offsets. The
+    # backends translate the scene by its bounding-box centre in float64
+    # first, so the same cube answers exactly as it does at the origin.
+    far = np.array([3e5, -2e5, 1e5])
+    v, t = unit_cube(centre=far)
+    vis, _ = make_visibility(v, t, backend=backend, segment_epsilon=1e-4)
+    o = np.array([[0.1, 0.2, 0.5], [0.1, 0.2, 0.5], [0.3, -0.1, 0.5]]) + far
+    q = np.array([[0.1, 0.2, 2.0], [1.5, 0.2, 1.0], [0.3, -0.1, 0.5 + 1e-3]]) + far
+    assert not vis.occluded(o, q).any()  # leaving the top face: not self-shadowed
+    assert not vis.occluded(q[:2], o[:2]).any()  # ending on it
+    assert vis.occluded(o[:1], far + [[0.1, 0.2, -2.0]]).all()  # through the cube
+    # Segments passing 2e-3 above the top face (below float32's 0.03 there):
+    # clear; 2e-3 below it: blocked.
+    a = far + np.array([[-2.0, 0.0, 0.502], [-2.0, 0.0, 0.498]])
+    b = far + np.array([[2.0, 0.0, 0.502], [2.0, 0.0, 0.498]])
+    assert vis.occluded(a, b).tolist() == [False, True]
+    hit, dist, normal, _ = vis.first_hit(far + [[0.0, 0.0, 3.0]], np.array([[0.0, 0.0, -1.0]]))
+    assert hit[0] and abs(dist[0] - 2.5) < 1e-5 and np.allclose(normal[0], [0, 0, 1], atol=1e-6)
