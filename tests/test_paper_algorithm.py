@@ -188,16 +188,18 @@ class _Recording(Visibility):
     """Segments along x from 0 to 1 (row in the origin's y); occluded where
     x lies in [lo_i, hi_i]. Records every probed (row, x)."""
 
-    def __init__(self, lo, hi):
+    def __init__(self, lo, hi, hole=False):
         super().__init__(segment_epsilon=0.0)
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
+        self.hole = hole  # True: visible only in [lo, hi] (a "visibility hole")
         self.log = []
 
     def _blocked(self, origins, targets):
         row = origins[:, 1].astype(int)
         x = targets[:, 0]
         self.log.append((row.copy(), x.copy()))
-        return (x >= self.lo[row]) & (x <= self.hi[row])
+        inside = (x >= self.lo[row]) & (x <= self.hi[row])
+        return ~inside if self.hole else inside
 
     def probes(self):
         rows = np.concatenate([r for r, _ in self.log])
@@ -262,6 +264,34 @@ def test_tdf_p1_guesses_then_searches_between_p1_and_the_changed_end():
     assert np.allclose([c[0] for c in calls2], 0.35)
     first_vs = np.array([c[1] for c in calls2])
     assert np.all(first_vs <= 0.7 + 1e-12) and first_vs.min() < 0.1 and first_vs.max() > 0.6
+
+
+def test_tdf_with_both_ends_occluded():
+    # The same heuristics when V(0) = V(1) = occluded (a visibility hole,
+    # Section 3's "convex visibility holes"). P = 1 with V(0) visible at the
+    # previous pixel: now V(0) is occluded, so the end that changed is
+    # t_v = 0 and the guess is p1 / 2.
+    m = 200
+    vis = _Recording(np.full(m, 0.05), np.full(m, 0.2), hole=True)
+    probe = _probe(vis, m)
+    count, p = tdf(probe, np.arange(m), np.zeros(m, bool), np.ones(m, int), np.tile([0.25, np.nan], (m, 1)),
+                   np.ones(m, bool), 0.25, 0.05)
+    calls = _first_calls(vis, m)
+    assert np.allclose([c[0] for c in calls], 0.125)  # a hit: V(0.125) visible != V(ends)
+    assert max(c[1] for c in calls) <= 0.125  # then RSB on [0, m], no search
+    assert np.all(count == 2) and np.abs(p - [0.05, 0.2]).max() <= 0.05
+    # P = 2 inside a hole: the guess (0.2 + 0.4)/2 = 0.3 is visible: found
+    # with that one test, then the two RSBs (no search).
+    vis = _Recording(np.full(m, 0.25), np.full(m, 0.35), hole=True)
+    probe = _probe(vis, m)
+    count, p = tdf(probe, np.arange(m), np.zeros(m, bool), np.full(m, 2), np.tile([0.2, 0.4], (m, 1)),
+                   np.zeros(m, bool), 0.25, 0.05)
+    assert np.all(count == 2) and np.abs(p - [0.25, 0.35]).max() <= 0.05
+    calls = _first_calls(vis, m)
+    assert np.allclose([c[0] for c in calls], 0.3)
+    # The next probe is already RSB's on [0, m] (no Voronoi Search, whose
+    # first probe would be uniform on [0, 1]).
+    assert max(c[1] for c in calls) <= 0.3
 
 
 def test_tdf_p1_vs_stays_inside_p1_tv():
