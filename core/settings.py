@@ -40,8 +40,10 @@ class Settings:
     # Relative trim of both ends of every visibility segment, so a light's
     # own surface and the receiver do not shadow themselves.
     segment_epsilon: float = 1e-4
-    # Source subdivision (issues 6/7): 0 = the paper's algorithm as is.
-    max_depth: int = 0
+    # Source subdivision with validation and the stratified fallback
+    # (core/subdivision.py): 0 = the paper's algorithm as is. The field
+    # defaults are the "standard" preset's (the default quality).
+    max_depth: int = 2
     subdivision_tolerance: float = 0.0
     # Skip lights whose unshadowed contribution is below this fraction of the
     # point's strongest light (0 = never skip).

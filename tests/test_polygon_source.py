@@ -13,7 +13,7 @@ from penumbra.core.polygon_source import light_layout
 from penumbra.core.settings import Settings
 
 SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
-SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1)
+SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, max_depth=0)  # Section 4 with outline refinement, no subdivision
 DIAM = np.sqrt(8.0)
 
 QUAD_CASES = {

@@ -20,6 +20,7 @@ def test_standard_is_the_repaired_default():
     assert DEFAULT_QUALITY == "standard"
     s = Settings.preset("standard")
     assert (s.epsilon, s.nu, s.mu, s.chord_refinement, s.max_depth) == (0.05, 0.25, 0.333, 2, 2)
+    assert Settings() == s  # the field defaults are the default preset's
     assert BakeRequest().quality == "standard"
     from penumbra.api import BakeSettings
     assert BakeSettings().quality == "standard"

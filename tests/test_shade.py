@@ -30,8 +30,11 @@ def _lambert_of(geom, pts, nrm):
     return total
 
 
-def _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, res):
-    kept = shade_light(pts, nrm, light, occ, settings, q, prev, keep_pieces=True).pieces
+def _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev):
+    # Without subdivision, so the pieces are the whole answer.
+    settings = settings.with_(max_depth=0)
+    res = shade_light(pts, nrm, light, occ, settings, q, prev, keep_pieces=True)
+    kept = res.pieces
     raw = np.zeros(len(pts))
     f = kept.domains.form_factor(pts[kept.pair_point], nrm[kept.pair_point])
     np.add.at(raw, kept.pair_point, f)
@@ -47,7 +50,7 @@ def test_shadowed_matches_exact_lambert_near_light():
     occ = LightPlaneOccluder(polygons=[[(-3, -3), (4, -3), (-3, 4)]])  # case (b), straight outline
     pts, nrm = above_points([[0.3, 0.4], [1.0, 1.0], [1.7, 0.2], [2.5, 2.5]], 0.7)
     q, prev = _ids(len(pts))
-    settings = Settings(epsilon=0.01, nu=0.1, mu=0.1)
+    settings = Settings(epsilon=0.01, nu=0.1, mu=0.1, max_depth=0)
     res = shade_light(pts, nrm, light, occ, settings, q, prev)
     exact = _lambert_of(exact_visible(SQUARE, occ), pts, nrm)
     full = _lambert_of(exact_visible(SQUARE, LightPlaneOccluder()), pts, nrm)
@@ -57,7 +60,7 @@ def test_shadowed_matches_exact_lambert_near_light():
     # shade_faces clips shadowed to [0, unshadowed]; the unclipped sum of the
     # algorithm's pieces must already lie there (and match the result), or
     # the clip would be hiding a polygon that overshoots the light.
-    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, res)
+    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev)
 
 
 def test_culling_one_and_two_sided():
@@ -102,7 +105,7 @@ def test_determinism_and_chunking():
     light = plane_light(HEX)
     occ = LightPlaneOccluder(discs=[(0.2, 0.1, 0.45)], polygons=[[(-2, 0.55), (2, 0.55), (2, 0.75), (-2, 0.75)]], height=0.6)
     q = np.arange(len(pts), dtype=np.int64) * 7 + 3
-    settings = Settings()
+    settings = Settings(max_depth=0)  # the paper's pipeline plus outline refinement (subdivision: test_subdivision)
     a = shade_light(pts, nrm, light, occ, settings, q, prev)
     b = shade_light(pts, nrm, light, occ, settings, q, prev)
     np.testing.assert_array_equal(a.shadowed, b.shadowed)
@@ -113,7 +116,7 @@ def test_determinism_and_chunking():
         np.testing.assert_array_equal(tests, a.tests)
         np.testing.assert_array_equal(cfg, a.config)
     assert len(set((a.config & 7).tolist())) >= 3  # a mix of configurations was exercised
-    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev, a)
+    _assert_pieces_within_light(pts, nrm, light, occ, settings, q, prev)
 
 
 def test_tdf_coherence_saves_tests():
@@ -125,7 +128,7 @@ def test_tdf_coherence_saves_tests():
     xy = np.column_stack([np.linspace(0.5, 1.5, 200), np.full(200, 1.0)])
     pts, nrm = above_points(xy, 3.0)
     q = np.arange(200, dtype=np.int64)
-    settings = Settings(epsilon=0.005, chord_refinement=0)  # the edge sweep alone; nu = 0.25 > the band's t-width 0.15: VS alone may miss it
+    settings = Settings(epsilon=0.005, chord_refinement=0, max_depth=0)  # the edge sweep alone; nu = 0.25 > the band's t-width 0.15: VS alone may miss it
     coherent = shade_light(pts, nrm, light, occ, settings, q, np.arange(200, dtype=np.int64) - 1)
     cold = shade_light(pts, nrm, light, occ, settings, q, np.full(200, -1, dtype=np.int64))
     print("coherence: tests/point", coherent.tests.mean(), "vs", cold.tests.mean())
@@ -154,7 +157,7 @@ def test_box_over_square_light_3d():
     pts = np.column_stack([x, 0.3 * np.ones_like(x), np.zeros_like(x)])
     nrm = np.tile([0, 0, 1.0], (len(x), 1))
     q, prev = np.arange(len(x), dtype=np.int64), np.arange(len(x), dtype=np.int64) - 1
-    res = shade_light(pts, nrm, light, box, Settings(epsilon=0.02, nu=0.1, mu=0.2), q, prev)
+    res = shade_light(pts, nrm, light, box, Settings(epsilon=0.02, nu=0.1, mu=0.2, max_depth=0), q, prev)
     corners = np.array([[a, b, c] for a in (lo[0], hi[0]) for b in (lo[1], hi[1]) for c in (lo[2], hi[2])])
     truth = exact_shadow_factor(pts, nrm, light, [corners])
     ours = res.shadowed[:, 0] / res.unshadowed[:, 0]

@@ -18,7 +18,7 @@ from penumbra.core.settings import Settings
 
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 L_MAX = DIAM = np.sqrt(8.0)
-SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, chord_refinement=0)  # the paper's polygon
+SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, chord_refinement=0, max_depth=0)  # the paper's polygon, no repairs
 
 
 def _rect(c0, c1, w):
@@ -104,7 +104,7 @@ def test_fig2_sweep_continuity():
     until it pierces it (C011 -> C112). With MF the visible area changes
     continuously; without MF it jumps when the edge is pierced."""
     light = plane_light(TRI)
-    settings = Settings(epsilon=0.01, nu=0.05, mu=0.05, chord_refinement=0)  # the paper's polygon
+    settings = Settings(epsilon=0.01, nu=0.05, mu=0.05, chord_refinement=0, max_depth=0)  # the paper's polygon
     dists = np.linspace(0.30, 0.85, 56)
     pts, nrm = above_points([[0.4, 0.4]], 1e3)
     q = np.zeros(1, dtype=np.int64)  # same random numbers at every step
