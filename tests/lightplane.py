@@ -104,7 +104,6 @@ def rsb_area_bound(tri, occluded, eps):
     below 2 eps, answer its midpoint: Section 2.1); moving it by delta
     along unit e changes the area by 0.5 delta |e x (next - prev)|. Plus the
     second-order term (two neighbours both moved) eps^2 |e|^2 per vertex."""
-    from shapely.geometry import Polygon
     tri = np.asarray(tri, float)
     geoms = [occluded] if occluded.geom_type == "Polygon" else list(getattr(occluded, "geoms", []))
     bound = 0.0

@@ -10,12 +10,15 @@ the code's own output.
 import numpy as np
 import pytest
 
+from shapely.geometry import LineString, Point, Polygon
+from shapely.ops import unary_union
+
 import penumbra.core.minimum_finding as mf_mod
 from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
                         visible_area_per_point)
 from penumbra.core.configurations import MF_USED, Config
-from penumbra.core.reference import exact_shadow_factor_spheres
 from penumbra.core.analytic_visibility import SphereOccluders
+from penumbra.core.reference import exact_shadow_factor_spheres
 from penumbra.core.segment_probe import SegmentProbe
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
@@ -113,7 +116,7 @@ def test_mf_middle_branch(monkeypatch):
 def test_mf_rejects_d_above_both_ends(monkeypatch):
     # Fig. 4 first test: D(mid) > D(lo) and D(mid) > D(hi) -> FALSE (concave
     # downward), after the single D(mid) evaluation.
-    res = _mf(monkeypatch, lambda f: 1.0 - (f - 0.5) ** 2 * 0.5 + 0.0 * f)
+    res = _mf(monkeypatch, lambda f: 1.0 - 0.5 * (f - 0.5) ** 2)
     assert not res.returned_true.any() and not res.accepted.any()
     assert np.all(res.tests == 1)
 
@@ -380,7 +383,6 @@ def test_configuration_at_paper_tolerances(name):
     pts, nrm = _points()
     area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
     visible = exact_visible(TRI, occ)
-    from shapely.geometry import Polygon
     occluded = Polygon(TRI).difference(visible)
     bound = rsb_area_bound(TRI, occluded, PAPER.epsilon) + 1e-12
     assert np.all((res.config & 7) == expected)
@@ -404,14 +406,13 @@ def test_c022_curved_outline_disc():
     # exact nearest point c + r (1, 1)/sqrt2. The algorithm's area must be
     # nearer the exact disc-cut area than the chord-only polygon, and
     # within the RSB bound plus the caps the exact 5-gon leaves.
-    from shapely.geometry import Point, Polygon
     c, r = np.array([0.35, 0.35]), 0.45
     occ = LightPlaneOccluder(discs=[(c[0], c[1], r)])
     light = plane_light(TRI)
     pts, nrm = _points(32)
     area, res = visible_area_per_point(light, occ, PAPER, pts, nrm)
     area_no, _ = visible_area_per_point(light, occ, PAPER, pts, nrm, minimum_finding=False)
-    exact = exact_visible(TRI, occ, ).area
+    exact = exact_visible(TRI, occ).area
     assert np.all((res.config & 7) == Config.C022)
     assert np.mean((res.config & MF_USED) != 0) > 0.9
     h = np.sqrt(r * r - c[1] ** 2)
@@ -467,8 +468,6 @@ def _pair_polygons_match(ld, occ, eps, skip_split=True):
     (an MF point is a true outline point: it may be accepted on a straight
     outline because RSB's d1, d2 lie up to eps inside it), and the signed
     areas agree to the first-order RSB bound."""
-    from shapely.geometry import Polygon
-    from shapely.ops import unary_union
     dom = ld.domains
     mask = unary_union(occ.shapes())
     worst = 0.0
@@ -484,7 +483,6 @@ def _pair_polygons_match(ld, occ, eps, skip_split=True):
         if piece.area < 1e-12:
             assert k == 0
             continue
-        from shapely.geometry import Point
         exact_v = np.asarray(piece.exterior.coords)[:-1]
         d = np.linalg.norm(ours[:, None] - exact_v[None], axis=2)
         to_boundary = max(piece.exterior.distance(Point(*v)) for v in ours)
@@ -530,8 +528,6 @@ def test_quad_cases_at_paper_tolerances(name):
     _pair_polygons_match(ld, occ, PAPER.epsilon)
     exact = exact_visible(SQUARE, occ).area
     # Summed over the two triangles of the chosen diagonal, each bounded as above.
-    from shapely.geometry import Polygon
-    from shapely.ops import unary_union
     mask = unary_union(occ.shapes()) if occ.shapes() else Polygon()
     for p in range(len(pts)):
         bound = 0.0
@@ -544,7 +540,6 @@ def test_quad_cases_at_paper_tolerances(name):
     if case == 3:
         # V(i) at the diagonals' crossing (1, 1) decides: the chosen
         # diagonal's ends differ from V(i) (Section 4 (d)).
-        from shapely.geometry import Point
         i_occluded = any(g.contains(Point(1, 1)) for g in occ.shapes())
         q0_occluded = any(g.contains(Point(0, 0)) for g in occ.shapes())
         want = 0 if q0_occluded != i_occluded else 1
@@ -610,7 +605,6 @@ def test_c002_split_at_paper_tolerances():
     # two crossings d0, d1 on e01, m their midpoint (V(m) != V(v2)), RSB on
     # m -> v2 gives d2, and T splits along m-v2 into (m, v2, v0) and
     # (m, v1, v2), each a C011 with odd vertex m and its own MF.
-    from shapely.geometry import LineString, Polygon
     wedge = [(0.0, -1), (2.0, -1), (1.0, 0.6)]  # crosses e01 over 0.75 > nu |e01|: VS always finds it
     occ = LightPlaneOccluder(polygons=[wedge])
     light = plane_light(TRI)
