@@ -142,45 +142,59 @@ def test_mf_keeps_a_d_below_the_line(monkeypatch):
 
 
 class _StarOutline(Visibility):
-    """Occluder in the plane z = 0 around apex v0 = (0, 0) of the triangle
-    (0,0), (2,0), (0,2): a point at fraction s along v0 -> v(f) (v(f) on the
-    empty edge x + y = 2) is occluded iff s < S(f). So d(f) = S(f) v(f),
-    D(f) = sqrt(2) (1 - S(f)) exactly, seen from a point straight above."""
+    """Occluder in the plane z = 0 around the apex v0 of a triangle (v0, v1,
+    v2): a point x = v0 + s (v(f) - v0), v(f) = v1 + f (v2 - v1) on the
+    empty edge, is occluded iff s < S(f). So d(f) = v0 + S(f) (v(f) - v0)
+    and D(f) = h (1 - S(f)) exactly (h: v0's height over v1v2), seen from
+    any point above the plane."""
 
-    def __init__(self, S):
+    def __init__(self, S, tri):
         super().__init__(segment_epsilon=0.0)
         self.S = S
+        self.v0, self.v1, self.v2 = (np.asarray(v, float)[:2] for v in tri)
 
     def _blocked(self, origins, targets):
         d = targets - origins
         t = -origins[:, 2] / d[:, 2]
-        hit = origins + t[:, None] * d
-        s = (hit[:, 0] + hit[:, 1]) / 2.0
-        f = np.where(s > 0, hit[:, 1] / np.maximum(hit[:, 0] + hit[:, 1], 1e-300), 0.0)
-        return s < self.S(f)
+        x = (origins + t[:, None] * d)[:, :2] - self.v0
+        # x = a (v1 - v0) + b (v2 - v1) with a = s, b = s f.
+        m = np.column_stack([self.v1 - self.v0, self.v2 - self.v1])
+        a, b = np.linalg.solve(m, x.T)
+        f = np.where(a > 0, b / np.where(a > 0, a, 1.0), 0.0)
+        return a < self.S(f)
 
 
-def test_mf_on_a_real_outline_finds_the_nearest_point():
+@pytest.mark.parametrize("tri", [[(0.0, 0.0), (2.0, 0.0), (0.0, 2.0)],
+                                 [(0.5, 0.3), (3.0, 0.1), (1.0, 2.5)]])  # not at the origin, no symmetry
+def test_mf_on_a_real_outline_finds_the_nearest_point(tri):
     # Real D(f) evaluations (V(i) test and inner RSB at mu/10), outline
-    # S(f) = 0.5 + 0.3 sin(pi f): nearest the edge at f = 0.5, D = sqrt2 * 0.2.
+    # S(f) = 0.5 + 0.3 sin(pi f): nearest the edge at f = 0.5, D = 0.2 h.
     S = lambda f: 0.5 + 0.3 * np.sin(np.pi * f)  # noqa: E731
     n = 64
-    V = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
-    pts = np.tile([[0.4, 0.4, 1e3]], (n, 1))
-    res = mf_mod.minimum_finding(_StarOutline(S), pts, np.broadcast_to(V, (n, 3, 3)), np.tile([1.0, 0, 0], (n, 1)),
-                                 np.tile([0, 1.0, 0], (n, 1)), np.ones(n, bool), np.arange(n), np.zeros(n, int),
+    V = np.column_stack([np.asarray(tri, float), np.zeros(3)])
+    edge = V[2] - V[1]
+    h = abs(np.cross(V[0] - V[1], edge)[2]) / np.linalg.norm(edge)
+    pts = np.tile(np.r_[V.mean(axis=0)[:2], 1e3], (n, 1))
+    d1 = V[0] + S(0.0) * (V[1] - V[0])
+    d2 = V[0] + S(1.0) * (V[2] - V[0])
+    res = mf_mod.minimum_finding(_StarOutline(S, tri), pts, np.broadcast_to(V, (n, 3, 3)), np.tile(d1, (n, 1)),
+                                 np.tile(d2, (n, 1)), np.ones(n, bool), np.arange(n), np.zeros(n, int),
                                  np.zeros(n, int), 0, 0.333, 0.1)
     # A random mid drawn within ~0.01 of an end puts D(midlo) and D(mid)
     # within the inner RSB's noise of each other, and Fig. 4 may then shrink
-    # onto that end: 3 of these 64 units (decided by the seed) do.
-    assert res.returned_true.all() and res.accepted.sum() == 61
+    # onto that end: a few of these 64 units (decided by the seed) do.
+    assert res.returned_true.all() and res.accepted.sum() >= 60
     ok = res.accepted
-    f = res.point[:, 1] / res.point[:, :2].sum(axis=1)
+    # f and s of each answer, from the geometry alone.
+    m = np.column_stack([V[1] - V[0], V[2] - V[1]])[:2]
+    a, b = np.linalg.solve(m, (res.point[:, :2] - V[0, :2]).T)
+    f = b / a
     assert np.abs(f[ok] - 0.5).max() <= 0.333
-    d_true = np.sqrt(2.0) * (1.0 - S(f))
-    # d(m) lies on the outline to within the inner RSB's tolerance (mu/10 of |i v(f)|).
-    assert np.abs(res.distance - d_true).max() <= 0.0333 * np.sqrt(2.0) * 0.5 + 1e-9
-    assert res.distance[ok].max() < np.sqrt(2.0) * (1 - 0.5 - 0.3 * np.sin(np.pi * (0.5 - 0.333)))
+    # d(m) lies on the outline to within the inner RSB's tolerance (mu/10 of |i v(f)|) ...
+    assert np.abs(a - S(f)).max() <= 0.0333 * 0.5 + 1e-9
+    # ... and D(m) is its distance to the edge line.
+    np.testing.assert_allclose(res.distance, h * (1.0 - a), rtol=1e-9)
+    assert res.distance[ok].max() < h * (1 - 0.5 - 0.3 * np.sin(np.pi * (0.5 - 0.333)))
 
 
 # ---------------------------------------------------------------------------
