@@ -148,9 +148,10 @@ class _StarOutline(Visibility):
     and D(f) = h (1 - S(f)) exactly (h: v0's height over v1v2), seen from
     any point above the plane."""
 
-    def __init__(self, S, tri):
+    def __init__(self, S, tri, hole=False):
         super().__init__(segment_epsilon=0.0)
         self.S = S
+        self.hole = hole  # True: the star is a visible hole in an occluder
         self.v0, self.v1, self.v2 = (np.asarray(v, float)[:2] for v in tri)
 
     def _blocked(self, origins, targets):
@@ -161,12 +162,14 @@ class _StarOutline(Visibility):
         m = np.column_stack([self.v1 - self.v0, self.v2 - self.v1])
         a, b = np.linalg.solve(m, x.T)
         f = np.where(a > 0, b / np.where(a > 0, a, 1.0), 0.0)
-        return a < self.S(f)
+        inside = a < self.S(f)
+        return ~inside if self.hole else inside
 
 
+@pytest.mark.parametrize("hole", [False, True])  # True: v0 visible, the empty edge occluded
 @pytest.mark.parametrize("tri", [[(0.0, 0.0), (2.0, 0.0), (0.0, 2.0)],
                                  [(0.5, 0.3), (3.0, 0.1), (1.0, 2.5)]])  # not at the origin, no symmetry
-def test_mf_on_a_real_outline_finds_the_nearest_point(tri):
+def test_mf_on_a_real_outline_finds_the_nearest_point(tri, hole):
     # Real D(f) evaluations (V(i) test and inner RSB at mu/10), outline
     # S(f) = 0.5 + 0.3 sin(pi f): nearest the edge at f = 0.5, D = 0.2 h.
     S = lambda f: 0.5 + 0.3 * np.sin(np.pi * f)  # noqa: E731
@@ -177,9 +180,9 @@ def test_mf_on_a_real_outline_finds_the_nearest_point(tri):
     pts = np.tile(np.r_[V.mean(axis=0)[:2], 1e3], (n, 1))
     d1 = V[0] + S(0.0) * (V[1] - V[0])
     d2 = V[0] + S(1.0) * (V[2] - V[0])
-    res = mf_mod.minimum_finding(_StarOutline(S, tri), pts, np.broadcast_to(V, (n, 3, 3)), np.tile(d1, (n, 1)),
-                                 np.tile(d2, (n, 1)), np.ones(n, bool), np.arange(n), np.zeros(n, int),
-                                 np.zeros(n, int), 0, 0.333, 0.1)
+    res = mf_mod.minimum_finding(_StarOutline(S, tri, hole), pts, np.broadcast_to(V, (n, 3, 3)),
+                                 np.tile(d1, (n, 1)), np.tile(d2, (n, 1)), np.full(n, not hole), np.arange(n),
+                                 np.zeros(n, int), np.zeros(n, int), 0, 0.333, 0.1)
     # A random mid drawn within ~0.01 of an end puts D(midlo) and D(mid)
     # within the inner RSB's noise of each other, and Fig. 4 may then shrink
     # onto that end: a few of these 64 units (decided by the seed) do.
@@ -195,6 +198,14 @@ def test_mf_on_a_real_outline_finds_the_nearest_point(tri):
     # ... and D(m) is its distance to the edge line.
     np.testing.assert_allclose(res.distance, h * (1.0 - a), rtol=1e-9)
     assert res.distance[ok].max() < h * (1 - 0.5 - 0.3 * np.sin(np.pi * (0.5 - 0.333)))
+
+
+def test_mf_with_no_units():
+    z = np.zeros((0, 3))
+    res = mf_mod.minimum_finding(None, z, np.zeros((0, 3, 3)), z, z, np.zeros(0, bool), np.zeros(0, int),
+                                 np.zeros(0, int), np.zeros(0, int), 0, 0.333, 0.1)
+    assert res.accepted.shape == res.returned_true.shape == res.distance.shape == res.tests.shape == (0,)
+    assert res.point.shape == (0, 3) and res.tests.dtype == np.int64 and res.accepted.dtype == bool
 
 
 # ---------------------------------------------------------------------------
