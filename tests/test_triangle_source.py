@@ -148,3 +148,14 @@ def test_minority_assembly_order():
     assert n[0] == 4
     np.testing.assert_allclose(polys[0, :4], [[0, 0, 0], [1, 0, 0], [0.6, 0.6, 0], [0, 1, 0]])
     np.testing.assert_allclose(polys[0, 4:], [[0, 1, 0]] * 3)
+
+
+def test_dominant_config_keeps_flags_out_of_the_base_code():
+    # Flags are the bits above CONFIG_MASK; OR-ing them in must never touch
+    # the base configuration (C002 = 1 with C022 = 2 must stay C022, not 3).
+    rows = np.array([[Config.C002, Config.C022], [Config.C002, Config.C011], [Config.C222 | MF_USED, Config.C000]])
+    assert dominant_config(rows).tolist() == [Config.C022, Config.C011, Config.C222 | MF_USED]
+    assert dominant_config(np.zeros((3, 0), np.uint8)).tolist() == [0, 0, 0]  # no triangles: C000
+    assert dominant_config(np.zeros((0, 2), np.uint8)).shape == (0,)
+    with pytest.raises(ValueError, match="an \\(N, T\\) array"):
+        dominant_config(np.zeros((2, 2, 2), np.uint8))
