@@ -157,5 +157,7 @@ def test_dominant_config_keeps_flags_out_of_the_base_code():
     assert dominant_config(rows).tolist() == [Config.C022, Config.C011, Config.C222 | MF_USED]
     assert dominant_config(np.zeros((3, 0), np.uint8)).tolist() == [0, 0, 0]  # no triangles: C000
     assert dominant_config(np.zeros((0, 2), np.uint8)).shape == (0,)
+    one = np.array([Config.C011 | MF_USED, Config.C000])  # (N,): one triangle per point
+    assert dominant_config(one).tolist() == one.tolist()
     with pytest.raises(ValueError, match="an \\(N, T\\) array"):
         dominant_config(np.zeros((2, 2, 2), np.uint8))
