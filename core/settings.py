@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .visibility import SEGMENT_EPSILON
+
 # The quality presets, declared once: the panel's enum (ui/properties.py),
 # the command line (operators/cli.py) and the API derive their choices from
 # this table. "paper" is the paper's algorithm and nothing else (Fig. 7's
@@ -39,7 +41,7 @@ class Settings:
     seed: int = 0
     # Relative trim of both ends of every visibility segment, so a light's
     # own surface and the receiver do not shadow themselves.
-    segment_epsilon: float = 1e-4
+    segment_epsilon: float = SEGMENT_EPSILON
     # Source subdivision with validation and the stratified fallback
     # (core/subdivision.py): 0 = the paper's algorithm as is. The field
     # defaults are the "standard" preset's (the default quality).

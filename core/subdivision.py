@@ -80,7 +80,7 @@ from . import rng
 from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .lambert import form_factor
 from .light import PolygonLight
-from .polygon_source import light_domains, light_layout
+from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
 FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
@@ -223,51 +223,48 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
     tri = dom.triangles[rows]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    x = a[:, None] + s[..., None] * (b - a)[:, None] + t[..., None] * (c - a)[:, None]  # (R, L, 3)
+    # The points in the triangle's own 2-D frame (counter-clockwise about its normal).
     nrm = np.cross(b - a, c - a)
     size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
     nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    use = np.arange(L)[None, :] < kp[rows][:, None]
-    # 2-D frame of the triangle's plane (counter-clockwise about nrm_u).
     e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
     e2 = np.cross(nrm_u, e1)
-    xu = np.einsum("rlj,rj->rl", x - a[:, None], e1)
-    xv = np.einsum("rlj,rj->rl", x - a[:, None], e2)
-    weight = dom.base_visible[rows][:, None].astype(np.int64) * np.ones(use.shape, np.int64)
-    sign = np.where(dom.minority_visible[rows], 1, -1)[:, None]
+    bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
+    bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
+    xu = s * bu[:, None] + t * cu[:, None]
+    xv = s * bv[:, None] + t * cv[:, None]
+    use = np.arange(L)[None, :] < kp[rows][:, None]
+    weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
+    margin2 = (VALIDATION_MARGIN * size) ** 2
+    sign = np.where(dom.minority_visible[rows], 1, -1)
     for sl in range(2):
-        poly = dom.minority[rows, sl]
         cnt = dom.minority_counts[rows, sl]
-        kk = poly.shape[1]
-        pu = np.einsum("rkj,rj->rk", poly - a[:, None], e1)
-        pv = np.einsum("rkj,rj->rk", poly - a[:, None], e2)
-        wind = np.zeros(use.shape, np.int64)
-        dmin = np.full(use.shape, np.inf)
-        for e in range(kk):
-            real = (e < cnt)[:, None]  # edge e -> e+1 (the last real one wraps to vertex 0)
-            nx = np.where(e + 1 < cnt, (e + 1) % kk, 0)
-            u0, v0 = pu[:, e][:, None], pv[:, e][:, None]
-            u1 = np.take_along_axis(pu, nx[:, None], axis=1)
-            v1 = np.take_along_axis(pv, nx[:, None], axis=1)
-            left = (u1 - u0) * (xv - v0) - (xu - u0) * (v1 - v0)
-            up = (v0 <= xv) & (xv < v1) & (left > 0)
-            down = (v1 <= xv) & (xv < v0) & (left < 0)
-            wind += np.where(real, up.astype(np.int64) - down.astype(np.int64), 0)
+        # Rows grouped by their polygon's vertex count: every array is
+        # (rows, points, edges) with no padding edges.
+        for k in np.unique(cnt[cnt >= 3]):
+            rb = np.flatnonzero(cnt == k)
+            poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
+            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])[:, None, :]  # (Rb, 1, k): edge e -> e+1, the last wraps to 0
+            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])[:, None, :]
+            u1, v1 = np.roll(u0, -1, axis=2), np.roll(v0, -1, axis=2)
+            X, Y = xu[rb][:, :, None], xv[rb][:, :, None]
             du_, dv_ = u1 - u0, v1 - v0
+            left = du_ * (Y - v0) - (X - u0) * dv_
+            wind = (((v0 <= Y) & (Y < v1) & (left > 0)).sum(axis=2)
+                    - ((v1 <= Y) & (Y < v0) & (left < 0)).sum(axis=2))
             dd = du_ * du_ + dv_ * dv_
-            h = np.clip(((xu - u0) * du_ + (xv - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            dist = np.hypot(xu - u0 - h * du_, xv - v0 - h * dv_)
-            dmin = np.where(real, np.minimum(dmin, dist), dmin)
-        has = (cnt >= 3)[:, None]
-        weight += np.where(has, sign * wind, 0)
-        use &= ~has | (dmin > VALIDATION_MARGIN * size[:, None])
+            h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            ex, ey = X - u0 - h * du_, Y - v0 - h * dv_
+            d2 = (ex * ex + ey * ey).min(axis=2)
+            weight[rb] += sign[rb, None] * wind
+            use[rb] &= d2 > margin2[rb, None]
     # The predicted domain counts each point weight times (0 or 1 when the
     # prediction is a valid domain): it expects visibility where weight > 0.
-    expect = weight > 0
     rr, ll = np.nonzero(use)
     if rr.size:
-        seen = ~visibility.occluded(points[pp[rr]], x[rr, ll])
-        np.add.at(wrong, rows[rr], seen != expect[rr, ll])
+        x = a[rr] + s[rr, ll, None] * (b - a)[rr] + t[rr, ll, None] * (c - a)[rr]
+        seen = ~visibility.occluded(points[pp[rr]], x)
+        np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
         np.add.at(tests, rows[rr], 1)
     return wrong, tests
 
@@ -334,17 +331,28 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     tests = np.zeros(n, dtype=np.int64)
     flags = np.zeros(n, dtype=np.uint8)
     run = active.copy()
+    vertex_vis = None
     if bounds is not None:
+        # Which pairs may meet an occluder, cheapest proof first: a blocked
+        # ray to a light vertex (Phase 1, needed anyway) proves the frustum
+        # meets one; a tile of neighbouring points whose frustum meets none
+        # settles them all; only the rest get the exact test. Every way
+        # gives the exact test's answer at the same cost in rays, so how the
+        # points were chunked changes nothing.
+        vertex_vis, v_tests = vertex_visibility(light, visibility, points, active)
+        tests += v_tests
         for fi, f in enumerate(light.faces):
-            r = np.flatnonzero(active[:, fi])
+            r = np.flatnonzero(active[:, fi] & vertex_vis[:, f].all(axis=1))  # no ray proved an occluder
             if r.size:
-                run[r, fi] = bounds.frustum_maybe(points[r], light.vertices[f])
+                maybe = bounds.tiles_maybe(points[r], light.vertices[f])
+                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], light.vertices[f])
+                run[r, fi] = maybe
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
     if not run.any():
         return FaceShading(un, sh, tests, flags, None, counts)
     ld = light_domains(light, light_layout(light), visibility, points, run, query, prev, settings,
-                       use_minimum_finding=minimum_finding)
+                       use_minimum_finding=minimum_finding, vertex_vis=vertex_vis)
     tests += ld.tests
     dom = ld.domains
     f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
@@ -359,6 +367,11 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     blind = np.zeros(len(base), bool)
     if bounds is not None:
         lit = np.flatnonzero((base == Config.C000) & dom.base_visible)
+        # A triangular face is its own triangle: its exact test said "maybe"
+        # already (every vertex is visible, so no ray proved it).
+        whole = np.array([len(f) == 3 for f in light.faces])[ld.pair_face[lit]]
+        blind[lit[whole]] = True
+        lit = lit[~whole]
         if lit.size:
             blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
     last = depth >= settings.max_depth
