@@ -472,10 +472,12 @@ def run_block(light, n, args):
             return sf, t.mean()
         return fn
 
-    paper = record("penumbra_paper", "Penumbra, paper preset", penumbra("paper"))
+    # "standard" is the default preset; "paper" the paper's algorithm exactly.
+    std = record("penumbra_standard", "Penumbra, standard preset (default)", penumbra("standard"))
+    record("penumbra_paper", "Penumbra, paper preset (the paper's algorithm)", penumbra("paper"))
     high = record("penumbra_high", "Penumbra, high preset", penumbra("high"))
-    old = data["methods"].get("penumbra_paper", {})
-    t_paper = paper["tests_per_texel"] if paper else old.get("tests_per_texel", 26.0)
+    old = data["methods"].get("penumbra_standard", {})
+    t_paper = std["tests_per_texel"] if std else old.get("tests_per_texel", 26.0)
     t_high = high["tests_per_texel"] if high else data["methods"].get("penumbra_high", {}).get("tests_per_texel", 4 * t_paper)
     km, k4, kh = max(1, round(t_paper)), max(1, round(4 * t_paper)), max(1, round(t_high))
     record("strat_matched", f"Stratified, {km} samples (matched)", sampler(km, True), requested=km)
@@ -605,14 +607,14 @@ def commit():
         return "unknown"
 
 
-ORDER = ["penumbra_paper", "penumbra_high", "penumbra_paper_nobounds", "penumbra_high_nobounds", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
+ORDER = ["penumbra_standard", "penumbra_paper", "penumbra_high", "penumbra_paper_nobounds", "penumbra_high_nobounds", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
          "strat_high"] + [f"cycles_{s}" for s in CYCLES_SAMPLES]
-SHORT = {"penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high",
+SHORT = {"penumbra_standard": "Penumbra standard", "penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high",
          "penumbra_paper_nobounds": "Penumbra paper (no bounds)", "penumbra_high_nobounds": "Penumbra high (no bounds)",
          "strat_matched": "Stratified matched",
          "regular_matched": "Regular grid matched", "strat_4x": "Stratified 4x", "regular_4x": "Regular grid 4x",
          "strat_high": "Stratified = high", **{f"cycles_{s}": f"Cycles {s}" for s in CYCLES_SAMPLES}}
-COLOURS = {"penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9], "strat_matched": plots.PALETTE[2],
+COLOURS = {"penumbra_standard": plots.PALETTE[0], "penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9], "strat_matched": plots.PALETTE[2],
            "strat_4x": plots.PALETTE[2], "strat_high": plots.PALETTE[2], "regular_matched": plots.PALETTE[1],
            "regular_4x": plots.PALETTE[1], **{f"cycles_{s}": plots.PALETTE[3] for s in CYCLES_SAMPLES}}
 
@@ -636,7 +638,7 @@ def write_plots(blocks, sweeps, scene="paper"):
                     continue
                 m = d["methods"]
                 ser = []
-                groups = (("penumbra", ["penumbra_paper", "penumbra_high"], "o"),
+                groups = (("penumbra", ["penumbra_standard", "penumbra_paper", "penumbra_high"], "o"),
                           ("strat", ["strat_matched", "strat_high", "strat_4x"], "s"),
                           ("regular", ["regular_matched", "regular_4x"], "^"),
                           ("cycles", [f"cycles_{s}" for s in CYCLES_SAMPLES], "d"))
@@ -647,7 +649,7 @@ def write_plots(blocks, sweeps, scene="paper"):
                 panels.append((f"{light.upper()} LIGHT, {n}x{n}", ser))
             if not panels:
                 continue
-            leg = [("PENUMBRA (PAPER, HIGH)", COLOURS["penumbra_paper"], "o"),
+            leg = [("PENUMBRA (STANDARD, PAPER, HIGH)", COLOURS["penumbra_standard"], "o"),
                    ("JITTERED STRATIFIED (MATCHED, = HIGH, 4X)", COLOURS["strat_matched"], "s"),
                    ("REGULAR GRID (MATCHED, 4X)", COLOURS["regular_matched"], "^"),
                    ("CYCLES BAKE (16, 64, 256, 1024 SAMPLES)", COLOURS["cycles_16"], "d")]
@@ -706,7 +708,7 @@ def summary(m):
     """A few computed sentences comparing the rows of one table."""
     ok = {k: v for k, v in m.items() if "rmse" in v}
     out = []
-    for p in ("penumbra_paper", "penumbra_high"):
+    for p in ("penumbra_standard", "penumbra_paper", "penumbra_high"):
         if p not in ok:
             continue
         e = ok[p]
@@ -760,14 +762,14 @@ def cycles_seconds_at(methods, rmse):
 def targets(light, methods):
     """The issue-17 targets, checked against one table."""
     out = []
-    p, h = methods.get("penumbra_paper"), methods.get("penumbra_high")
+    p, h = methods.get("penumbra_standard"), methods.get("penumbra_high")
     old = results_path(light, 256, "paper")
     old = json.loads(old.read_text())["methods"].get("penumbra_paper") if old.exists() else None
     if p and "rmse" in p:
         ok = p["tests_per_texel"] <= TARGET_TESTS[light]
-        out.append(f"- Target: paper preset ≤ {TARGET_TESTS[light]} tests per texel: {p['tests_per_texel']:.1f} "
+        out.append(f"- Target: default (standard) preset ≤ {TARGET_TESTS[light]} tests per texel: {p['tests_per_texel']:.1f} "
                    f"({'met' if ok else 'NOT met'}); its RMSE {p['rmse']:.5f}"
-                   + (f" (paper scene: {old['rmse']:.5f}, {old['tests_per_texel']:.1f} tests)" if old and "rmse" in old else "")
+                   + (f" (paper scene, its then-default preset: {old['rmse']:.5f}, {old['tests_per_texel']:.1f} tests)" if old and "rmse" in old else "")
                    + ".")
     if h and "rmse" in h:
         sec, how = cycles_seconds_at(methods, h["rmse"])

@@ -11,7 +11,7 @@ an emissive screen; table, torus, subdivided Suzanne, 24 linked-duplicate
 stools, objects in contact), built as a user would.
 
 Measured: Penumbra through ``api.bake_lightmaps`` (mode irradiance, the
-default "paper" preset, the bake's own workers), in a subprocess whose
+default preset, the bake's own workers), in a subprocess whose
 peak RSS is the bake's memory (``os.wait4``; with worker processes, the
 summed RSS of the process tree, sampled every 0.1 s); Cycles' DIFFUSE bake with
 pass_filter {DIRECT}, colour off (CPU, no denoising, adaptive sampling off,
@@ -388,8 +388,8 @@ def report_lines():
          "`Lightmap` UV map unwrapped with Smart UV Project / Lightmap Pack; a 2 × 1 m rectangle area light, a "
          "0.8 m disk area light and an emissive screen (Emission shader, default visibility: it casts shadows); a "
          "table on four legs, a torus and a Suzanne (Subdivision Surface level 2, as a modifier) on it, 24 "
-         "linked-duplicate stools on the floor. Penumbra: `api.bake_lightmaps` in irradiance mode, default "
-         "(paper) preset, the bake's own workers, in a subprocess (peak RSS: the largest process's, from `os.wait4`, "
+         "linked-duplicate stools on the floor. Penumbra: `api.bake_lightmaps` in irradiance mode, the default "
+         "preset, the bake's own workers, in a subprocess (peak RSS: the largest process's, from `os.wait4`, "
          "and, with worker processes, the summed RSS of the process tree, sampled every 0.1 s). Cycles: "
          "DIFFUSE bake, pass_filter {DIRECT}, colour off, CPU, all cores, no denoising, adaptive sampling off, "
          "max bounces 0, all receivers in one bake call, a seed per run.", "",
@@ -413,7 +413,7 @@ def report_lines():
                  f"0.1 s): {p['peak_tree_rss_mib']:.0f} MiB" if "peak_tree_rss_mib" in p else "") + ".", "",
               "| method | wall s | tests / texel | rel. RMSE | corrected | rel. max | peak RSS MiB |",
               "|---|---:|---:|---:|---:|---:|---:|",
-              f"| Penumbra (paper) | {p['seconds']:.1f} | {p['tests_per_texel']:.1f} | "
+              f"| Penumbra ({p['quality']}) | {p['seconds']:.1f} | {p['tests_per_texel']:.1f} | "
               f"{d['penumbra_scores']['rel_rmse']:.4f} | {d['penumbra_scores']['rel_rmse_corrected']:.4f} | "
               f"{d['penumbra_scores']['rel_max']:.3f} | {p['peak_rss_mib']:.0f} |"]
         for s, c in sorted(d["cycles"].items(), key=lambda kv: int(kv[0])):
@@ -469,7 +469,7 @@ def write_plot():
     if not panels:
         return []
     img = plots.loglog_figure(panels, "WALL SECONDS", "RELATIVE RMSE (NOISE-CORRECTED)", "ROOM: ERROR VS WALL TIME",
-                              [("PENUMBRA (PAPER PRESET)", plots.PALETTE[0], "o"),
+                              [("PENUMBRA (DEFAULT PRESET)", plots.PALETTE[0], "o"),
                                ("CYCLES, LINE: 1/SQRT(N) EXTRAPOLATION", plots.PALETTE[3], "d")])
     path = DOCS / "bench_room_error_vs_time.png"
     plots.save_png(path, img)

@@ -87,7 +87,7 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--chunk", type=int, default=8192, help="points per chunk (= per task)")
-    ap.add_argument("--quality", default="paper")
+    ap.add_argument("--quality", default="standard")
     ap.add_argument("--job", action="store_true",
                     help="also bake the floor of the demo's Blender scene through BakeJob (the panel's, the "
                          "command line's and the API's path: bands, rasterising, default chunks)")

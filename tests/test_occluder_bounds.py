@@ -49,7 +49,7 @@ def test_fully_lit_points_spend_zero_tests_and_get_lambert():
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
     ob = OccluderBounds(v, t)
-    for settings in (Settings.preset("paper"), Settings.preset("high")):
+    for settings in (Settings.preset("standard"), Settings.preset("high")):
         res = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, settings, occluder_bounds=ob)
         f = sc.light.faces[0]
         poly = np.broadcast_to(sc.light.vertices[f], (len(pts), 4, 3))
@@ -159,7 +159,7 @@ def test_light_in_the_occluder_set_changes_neither_pixels_nor_cost():
     results = []
     for v, t in (sc.occluder_mesh(), merge(sc.occluders)):
         vis, _ = make_visibility(v, t, "embree")
-        res = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("paper"),
+        res = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("standard"),
                           occluder_bounds=OccluderBounds(v, t))
         results.append(res)
     with_light, without = results
@@ -195,7 +195,7 @@ def test_chunking_changes_neither_pixels_nor_tests():
     pts, nrm, q, prev = sc.floor_grid(40)
     v, t = sc.occluder_mesh()
     vis, _ = make_visibility(v, t, "embree")
-    runs = [bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("paper"), chunk_points=c,
+    runs = [bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, Settings.preset("standard"), chunk_points=c,
                         occluder_bounds=OccluderBounds(v, t)) for c in (40, 7 * 40, 10**6)]
     for r in runs[1:]:
         assert np.array_equal(r.tests, runs[0].tests)

@@ -10,14 +10,15 @@ shapely's exact "light minus occluder", n_d = number of discontinuities.
 import numpy as np
 import pytest
 
-from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
+from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
+                        visible_area_per_point)
 from penumbra.core.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
                                           dominant_config)
 from penumbra.core.settings import Settings
 
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 L_MAX = DIAM = np.sqrt(8.0)
-SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, chord_refinement=0)  # the paper's polygon
+SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, chord_refinement=0, max_depth=0)  # the paper's polygon, no repairs
 
 
 def _rect(c0, c1, w):
@@ -51,7 +52,11 @@ def test_configuration_area_within_bound(name):
     exact = exact_visible(TRI, occ).area
     assert np.all((res.config & 7) == expected)
     assert res.config_counts[expected.name] == len(pts)
-    bound = 0.5 * n_d * SETTINGS.epsilon * L_MAX * DIAM + 1e-9
+    # The first-order bound of each crossing's RSB error (lightplane.rsb_area_bound),
+    # not the loose 0.5 n_d eps L diam of the module docstring.
+    from shapely.geometry import Polygon
+    bound = rsb_area_bound(TRI, Polygon(TRI).difference(exact_visible(TRI, occ)), SETTINGS.epsilon) + 1e-12
+    assert n_d == 0 or bound < 0.5 * n_d * SETTINGS.epsilon * L_MAX * DIAM
     assert np.abs(area - exact).max() <= bound
     # The Lambert-integrated shadow factor (point far away: ~ area ratio) agrees too.
     ratio = res.shadowed[:, 0] / res.unshadowed[:, 0]
@@ -99,7 +104,7 @@ def test_fig2_sweep_continuity():
     until it pierces it (C011 -> C112). With MF the visible area changes
     continuously; without MF it jumps when the edge is pierced."""
     light = plane_light(TRI)
-    settings = Settings(epsilon=0.01, nu=0.05, mu=0.05, chord_refinement=0)  # the paper's polygon
+    settings = Settings(epsilon=0.01, nu=0.05, mu=0.05, chord_refinement=0, max_depth=0)  # the paper's polygon
     dists = np.linspace(0.30, 0.85, 56)
     pts, nrm = above_points([[0.4, 0.4]], 1e3)
     q = np.zeros(1, dtype=np.int64)  # same random numbers at every step
@@ -143,3 +148,16 @@ def test_minority_assembly_order():
     assert n[0] == 4
     np.testing.assert_allclose(polys[0, :4], [[0, 0, 0], [1, 0, 0], [0.6, 0.6, 0], [0, 1, 0]])
     np.testing.assert_allclose(polys[0, 4:], [[0, 1, 0]] * 3)
+
+
+def test_dominant_config_keeps_flags_out_of_the_base_code():
+    # Flags are the bits above CONFIG_MASK; OR-ing them in must never touch
+    # the base configuration (C002 = 1 with C022 = 2 must stay C022, not 3).
+    rows = np.array([[Config.C002, Config.C022], [Config.C002, Config.C011], [Config.C222 | MF_USED, Config.C000]])
+    assert dominant_config(rows).tolist() == [Config.C022, Config.C011, Config.C222 | MF_USED]
+    assert dominant_config(np.zeros((3, 0), np.uint8)).tolist() == [0, 0, 0]  # no triangles: C000
+    assert dominant_config(np.zeros((0, 2), np.uint8)).shape == (0,)
+    one = np.array([Config.C011 | MF_USED, Config.C000])  # (N,): one triangle per point
+    assert dominant_config(one).tolist() == one.tolist()
+    with pytest.raises(ValueError, match="an \\(N, T\\) array"):
+        dominant_config(np.zeros((2, 2, 2), np.uint8))

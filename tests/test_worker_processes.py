@@ -41,7 +41,7 @@ def _same(a, b):
 
 def test_two_workers_give_the_same_bits_through_the_core():
     sc, vis, bounds, ps = _fig7_points(32)
-    s = Settings.preset("paper")
+    s = Settings.preset("standard")
     one = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds)
     two = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds, workers=2)
     _same(one, two)
@@ -54,10 +54,10 @@ def test_a_task_runs_in_a_bare_interpreter_without_bpy(tmp_path):
     import numpy
 
     sc, vis, bounds, ps = _fig7_points(16)
-    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("paper"),
+    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("standard"),
                                   bounds=bounds.params)
     task = tasks.make_task(0, ps.points, ps.normals, ps.query_ids, ps.prev)
-    expected = bake_points(ps, [sc.light], vis, Settings.preset("paper"), occluder_bounds=bounds)
+    expected = bake_points(ps, [sc.light], vis, Settings.preset("standard"), occluder_bounds=bounds)
     inp, out = tmp_path / "in.pickle", tmp_path / "out.pickle"
     inp.write_bytes(pickle.dumps((payload, task)))
     core = os.path.join(os.path.dirname(tasks.__file__))
@@ -84,7 +84,7 @@ pickle.dump((res, loaded), open({str(out)!r}, "wb"))
 
 def test_a_failing_task_is_a_clear_error():
     sc, vis, bounds, ps = _fig7_points(4)
-    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("paper"))
+    payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("standard"))
     with ProcessPool(1, payload) as pool:
         pool.submit(tasks.make_task(7, ps.points[:, :2], ps.normals, ps.query_ids, ps.prev))
         with pytest.raises(WorkerError, match=r"failed on chunk 7: ValueError: points must be an \(N, 3\) array"):

@@ -1,0 +1,190 @@
+"""Mutation testing of the paper's finders and configurations (not in CI).
+
+    /work/main/.venv/bin/python -m pip install --target ../mutlib cosmic-ray   # once, outside requirements.txt
+    .venv/bin/python bench/mutation.py [--files core/minimum_finding.py ...] [--mutlib ../mutlib]
+
+For each file, cosmic-ray makes every single-operator mutant (a comparison
+flipped, a constant changed, an operator swapped, a branch removed ...) and
+runs the fast core tests on it; a mutant the tests do not fail "survives".
+The work runs in a scratch copy of the repository (cosmic-ray edits files in
+place), one mutant at a time (CPU is shared). Writes the score and every
+survivor (line, operator, diff) to docs/mutation.md; the hand-written
+section after the ``<!-- notes -->`` marker (which survivors are equivalent
+mutants and why) is kept across runs.
+
+Default files: the three the paper's correctness hangs on most
+(minimum_finding.py, tdf.py, configurations.py); any of core/rsb.py,
+voronoi_search.py, edge_sweep.py, triangle_source.py, polygon_source.py,
+lambert.py can be named with --files.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_FILES = ["core/minimum_finding.py", "core/tdf.py", "core/configurations.py"]
+# The paper-algorithm tests first: they kill most mutants, and -x stops there.
+FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", "tests/test_finders.py",
+              "tests/test_triangle_source.py", "tests/test_polygon_source.py"]
+NOTES = "<!-- notes -->"
+
+
+def _copy_repo(dst):
+    def ignore(d, names):
+        return [n for n in names if n in (".git", "__pycache__", "out", ".pytest_cache", "mutants")]
+    shutil.copytree(ROOT, dst, symlinks=True, ignore=ignore)
+
+
+def _run(cmd, cwd, env):
+    r = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.stderr.write(r.stdout + r.stderr)
+        raise SystemExit(f"failed: {' '.join(cmd)}")
+    return r.stdout
+
+
+def _sample(db, fraction, seed=0):
+    """Keep a fixed random ``fraction`` of the mutants (same ones every run:
+    drawn with ``seed`` over the mutants in source order), so a long file
+    fits the time box; the score is then an estimate."""
+    import random
+    import sqlite3
+    con = sqlite3.connect(db)
+    rows = con.execute("select job_id from mutation_specs order by start_pos_row, start_pos_col, "
+                       "operator_name, occurrence").fetchall()
+    rnd = random.Random(seed)
+    drop = [r[0] for r in rows if rnd.random() >= fraction]
+    con.executemany("delete from mutation_specs where job_id = ?", [(j,) for j in drop])
+    con.executemany("delete from work_items where job_id = ?", [(j,) for j in drop])
+    con.commit()
+    con.close()
+    return len(rows)
+
+
+def mutate_file(path, work, env, timeout, python, fraction=1.0):
+    name = os.path.basename(path).replace(".py", "")
+    cfg = os.path.join(work, f"cr_{name}.toml")
+    db = os.path.join(work, f"cr_{name}.sqlite")
+    tests = " ".join(FAST_TESTS)
+    with open(cfg, "w") as f:
+        f.write(f"""[cosmic-ray]
+module-path = "{path}"
+timeout = {timeout}
+excluded-modules = []
+test-command = "{python} -m pytest -x -q -p no:cacheprovider {tests}"
+
+[cosmic-ray.distributor]
+name = "local"
+""")
+    cr = [python, "-m", "cosmic_ray.cli"]
+    _run(cr + ["init", cfg, db], work, env)
+    made = _sample(db, fraction) if fraction < 1.0 else None
+    _run(cr + ["baseline", cfg], work, env)
+    t0 = time.time()
+    _run(cr + ["exec", cfg, db], work, env)
+    seconds = time.time() - t0
+    rows = []
+    for line in _run(cr + ["dump", db], work, env).splitlines():
+        item, result = json.loads(line)
+        rows.append((item, result))
+    return rows, seconds, made
+
+
+def summarise(path, rows):
+    killed, survived, other = 0, [], 0
+    for item, result in rows:
+        if not result:
+            other += 1
+            continue
+        outcome = result.get("test_outcome")
+        if result.get("worker_outcome") != "normal":
+            other += 1  # timeouts count as killed by cosmic-ray's convention; reported apart
+            if result.get("worker_outcome") == "timeout":
+                killed += 1
+            continue
+        if outcome == "survived":
+            mut = item["mutations"][0]
+            survived.append((mut["start_pos"][0], mut["operator_name"], result.get("diff", "")))
+        elif outcome == "killed":
+            killed += 1
+        else:
+            other += 1
+    total = killed + len(survived)
+    return {"file": path, "mutants": len(rows), "killed": killed, "survived": survived,
+            "score": killed / total if total else 1.0, "other": other}
+
+
+def write_report(out, summaries, seconds):
+    notes = ""
+    if os.path.exists(out):
+        text = open(out).read()
+        if NOTES in text:
+            notes = text[text.index(NOTES):]
+    lines = ["# Mutation testing", "",
+             "Generated by `bench/mutation.py` (cosmic-ray, one mutant at a time, the fast core tests: "
+             + ", ".join(f"`{t}`" for t in FAST_TESTS) + "). Score = killed / (killed + survived).", "",
+             "| file | mutants run (of all) | killed | survived | score |", "|---|---|---|---|---|"]
+    for s in summaries:
+        of = f" (of {s['made']}, sampled)" if s.get("made") else ""
+        lines.append(f"| `{s['file']}` | {s['mutants']}{of} | {s['killed']} | {len(s['survived'])} | {s['score']:.3f} |")
+    lines += ["", f"Run time {seconds / 60:.1f} min.", ""]
+    for s in summaries:
+        if not s["survived"]:
+            continue
+        lines += [f"## Survivors in `{s['file']}`", ""]
+        for line, op, diff in sorted(s["survived"]):
+            body = "\n".join(l for l in diff.splitlines() if l.startswith(("+", "-")) and not l.startswith(("+++", "---")))
+            lines += [f"- line {line}, `{op}`", "", "  ```diff", *("  " + l for l in body.splitlines()), "  ```", ""]
+    text = "\n".join(lines) + "\n"
+    if notes:
+        text += "\n" + notes
+    else:
+        text += f"\n{NOTES}\n## Notes (hand-written, kept across runs)\n\n"
+    with open(out, "w") as f:
+        f.write(text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--files", nargs="+", default=DEFAULT_FILES)
+    ap.add_argument("--mutlib", default=os.path.join(os.path.dirname(ROOT), "mutlib"),
+                    help="folder cosmic-ray was pip-installed into with --target")
+    ap.add_argument("--timeout", type=float, default=60.0, help="seconds per mutant's test run")
+    ap.add_argument("--out", default=os.path.join(ROOT, "docs", "mutation.md"))
+    ap.add_argument("--keep", action="store_true", help="keep the scratch copy (printed)")
+    ap.add_argument("--sample", nargs="*", default=[], metavar="FILE=FRACTION",
+                    help="run only a fixed random fraction of a file's mutants, e.g. core/minimum_finding.py=0.3")
+    args = ap.parse_args(argv)
+    python = os.path.join(ROOT, ".venv", "bin", "python")
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(args.mutlib))
+    work = tempfile.mkdtemp(prefix="penumbra_mut_")
+    try:
+        _copy_repo(os.path.join(work, "repo"))
+        repo = os.path.join(work, "repo")
+        summaries, total = [], 0.0
+        fractions = dict((k, float(v)) for k, v in (x.split("=") for x in args.sample))
+        for path in args.files:
+            rows, sec, made = mutate_file(path, repo, env, args.timeout, python, fractions.get(path, 1.0))
+            total += sec
+            s = summarise(path, rows)
+            s["made"] = made
+            summaries.append(s)
+            print(f"{path}: {s['mutants']} mutants, killed {s['killed']}, survived {len(s['survived'])}, "
+                  f"score {s['score']:.3f} ({sec / 60:.1f} min)", flush=True)
+        write_report(args.out, summaries, total)
+    finally:
+        if args.keep:
+            print("scratch copy:", work)
+        else:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
