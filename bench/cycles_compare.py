@@ -16,7 +16,7 @@ set-up (sphere 2 cm up, no light shadow).
 - Penumbra at ``Settings.preset("paper")`` and ``("high")``;
 - jittered stratified and regular-grid supersampling of the light
   (``core/reference.stratified_estimate``) through the same visibility
-  backend, at the tests per texel of the paper preset (matched), at 4x that,
+  backend, at the tests per texel of the standard (default) preset (matched), at 4x that,
   and (stratified) at the tests of the high preset;
 - Cycles' bake (DIFFUSE, direct only, colour off, no denoising, adaptive
   sampling off, CPU) at 16, 64, 256 and 1024 samples, on the same scene built
@@ -739,7 +739,7 @@ def summary(m):
     return ([""] + out) if out else []
 
 
-# Issue 17's "done when" for the user-built scene: the paper preset's tests
+# Issue 17's "done when" for the user-built scene: the default (standard) preset's tests
 # per texel, and the high preset's speed against Cycles at its error.
 TARGET_TESTS = {"triangle": 26.2, "square": 52.4}
 TARGET_SPEEDUP = 10.0
@@ -897,7 +897,7 @@ def write_report(command):
          "(one light sample and one BSDF ray per sample; Cycles' rays are not counted).",
          "- Supersampling: `core/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
          "triangle (so the actual test count differs from the request), jittered (stratified) or cell centres "
-         "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the paper preset, "
+         "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the standard (default) preset, "
          "\"4x\" = four times that, \"= high\" = the tests of the high preset.",
          "- Wall seconds: median over the number of runs given (5 runs when one takes under 2 s, 3 under 20 s, "
          "1 otherwise; `--quick` at most 3; Cycles at 256 and 1024 samples once).",
