@@ -667,7 +667,7 @@ def write_plots(blocks, sweeps, scene="paper"):
         if n > 256:  # only the central crop is fully scored at 1024²
             h, w = c["exact"].shape
             c = {k: v[h // 4:h - h // 4, w // 4:w - w // 4] for k, v in c.items()}
-        keys = [("exact", "EXACT"), ("penumbra_paper", "PENUMBRA PAPER"), ("penumbra_high", "PENUMBRA HIGH"),
+        keys = [("exact", "EXACT"), ("penumbra_standard", "PENUMBRA STANDARD"), ("penumbra_high", "PENUMBRA HIGH"),
                 ("strat_matched", "STRATIFIED MATCHED"), ("regular_matched", "REGULAR GRID"),
                 ("cycles_256", "CYCLES 256")]
         scale = 4 if n == 256 else 2
