@@ -13,7 +13,7 @@ Shadow on, so it is among the occluders Penumbra gets (as the lightmap job
 gathers them) and casts shadows in Cycles; ``--scene paper`` is the paper's
 set-up (sphere 2 cm up, no light shadow).
 
-- Penumbra at ``Settings.preset("paper")`` and ``("high")``;
+- Penumbra at ``Settings.preset("standard")`` (the default), ``("paper")`` (the paper alone) and ``("high")``;
 - jittered stratified and regular-grid supersampling of the light
   (``core/reference.stratified_estimate``) through the same visibility
   backend, at the tests per texel of the standard (default) preset (matched), at 4x that,

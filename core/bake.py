@@ -104,7 +104,7 @@ class PointBaker:
 
     # Tasks a pool's worker should get per point set at least, so the last
     # chunk of a band does not leave the other workers idle for long ...
-    TASKS_PER_WORKER = 4
+    TASKS_PER_WORKER = 8
     # ... but no smaller than this: every chunk pays the pipeline's fixed
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
     MIN_TASK_POINTS = 4096
