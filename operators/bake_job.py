@@ -25,7 +25,7 @@ from ..core.occluder_bounds import OccluderBounds
 from ..core.configurations import CONFIG_NAMES
 from ..core.settings import Settings
 from ..core.visibility_backends import make_visibility
-from . import gather, outputs
+from . import blender_compat, gather, outputs
 from .bake_request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
 PENUMBRA_VERSION = "0.1.0"
@@ -667,8 +667,7 @@ def _mesh_world_triangles(obj, polygons: bool = True):
     tv = corner_vert[tl]  # faster than loop_triangles' derived "vertices"
     tp = np.empty(nt if polygons else 0, dtype=np.int32)
     if polygons:
-        tri_poly = getattr(mesh, "loop_triangle_polygons", None)
-        (tri_poly if tri_poly is not None else tris).foreach_get("value" if tri_poly is not None else "polygon_index", tp)
+        mesh.loop_triangle_polygons.foreach_get("value", tp)  # every supported Blender has it
     m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
     with np.errstate(invalid="ignore", over="ignore"):
         co_w = co.reshape(nv, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
@@ -695,9 +694,7 @@ def _light_problems(obj, label, memo):
         area = a * b * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
         if not (area > 0.0 and _m.isfinite(area)):
             return False, [("WARNING", f"light {label!r} has zero area (size {a:g} x {b:g} with its scale); it is skipped")]
-        colour = np.array(light.color[:3], dtype=np.float64)
-        if getattr(light, "use_temperature", False):
-            colour = colour * np.array(light.temperature_color[:3], dtype=np.float64)
+        colour = blender_compat.light_colour(light)
         if not np.any(colour * float(light.energy) > 0.0):
             return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
         return True, []

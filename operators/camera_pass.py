@@ -52,7 +52,7 @@ from ..core.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_li
 from ..core.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
 from ..core.occluder_bounds import OccluderBounds
 from ..core.visibility_backends import make_visibility
-from . import gather, outputs
+from . import blender_compat, gather, outputs
 from .bake_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
 from .bake_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request, worker_count
 from .bake_request import BakeRequest
@@ -527,45 +527,21 @@ def add_compositor_shadow_multiply(scene, image, name: str = "Penumbra shadow mu
         if img is None:
             raise BakeError(f"no image named {image!r}")
         image = img
-    if hasattr(scene, "compositing_node_group"):  # Blender 5.0+
-        tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
-        tree.interface.new_socket(name="Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-        nodes, links = tree.nodes, tree.links
-        rl = nodes.new("CompositorNodeRLayers")
-        rl.scene = scene
-        im = nodes.new("CompositorNodeImage")
-        im.image = image
-        mix = nodes.new("ShaderNodeMix")
-        mix.data_type = "RGBA"
-        mix.blend_type = "MULTIPLY"
-        mix.inputs["Factor"].default_value = 1.0
-        out = nodes.new("NodeGroupOutput")
-        a = next(s for s in mix.inputs if s.identifier == "A_Color")
-        b = next(s for s in mix.inputs if s.identifier == "B_Color")
-        result = next(s for s in mix.outputs if s.identifier == "Result_Color")
-        links.new(rl.outputs["Image"], a)
-        links.new(im.outputs["Image"], b)
-        links.new(result, out.inputs[0])
-        try:
+    tree, result_socket = blender_compat.new_compositor(scene, name)
+    nodes, links = tree.nodes, tree.links
+    rl = nodes.new("CompositorNodeRLayers")
+    rl.scene = scene
+    im = nodes.new("CompositorNodeImage")
+    im.image = image
+    mix, a, b, result = blender_compat.new_multiply_node(tree)
+    links.new(rl.outputs["Image"], a)
+    links.new(im.outputs["Image"], b)
+    links.new(result, result_socket)
+    if blender_compat.uses_compositor_node_group():
+        try:  # a Viewer shows the result in the compositor's backdrop
             viewer = nodes.new("CompositorNodeViewer")
             links.new(result, viewer.inputs[0])
         except RuntimeError:
             pass
-        scene.compositing_node_group = tree
-    else:  # Blender 4.x
-        scene.use_nodes = True
-        tree = scene.node_tree
-        nodes, links = tree.nodes, tree.links
-        rl = nodes.new("CompositorNodeRLayers")
-        rl.scene = scene
-        im = nodes.new("CompositorNodeImage")
-        im.image = image
-        mix = nodes.new("CompositorNodeMixRGB")
-        mix.blend_type = "MULTIPLY"
-        mix.inputs[0].default_value = 1.0
-        comp = next((n for n in nodes if n.type == "COMPOSITE"), None) or nodes.new("CompositorNodeComposite")
-        links.new(rl.outputs["Image"], mix.inputs[1])
-        links.new(im.outputs["Image"], mix.inputs[2])
-        links.new(mix.outputs[0], comp.inputs["Image"])
     rl.location, im.location, mix.location = (-400, 200), (-400, -200), (0, 0)
     return tree

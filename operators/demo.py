@@ -20,6 +20,7 @@ import sys
 import numpy as np
 
 from ..core.procedural_scenes import fig7_scene
+from . import blender_compat
 
 OCCLUDERS = ("Sphere", "Cone", "Box")
 DEMO_RESOLUTION = 512
@@ -36,7 +37,7 @@ def _clear_scene(bpy):
 
 def _material(bpy, name, colour=(0.8, 0.8, 0.8)):
     mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf = blender_compat.ensure_material_nodes(mat).nodes.get("Principled BSDF")
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     return mat
@@ -44,7 +45,7 @@ def _material(bpy, name, colour=(0.8, 0.8, 0.8)):
 
 def _emission_material(bpy, name, strength):
     mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = blender_compat.ensure_material_nodes(mat)
     for node in list(nt.nodes):
         if node.type != "OUTPUT_MATERIAL":
             nt.nodes.remove(node)

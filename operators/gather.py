@@ -34,6 +34,7 @@ import math
 import numpy as np
 
 from ..core.light import PolygonLight
+from . import blender_compat
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
@@ -167,9 +168,10 @@ def material_emission(mat, warnings=None) -> np.ndarray:
     Emission colour x strength, Principled emission colour x strength, through
     Add/Mix shaders with unlinked factors. Zero for None or non-emissive."""
     warnings = [] if warnings is None else warnings
-    if mat is None or mat.node_tree is None:
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
         return np.zeros(3)
-    outputs = [n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL"]
+    outputs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
     active = [n for n in outputs if n.is_active_output and n.target in ("ALL", "CYCLES")]
     out = (active or [n for n in outputs if n.target in ("ALL", "CYCLES")] or [None])[0]
     if out is None:
@@ -206,12 +208,10 @@ def _area_light(obj, mat, name, disk_sides, warnings):
     if not (area > 0.0 and math.isfinite(area)):
         warnings.append(f"light {name!r}: zero area (size {a:g} x {b:g} with its scale); skipped")
         return None
-    colour = np.array(light.color[:3], dtype=np.float64)
-    if getattr(light, "use_temperature", False):
-        colour = colour * np.array(light.temperature_color[:3], dtype=np.float64)
-    power = float(light.energy) * 2.0 ** float(getattr(light, "exposure", 0.0))
+    colour = blender_compat.light_colour(light)
+    power = float(light.energy) * blender_compat.light_power_scale(light)
     radiance = colour * power / math.pi
-    if getattr(light, "normalize", True):
+    if blender_compat.light_normalized(light):
         radiance = radiance / area
     if not np.any(radiance > 0.0):
         warnings.append(f"light {name!r}: zero emission (power or colour is 0); skipped")
@@ -303,9 +303,10 @@ def _mesh_light(obj, mat, name, warnings):
 
 
 def _has_emitter(mat) -> bool:
-    if mat is None or mat.node_tree is None:
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
         return False
-    for n in mat.node_tree.nodes:
+    for n in tree.nodes:
         if n.type == "EMISSION":
             return True
         if n.type == "BSDF_PRINCIPLED" and (n.inputs["Emission Strength"].is_linked or n.inputs["Emission Strength"].default_value != 0.0):

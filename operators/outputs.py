@@ -1,4 +1,5 @@
-"""Writing bake results: image files (EXR/PNG through OpenImageIO), JSON
+"""Writing bake results: image files (EXR/PNG through OpenImageIO, or the
+built-in encoders of ``image_codec`` where Blender has no OpenImageIO module), JSON
 stats and Blender Image datablocks, safely.
 
 Rules every writer here follows, so a bake never destroys or half-writes
@@ -17,9 +18,11 @@ is v = 0); image files are top-down, so writers flip. Shadow data is linear
 non-colour data: PNGs store the clamped values as they are, no transfer curve.
 
 ``bpy`` and ``OpenImageIO`` are imported lazily inside functions so this
-module imports without Blender. OpenImageIO ships inside Blender (and the
-``bpy`` wheel): ``import bpy`` comes first; in the wheel its site-packages
-folder is not on ``sys.path``, so ``_oiio`` adds it.
+module imports without Blender. OpenImageIO's Python module ships inside
+Blender 5.0+ (and its ``bpy`` wheel): ``import bpy`` comes first; in the
+wheel its site-packages folder is not on ``sys.path``, so ``_oiio`` adds it.
+Blender 4.x has the libraries but no Python module; there the built-in
+encoders write the same pixels.
 """
 from __future__ import annotations
 
@@ -146,11 +149,14 @@ def _atomic_write(path, overwrite: bool, write_temp):
     return path
 
 
-# ---------------------------------------------------------------- OpenImageIO
+# ---------------------------------------------------------------- image files
+
+IMAGE_WRITERS = ("oiio", "builtin")
 
 
 def _oiio():
-    """OpenImageIO as bundled with Blender (``import bpy`` first)."""
+    """OpenImageIO as bundled with Blender (``import bpy`` first), or None
+    where this Blender's Python has no such module (Blender 4.x)."""
     import bpy  # noqa: F401  (loads Blender's libraries)
 
     try:
@@ -161,8 +167,18 @@ def _oiio():
                           "python%d.%d" % sys.version_info[:2], "site-packages")
         if os.path.isdir(sp) and sp not in sys.path:
             sys.path.append(sp)
-        import OpenImageIO
+        try:
+            import OpenImageIO
+        except ImportError:
+            return None
     return OpenImageIO
+
+
+def image_writer() -> str:
+    """The writer ``write_image_file`` uses by default: "oiio" where
+    Blender's Python has OpenImageIO (5.0 and newer), else "builtin" (the
+    numpy/zlib encoders in ``image_codec``, same pixels)."""
+    return "oiio" if _oiio() is not None else "builtin"
 
 
 def _default_channel_names(c: int) -> tuple:
@@ -171,18 +187,22 @@ def _default_channel_names(c: int) -> tuple:
 
 
 def write_image_file(path, pixels, fmt: str = "exr", channel_names=None, half: bool = False,
-                     bit_depth: int = 16, overwrite: bool = False) -> pathlib.Path:
+                     bit_depth: int = 16, overwrite: bool = False, writer: str | None = None) -> pathlib.Path:
     """Write ``pixels`` (h, w) or (h, w, C), bottom-up rows, to ``path``.
 
     ``fmt`` "exr": float (or ``half``) with ``channel_names`` (any C, e.g.
     one channel per light; OpenEXR stores channels sorted by name, so read
-    them back by name). "png": C in 1..4, ``bit_depth`` 8 or 16, values
-    clamped to [0, 1] and stored linearly (non-colour data). Written
-    atomically; refuses to replace an existing file unless ``overwrite``.
-    Returns the path."""
+    them back by name), ZIP compressed. "png": C in 1..4, ``bit_depth`` 8 or
+    16, values clamped to [0, 1] and stored linearly (non-colour data).
+    ``writer``: "oiio" (OpenImageIO), "builtin" (``image_codec``) or None for
+    ``image_writer()``; both give the same pixels. Written atomically;
+    refuses to replace an existing file unless ``overwrite``. Returns the
+    path."""
     fmt = str(fmt).lower()
     if fmt not in IMAGE_FORMATS:
         raise ValueError(f"image format must be one of {IMAGE_FORMATS}, got {fmt!r}")
+    if writer is not None and writer not in IMAGE_WRITERS:
+        raise ValueError(f"image writer must be one of {IMAGE_WRITERS}, got {writer!r}")
     px = np.asarray(pixels, dtype=np.float32)
     if px.ndim == 2:
         px = px[..., None]
@@ -205,31 +225,49 @@ def write_image_file(path, pixels, fmt: str = "exr", channel_names=None, half: b
         raise ValueError("pixels contain NaN or infinite values")
     path = pathlib.Path(path)
     _refuse_existing(path, overwrite)  # before any work
-    oiio = _oiio()
     top_down = np.ascontiguousarray(px[::-1])  # files run top-down
+    if fmt == "png":
+        top = 255 if bit_depth == 8 else 65535
+        top_down = np.rint(np.clip(top_down, 0.0, 1.0) * top).astype(np.uint8 if bit_depth == 8 else np.uint16)
+    oiio = _oiio() if writer != "builtin" else None
+    if writer == "oiio" and oiio is None:
+        raise RuntimeError("this Blender's Python has no OpenImageIO module; use the built-in writer")
+    if oiio is None:
+        from . import image_codec
+
+        data = (image_codec.encode_exr(top_down, channel_names, half=half) if fmt == "exr"
+                else image_codec.encode_png(top_down))
+
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+
+        return _atomic_write(path, overwrite, write)
 
     if fmt == "exr":
         spec = oiio.ImageSpec(w, h, c, oiio.HALF if half else oiio.FLOAT)
         spec.channelnames = channel_names
         spec.attribute("compression", "zip")
-        data = top_down
-        writer = "openexr"
+        writer_name = "openexr"
     else:
         spec = oiio.ImageSpec(w, h, c, oiio.UINT8 if bit_depth == 8 else oiio.UINT16)
         spec.channelnames = channel_names
         if c in (2, 4):
             spec.alpha_channel = c - 1
-        top = 255 if bit_depth == 8 else 65535
-        data = np.rint(np.clip(top_down, 0.0, 1.0) * top).astype(np.uint8 if bit_depth == 8 else np.uint16)
-        writer = "png"
+            # Store the values as given: without this OpenImageIO divides the
+            # colour by the alpha (e.g. a shadow mask's 4th light) first.
+            spec.attribute("oiio:UnassociatedAlpha", 1)
+        writer_name = "png"
 
     def write(tmp):
-        out = oiio.ImageOutput.create(writer)
+        out = oiio.ImageOutput.create(writer_name)
         if out is None:
-            raise RuntimeError(f"OpenImageIO has no {writer} writer: {oiio.geterror()}")
+            raise RuntimeError(f"OpenImageIO has no {writer_name} writer: {oiio.geterror()}")
         if not out.open(tmp, spec):
             raise OSError(f"cannot write {str(path)!r}: {out.geterror()}")
-        ok = out.write_image(data)
+        ok = out.write_image(top_down)
         err = out.geterror()
         out.close()
         if not ok:
@@ -238,24 +276,59 @@ def write_image_file(path, pixels, fmt: str = "exr", channel_names=None, half: b
     return _atomic_write(path, overwrite, write)
 
 
-def read_image_file(path) -> tuple:
-    """Read an image back: (pixels (h, w, C) float32 BOTTOM-UP, channel names).
-    For tests and comparisons; PNG values come back in [0, 1]."""
+def read_image_file(path, with_formats: bool = False) -> tuple:
+    """Read an image back: (pixels (h, w, C) float32 BOTTOM-UP, channel names),
+    plus, with ``with_formats``, each channel's stored sample type ("half",
+    "float", "uint8", "uint16"). For tests and comparisons; PNG values come
+    back in [0, 1]. Reads with OpenImageIO where Blender has it, else with
+    the ``OpenEXR`` and ``png`` (pypng) packages (test requirements)."""
     oiio = _oiio()
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        raise OSError(f"cannot read {str(path)!r}: {oiio.geterror()}")
-    try:
-        names = tuple(inp.spec().channelnames)
-        data = inp.read_image(oiio.FLOAT)
-    finally:
-        inp.close()
-    if data is None:
-        raise OSError(f"cannot read pixels of {str(path)!r}")
-    data = np.asarray(data, dtype=np.float32)
+    if oiio is not None:
+        config = oiio.ImageSpec()
+        config.attribute("oiio:UnassociatedAlpha", 1)  # PNG values as stored, not times alpha
+        inp = oiio.ImageInput.open(str(path), config)
+        if inp is None:
+            raise OSError(f"cannot read {str(path)!r}: {oiio.geterror()}")
+        try:
+            spec = inp.spec()
+            names = tuple(spec.channelnames)
+            kinds = tuple(str(spec.channelformat(i)) for i in range(spec.nchannels))
+            data = inp.read_image(oiio.FLOAT)
+        finally:
+            inp.close()
+        if data is None:
+            raise OSError(f"cannot read pixels of {str(path)!r}")
+        data = np.asarray(data, dtype=np.float32)
+    else:
+        data, names, kinds = _read_without_oiio(path)
     if data.ndim == 2:
         data = data[..., None]
-    return np.ascontiguousarray(data[::-1]), names
+    pixels = np.ascontiguousarray(data[::-1])
+    return (pixels, names, kinds) if with_formats else (pixels, names)
+
+
+def _read_without_oiio(path):
+    suffix = pathlib.Path(path).suffix.lower()
+    try:
+        if suffix == ".exr":
+            import OpenEXR
+        else:
+            import png
+    except ImportError as e:
+        raise RuntimeError(f"cannot read {str(path)!r}: this Blender has no OpenImageIO module and "
+                           f"the {e.name!r} package is not installed") from None
+    if suffix == ".exr":
+        chans = OpenEXR.File(str(path), separate_channels=True).channels()
+        names = tuple(chans)
+        kinds = tuple({"float16": "half", "float32": "float"}.get(str(chans[n].pixels.dtype), str(chans[n].pixels.dtype))
+                      for n in names)
+        data = np.stack([np.asarray(chans[n].pixels, dtype=np.float32) for n in names], axis=-1)
+        return data, names, kinds
+    w, h, rows, info = png.Reader(filename=str(path)).read()
+    planes, depth = info["planes"], info["bitdepth"]
+    data = np.vstack([np.asarray(r, dtype=np.float32) for r in rows]).reshape(h, w, planes) / float(2 ** depth - 1)
+    names = _default_channel_names(planes)
+    return data, names, ("uint%d" % depth,) * planes
 
 
 # ---------------------------------------------------------------- JSON

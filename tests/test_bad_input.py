@@ -23,6 +23,7 @@ bpy = pytest.importorskip("bpy")
 from penumbra.operators import bake_job  # noqa: E402
 from penumbra.operators.bake_job import IMAGE_TAG, BakeError, BakeJob, precheck  # noqa: E402
 from penumbra.operators.bake_request import MAX_RESOLUTION, BakeRequest  # noqa: E402
+from penumbra.operators import blender_compat  # noqa: E402
 
 SQUARE_UV = ((0, 0), (1, 0), (1, 1), (0, 1))
 GUARD_IMAGE = "Penumbra Floor shadow"  # the Image a bake of "Floor" would write
@@ -79,7 +80,7 @@ def emissive_mesh(name="Glow", verts=None, strength=5.0):
     me = bpy.data.meshes.new(name)
     me.from_pydata(verts, [], [tuple(range(len(verts)))])
     mat = bpy.data.materials.new(name + "Mat")
-    nt = mat.node_tree
+    nt = blender_compat.ensure_material_nodes(mat)
     for node in list(nt.nodes):
         if node.type != "OUTPUT_MATERIAL":
             nt.nodes.remove(node)

@@ -8,7 +8,7 @@ bpy = pytest.importorskip("bpy")
 
 from penumbra.core.bake import PointBaker, PointSet  # noqa: E402
 from penumbra.core.reference import exact_shadow_factor  # noqa: E402
-from penumbra.operators import outputs  # noqa: E402
+from penumbra.operators import blender_compat, outputs  # noqa: E402
 from penumbra.operators.bake_job import BakeError  # noqa: E402
 from penumbra.operators.bake_request import BakeRequest  # noqa: E402
 from penumbra.operators.camera_pass import (  # noqa: E402
@@ -95,15 +95,11 @@ def test_passes_and_outputs(baked):
 def test_exr_channels_read_back(baked):
     _, job, out, out_dir = baked
     exr = next(f for f in out.files if f.endswith(".exr"))
-    px, names = outputs.read_image_file(exr)
+    px, names, kinds = outputs.read_image_file(exr, with_formats=True)
     want = {"Shadow.Y", "Shadow.TriangleLight.Y", "Irradiance.R", "Irradiance.G", "Irradiance.B", "Config.Y",
             "Tests.Y", "Depth.Z", "Normal.X", "Normal.Y", "Normal.Z", "A"}
-    assert set(names) == want and len(names) == len(want)
-    oiio = outputs._oiio()
-    inp = oiio.ImageInput.open(exr)
-    spec = inp.spec()
-    inp.close()
-    assert spec.nchannels == 12 and set(spec.channelnames) == want
+    assert set(names) == want and len(names) == len(want) and px.shape[2] == 12
+    assert set(kinds) == {"float"}
     by = {n: px[..., i] for i, n in enumerate(names)}
     np.testing.assert_array_equal(by["Shadow.Y"], out.arrays["Shadow"][..., 0])
     np.testing.assert_array_equal(by["Config.Y"], out.arrays["Config"][..., 0])
@@ -202,12 +198,17 @@ def test_compositor_helper(baked):
     tree = add_compositor_shadow_multiply(sc, bpy.data.images["Penumbra camera Shadow"])
     kinds = {n.bl_idname for n in tree.nodes}
     assert "CompositorNodeRLayers" in kinds and "CompositorNodeImage" in kinds
-    if hasattr(sc, "compositing_node_group"):
-        assert sc.compositing_node_group == tree
+    assert blender_compat.scene_compositor(sc) == tree
+    if blender_compat.uses_compositor_node_group():
         mix = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeMix")
         assert mix.blend_type == "MULTIPLY" and mix.data_type == "RGBA"
         out_node = next(n for n in tree.nodes if n.bl_idname == "NodeGroupOutput")
         assert out_node.inputs[0].is_linked
+    else:  # Blender 4.x: the scene's own tree, into its Composite node
+        mix = next(n for n in tree.nodes if n.bl_idname == "CompositorNodeMixRGB")
+        assert mix.blend_type == "MULTIPLY"
+        comp = next(n for n in tree.nodes if n.bl_idname == "CompositorNodeComposite")
+        assert comp.inputs["Image"].links[0].from_node == mix
     img_node = next(n for n in tree.nodes if n.bl_idname == "CompositorNodeImage")
     assert img_node.image.name == "Penumbra camera Shadow" and img_node.outputs["Image"].is_linked
 

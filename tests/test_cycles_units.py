@@ -15,6 +15,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from penumbra.operators import gather  # noqa: E402
+from penumbra.operators import blender_compat  # noqa: E402
 
 RES = 16
 SAMPLES = 8192
@@ -45,9 +46,10 @@ def _floor_with_image():
     floor.name = "Floor"
     img = bpy.data.images.new("bake", RES, RES, float_buffer=True)
     mat = bpy.data.materials.new("FloorMat")
-    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    nt = blender_compat.ensure_material_nodes(mat)
+    tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = img
-    mat.node_tree.nodes.active = tex
+    nt.nodes.active = tex
     floor.data.materials.append(mat)
     return scene, floor, img
 
@@ -87,7 +89,7 @@ def test_emissive_triangle_matches_cycles():
     ob = bpy.data.objects.new("TriLight", me)
     scene.collection.objects.link(ob)
     mat = bpy.data.materials.new("Emit")
-    nt = mat.node_tree
+    nt = blender_compat.ensure_material_nodes(mat)
     nt.nodes.remove(nt.nodes["Principled BSDF"])
     em = nt.nodes.new("ShaderNodeEmission")
     em.inputs["Strength"].default_value = 5.0

@@ -8,6 +8,7 @@ bpy = pytest.importorskip("bpy")
 from mathutils import Matrix  # noqa: E402
 
 from penumbra.operators import gather  # noqa: E402
+from penumbra.operators import blender_compat  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -51,7 +52,7 @@ def mesh_object(name, verts, faces, materials=(), mat_index=None):
 
 def emission_material(strength, colour=(1, 1, 1)):
     mat = bpy.data.materials.new("Emit")
-    nt = mat.node_tree
+    nt = blender_compat.ensure_material_nodes(mat)
     nt.nodes.remove(nt.nodes["Principled BSDF"])
     em = nt.nodes.new("ShaderNodeEmission")
     em.inputs["Strength"].default_value = strength
@@ -62,7 +63,7 @@ def emission_material(strength, colour=(1, 1, 1)):
 
 def principled_material(strength, colour=(1, 1, 1)):
     mat = bpy.data.materials.new("Princ")
-    p = mat.node_tree.nodes["Principled BSDF"]
+    p = blender_compat.ensure_material_nodes(mat).nodes["Principled BSDF"]
     p.inputs["Emission Strength"].default_value = strength
     p.inputs["Emission Color"].default_value = (*colour, 1)
     return mat
@@ -92,17 +93,26 @@ def test_square_and_rectangle_area_lights():
 def test_disk_light_and_units_options():
     ob = area_light("Disk", "ELLIPSE", 2.0, 1.0, energy=10.0)
     ob.data.color = (1.0, 0.5, 0.0)
-    ob.data.exposure = 1.0
+    # Exposure and the normalize switch exist from Blender 4.5 (not in 4.2 to 4.4:
+    # there every light is exposure 0 and normalised).
+    units = blender_compat.has_light_exposure()
+    if units:
+        blender_compat.set_light_exposure(ob.data, 1.0)
+    scale = 2.0 if units else 1.0
     (disk,) = gather.gather_lights(dg(), disk_sides=12)
     assert len(disk.faces[0]) == 12
     # Same area as the ellipse (pi/4 a b) so the power matches Cycles'.
     assert math.isclose(disk.area, math.pi / 4 * 2.0, rel_tol=1e-9)
     assert np.allclose(disk.normals[0], [0, 0, -1])
-    assert np.allclose(disk.radiance[0], 2 * 10 * np.array([1, 0.5, 0]) / (math.pi * disk.area))
-    ob.data.normalize = False
-    (disk,) = gather.gather_lights(dg())
-    assert np.allclose(disk.radiance[0], 2 * 10 * np.array([1, 0.5, 0]) / math.pi)
-    assert len(disk.faces[0]) == 16
+    assert np.allclose(disk.radiance[0], scale * 10 * np.array([1, 0.5, 0]) / (math.pi * disk.area))
+    if units:
+        ob.data.normalize = False
+        (disk,) = gather.gather_lights(dg())
+        assert np.allclose(disk.radiance[0], 2 * 10 * np.array([1, 0.5, 0]) / math.pi)
+        assert len(disk.faces[0]) == 16
+    else:
+        with pytest.raises(RuntimeError, match="no exposure"):
+            blender_compat.set_light_exposure(ob.data, 1.0)
 
 
 def test_skipped_lights_are_reported():

@@ -1,4 +1,4 @@
-"""operators/outputs.py: EXR/PNG through OpenImageIO (orientation, bit
+"""operators/outputs.py: EXR/PNG through OpenImageIO or the built-in writer (orientation, bit
 depths, channel names), atomic writes, overwrite refusal, name sanitising,
 output planning and Image datablocks."""
 import json
@@ -29,16 +29,17 @@ def test_exr_round_trip_orientation_and_channel_names(tmp_path):
     assert sorted(got) == sorted(names)  # OpenEXR stores channels sorted by name
     for i, n in enumerate(names):
         np.testing.assert_allclose(back[..., got.index(n)], img[..., i], atol=1e-7)
-    # In the file itself the first scanline is the top: v = 1, the brightest.
-    oiio = outputs._oiio()
-    raw = oiio.ImageInput.open(str(p))
-    top = raw.read_image(oiio.FLOAT)
-    raw.close()
-    assert top[0, 0, got.index("Sun Lamp")] == 1.0 and top[-1, 0, got.index("Sun Lamp")] == 0.0
+    # In the file itself the first scanline is the top: v = 1, the brightest
+    # (read by OpenEXR's own library, whichever writer Blender uses).
+    import OpenEXR
+
+    top = OpenEXR.File(str(p), separate_channels=True).channels()["Sun Lamp"].pixels
+    assert top.dtype == np.float32
+    assert top[0, 0] == 1.0 and top[-1, 0] == 0.0
     half = outputs.write_image_file(tmp_path / "half.exr", img, "exr", channel_names=names, half=True)
-    raw = oiio.ImageInput.open(str(half))
-    assert str(raw.spec().format) == "half"
-    raw.close()
+    chans = OpenEXR.File(str(half), separate_channels=True).channels()
+    assert {str(c.pixels.dtype) for c in chans.values()} == {"float16"}
+    assert outputs.read_image_file(half, with_formats=True)[2] == ("half",) * 3
     assert no_temp_files(tmp_path)
 
 

@@ -4,6 +4,7 @@ import pytest
 
 import penumbra
 from penumbra.ui import panels, preferences, properties
+from penumbra.operators import blender_compat
 
 PANEL_NAMES = [c.__name__ for c in panels.classes if issubclass(c, bpy.types.Panel)]
 
@@ -98,9 +99,7 @@ def test_refresh_lights_lists_area_lights_and_emissive_meshes(registered):
     lamp = bpy.data.lights.new("PLamp", "AREA")
     point = bpy.data.lights.new("PPoint", "POINT")
     mat = bpy.data.materials.new("PGlow")
-    if not mat.node_tree:
-        mat.use_nodes = True
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf = blender_compat.ensure_material_nodes(mat).nodes.get("Principled BSDF")
     bsdf.inputs["Emission Strength"].default_value = 5.0
     bsdf.inputs["Emission Color"].default_value = (1, 1, 1, 1)
     mesh = bpy.data.meshes.new("PGlowMesh")
