@@ -1,6 +1,9 @@
 """The repo as a Blender extension: the manifest validates, the build makes
 one zip per platform without tests/docs/bench/.venv, and a zip installs and
-enables through Blender's own extension operator.
+enables through Blender's own extension operator. Run under each supported
+Blender (``./penumbra test --blender VERSION``), it uses that version's
+own extension tool and installer, and installs the embreex wheel for that
+version's Python.
 
 Blender's extension tool ships inside the bpy wheel; the install runs in a
 fresh Python (a subprocess) with BLENDER_USER_RESOURCES pointing at a
@@ -23,7 +26,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64",
             ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
     (platform.system(), platform.machine()))
-EXCLUDED_TOP = ("tests/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/")
+EXCLUDED_TOP = ("tests/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/", "requirements/")
 EXCLUDED_FILES = ("penumbra", "requirements.txt")
 
 
@@ -61,8 +64,16 @@ def test_build_one_zip_per_platform_without_dev_files(zips):
         bad = [n for n in names if n.startswith(EXCLUDED_TOP) or n in EXCLUDED_FILES
                or "__pycache__" in n or n.split("/")[-1].startswith(".")]
         assert not bad, f"{name} ships development files: {bad[:10]}"
-        wheels = [n for n in names if n.startswith("wheels/")]
-        assert len(wheels) == (0 if "macos_x64" in name else 1), (name, wheels)  # no embreex for Intel macs
+        wheels = sorted(n for n in names if n.startswith("wheels/"))
+        if "macos_x64" in name:
+            assert wheels == [], (name, wheels)  # no embreex for Intel macs
+        else:  # one embreex per Python the supported Blenders use: 3.11 (4.2 to 5.0) and 3.13 (5.1+)
+            tag = {"linux_x64": "manylinux_2_28_x86_64", "windows_x64": "win_amd64",
+                   "macos_arm64": "macosx_13_0_arm64"}[name[len("penumbra-0.1.0-"):-len(".zip")]]
+            assert [w.split("-")[2] for w in wheels] == ["cp311", "cp313"] and all(
+                w.startswith("wheels/embreex-4.4.0.post1-") and tag in w for w in wheels), (name, wheels)
+            for w in wheels:  # unmodified: byte for byte the file in wheels/
+                assert zipfile.ZipFile(z).read(w) == (ROOT / w).read_bytes(), w
 
 
 INSTALL = textwrap.dedent('''
@@ -133,6 +144,8 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
         assert list(user.glob("extensions/.local/lib/python3.*/site-packages/embreex/__init__.py")), \
             sorted(str(p.relative_to(user)) for p in user.glob("extensions/.local/**/*") if p.is_dir())[:20]
         assert report["embreex"], "embreex does not import after the install"
+        py = "python%d.%d" % sys.version_info[:2]
+        assert f"/{py}/site-packages/embreex" in pathlib.Path(report["embreex"]).as_posix(), report["embreex"]
     # The installed copy baked, and all three ways in give the same pixels:
     # the API and the operator there, the headless command from this repo.
     import numpy as np

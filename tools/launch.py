@@ -44,7 +44,16 @@ def main(argv=None) -> int:
         entry = getattr(module, "main")
     except Exception as e:  # one line, not a traceback: the user ran a command
         return _fail(f"cannot load the {command!r} command: {type(e).__name__}: {e}")
-    code = entry(args)
+    try:
+        code = entry(args)
+    finally:
+        # Blender 4.2's bpy module crashes at interpreter exit while the
+        # add-on's classes are still registered: unregister first, as
+        # Blender itself does when it quits.
+        try:
+            penumbra.unregister()
+        except Exception:
+            pass
     return int(code or 0)
 
 
