@@ -202,7 +202,7 @@ def _resolution_for(request: BakeRequest, rm: gather.ReceiverMesh) -> int:
         p = rm.positions
         area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
         uv = rm.uv
-        uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])).sum()
+        uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])).sum()
         side = math.sqrt(area / max(uv_area, 1e-12)) * request.texel_density
         return int(min(MAX_RESOLUTION, max(8, round(side))))
     return int(request.resolution)
@@ -354,7 +354,7 @@ class BakeJob(SteppedJob):
                     f"receiver {obj.name!r}: {int(np.count_nonzero(bad_uv))} triangles of UV map {rm.uv_map!r} lie outside [0, 1]; "
                     "pack the UVs into the unit square"
                 )
-            uv_area = 0.5 * np.abs(np.cross(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
+            uv_area = 0.5 * np.abs(_cross2(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
             if not uv_area > 0:
                 raise BakeError(f"receiver {obj.name!r}: every triangle of UV map {rm.uv_map!r} has zero UV area; unwrap it")
             res = _resolution_for(request, rm)
@@ -672,6 +672,11 @@ def _mesh_world_triangles(obj, polygons: bool = True):
     with np.errstate(invalid="ignore", over="ignore"):
         co_w = co.reshape(nv, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
     return co_w, tv.reshape(nt, 3), tl.reshape(nt, 3), tp
+
+
+def _cross2(a, b) -> np.ndarray:
+    """z of the cross product of 2-D vectors (numpy 2 refuses 2-D np.cross)."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 def _triangle_area2(p) -> np.ndarray:
