@@ -359,7 +359,7 @@ def register():
     global _handle
     import bpy
 
-    if _handle is None and hasattr(bpy.utils, "register_cli_command"):
+    if _handle is None:  # every supported Blender (4.2+) has register_cli_command
         _handle = bpy.utils.register_cli_command(PROG, cli_handler)
 
 

@@ -74,6 +74,8 @@ def test_build_one_zip_per_platform_without_dev_files(zips):
                 w.startswith("wheels/embreex-4.4.0.post1-") and tag in w for w in wheels), (name, wheels)
             for w in wheels:  # unmodified: byte for byte the file in wheels/
                 assert zipfile.ZipFile(z).read(w) == (ROOT / w).read_bytes(), w
+        r = run(ext_tool(), "validate", z)  # this Blender's own validator accepts the zip
+        assert r.returncode == 0, (name, r.stdout + r.stderr)
 
 
 INSTALL = textwrap.dedent('''

@@ -11,6 +11,7 @@ version passed. Standard library only.
 """
 from __future__ import annotations
 
+import os
 import pathlib
 import re
 import subprocess
@@ -32,7 +33,8 @@ def bpy_pin(version: str) -> str:
 def run_one(version: str, pytest_args: list) -> dict:
     start = time.monotonic()
     proc = subprocess.Popen([str(ROOT / "penumbra"), "test", "--blender", version, *pytest_args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
     summary = None
     for line in proc.stdout:
         sys.stdout.write(line)
