@@ -19,6 +19,8 @@ the input: same pixels, same bytes.
 """
 from __future__ import annotations
 
+import concurrent.futures
+import os
 import struct
 import zlib
 
@@ -43,7 +45,9 @@ def _zip_block(raw: bytes) -> bytes:
     u = np.frombuffer(raw, dtype=np.uint8)
     split = np.concatenate([u[0::2], u[1::2]])
     d = split.copy()
-    d[1:] = ((split[1:].astype(np.int16) - split[:-1].astype(np.int16) + 384) & 0xFF).astype(np.uint8)
+    # OpenEXR's d = (x[i] - x[i-1] + 384) & 255, in wrapping uint8 arithmetic.
+    np.subtract(split[1:], split[:-1], out=d[1:])
+    d[1:] += 128
     packed = zlib.compress(d.tobytes(), _ZLIB_LEVEL)
     return packed if len(packed) < len(raw) else raw
 
@@ -77,10 +81,17 @@ def encode_exr(pixels, channel_names, half: bool = False) -> bytes:
 
     # Scanline layout: per line, each channel's w samples in channel order.
     planar = np.ascontiguousarray(px[:, :, order].transpose(0, 2, 1)).astype(sample)  # (h, C, w)
-    blocks = []
-    for y in range(0, h, _EXR_ZIP_LINES):
+    starts = range(0, h, _EXR_ZIP_LINES)
+
+    def block(y):
         data = _zip_block(planar[y:y + _EXR_ZIP_LINES].tobytes())
-        blocks.append(struct.pack("<ii", y, len(data)) + data)
+        return struct.pack("<ii", y, len(data)) + data
+
+    if len(starts) > 8:  # zlib and numpy release the GIL: blocks in parallel, kept in order
+        with concurrent.futures.ThreadPoolExecutor(max_workers=min(8, os.cpu_count() or 1)) as pool:
+            blocks = list(pool.map(block, starts))
+    else:
+        blocks = [block(y) for y in starts]
     offsets, pos = [], len(prefix) + 8 * len(blocks)
     for b in blocks:
         offsets.append(pos)

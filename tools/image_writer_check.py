@@ -65,7 +65,7 @@ def main(argv=None) -> int:
             for writer in ("builtin", "oiio"):
                 best = float("inf")
                 for i in range(args.repeat):
-                    path = pathlib.Path(tmp) / f"{writer}{i}.{fmt}"
+                    path = pathlib.Path(tmp) / f"{writer}{i}-{len(px)}-{px.shape[2]}-{kw}.{fmt}"
                     t = time.perf_counter()
                     outputs.write_image_file(path, px, fmt, channel_names=names, writer=writer, **kw)
                     best = min(best, time.perf_counter() - t)
