@@ -1,8 +1,8 @@
 """Every difference between the Blender versions Penumbra supports (4.2 LTS
-to 5.2), in one place. The rest of the code calls these helpers instead of
+to 5.3), in one place. The rest of the code calls these helpers instead of
 testing for attributes itself.
 
-Checked against the bpy wheels 4.2.0, 4.3.0, 4.4.0, 4.5.17, 5.0.1 and 5.2.4:
+Checked against the bpy wheels 4.2.0, 4.3.0, 4.4.0, 4.5.17, 5.0.1, 5.2.4 and 5.3.1:
 
 - Materials: in 4.x a new material has no node tree until
   ``use_nodes = True``, and Cycles ignores the tree while ``use_nodes`` is
@@ -16,7 +16,9 @@ Checked against the bpy wheels 4.2.0, 4.3.0, 4.4.0, 4.5.17, 5.0.1 and 5.2.4:
   ``scene.use_nodes = True``, output through a Composite node) with a node
   group assigned to ``scene.compositing_node_group`` (output through its
   Group Output); the multiply node is ``ShaderNodeMix`` there,
-  ``CompositorNodeMixRGB`` in 4.x.
+  ``CompositorNodeMixRGB`` in 4.x. 5.3 keeps that node group in the scene's
+  active compositor effect (``scene.compositor_effects``) and deprecates
+  ``compositing_node_group`` (to be removed in 6.0).
 - Images: Blender's Python has the OpenImageIO module from 5.0 only
   (``outputs.image_writer`` picks the built-in encoders before that).
 
@@ -30,6 +32,7 @@ import numpy as np
 # First versions with each feature.
 NODE_TREE_ALWAYS = (5, 0, 0)       # materials always have their node tree
 COMPOSITOR_NODE_GROUP = (5, 0, 0)  # scene.compositing_node_group
+COMPOSITOR_EFFECTS = (5, 3, 0)     # scene.compositor_effects (compositing_node_group deprecated)
 LIGHT_EXPOSURE = (4, 5, 0)         # Light.exposure, .normalize, .use_temperature
 
 
@@ -112,6 +115,9 @@ def uses_compositor_node_group() -> bool:
 
 def scene_compositor(scene):
     """The compositor node tree the scene renders through, or None."""
+    if at_least(COMPOSITOR_EFFECTS):
+        effect = scene.compositor_effects.active
+        return effect.node_group if effect is not None else None
     if uses_compositor_node_group():
         return scene.compositing_node_group
     return scene.node_tree if scene.use_nodes else None
@@ -120,7 +126,8 @@ def scene_compositor(scene):
 def new_compositor(scene, name: str):
     """A compositor node tree for ``scene``, made its compositor, and the
     socket its result goes to: ``(tree, output socket)``. 5.0+: a new node
-    group with an Image output, set as ``scene.compositing_node_group``,
+    group with an Image output, set as ``scene.compositing_node_group``
+    (5.3+: the node group of a new, active compositor effect of that name),
     result into its Group Output; 4.x: the scene's own tree
     (``use_nodes``), result into its Composite node."""
     import bpy
@@ -129,7 +136,12 @@ def new_compositor(scene, name: str):
         tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
         tree.interface.new_socket(name="Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         out = tree.nodes.new("NodeGroupOutput")
-        scene.compositing_node_group = tree
+        if at_least(COMPOSITOR_EFFECTS):
+            effect = scene.compositor_effects.new(name)
+            effect.node_group = tree
+            scene.compositor_effects.active = effect
+        else:
+            scene.compositing_node_group = tree
         return tree, out.inputs[0]
     scene.use_nodes = True
     tree = scene.node_tree

@@ -516,7 +516,8 @@ class CameraJob(SteppedJob):
 def add_compositor_shadow_multiply(scene, image, name: str = "Penumbra shadow multiply"):
     """Make the scene's compositor output the render layer times ``image``
     (the camera pass's shadow image; same size as the render). Blender 5.0+:
-    a new compositor node group set as ``scene.compositing_node_group``, its
+    a new compositor node group set as the scene's compositor (5.3: its
+    active compositor effect; ``blender_compat.new_compositor``), its
     Group Output fed by a Mix (Multiply) node; Blender 4.x: the scene's own
     node tree with a MixRGB (Multiply) into a Composite node. Returns the
     node tree."""

@@ -167,3 +167,27 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
 
     cli, _ = outputs.read_image_file(out_dir / "Floor_shadow.exr")
     assert np.array_equal(cli[..., 0], api[..., 0]), "headless command and API pixels differ"
+
+
+def test_manifest_claims_exactly_the_tested_blenders():
+    """blender_version_min/max cover the series the matrix tests, no more:
+    min is the oldest tested series' .0, max the series after the newest,
+    and every tested series has its pinned requirements."""
+    import re
+    import tomllib
+
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    script = (ROOT / "penumbra").read_text()
+    tested = re.search(r'^ALL_BLENDERS="([^"]+)"', script, re.M).group(1).split()
+    ci = re.search(r'^CI_BLENDERS="([^"]+)"', script, re.M).group(1).split()
+    default = re.search(r'^DEFAULT_BLENDER=(\S+)', script, re.M).group(1)
+    key = lambda v: tuple(map(int, v.split(".")))  # noqa: E731
+    assert tested == sorted(tested, key=key)
+    assert manifest["blender_version_min"] == tested[0] + ".0"
+    major, minor = key(tested[-1])
+    assert key(manifest["blender_version_max"])[:2] in ((major, minor + 1), (major + 1, 0))
+    assert set(ci) == {default, tested[0], tested[-1]}  # CI: default, oldest, newest
+    for v in tested:
+        req = ROOT / ("requirements.txt" if v == default else f"requirements/blender-{v}.txt")
+        pins = [line for line in req.read_text().splitlines() if line.startswith("bpy==")]
+        assert len(pins) == 1 and pins[0].startswith(f"bpy=={v}."), (v, pins)

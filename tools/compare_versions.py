@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-DEFAULT_VERSIONS = ("4.2", "4.5", "5.0", "5.2")
+DEFAULT_VERSIONS = ("4.2", "4.5", "5.0", "5.2", "5.3")
 
 
 def read_exr(path) -> np.ndarray:
