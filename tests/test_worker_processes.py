@@ -230,9 +230,7 @@ def test_two_workers_headless(fig7, tmp_path):
                             "--resolution", "128", "--quality", "draft", "--workers", str(w), "--quiet"],
                            capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr
-        inp = outputs._oiio().ImageInput.open(str(out / "Floor_shadow.exr"))
-        pixels[w] = inp.read_image()
-        inp.close()
+        pixels[w] = outputs.read_image_file(out / "Floor_shadow.exr")[0]  # OpenImageIO or OpenEXR (Blender 4.2)
         stats[w] = json.loads((out / "Scene_stats.json").read_text())
     assert stats[2]["settings"]["workers"] == 2 and stats[1]["settings"]["workers"] == 1  # 128² is enough for processes
     assert np.array_equal(pixels[1], pixels[2])
