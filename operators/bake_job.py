@@ -25,7 +25,7 @@ from ..core.occluder_bounds import OccluderBounds
 from ..core.configurations import CONFIG_NAMES
 from ..core.settings import Settings
 from ..core.visibility_backends import make_visibility
-from . import gather, outputs
+from . import blender_compat, gather, outputs
 from .bake_request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
 PENUMBRA_VERSION = "0.1.0"
@@ -206,7 +206,7 @@ def _resolution_for(request: BakeRequest, rm: gather.ReceiverMesh) -> int:
         p = rm.positions
         area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
         uv = rm.uv
-        uv_area = 0.5 * np.abs(np.cross(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])).sum()
+        uv_area = 0.5 * np.abs(_cross2(uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0])).sum()
         side = math.sqrt(area / max(uv_area, 1e-12)) * request.texel_density
         return int(min(MAX_RESOLUTION, max(8, round(side))))
     return int(request.resolution)
@@ -405,7 +405,7 @@ class BakeJob(SteppedJob):
                     f"receiver {obj.name!r}: {int(np.count_nonzero(bad_uv))} triangles of UV map {rm.uv_map!r} lie outside [0, 1]; "
                     "pack the UVs into the unit square"
                 )
-            uv_area = 0.5 * np.abs(np.cross(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
+            uv_area = 0.5 * np.abs(_cross2(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
             if not uv_area > 0:
                 raise BakeError(f"receiver {obj.name!r}: every triangle of UV map {rm.uv_map!r} has zero UV area; unwrap it")
             res = _resolution_for(request, rm)
@@ -708,12 +708,16 @@ def _mesh_world_triangles(obj, polygons: bool = True):
     tv = corner_vert[tl]  # faster than loop_triangles' derived "vertices"
     tp = np.empty(nt if polygons else 0, dtype=np.int32)
     if polygons:
-        tri_poly = getattr(mesh, "loop_triangle_polygons", None)
-        (tri_poly if tri_poly is not None else tris).foreach_get("value" if tri_poly is not None else "polygon_index", tp)
+        mesh.loop_triangle_polygons.foreach_get("value", tp)  # every supported Blender has it
     m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
     with np.errstate(invalid="ignore", over="ignore"):
         co_w = co.reshape(nv, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
     return co_w, tv.reshape(nt, 3), tl.reshape(nt, 3), tp
+
+
+def _cross2(a, b) -> np.ndarray:
+    """z of the cross product of 2-D vectors (numpy 2 refuses 2-D np.cross)."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
 def _triangle_area2(p) -> np.ndarray:
@@ -736,9 +740,7 @@ def _light_problems(obj, label, memo):
         area = a * b * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
         if not (area > 0.0 and _m.isfinite(area)):
             return False, [("WARNING", f"light {label!r} has zero area (size {a:g} x {b:g} with its scale); it is skipped")]
-        colour = np.array(light.color[:3], dtype=np.float64)
-        if getattr(light, "use_temperature", False):
-            colour = colour * np.array(light.temperature_color[:3], dtype=np.float64)
+        colour = blender_compat.light_colour(light)
         if not np.any(colour * float(light.energy) > 0.0):
             return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
         return True, []
