@@ -391,7 +391,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     # Cluttered: many validation tests disagree (slats, foliage): children
     # would fail too, so sample the face now at the density the depth limit
     # would reach, without paying for the levels in between.
-    clutter = f_bad & (f_wrong >= CLUTTER_MIN) & (f_wrong >= CLUTTER_FRACTION * f_checked) & ~last
+    clutter = f_bad & (f_wrong >= CLUTTER_MIN) & (f_wrong >= CLUTTER_FRACTION * f_checked) & (not last)
     refine = (f_bad & ~clutter) | f_blind
     if settings.subdivision_tolerance > 0.0:
         share = un / np.where(total > 0, total, 1.0)[:, None]

@@ -195,10 +195,11 @@ def test_cancel_kills_the_workers_at_once(fig7):
 
 
 def test_a_killed_worker_stops_the_bake_with_a_clear_error(fig7):
-    job = BakeJob(bpy.context, _request(2, resolution=128, chunk_points=4096))
+    # Killed right after the first step has handed out work: at 256² the
+    # bake is far from done (waiting instead raced a fast bake to its end).
+    job = BakeJob(bpy.context, _request(2, resolution=256, chunk_points=4096))
     job.step()
     pool = job._pool
-    time.sleep(0.5)
     os.kill(pool.processes[0].pid, signal.SIGKILL)
     t0 = time.perf_counter()
     with pytest.raises(BakeError, match=r"worker process \d+ was killed by signal 9 while"):
