@@ -41,8 +41,10 @@ def _active():
 def _material(name, colour=(0.8, 0.8, 0.8)):
     import bpy
 
+    from penumbra.operators.blender_compat import ensure_material_nodes
+
     mat = bpy.data.materials.new(name)
-    bsdf = mat.node_tree.nodes.get("Principled BSDF")
+    bsdf = ensure_material_nodes(mat).nodes.get("Principled BSDF")
     if bsdf is not None:
         bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     return mat
@@ -51,8 +53,10 @@ def _material(name, colour=(0.8, 0.8, 0.8)):
 def _emission(name, strength):
     import bpy
 
+    from penumbra.operators.blender_compat import ensure_material_nodes
+
     mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = ensure_material_nodes(mat)
     for node in list(nt.nodes):
         if node.type != "OUTPUT_MATERIAL":
             nt.nodes.remove(node)

@@ -513,7 +513,8 @@ def _pair_polygons_match(ld, occ, eps, skip_split=True):
         to_boundary = max(piece.exterior.distance(Point(*v)) for v in ours)
         worst = max(worst, to_boundary / (eps * L), d.min(axis=0).max() / (eps * L))
         assert to_boundary <= eps * L + 1e-9 and d.min(axis=0).max() <= eps * L + 1e-9
-        unit = np.array([0, 0, 1.0]) * np.sign(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+        e1, e2 = tri[1] - tri[0], tri[2] - tri[0]  # 2-D: numpy 2 has no 2-D cross product
+        unit = np.array([0, 0, 1.0]) * np.sign(e1[0] * e2[1] - e1[1] * e2[0])
         got = abs(dom.visible_area(unit)[i] - (T.area if dom.base_visible[i] else 0.0))
         assert abs(got - piece.area) <= rsb_area_bound(tri, piece, eps) + 1e-12
     return worst
