@@ -78,7 +78,7 @@ class Settings:
         validation, subdivision to depth 2, stratified fallback); high:
         finer tolerances plus adaptive source subdivision."""
         table = {
-            "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0),
+            "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0, max_depth=0),
             "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=0, max_depth=0,
                           subdivision_tolerance=0.0),
             "standard": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),

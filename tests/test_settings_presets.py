@@ -35,3 +35,11 @@ def test_presets_declared_once():
         Settings.preset("ultra")
     action = next(a for a in build_parser()._actions if a.dest == "quality")
     assert action.metavar == "draft|paper|standard|high"
+
+
+def test_draft_is_the_papers_polygon_at_coarser_tolerances():
+    # The draft preset is for layout checks: no repair layer at all (the
+    # field defaults are the standard preset's, so it must say so itself).
+    d = Settings.preset("draft")
+    assert (d.chord_refinement, d.max_depth, d.subdivision_tolerance) == (0, 0, 0.0)
+    assert d.epsilon > Settings.preset("paper").epsilon
