@@ -1,12 +1,15 @@
-"""Conservative occluder bounds against light frusta (issue 7; the paper's C000 blind spot, Section 3.1).
+"""Conservative occluder bounds against light frusta (the paper's C000 blind spot, Section 3.1).
 
 The paper's algorithm sees an occluder only where it crosses a light vertex
-or an edge segment: an occluder wholly inside the tetrahedron (frustum)
-spanned by a shading point and a light triangle is invisible to it (the
-"C000 blind spot"). This module answers, for a (point, light polygon) pair,
-"may any occluder intersect the frustum = convex hull of the point and the
-polygon?" -- conservatively: it may say *maybe* when nothing is there, never
-*no* when something is.
+or an edge segment: an occluder wholly inside the frustum spanned by a
+shading point and a light triangle is invisible to it (the "C000 blind
+spot"). This module answers, for a (point, light polygon) pair, "may any
+occluder meet the frustum?" -- conservatively: it may say *maybe* when
+nothing is there, never *no* when something is. The frustum is exactly the
+set of segments the ray tracer is asked about: the hull of the point and the
+polygon with both ends trimmed by ``segment_epsilon`` as
+``Visibility.occluded`` trims them, so a glowing mesh's own faces (which
+Blender leaves casting shadows) never make its frustum "maybe".
 
 Bounds: the occluder triangles are clustered by a fixed-depth median split
 of their centroids along the longest axis (numpy only) into at most
@@ -26,11 +29,13 @@ axes the test is exact (up to a round-off margin that errs towards
 frustum, i.e. blocks some segment from the point to the polygon, so points
 next to a shadow are not sent to the ray tracer (or subdivided) for
 nothing. The per-point axes are computed once per call (``_Frusta``).
+``tiles_maybe`` runs the same test once for a tile of neighbouring points
+(the hull of the tile's points as the apex): a clear tile settles them all.
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
-no box is fully lit -- its shadowed value is the unshadowed one, with zero
-visibility tests -- and a C000-lit triangle whose frustum does meet a box is
-subdivided (the blind-spot repair).
+no occluder is fully lit -- its shadowed value is the unshadowed one, after
+the light-vertex rays only -- and a C000-lit triangle whose frustum does
+meet one is subdivided (the blind-spot repair).
 """
 from __future__ import annotations
 
