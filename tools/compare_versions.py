@@ -22,7 +22,16 @@ import sys
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-DEFAULT_VERSIONS = ("4.2", "4.5", "5.0", "5.2", "5.3")
+
+def _tested_series() -> tuple:
+    """The Blender series the ``penumbra`` script tests (its ALL_BLENDERS): one place for that list."""
+    import re
+
+    script = (ROOT / "penumbra").read_text()
+    return tuple(re.search(r'^ALL_BLENDERS="([^"]+)"', script, re.M).group(1).split())
+
+
+DEFAULT_VERSIONS = _tested_series()
 
 
 def read_exr(path) -> np.ndarray:
@@ -59,7 +68,7 @@ def main(argv=None) -> int:
             return 1
         results[v] = {"exr": read_exr(out / "Floor_shadow.exr"), "png": read_png(out / "Floor_shadow.png")}
     ref = results[args.reference]
-    print(f"\nDemo floor lightmap ({args.resolution}², paper preset) against Blender {args.reference}:")
+    print(f"\nDemo floor lightmap ({args.resolution}², standard preset) against Blender {args.reference}:")
     worst = 0.0
     for v in versions:
         if v == args.reference:
