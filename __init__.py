@@ -7,14 +7,12 @@ numpy core (``core/``) can be imported and tested without Blender.
 
 
 def register():
-    from . import operators, ui
+    from . import ui
 
     ui.register()
-    operators.register()
 
 
 def unregister():
-    from . import operators, ui
+    from . import ui
 
-    operators.unregister()
     ui.unregister()

@@ -38,7 +38,7 @@ import os
 from dataclasses import dataclass
 
 from .core.settings import DEFAULT_QUALITY
-from .operators.bake_request import BakeRequest
+from .pipeline.request import BakeRequest
 
 __all__ = ["BakeSettings", "bake_lightmaps", "bake_camera_pass", "request_for"]
 
@@ -48,7 +48,7 @@ class BakeSettings:
     """Settings of a bake, with defaults that write nothing.
 
     Field names and meanings are those of ``BakeRequest`` (see
-    ``operators/bake_request.py``); ``resolution=None`` means the add-on
+    ``pipeline/request.py``); ``resolution=None`` means the add-on
     preference "Default Resolution" (512 unless changed)."""
 
     mode: str = "shadow"
@@ -120,7 +120,7 @@ def request_for(objects, lights=None, settings: BakeSettings | None = None, writ
 def _run(request, scene, progress):
     import bpy
 
-    from .operators.bake_operator import ModalBakeDriver
+    from .ui.bake_operator import ModalBakeDriver
 
     scene = bpy.context.scene if scene is None else (bpy.data.scenes[scene] if isinstance(scene, str) else scene)
     return ModalBakeDriver(scene, request, budget=0.5).run(progress=progress)
@@ -136,7 +136,7 @@ def bake_lightmaps(objects, lights=None, settings: BakeSettings | None = None, s
     called between steps (``driver.progress`` 0..1, ``driver.eta_seconds``).
     Returns the BakeOutcome: ``arrays`` {receiver or pass: (h, w, C) float32,
     bottom-up}, ``stats``, ``files``, ``images``, ``warnings``. Raises
-    BakeError (from ``operators.bake_job``) with a one-line reason."""
+    BakeError (from ``pipeline.lightmap_job``) with a one-line reason."""
     return _run(request_for(objects, lights, settings, write, output_dir), scene, progress)
 
 

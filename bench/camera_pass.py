@@ -2,9 +2,9 @@
 
     .venv/bin/python bench/camera_pass.py [--width 1920 --height 1080] [--quality standard] [--backend auto]
 
-Builds the Fig. 7 scene in bpy (``operators/demo.build_fig7_scene``: floor,
+Builds the Fig. 7 scene in bpy (``dev/demo.build_fig7_scene``: floor,
 sphere, cone, box, the emissive triangle light, a camera above and in
-front), bakes the camera pass (``operators/camera_pass.CameraJob``) and
+front), bakes the camera pass (``pipeline/camera_job.CameraJob``) and
 prints the wall-clock seconds (total, primary rays, shading, writing), the
 pixels hit, the mean visibility tests per hit pixel and the process's peak
 resident memory (the whole process, Blender included). Writes the
@@ -22,9 +22,9 @@ from _common import ROOT, penumbra  # noqa: F401  (loads the package)
 import bpy  # noqa: E402
 
 from penumbra.core.settings import QUALITY_PRESETS  # noqa: E402
-from penumbra.operators.bake_request import BakeRequest  # noqa: E402
-from penumbra.operators.camera_pass import CameraJob  # noqa: E402
-from penumbra.operators.demo import build_fig7_scene  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
+from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
+from penumbra.dev.demo import build_fig7_scene  # noqa: E402
 
 
 def main():

@@ -16,12 +16,12 @@ import numpy as np
 
 from _common import ROOT, penumbra_rmse, timed
 
-from penumbra.core.bake import PointSet, bake_points
-from penumbra.core.occluder_bounds import OccluderBounds
-from penumbra.core.procedural_scenes import fig7_scene
-from penumbra.core.reference import exact_shadow_factor, stratified_estimate
+from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import fig7_scene
+from penumbra.dev.reference import exact_shadow_factor, stratified_estimate
 from penumbra.core.settings import QUALITY_PRESETS, Settings
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.visibility.backends import make_visibility
 
 
 def main():

@@ -4,7 +4,7 @@
     .venv/bin/python bench/cycles_compare.py --quick    # 256² only, fewer repeats
     .venv/bin/python bench/cycles_compare.py --report   # rewrite docs from saved results
 
-On the paper's Fig. 7 floor (``core/procedural_scenes.fig7_scene``) with the
+On the paper's Fig. 7 floor (``dev/procedural_scenes.fig7_scene``) with the
 triangular and the square light, at 256² (and 1024² with ``--full``), it
 times and scores the following. By default the scene is built as users
 build it (``--scene user``): the sphere rests on the floor like the cone and
@@ -15,15 +15,15 @@ set-up (sphere 2 cm up, no light shadow).
 
 - Penumbra at ``Settings.preset("standard")`` (the default), ``("paper")`` (the paper alone) and ``("high")``;
 - jittered stratified and regular-grid supersampling of the light
-  (``core/reference.stratified_estimate``) through the same visibility
+  (``dev/reference.stratified_estimate``) through the same visibility
   backend, at the tests per texel of the standard (default) preset (matched), at 4x that,
   and (stratified) at the tests of the high preset;
 - Cycles' bake (DIFFUSE, direct only, colour off, no denoising, adaptive
   sampling off, CPU) at 16, 64, 256 and 1024 samples, on the same scene built
-  in bpy by ``operators/demo.build_fig7_scene``.
+  in bpy by ``dev/demo.build_fig7_scene``.
 
 Scores: shadow-factor RMSE and maximum error over the penumbra (0.01 < exact
-< 0.99) against the exact reference (``core/reference.exact_form_factor``,
+< 0.99) against the exact reference (``dev/reference.exact_form_factor``,
 shapely), and the RMSE of the discrete 5-point Laplacian of the error image
 over the penumbra (noise and banding show up there; a smooth bias does not).
 Penumbra and the supersamplers are scored at texel centres; Cycles, which
@@ -62,12 +62,12 @@ from _common import ROOT, kept_sections, write_doc_section
 
 import plots
 
-from penumbra.core import lambert
-from penumbra.core.bake import PointSet, bake_points
-from penumbra.core.procedural_scenes import fig7_scene, merge
-from penumbra.core.reference import exact_form_factor, stratified_estimate
+from penumbra.core.integrate import lambert
+from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.dev.procedural_scenes import fig7_scene, merge
+from penumbra.dev.reference import exact_form_factor, stratified_estimate
 from penumbra.core.settings import Settings
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.visibility.backends import make_visibility
 
 OUT = ROOT / "out" / "bench"
 CACHE = OUT / "cache"
@@ -332,10 +332,10 @@ def run_timed(fn, max_runs):
 
 
 def occluder_bounds(scene, light):
-    """The occluder bounds the lightmap job gives the core (operators/bake_job),
+    """The occluder bounds the lightmap job gives the core (pipeline/lightmap_job),
     so Penumbra is measured as the product runs it; None where the core has none."""
     try:
-        from penumbra.core.occluder_bounds import OccluderBounds
+        from penumbra.core.visibility.occluder_bounds import OccluderBounds
     except ImportError:
         return None
     return OccluderBounds(*occluders(scene, light))
@@ -353,7 +353,7 @@ class CyclesBaker:
     def __init__(self, light, n):
         import bpy
 
-        from penumbra.operators.demo import build_fig7_scene
+        from penumbra.dev.demo import build_fig7_scene
 
         self.bpy, self.n = bpy, n
         bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -871,15 +871,15 @@ def write_report(command):
          f"- Page written: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by `{command}`, "
          f"commit `{commit()}`.",
          f"- Machine: {machine()}",
-         "- Penumbra runs `core/bake.bake_points` with one worker thread and, where the core has them, the "
+         "- Penumbra runs `core/parallel/point_baker.bake_points` with one worker thread and, where the core has them, the "
          "occluder bounds the lightmap job uses (`penumbra_occluder_bounds` in the results JSON).",
          f"- Visibility backend for Penumbra and the supersamplers: {BACKEND} (one thread); Cycles: CPU, "
          "all cores (`threads_mode` AUTO), the bake of a DIFFUSE pass with pass_filter {DIRECT}, colour off, "
          "no denoising, adaptive sampling off, max bounces 0, margin 0.", "",
          "## What is measured", "",
-         "- Scene: `core/procedural_scenes.fig7_scene` (sphere, cone, box on a 4 m floor), triangular light "
+         "- Scene: `dev/procedural_scenes.fig7_scene` (sphere, cone, box on a 4 m floor), triangular light "
          "(two-sided emissive triangle in Cycles) and square light (a Blender square area light, radiance = "
-         "power / (π·area)). Cycles uses the same geometry built by `operators/demo.build_fig7_scene`.",
+         "power / (π·area)). Cycles uses the same geometry built by `dev/demo.build_fig7_scene`.",
          "- Error = estimated shadow factor − exact shadow factor, over the penumbra texels (0.01 < exact < "
          "0.99). RMSE and max |error|. \"Laplacian RMSE\" is the RMSE of the 5-point discrete Laplacian of the "
          "error image over penumbra texels whose four neighbours are scored: noise and banding raise it, a "
@@ -895,13 +895,13 @@ def write_report(command):
          "how its footprint is sampled.",
          "- Tests per texel: visibility (shadow-ray) tests counted by the backend; for Cycles, the sample count "
          "(one light sample and one BSDF ray per sample; Cycles' rays are not counted).",
-         "- Supersampling: `core/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
+         "- Supersampling: `dev/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
          "triangle (so the actual test count differs from the request), jittered (stratified) or cell centres "
          "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the standard (default) preset, "
          "\"4x\" = four times that, \"= high\" = the tests of the high preset.",
          "- Wall seconds: median over the number of runs given (5 runs when one takes under 2 s, 3 under 20 s, "
          "1 otherwise; `--quick` at most 3; Cycles at 256 and 1024 samples once).",
-         "- Exact reference: `core/reference.exact_form_factor` (convex occluders, shapely), cached under "
+         "- Exact reference: `dev/reference.exact_form_factor` (convex occluders, shapely), cached under "
          "`out/bench/cache/`. Computed only on texels where a 256-sample jittered estimate is strictly between "
          "0 and 1, dilated by 3 texels (256²; the ring check counts penumbra texels on the outer ring of "
          "that set: 0 means the set is wide enough). At 1024² (too slow in full) it is computed on a sub-set: "

@@ -1,7 +1,7 @@
 """Mutation testing of the paper's finders and configurations (not in CI).
 
     /work/main/.venv/bin/python -m pip install --target ../mutlib cosmic-ray   # once, outside requirements.txt
-    .venv/bin/python bench/mutation.py [--files core/minimum_finding.py ...] [--mutlib ../mutlib]
+    .venv/bin/python bench/mutation.py [--files core/finders/minimum_finding.py ...] [--mutlib ../mutlib]
 
 For each file, cosmic-ray makes every single-operator mutant (a comparison
 flipped, a constant changed, an operator swapped, a branch removed ...) and
@@ -13,7 +13,7 @@ section after the ``<!-- notes -->`` marker (which survivors are equivalent
 mutants and why) is kept across runs.
 
 Default files: the three the paper's correctness hangs on most
-(minimum_finding.py, tdf.py, configurations.py); any of core/rsb.py,
+(minimum_finding.py, tdf.py, configurations.py); any of core/finders/rsb.py,
 voronoi_search.py, edge_sweep.py, triangle_source.py, polygon_source.py,
 lambert.py can be named with --files.
 """
@@ -29,7 +29,7 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEFAULT_FILES = ["core/minimum_finding.py", "core/tdf.py", "core/configurations.py"]
+DEFAULT_FILES = ["core/finders/minimum_finding.py", "core/finders/tdf.py", "core/sources/configurations.py"]
 # The paper-algorithm tests first: they kill most mutants, and -x stops there.
 FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", "tests/test_finders.py",
               "tests/test_triangle_source.py", "tests/test_polygon_source.py"]
@@ -160,7 +160,7 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(ROOT, "docs", "mutation.md"))
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy (printed)")
     ap.add_argument("--sample", nargs="*", default=[], metavar="FILE=FRACTION",
-                    help="run only a fixed random fraction of a file's mutants, e.g. core/minimum_finding.py=0.3")
+                    help="run only a fixed random fraction of a file's mutants, e.g. core/finders/minimum_finding.py=0.3")
     args = ap.parse_args(argv)
     python = os.path.join(ROOT, ".venv", "bin", "python")
     env = dict(os.environ, PYTHONPATH=os.path.abspath(args.mutlib))

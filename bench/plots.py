@@ -3,7 +3,7 @@
 A tiny raster canvas: a built-in 5x7 bitmap font (upper case, digits and a
 few symbols; lower case is drawn as upper case), lines, markers, log-log axes
 with decade ticks, a legend, and image panels. PNGs are written through
-``operators/outputs.write_image_file`` (OpenImageIO, shipped with bpy), so the
+``pipeline/outputs.write_image_file`` (OpenImageIO, shipped with bpy), so the
 benchmark needs nothing beyond the project's environment. Canvas arrays are
 (h, w, 3) float in [0, 1], TOP-DOWN rows (row 0 at the top), the way one
 thinks about a figure; ``save_png`` flips them for the writer, which expects
@@ -313,6 +313,6 @@ def save_png(path, img):
     """Write a top-down canvas as an 8-bit PNG (overwrites)."""
     import bpy  # noqa: F401  (puts OpenImageIO on the path)
 
-    from penumbra.operators.outputs import write_image_file
+    from penumbra.pipeline.outputs import write_image_file
 
     return write_image_file(path, np.ascontiguousarray(img[::-1]), "png", bit_depth=8, overwrite=True)

@@ -15,11 +15,11 @@ from _common import ROOT, penumbra_rmse, timed
 sys.path.insert(0, str(ROOT / "tests"))
 from robustness_scenes import SCENES  # noqa: E402
 
-from penumbra.core.occluder_bounds import OccluderBounds  # noqa: E402
-from penumbra.core.reference import stratified_estimate  # noqa: E402
+from penumbra.core.visibility.occluder_bounds import OccluderBounds  # noqa: E402
+from penumbra.dev.reference import stratified_estimate  # noqa: E402
 from penumbra.core.settings import QUALITY_PRESETS, Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
-from penumbra.core.visibility_backends import make_visibility  # noqa: E402
+from penumbra.core.visibility.backends import make_visibility  # noqa: E402
 
 
 def _shadow_factor(r):

@@ -216,8 +216,8 @@ def scored_masks(res, contact_texels):
     import bpy
     from mathutils.bvhtree import BVHTree
 
-    from penumbra.core import raster
-    from penumbra.operators import gather
+    from penumbra.core.points import raster
+    from penumbra.pipeline import gather
 
     dg = bpy.context.evaluated_depsgraph_get()
     out = {}

@@ -41,7 +41,7 @@ def _active():
 def _material(name, colour=(0.8, 0.8, 0.8)):
     import bpy
 
-    from penumbra.operators.blender_compat import ensure_material_nodes
+    from penumbra.pipeline.blender_compat import ensure_material_nodes
 
     mat = bpy.data.materials.new(name)
     bsdf = ensure_material_nodes(mat).nodes.get("Principled BSDF")
@@ -53,7 +53,7 @@ def _material(name, colour=(0.8, 0.8, 0.8)):
 def _emission(name, strength):
     import bpy
 
-    from penumbra.operators.blender_compat import ensure_material_nodes
+    from penumbra.pipeline.blender_compat import ensure_material_nodes
 
     mat = bpy.data.materials.new(name)
     nt = ensure_material_nodes(mat)

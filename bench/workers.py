@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/workers.py [--n 256] [--workers 2] [--repeats 3] [--chunk 8192]
 
-Chunks of rows are independent, so worker processes (``core/process_pool.py``)
+Chunks of rows are independent, so worker processes (``core/parallel/process_pool.py``)
 bake them at once; the answer is bit-identical (checked here). Prints, for
 the Embree backend and the paper preset, the best of ``--repeats`` wall
 times of each, interleaved (1, W, 1, W, ...) so drift in the machine's load
@@ -22,13 +22,13 @@ import numpy as np
 
 from _common import penumbra  # noqa: F401  (loads the package)
 
-from penumbra.core.bake import PointBaker, PointSet, bake_points, scene_payload_for
-from penumbra.core.occluder_bounds import OccluderBounds
-from penumbra.core.process_pool import ProcessPool
-from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.core.parallel.process_pool import ProcessPool
+from penumbra.dev.procedural_scenes import fig7_scene
 from penumbra.core.settings import Settings
-from penumbra.core.tasks import make_task
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.parallel.tasks import make_task
+from penumbra.core.visibility.backends import make_visibility
 
 
 def _wall(fn):
@@ -63,9 +63,9 @@ def _job(args):
     """1 vs ``--workers`` through a real BakeJob on the demo's Fig. 7 scene."""
     import bpy
 
-    from penumbra.operators import demo
-    from penumbra.operators.bake_job import BakeJob
-    from penumbra.operators.bake_request import BakeRequest
+    from penumbra.dev import demo
+    from penumbra.pipeline.lightmap_job import BakeJob
+    from penumbra.pipeline.request import BakeRequest
 
     demo.build_fig7_scene("triangle")
     times, out = {1: [], args.workers: []}, {}

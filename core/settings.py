@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from .visibility import SEGMENT_EPSILON
+from .visibility.interface import SEGMENT_EPSILON
 
 # The quality presets, declared once: the panel's enum (ui/properties.py),
-# the command line (operators/cli.py) and the API derive their choices from
+# the command line (ui/cli.py) and the API derive their choices from
 # this table. "paper" is the paper's algorithm and nothing else (Fig. 7's
 # tolerances, no outline refinement, no validation, subdivision or
 # fallback); "standard", the default everywhere, adds those repairs.
@@ -43,7 +43,7 @@ class Settings:
     # own surface and the receiver do not shadow themselves.
     segment_epsilon: float = SEGMENT_EPSILON
     # Source subdivision with validation and the stratified fallback
-    # (core/subdivision.py): 0 = the paper's algorithm as is. The field
+    # (core/sources/subdivision.py): 0 = the paper's algorithm as is. The field
     # defaults are the "standard" preset's (the default quality).
     max_depth: int = 2
     subdivision_tolerance: float = 0.0

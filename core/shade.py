@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
-from .polygon_source import LightDomains, light_layout
-from .subdivision import face_geometry, shade_faces
-from .visibility import as_points
+from .sources.configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
+from .sources.polygon_source import LightDomains, light_layout
+from .sources.subdivision import face_geometry, shade_faces
+from .visibility.interface import as_points
 
 CONFIG_COUNT_KEYS = ("C000", "C002", "C022", "C222", "C011", "C112", "MF", "occluded",
                      "subdivided", "fallback", "bounds_lit")

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from penumbra.core.analytic_visibility import torus_mesh
+from penumbra.dev.analytic_visibility import torus_mesh
 from penumbra.core.light import PolygonLight
-from penumbra.core.procedural_scenes import box, merge
-from penumbra.core.reference import exact_shadow_factor, stratified_estimate
+from penumbra.dev.procedural_scenes import box, merge
+from penumbra.dev.reference import exact_shadow_factor, stratified_estimate
 
 REF_SAMPLES = 4096
 OFFSET = 1e-4

@@ -1,10 +1,10 @@
-"""Analytic visibility backends (core/analytic_visibility.py) against
+"""Analytic visibility backends (dev/analytic_visibility.py) against
 hand-computed segment and ray cases, and against each other on random
 segments (independent implementations of the same box)."""
 import numpy as np
 import pytest
 
-from penumbra.core import analytic_visibility as av
+from penumbra.dev import analytic_visibility as av
 
 BOX_LO, BOX_HI = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0])
 

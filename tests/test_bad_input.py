@@ -20,10 +20,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.operators import bake_job  # noqa: E402
-from penumbra.operators.bake_job import IMAGE_TAG, BakeError, BakeJob, precheck  # noqa: E402
-from penumbra.operators.bake_request import MAX_RESOLUTION, BakeRequest  # noqa: E402
-from penumbra.operators import blender_compat  # noqa: E402
+from penumbra.pipeline import lightmap_job as bake_job# noqa: E402
+from penumbra.pipeline.lightmap_job import IMAGE_TAG, BakeError, BakeJob, precheck  # noqa: E402
+from penumbra.pipeline.request import MAX_RESOLUTION, BakeRequest  # noqa: E402
+from penumbra.pipeline import blender_compat# noqa: E402
 
 SQUARE_UV = ((0, 0), (1, 0), (1, 1), (0, 1))
 GUARD_IMAGE = "Penumbra Floor shadow"  # the Image a bake of "Floor" would write

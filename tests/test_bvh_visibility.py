@@ -7,11 +7,11 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.core.bvh_visibility import BVHTreeVisibility  # noqa: E402
-from penumbra.core.visibility_backends import make_visibility  # noqa: E402
+from penumbra.core.visibility.bvh import BVHTreeVisibility  # noqa: E402
+from penumbra.core.visibility.backends import make_visibility  # noqa: E402
 
 try:
-    from penumbra.core.embree_visibility import EmbreeVisibility
+    from penumbra.core.visibility.embree import EmbreeVisibility
 
     EmbreeVisibility(np.eye(3), [[0, 1, 2]])
     HAVE_EMBREE = True

@@ -6,15 +6,15 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.core.bake import PointBaker, PointSet  # noqa: E402
-from penumbra.core.reference import exact_shadow_factor  # noqa: E402
-from penumbra.operators import blender_compat, outputs  # noqa: E402
-from penumbra.operators.bake_job import BakeError  # noqa: E402
-from penumbra.operators.bake_request import BakeRequest  # noqa: E402
-from penumbra.operators.camera_pass import (  # noqa: E402
+from penumbra.core.parallel.point_baker import PointBaker, PointSet  # noqa: E402
+from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
+from penumbra.pipeline import blender_compat, outputs# noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
+from penumbra.pipeline.camera_job import (  # noqa: E402
     CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, camera_hits, config_colours, gather_camera,
 )
-from penumbra.operators.demo import build_fig7_scene, fig7_occluder_hulls  # noqa: E402
+from penumbra.dev.demo import build_fig7_scene, fig7_occluder_hulls  # noqa: E402
 
 W, H = 160, 90
 

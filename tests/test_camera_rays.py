@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from penumbra.core.camera_rays import CameraModel, primary_rays, ray_limits, scanline_prev
+from penumbra.core.points.camera_rays import CameraModel, primary_rays, ray_limits, scanline_prev
 
 bpy = pytest.importorskip("bpy")
 from bpy_extras.object_utils import world_to_camera_view  # noqa: E402

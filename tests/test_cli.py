@@ -8,7 +8,7 @@ import bpy
 import pytest
 
 import penumbra
-from penumbra.operators import cli
+from penumbra.ui import cli
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / "tools" / "launch.py"

@@ -1,4 +1,4 @@
-"""Triangle cubature rules (core/cubature.py): exactness on polynomials of
+"""Triangle cubature rules (core/integrate/cubature.py): exactness on polynomials of
 each rule's degree (closed-form monomial integrals), and convergence of the
 cubature form factor to Lambert's closed form under subdivision."""
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from penumbra.core import cubature, lambert
+from penumbra.core.integrate import cubature, lambert
 
 REF = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
 

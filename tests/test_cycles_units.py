@@ -3,7 +3,7 @@
 Bakes Cycles' DIFFUSE direct pass (colour off) on a small floor lit by
 (a) a triangular emissive mesh and (b) a square area light, and checks an
 unoccluded texel against radiance x F, with radiance from
-``operators/gather.gather_lights`` and F from Lambert's polygon formula
+``pipeline/gather.gather_lights`` and F from Lambert's polygon formula
 (written out here, independent of the core). This is what fixes the area
 light conversion radiance = power / (pi x area).
 """
@@ -14,8 +14,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.operators import gather  # noqa: E402
-from penumbra.operators import blender_compat  # noqa: E402
+from penumbra.pipeline import gather# noqa: E402
+from penumbra.pipeline import blender_compat# noqa: E402
 
 RES = 16
 SAMPLES = 8192

@@ -26,7 +26,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64",
             ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
     (platform.system(), platform.machine()))
-EXCLUDED_TOP = ("tests/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/", "requirements/")
+EXCLUDED_TOP = ("tests/", "dev/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/", "requirements/")
 EXCLUDED_FILES = ("penumbra", "requirements.txt")
 
 
@@ -81,7 +81,7 @@ def test_build_one_zip_per_platform_without_dev_files(zips):
 INSTALL = textwrap.dedent('''
     import json, os, sys
     import bpy, addon_utils
-    zip_path, out = sys.argv[1], sys.argv[2]
+    zip_path, out, repo = sys.argv[1], sys.argv[2], sys.argv[3]
     result = bpy.ops.extensions.package_install_files(
         filepath=zip_path, repo="user_default", enable_on_install=True)
     mod = "bl_ext.user_default.penumbra"
@@ -102,7 +102,11 @@ INSTALL = textwrap.dedent('''
     import importlib
     import numpy as np
     pkg = sys.modules[mod]
-    importlib.import_module(mod + ".operators.demo").build_fig7_scene()
+    # The scene comes from the repo's development package (not in the zip).
+    sys.path.insert(0, os.path.join(repo, "tools"))
+    from package_loader import load_package
+    load_package()
+    importlib.import_module("penumbra.dev.demo").build_fig7_scene()
     blend = os.path.join(os.path.dirname(out), "fig7.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     api = importlib.import_module(mod + ".api")
@@ -131,7 +135,7 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
     script = tmp_path / "install.py"
     script.write_text(INSTALL)
     report_path = tmp_path / "report.json"
-    r = run(script, zip_path, report_path, env=env)
+    r = run(script, zip_path, report_path, ROOT, env=env)
     assert r.returncode == 0 and report_path.exists(), r.stdout[-3000:] + r.stderr[-3000:]
     report = json.loads(report_path.read_text())
     assert report["result"] == ["FINISHED"], report
@@ -139,7 +143,7 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
     installed = pathlib.Path(report["module_file"]).resolve()
     assert user.resolve() in installed.parents, f"installed outside the temporary user folder: {installed}"
     pkg_dir = installed.parent
-    assert not any((pkg_dir / d).exists() for d in ("tests", "docs", "bench", ".venv", "tools")), \
+    assert not any((pkg_dir / d).exists() for d in ("tests", "dev", "docs", "bench", ".venv", "tools")), \
         sorted(p.name for p in pkg_dir.iterdir())
     if PLATFORM != "macos_x64":
         # Blender installed the bundled wheel into the user's extension site-packages.
@@ -163,7 +167,7 @@ def test_zip_installs_and_enables_in_fresh_blender(zips, tmp_path):
     r = run(ROOT / "tools" / "launch.py", "bake", report["blend"], "--output", out_dir, "--objects", "Floor",
             "--resolution", "48", "--seed", "3", "--format", "exr")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    import penumbra.operators.outputs as outputs
+    import penumbra.pipeline.outputs as outputs
 
     cli, _ = outputs.read_image_file(out_dir / "Floor_shadow.exr")
     assert np.array_equal(cli[..., 0], api[..., 0]), "headless command and API pixels differ"

@@ -6,11 +6,11 @@ x-intervals, so the true discontinuities are known exactly.
 import numpy as np
 import pytest
 
-from penumbra.core.edge_sweep import chain_depth, sweep_edges
-from penumbra.core.rsb import max_rsb_steps, rsb
-from penumbra.core.segment_probe import SegmentProbe
-from penumbra.core.visibility import Visibility
-from penumbra.core.voronoi_search import voronoi_search
+from penumbra.core.finders.edge_sweep import chain_depth, sweep_edges
+from penumbra.core.finders.rsb import max_rsb_steps, rsb
+from penumbra.core.finders.segment_probe import SegmentProbe
+from penumbra.core.visibility.interface import Visibility
+from penumbra.core.finders.voronoi_search import voronoi_search
 
 
 class IntervalsOnX(Visibility):

@@ -1,4 +1,4 @@
-"""Gathering Blender data: lights, occluders and receivers (operators/gather.py)."""
+"""Gathering Blender data: lights, occluders and receivers (pipeline/gather.py)."""
 import math
 
 import numpy as np
@@ -7,8 +7,8 @@ import pytest
 bpy = pytest.importorskip("bpy")
 from mathutils import Matrix  # noqa: E402
 
-from penumbra.operators import gather  # noqa: E402
-from penumbra.operators import blender_compat  # noqa: E402
+from penumbra.pipeline import gather# noqa: E402
+from penumbra.pipeline import blender_compat# noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -267,8 +267,8 @@ def test_scene_scale():
 
 @pytest.mark.parametrize("light", ["triangle", "square"])
 def test_fig7_demo_scene(light):
-    from penumbra.core.procedural_scenes import fig7_scene
-    from penumbra.operators import demo
+    from penumbra.dev.procedural_scenes import fig7_scene
+    from penumbra.dev import demo
 
     demo.build_fig7_scene(light)
     warnings = []

@@ -1,4 +1,4 @@
-"""The built-in EXR/PNG writer (operators/image_codec.py, used where
+"""The built-in EXR/PNG writer (pipeline/image_codec.py, used where
 Blender's Python has no OpenImageIO module, e.g. 4.2): its files are read
 back by independent libraries, OpenEXR's own Python binding and pypng, and,
 where Blender has OpenImageIO, compared with OpenImageIO's files pixel for
@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from penumbra.operators import image_codec, outputs
+from penumbra.pipeline import image_codec, outputs
 
 OpenEXR = pytest.importorskip("OpenEXR")
 png = pytest.importorskip("png")

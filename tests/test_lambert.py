@@ -1,4 +1,4 @@
-"""Lambert's polygon form factor (core/lambert.py) against independent truths:
+"""Lambert's polygon form factor (core/integrate/lambert.py) against independent truths:
 Monte Carlo integration of cos cos / (pi r^2), closed forms for a coaxial
 disc and a coaxial square, additivity over convex parts."""
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from penumbra.core import lambert
+from penumbra.core.integrate import lambert
 
 
 def mc_form_factor(p, n, poly, samples=1_000_000, seed=0):

@@ -1,9 +1,9 @@
 """A lightmap baked from a real Blender scene against the exact reference.
 
-The Fig. 7 scene is built in bpy (``operators/demo.py``), baked through
+The Fig. 7 scene is built in bpy (``dev/demo.py``), baked through
 ``BakeJob`` (gather → rasterise → core → images), and the shadow factor of
 every texel is compared with the exact visible-domain reference
-(``core/reference.py``: convex occluders, shapely, Lambert) at the very same
+(``dev/reference.py``: convex occluders, shapely, Lambert) at the very same
 shading points.
 """
 import numpy as np
@@ -11,14 +11,14 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.core import raster  # noqa: E402
-from penumbra.core.bake import PointSet, bake_points  # noqa: E402
-from penumbra.core.configurations import CONFIG_NAMES  # noqa: E402
-from penumbra.core.reference import exact_shadow_factor  # noqa: E402
-from penumbra.operators import gather  # noqa: E402
-from penumbra.operators import demo  # noqa: E402
-from penumbra.operators.bake_job import TESTS_HISTOGRAM_EDGES, BakeJob  # noqa: E402
-from penumbra.operators.bake_request import BakeRequest  # noqa: E402
+from penumbra.core.points import raster# noqa: E402
+from penumbra.core.parallel.point_baker import PointSet, bake_points  # noqa: E402
+from penumbra.core.sources.configurations import CONFIG_NAMES  # noqa: E402
+from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
+from penumbra.pipeline import gather# noqa: E402
+from penumbra.dev import demo# noqa: E402
+from penumbra.pipeline.lightmap_job import TESTS_HISTOGRAM_EDGES, BakeJob  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
 RES = 64
 

@@ -2,7 +2,7 @@
 import numpy as np
 
 from lightplane import LightPlaneOccluder
-from penumbra.core.minimum_finding import minimum_finding
+from penumbra.core.finders.minimum_finding import minimum_finding
 
 V = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
 

@@ -7,9 +7,9 @@ import pytest
 
 import penumbra
 from penumbra import api
-from penumbra.operators import bake_job  # noqa: F401  (an import error must fail, not skip)
-from penumbra.operators import bake_operator
-from penumbra.operators.bake_request import BakeRequest
+from penumbra.pipeline import lightmap_job as bake_job# noqa: F401  (an import error must fail, not skip)
+from penumbra.ui import bake_operator
+from penumbra.pipeline.request import BakeRequest
 
 NAMES = ("DrvFloor", "DrvBox", "DrvKey")
 

@@ -1,4 +1,4 @@
-"""operators/outputs.py: EXR/PNG through OpenImageIO or the built-in writer (orientation, bit
+"""pipeline/outputs.py: EXR/PNG through OpenImageIO or the built-in writer (orientation, bit
 depths, channel names), atomic writes, overwrite refusal, name sanitising,
 output planning and Image datablocks."""
 import json
@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from penumbra.operators import outputs
+from penumbra.pipeline import outputs
 
 
 def gradient(h=6, w=5, c=1):

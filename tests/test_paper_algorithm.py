@@ -13,18 +13,18 @@ import pytest
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
-import penumbra.core.minimum_finding as mf_mod
+import penumbra.core.finders.minimum_finding as mf_mod
 from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
                         visible_area_per_point)
-from penumbra.core.configurations import MF_USED, Config
-from penumbra.core.analytic_visibility import SphereOccluders
-from penumbra.core.reference import exact_shadow_factor_spheres
-from penumbra.core.segment_probe import SegmentProbe
+from penumbra.core.sources.configurations import MF_USED, Config
+from penumbra.dev.analytic_visibility import SphereOccluders
+from penumbra.dev.reference import exact_shadow_factor_spheres
+from penumbra.core.finders.segment_probe import SegmentProbe
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
-from penumbra.core.tdf import tdf
-from penumbra.core.visibility import Visibility
-from penumbra.core.voronoi_search import voronoi_search
+from penumbra.core.finders.tdf import tdf
+from penumbra.core.visibility.interface import Visibility
+from penumbra.core.finders.voronoi_search import voronoi_search
 
 PAPER = Settings.preset("paper")
 
@@ -578,7 +578,7 @@ def test_reversed_polygons_have_negative_area():
     # against the light's normal a clockwise triangle counts negative, and a
     # minority polygon traversed against its triangle adds instead of
     # removing.
-    from penumbra.core.triangle_source import TriangleDomains
+    from penumbra.core.sources.triangle_source import TriangleDomains
     tri = np.array([[[0, 0, 0], [2, 0, 0], [0, 2, 0]]], float)
     minority = np.zeros((1, 2, 7, 3))
     minority[0, 0, :3] = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]  # area 0.5, same orientation

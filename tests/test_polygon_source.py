@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
-from penumbra.core.configurations import Config
+from penumbra.core.sources.configurations import Config
 from penumbra.core.light import PolygonLight
-from penumbra.core.polygon_source import light_layout
+from penumbra.core.sources.polygon_source import light_layout
 from penumbra.core.settings import Settings
 
 SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]

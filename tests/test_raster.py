@@ -1,10 +1,10 @@
-"""core/raster.py: coverage, texel-centre positions, conservative edges, the
+"""core/points/raster.py: coverage, texel-centre positions, conservative edges, the
 TDF row order (prev), UV islands, bake-margin dilation and UV diagnostics."""
 import numpy as np
 import pytest
 import shapely
 
-from penumbra.core import raster
+from penumbra.core.points import raster
 
 
 def quad(u0, v0, u1, v1, z=0.0):
@@ -189,7 +189,7 @@ def test_offset_points_and_validation():
 
 
 def test_bands_of_rows_are_the_full_raster_cut_in_pieces():
-    from penumbra.core.raster import rasterize
+    from penumbra.core.points.raster import rasterize
 
     rng = np.random.default_rng(7)
     uv = rng.uniform(0.05, 0.95, (40, 3, 2))

@@ -1,4 +1,4 @@
-"""Reference estimators (core/reference.py): the exact shadowed form factor
+"""Reference estimators (dev/reference.py): the exact shadowed form factor
 against stratified sampling through an independent visibility backend and
 against closed forms; stratified sampling's convergence and determinism."""
 import math
@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from penumbra.core import analytic_visibility as av
-from penumbra.core import reference as ref
+from penumbra.dev import analytic_visibility as av
+from penumbra.dev import reference as ref
 from penumbra.core.light import PolygonLight
-from penumbra.core.visibility import Unoccluded
+from penumbra.core.visibility.interface import Unoccluded
 
 # A 2 x 2 square light at z = 3 facing down (ccw seen from below).
 SQUARE = np.array([[-1, -1, 3], [1, -1, 3], [1, 1, 3], [-1, 1, 3.0]])[::-1]

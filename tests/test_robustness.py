@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from robustness_scenes import SCENES, blind_spot, fence
-from penumbra.core.occluder_bounds import OccluderBounds
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.visibility.backends import make_visibility
 
 DEFAULT = Settings.preset("standard")  # the product default: subdivision and the out-of-class repairs on
 ROBUST = Settings.preset("high")
@@ -56,7 +56,7 @@ def test_cluttered_faces_fall_back_at_once(monkeypatch):
     # is first seen (at the depth limit's sample density) must spend far
     # fewer tests than subdividing down to the limit first, and stay as
     # accurate against the exact reference.
-    import penumbra.core.subdivision as subdivision
+    import penumbra.core.sources.subdivision as subdivision
 
     sc = fence()
     sf, ref, r = _run(sc, DEFAULT)

@@ -2,8 +2,8 @@
 import pytest
 
 from penumbra.core.settings import DEFAULT_QUALITY, PRESET_DESCRIPTIONS, QUALITY_PRESETS, Settings
-from penumbra.operators.bake_request import BakeRequest
-from penumbra.operators.cli import build_parser
+from penumbra.pipeline.request import BakeRequest
+from penumbra.ui.cli import build_parser
 
 
 def test_paper_preset_is_the_papers_algorithm():

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
-from penumbra.core.lambert import form_factor
+from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
-from penumbra.core.visibility import Unoccluded
+from penumbra.core.visibility.interface import Unoccluded
 
 SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
 HEX = [[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3]
@@ -145,8 +145,8 @@ def test_tdf_coherence_saves_tests():
 
 
 def test_box_over_square_light_3d():
-    from penumbra.core.analytic_visibility import ConvexPolytopes
-    from penumbra.core.reference import exact_shadow_factor
+    from penumbra.dev.analytic_visibility import ConvexPolytopes
+    from penumbra.dev.reference import exact_shadow_factor
 
     v = np.array([[-1, -1, 3.0], [1, -1, 3.0], [1, 1, 3.0], [-1, 1, 3.0]])
     # Emitting downwards: counter-clockwise seen from below.

@@ -2,17 +2,17 @@
 import numpy as np
 import pytest
 
-from penumbra.core.bake import PointSet, bake_points
-from penumbra.core.configurations import SUBDIVIDED
-from penumbra.core.lambert import form_factor
+from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.sources.configurations import SUBDIVIDED
+from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
-from penumbra.core.occluder_bounds import OccluderBounds
-from penumbra.core.procedural_scenes import fig7_scene, merge
-from penumbra.core.reference import exact_shadow_factor
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import fig7_scene, merge
+from penumbra.dev.reference import exact_shadow_factor
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
-from penumbra.core.subdivision import child_light, split_face
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.sources.subdivision import child_light, split_face
+from penumbra.core.visibility.backends import make_visibility
 
 
 @pytest.mark.parametrize("k", [3, 4, 6])
@@ -93,8 +93,8 @@ def test_depth_zero_is_the_papers_algorithm():
     # its pieces, clipped), so no validation test, subdivision or fallback
     # sample is added. The standard preset on the same points does add
     # them (its tests differ), so the equality below can fail.
-    from penumbra.core.polygon_source import light_domains, light_layout
-    from penumbra.core.subdivision import face_geometry
+    from penumbra.core.sources.polygon_source import light_domains, light_layout
+    from penumbra.core.sources.subdivision import face_geometry
 
     sc = fig7_scene("triangle")
     pts, nrm, q, prev = sc.floor_grid(16)

@@ -12,7 +12,7 @@ import pytest
 
 from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
                         visible_area_per_point)
-from penumbra.core.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
+from penumbra.core.sources.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
                                           dominant_config)
 from penumbra.core.settings import Settings
 

@@ -4,7 +4,7 @@ import pytest
 
 import penumbra
 from penumbra.ui import panels, preferences, properties
-from penumbra.operators import blender_compat
+from penumbra.pipeline import blender_compat
 
 PANEL_NAMES = [c.__name__ for c in panels.classes if issubclass(c, bpy.types.Panel)]
 

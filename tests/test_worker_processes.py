@@ -1,4 +1,4 @@
-"""Chunks baked in worker processes (``core/tasks.py``, ``core/process_pool.py``).
+"""Chunks baked in worker processes (``core/parallel/tasks.py``, ``core/parallel/process_pool.py``).
 
 The answer must not depend on who bakes a chunk: the same arrays and stats
 for 1 and 2 workers, through the core, a real BakeJob, the camera pass and
@@ -15,13 +15,13 @@ import time
 import numpy as np
 import pytest
 
-from penumbra.core import tasks
-from penumbra.core.bake import PointSet, bake_points
-from penumbra.core.occluder_bounds import OccluderBounds
-from penumbra.core.process_pool import ProcessPool, WorkerError
-from penumbra.core.procedural_scenes import fig7_scene
+from penumbra.core.parallel import tasks
+from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.core.parallel.process_pool import ProcessPool, WorkerError
+from penumbra.dev.procedural_scenes import fig7_scene
 from penumbra.core.settings import Settings
-from penumbra.core.visibility_backends import make_visibility
+from penumbra.core.visibility.backends import make_visibility
 
 pytest.importorskip("embreex")
 
@@ -60,7 +60,7 @@ def test_a_task_runs_in_a_bare_interpreter_without_bpy(tmp_path):
     expected = bake_points(ps, [sc.light], vis, Settings.preset("standard"), occluder_bounds=bounds)
     inp, out = tmp_path / "in.pickle", tmp_path / "out.pickle"
     inp.write_bytes(pickle.dumps((payload, task)))
-    core = os.path.join(os.path.dirname(tasks.__file__))
+    core = os.path.dirname(os.path.dirname(tasks.__file__))
     script = f"""
 import importlib, importlib.util, pickle, sys
 sys.modules["bpy"] = sys.modules["mathutils"] = None  # importing either now fails
@@ -69,7 +69,7 @@ spec = importlib.util.spec_from_file_location("_bare_core", {core!r} + "/__init_
                                               submodule_search_locations=[{core!r}])
 sys.modules["_bare_core"] = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(sys.modules["_bare_core"])
-tasks = importlib.import_module("_bare_core.tasks")
+tasks = importlib.import_module("_bare_core.parallel.tasks")
 payload, task = pickle.load(open({str(inp)!r}, "rb"))
 res = tasks.run_task(payload, task)
 loaded = sorted(m for m, mod in sys.modules.items() if mod is not None and m.split(".")[0] in ("bpy", "mathutils", "penumbra"))
@@ -105,11 +105,12 @@ def test_only_embree_is_rebuilt_in_a_worker():
 bpy = pytest.importorskip("bpy")
 
 from penumbra import api  # noqa: E402
-from penumbra.operators import bake_job, demo  # noqa: E402
-from penumbra.operators.bake_job import BakeError, BakeJob, SteppedJob  # noqa: E402
-from penumbra.operators.bake_operator import ModalBakeDriver  # noqa: E402
-from penumbra.operators.bake_request import BakeRequest  # noqa: E402
-from penumbra.operators.camera_pass import CameraJob  # noqa: E402
+from penumbra.pipeline import lightmap_job as bake_job
+from penumbra.dev import demo# noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, BakeJob, SteppedJob  # noqa: E402
+from penumbra.ui.bake_operator import ModalBakeDriver  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
+from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
 
 
 @pytest.fixture
@@ -219,7 +220,7 @@ def test_two_workers_headless(fig7, tmp_path):
     import json
     import pathlib
 
-    from penumbra.operators import outputs
+    from penumbra.pipeline import outputs
 
     blend = tmp_path / "fig7.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
@@ -242,7 +243,7 @@ def test_two_workers_headless(fig7, tmp_path):
 
 
 def test_no_interpreter_to_start_bakes_here_with_a_warning(fig7, monkeypatch, tmp_path):
-    from penumbra.core import process_pool
+    from penumbra.core.parallel import process_pool
 
     blender = tmp_path / "blender"
     blender.write_bytes(b"")

@@ -1,5 +1,5 @@
 """Compare the two image writers on Penumbra's real outputs: the built-in
-numpy/zlib encoder (``operators/image_codec.py``, what Blender 4.2 to 4.4
+numpy/zlib encoder (``pipeline/image_codec.py``, what Blender 4.2 to 4.4
 use) and OpenImageIO (Blender 4.5 and newer). Needs a Blender with
 OpenImageIO's module (the default .venv):
 
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     from package_loader import load_package
 
     load_package()
-    from penumbra.operators import outputs
+    from penumbra.pipeline import outputs
 
     if outputs._oiio() is None:
         print("this Blender's Python has no OpenImageIO module: nothing to compare with", file=sys.stderr)

@@ -3,7 +3,7 @@
 Runs with the project's virtual environment (bpy as a module, no Blender
 executable): loads the repo root as the package ``penumbra``, imports bpy,
 registers the extension as Blender would, then hands the remaining
-arguments to ``penumbra.operators.demo.main`` or ``penumbra.operators.cli.main``
+arguments to ``penumbra.dev.demo.main`` or ``penumbra.ui.cli.main``
 and exits with the code they return.
 
     python tools/launch.py demo [args]
@@ -14,7 +14,7 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-COMMANDS = {"demo": "demo", "bake": "cli"}  # command -> module in operators/
+COMMANDS = {"demo": "dev.demo", "bake": "ui.cli"}  # command -> module of the package
 USAGE = "usage: launch.py {demo|bake} [arguments]"
 
 
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
         penumbra.register()
         import importlib
 
-        module = importlib.import_module(f"penumbra.operators.{COMMANDS[command]}")
+        module = importlib.import_module(f"penumbra.{COMMANDS[command]}")
         entry = getattr(module, "main")
     except Exception as e:  # one line, not a traceback: the user ran a command
         return _fail(f"cannot load the {command!r} command: {type(e).__name__}: {e}")

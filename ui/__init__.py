@@ -1,15 +1,18 @@
-"""Penumbra's user interface: scene settings, add-on preferences and panels.
+"""Penumbra's user interface: scene settings, add-on preferences, panels, the
+Bake operator (``penumbra.bake``) and the headless command
+(``blender --command penumbra``).
 
 ``register`` attaches the settings group as ``bpy.types.Scene.penumbra``.
 """
 import bpy
 
-from . import panels, preferences, properties
+from . import bake_operator, cli, panels, preferences, properties
 
 classes = (
     *properties.classes,
     *preferences.classes,
     *panels.classes,
+    *bake_operator.classes,
 )
 
 _register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
@@ -19,9 +22,11 @@ def register():
     _register_classes()
     properties.attach()
     panels.add_handlers()
+    cli.register()
 
 
 def unregister():
+    cli.unregister()
     panels.remove_handlers()
     properties.detach()
     _unregister_classes()

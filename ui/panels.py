@@ -27,7 +27,7 @@ def _bump_generation(*_args):
 
 def _precheck_function():
     try:
-        from ..operators.bake_operator import bake_job_module
+        from .bake_operator import bake_job_module
 
         return bake_job_module().precheck
     except (ImportError, AttributeError):
@@ -107,7 +107,7 @@ class PENUMBRA_UL_lights(bpy.types.UIList):
 # --------------------------------------------------------------------------
 
 def draw_main(layout, context):
-    from ..operators.bake_operator import running_driver
+    from .bake_operator import running_driver
 
     driver = running_driver()
     if driver is not None and driver.running:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import EnumProperty, IntProperty
 
-from ..operators.bake_request import MAX_RESOLUTION
+from ..pipeline.request import MAX_RESOLUTION
 
 # The add-on's package is the parent of ``ui`` ("penumbra" in tests,
 # "bl_ext.<repo>.penumbra" under the extension platform).

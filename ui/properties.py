@@ -21,7 +21,7 @@ from bpy.props import (
 )
 
 from ..core.settings import DEFAULT_QUALITY, PRESET_DESCRIPTIONS, QUALITY_PRESETS, Settings
-from ..operators.bake_request import MAX_RESOLUTION, BakeRequest
+from ..pipeline.request import MAX_RESOLUTION, BakeRequest
 
 DEFAULT_UV_MAP = "Lightmap"
 
@@ -32,10 +32,10 @@ DEFAULT_UV_MAP = "Lightmap"
 
 def is_emissive_mesh(obj) -> bool:
     """True when a mesh object has a material that emits light (judged as
-    the bake judges it: ``operators.gather.material_emission``)."""
+    the bake judges it: ``pipeline.gather.material_emission``)."""
     if obj is None or obj.type != "MESH":
         return False
-    from ..operators.gather import material_emission
+    from ..pipeline.gather import material_emission
 
     return any(
         slot.material is not None and float(material_emission(slot.material).max()) > 0.0

@@ -1,0 +1,50 @@
+"""Visibility along arrays of segments: V(t) for x(t) = a + t (b − a), seen from P.
+
+All 1-D finders of the paper (Section 2) probe a visibility function on a
+segment of the light. ``SegmentProbe`` holds M such segments (one per
+(shading point, light edge) pair), evaluates V at a parameter t for any
+subset of them in one batched visibility call, counts the tests each segment
+used, and hands out the segment's random numbers (keyed by query, face and
+edge, so they never depend on batching; see ``rng.py``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import rng
+
+
+class SegmentProbe:
+    def __init__(self, visibility, points, a, b, query, face, edge, seed: int):
+        self.visibility = visibility
+        self.points = np.asarray(points, dtype=np.float64)
+        self.a = np.asarray(a, dtype=np.float64)
+        self.ab = np.asarray(b, dtype=np.float64) - self.a
+        m = len(self.a)
+        self.query = np.broadcast_to(np.asarray(query, dtype=np.int64), (m,))
+        self.face = np.broadcast_to(np.asarray(face, dtype=np.int64), (m,))
+        self.edge = np.broadcast_to(np.asarray(edge, dtype=np.int64), (m,))
+        self.seed = int(seed)
+        self.tests = np.zeros(m, dtype=np.int64)
+        self.redone = 0  # tests re-spent by TDF's fixed-point rounds (not in ``tests``)
+
+    def __len__(self):
+        return len(self.a)
+
+    def at(self, idx, t) -> np.ndarray:
+        """World positions x(t) of segments ``idx``."""
+        return self.a[idx] + np.asarray(t)[:, None] * self.ab[idx]
+
+    def visible(self, idx, t) -> np.ndarray:
+        """V(t) for segments ``idx`` (unique indices) at parameters ``t``."""
+        idx = np.asarray(idx)
+        if idx.size == 0:
+            return np.zeros(0, dtype=bool)
+        self.tests[idx] += 1
+        return ~self.visibility.occluded(self.points[idx], self.at(idx, t))
+
+    def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
+        """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
+        return rng.uniform(
+            self.seed, self.query[idx], self.face[idx], self.edge[idx], int(stream), step, slot
+        )

@@ -1,0 +1,68 @@
+"""Voronoi Search (paper Section 2.2, "State P = 0").
+
+Is there any t in [lo, hi] with V(t) ≠ V_ref? Probe a uniform random point
+first, then always the midpoint of the largest gap between known points
+(ties broken at random), succeeding as soon as a probe differs from V_ref and
+giving up when the largest gap is below ν (after the first probe, which is
+always made). If V differs from V_ref on any
+interval wider than ν, VS finds it.
+
+Known points live in a fixed-width array per segment: gaps above ν are split
+in halves, so at most 2/ν + 2 gaps ever exist (plus the random first probe).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..rng import Stream
+
+
+def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
+    """Returns (found (k,) bool, m (k,) a t with V(m) ≠ V_ref where found)."""
+    idx = np.asarray(idx)
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    v_ref = np.asarray(v_ref, dtype=bool)
+    k = idx.size
+    found = np.zeros(k, dtype=bool)
+    m = np.full(k, np.nan)
+    if k == 0:
+        return found, m
+    width = int(np.floor(2.0 * (hi - lo).max() / nu)) + 4
+    known = np.full((k, width), np.inf)
+    known[:, 0] = lo
+    known[:, 1] = hi
+    # The random first probe x0 is made whatever the interval's width: the
+    # paper tests V(x0) before it looks at any gap (Section 2.2, "State
+    # P = 0"), so an interval narrower than nu (TDF's P = 1 search between
+    # p1 and t_v near an end) still gets one probe; only the gap-halving
+    # steps after it stop below nu.
+    active = np.flatnonzero(hi > lo)
+    x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, salt)
+    column = 2
+    while active.size:
+        v = probe.visible(idx[active], x)
+        known[active, column] = x
+        column += 1
+        hit = v != v_ref[active]
+        found[active[hit]] = True
+        m[active[hit]] = x[hit]
+        active = active[~hit]
+        if not active.size:
+            break
+        # Largest gap between sorted known points (inf pads sort to the end).
+        pts = np.sort(known[active, :column], axis=1)
+        gaps = pts[:, 1:] - pts[:, :-1]
+        gaps[~np.isfinite(gaps)] = -1.0
+        gmax = gaps.max(axis=1)
+        keep = gmax >= nu
+        active, pts, gaps, gmax = active[keep], pts[keep], gaps[keep], gmax[keep]
+        if not active.size:
+            break
+        # Random tie-break among the gaps equal to the largest.
+        tie = gaps >= gmax[:, None] * (1.0 - 1e-12)
+        u = probe.uniform(idx[active][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
+        slot = np.argmax(np.where(tie, u, -1.0), axis=1)
+        rows = np.arange(active.size)
+        x = 0.5 * (pts[rows, slot] + pts[rows, slot + 1])
+    return found, m

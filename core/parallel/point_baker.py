@@ -1,0 +1,235 @@
+"""Bake shading points against lights, one chunk of whole rows at a time.
+
+The sweep order that TDF's coherence follows (paper Section 2.2: "the
+previous adjacent pixel") is given by ``prev``: each point's predecessor in
+its row, or −1 at the start of a row. Chunks are cut only at row starts, and
+every random draw is keyed by the point's ``query_id``, so the result is
+bit-identical whatever the chunk size and whichever process bakes a chunk:
+chunking bounds memory, lets the UI stay responsive and spreads the work
+over worker processes (``process_pool``); it never changes an answer.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .tasks import make_task, scene_payload, shade_chunk
+from ..visibility.interface import as_points
+
+
+@dataclass
+class PointSet:
+    """Shading points in sweep order (rows of texels or pixels)."""
+
+    points: np.ndarray  # (N, 3) world positions, already offset off the surface
+    normals: np.ndarray  # (N, 3) unit normals
+    query_ids: np.ndarray  # (N,) int64: stable ids keying the random numbers
+    prev: np.ndarray  # (N,) int64: previous point of the same row, or −1
+
+    def __post_init__(self):
+        self.points = as_points("points", self.points)
+        self.normals = as_points("normals", self.normals)
+        n = len(self.points)
+        self.query_ids = np.asarray(self.query_ids, dtype=np.int64)
+        self.prev = np.asarray(self.prev, dtype=np.int64)
+        if self.normals.shape != (n, 3) or self.query_ids.shape != (n,) or self.prev.shape != (n,):
+            raise ValueError("points, normals, query_ids and prev must all describe the same N points")
+        if np.any((self.prev >= np.arange(n)) | (self.prev < -1)):
+            raise ValueError("prev must point to an earlier point of the same row, or be -1")
+
+    def __len__(self):
+        return len(self.points)
+
+
+def chunk_bounds(prev: np.ndarray, chunk_points: int) -> list:
+    """[(start, stop)] covering all points, cut only where a row starts."""
+    n = len(prev)
+    if n == 0:
+        return []
+    if chunk_points < 1:
+        raise ValueError(f"chunk_points must be >= 1, got {chunk_points}")
+    # A cut before point i is legal iff no point at or after i refers back past it.
+    refs = np.where(prev >= 0, prev, np.arange(n))
+    reach = np.minimum.accumulate(refs[::-1])[::-1]  # smallest index referenced from i onwards
+    legal = np.flatnonzero(reach == np.arange(n))
+    cuts, start = [0], 0
+    while True:
+        j = np.searchsorted(legal, start + chunk_points)
+        if j >= len(legal):
+            break
+        nxt = legal[j] if legal[j] > start else None
+        if nxt is None:
+            break
+        cuts.append(int(nxt))
+        start = int(nxt)
+    cuts.append(n)
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+@dataclass
+class PointBakeResult:
+    light_names: list
+    unshadowed: np.ndarray  # (L, N, 3) per-light irradiance without shadows (Cycles units)
+    shadowed: np.ndarray  # (L, N, 3) per-light irradiance with shadows
+    tests: np.ndarray  # (N,) visibility tests per point, all lights
+    config: np.ndarray  # (N,) uint8 dominant configuration code (configurations.Config)
+    config_counts: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    def shadow_factor(self, light: int | None = None) -> np.ndarray:
+        """Shadowed / unshadowed, radiance-weighted (mean over RGB), for one
+        light or all combined. Where no light reaches the point by geometry
+        alone the factor is undefined; it is written as 1 (unshadowed), since
+        N·L already removes such light in any renderer."""
+        if light is None:
+            s, u = self.shadowed.sum(axis=(0, 2)), self.unshadowed.sum(axis=(0, 2))
+        else:
+            s, u = self.shadowed[light].sum(axis=1), self.unshadowed[light].sum(axis=1)
+        out = np.ones_like(u)
+        lit = u > 0
+        out[lit] = np.clip(s[lit] / u[lit], 0.0, 1.0)
+        return out
+
+    def irradiance(self) -> np.ndarray:
+        """(N, 3) shadowed direct irradiance of all lights, Cycles' bake units."""
+        return self.shadowed.sum(axis=0)
+
+
+class PointBaker:
+    """Steps through the chunks of one point set; ``step()`` bakes one chunk
+    here, or with a ``pool`` hands every chunk to the worker processes and
+    collects what came back."""
+
+    # Tasks a pool's worker should get per point set at least, so the last
+    # chunk of a band does not leave the other workers idle for long ...
+    TASKS_PER_WORKER = 8
+    # ... but no smaller than this: every chunk pays the pipeline's fixed
+    # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
+    MIN_TASK_POINTS = 4096
+    POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
+
+    def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
+                 occluder_bounds=None, pool=None):
+        """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
+        over the occluders behind ``visibility`` (fully lit points then cost
+        no tests; needed for the C000 blind-spot repair). ``pool``: a
+        ``process_pool.ProcessPool`` over the same scene (``tasks.scene_payload``)
+        to bake the chunks in, left running for the next point set; None
+        bakes in this process. Neither changes the answer."""
+        if not lights:
+            raise ValueError("no lights to bake")
+        self.pointset = pointset
+        self.lights = list(lights)
+        self.visibility = visibility
+        self.settings = settings
+        self.occluder_bounds = occluder_bounds
+        self.pool = pool
+        if pool is not None:
+            share = -(-len(pointset) // (pool.workers * self.TASKS_PER_WORKER))
+            chunk_points = min(chunk_points, max(self.MIN_TASK_POINTS, share))
+        self.chunks = chunk_bounds(pointset.prev, chunk_points)
+        self.next_chunk = 0  # chunks before it are merged into the result
+        self._submitted = 0
+        self._arrived = {}  # chunk index -> result waiting for its predecessors
+        n, nl = len(pointset), len(self.lights)
+        self._result = PointBakeResult(
+            light_names=[l.name for l in self.lights],
+            unshadowed=np.zeros((nl, n, 3)),
+            shadowed=np.zeros((nl, n, 3)),
+            tests=np.zeros(n, dtype=np.int64),
+            config=np.zeros(n, dtype=np.uint8),
+            config_counts={},
+            seconds={"shade": 0.0},
+        )
+
+    @property
+    def done(self) -> bool:
+        return self.next_chunk >= len(self.chunks)
+
+    @property
+    def progress(self) -> float:
+        return 1.0 if not self.chunks else self.next_chunk / len(self.chunks)
+
+    def task(self, index: int) -> dict:
+        """The self-contained task of chunk ``index`` (``tasks.make_task``)."""
+        start, stop = self.chunks[index]
+        ps = self.pointset
+        prev = ps.prev[start:stop]
+        return make_task(index, ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop],
+                         np.where(prev >= 0, prev - start, -1))
+
+    def step(self) -> bool:
+        """Bake the next chunk (in-process), or queue every chunk on the pool
+        and merge the results that arrive within ``POLL_SECONDS``; True once
+        every chunk is done."""
+        if self.done:
+            return True
+        t0 = time.perf_counter()
+        if self.pool is None:
+            self._merge(shade_chunk(self.task(self.next_chunk), self.lights, self.visibility, self.settings,
+                                    self.occluder_bounds))
+        else:
+            while self._submitted < len(self.chunks):
+                self.pool.submit(self.task(self._submitted))
+                self._submitted += 1
+            for res in self.pool.poll(self.POLL_SECONDS):
+                self._arrived[res["index"]] = res
+            while self.next_chunk in self._arrived:  # in chunk order: deterministic stats
+                self._merge(self._arrived.pop(self.next_chunk))
+        self._result.seconds["shade"] += time.perf_counter() - t0
+        return self.done
+
+    def _merge(self, res: dict) -> None:
+        if res["index"] != self.next_chunk:
+            raise RuntimeError(f"chunk {res['index']} merged out of order (expected {self.next_chunk})")
+        start, stop = self.chunks[self.next_chunk]
+        r = self._result
+        r.unshadowed[:, start:stop] = res["unshadowed"]
+        r.shadowed[:, start:stop] = res["shadowed"]
+        r.tests[start:stop] = res["tests"]
+        r.config[start:stop] = res["config"]
+        for k, v in res["config_counts"].items():
+            r.config_counts[k] = r.config_counts.get(k, 0) + v
+        self.next_chunk += 1
+
+    def run(self) -> PointBakeResult:
+        while not self.step():
+            pass
+        return self._result
+
+    def result(self) -> PointBakeResult:
+        if not self.done:
+            raise RuntimeError("the bake has chunks left; call step() until it returns True")
+        return self._result
+
+
+def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
+                occluder_bounds=None, workers: int = 1) -> PointBakeResult:
+    """Bake every point against every light (blocking). ``workers`` > 1:
+    that many worker processes (``process_pool``) bake the chunks, started
+    and stopped here; the backend must be one a process can rebuild
+    (``tasks.PROCESS_BACKENDS``: Embree). The answer is the same."""
+    if not (isinstance(workers, int) and 1 <= workers <= 64):
+        raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
+    if workers == 1:
+        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds).run()
+    from .process_pool import ProcessPool
+
+    payload = scene_payload_for(visibility, lights, settings, occluder_bounds)
+    with ProcessPool(workers, payload) as pool:
+        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, pool).run()
+
+
+def scene_payload_for(visibility, lights, settings, occluder_bounds=None) -> dict:
+    """The ``tasks.scene_payload`` that rebuilds ``visibility`` (and, if
+    given, the occluder bounds) in a worker."""
+    from ..visibility.embree import EmbreeVisibility
+
+    if not isinstance(visibility, EmbreeVisibility):
+        raise ValueError(f"worker processes can rebuild only an Embree backend, not {type(visibility).__name__}; "
+                         "bake with workers=1")
+    return scene_payload(visibility.vertices, visibility.triangles, lights, settings, "embree",
+                         visibility.segment_epsilon,
+                         None if occluder_bounds is None else occluder_bounds.params)

@@ -1,0 +1,1 @@
+"""Where shading points come from: the texels of a UV map and a camera's primary rays."""

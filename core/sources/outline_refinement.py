@@ -1,0 +1,150 @@
+"""Outline refinement: one more boundary point on each chord of a visible-domain polygon.
+
+The paper joins the discontinuities found on a triangle's edges by straight
+chords (Section 3.1, C112/C222) and adds at most one interior point, MF's
+d(m) (Section 3.3). For a convex occluder the true outline between two
+joined discontinuities A, B is a convex arc, so the chord cuts off a lens
+and the shadow is systematically too light (or, for a visibility hole, too
+dark). Refinement locates the outline once more per chord, where the lens is
+widest in the middle: test the chord's midpoint c; if c has the minority
+polygon's visibility the outline bulges outwards and lies between c and the
+triangle boundary along the chord's outward normal; otherwise it bulges
+inwards, between c and the triangle's odd vertex (whose visibility is the
+minority's) or, where there is none, the polygon's centroid (tested too;
+refinement is skipped where that test contradicts). RSB on that segment gives a point of
+the outline, inserted between A and B. Each level doubles the chords, so
+the inscribed polygon converges to the outline for shapes of the paper's
+class; level 0 is the paper's polygon exactly.
+
+A polygon edge is a chord when its endpoints do not lie on one triangle
+edge (edges along the triangle boundary are exact and never refined).
+Random numbers: the RSB seed is keyed by the unit's ``key`` plus the chord's
+level and slot, so refinement stays independent of chunking.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .configurations import MINORITY_CAPACITY
+from ..finders.rsb import rsb
+from ..finders.segment_probe import SegmentProbe
+
+
+MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
+
+
+def _on_edge(x, a, b, tol):
+    """(…) bool: x lies on segment a-b (within tol, relative to |ab|)."""
+    ab = b - a
+    L2 = np.einsum("...i,...i->...", ab, ab)
+    t = np.einsum("...i,...i->...", x - a, ab) / np.maximum(L2, 1e-300)
+    dist2 = np.einsum("...i,...i->...", x - a - t[..., None] * ab, x - a - t[..., None] * ab)
+    return (dist2 <= (tol * tol) * L2) & (t >= -tol) & (t <= 1 + tol)
+
+
+def chord_mask(polys, counts, tri):
+    """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
+    u, k = polys.shape[:2]
+    nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
+    a = polys
+    b = np.take_along_axis(polys, nxt[:, :, None], axis=1)
+    along = np.zeros((u, k), dtype=bool)
+    for e in range(3):
+        p, q = tri[:, e][:, None], tri[:, (e + 1) % 3][:, None]
+        along |= _on_edge(a, p, q, 1e-7) & _on_edge(b, p, q, 1e-7)
+    real = np.arange(k)[None, :] < counts[:, None]
+    return real & ~along & (counts[:, None] >= 3)
+
+
+def _exit_point(c, n, tri):
+    """Where the ray c + s n (s > 0) leaves the triangle (c inside it)."""
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    best = np.full(len(c), np.inf)
+    for e in range(3):
+        p, q = tri[:, e], tri[:, (e + 1) % 3]
+        pq = q - p
+        den = np.einsum("ij,ij->i", np.cross(n, pq), normal)
+        ok = np.abs(den) > 1e-300
+        den = np.where(ok, den, 1.0)
+        s = np.einsum("ij,ij->i", np.cross(p - c, pq), normal) / den
+        w = np.einsum("ij,ij->i", np.cross(p - c, n), normal) / den
+        hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
+        best = np.where(hit & (s < best), s, best)
+    best = np.where(np.isfinite(best), best, 0.0)
+    return c + best[:, None] * n
+
+
+def _compact(polys, keep, capacity):
+    """Drop vertices where ``keep`` is False, pad with the last kept vertex."""
+    counts = keep.sum(axis=1)
+    order = np.argsort(~keep, axis=1, kind="stable")
+    last = np.maximum(counts - 1, 0)
+    slots = np.arange(capacity)[None, :]
+    order = order[:, :capacity] if order.shape[1] >= capacity else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge")
+    order = np.where(slots < counts[:, None], order, np.take_along_axis(order, last[:, None], axis=1))
+    return np.take_along_axis(polys, order[:, :, None], axis=1), counts
+
+
+def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd_apex, query, face, key,
+                   seed: int, eps: float, levels: int):
+    """Refine the chords of minority polygons ``levels`` times.
+
+    ``tri`` (U, 3, 3) each unit's triangle (orientation of its light face);
+    ``polys`` (U, K, 3) / ``counts`` (U,) its minority polygon in the same
+    orientation; ``minority_visible`` (U,) that polygon's visibility;
+    ``odd_apex`` (U,) whether tri's v0 is an odd vertex (then a corner of the
+    polygon with the minority's visibility, known without a test).
+    Returns (polys (U, K', 3), counts (U,), tests (U,) int64).
+    """
+    u = len(points)
+    tests = np.zeros(u, dtype=np.int64)
+    minority_visible = np.asarray(minority_visible, dtype=bool)
+    odd_apex = np.asarray(odd_apex, dtype=bool)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    for level in range(levels):
+        k = polys.shape[1]
+        chords = chord_mask(polys, counts, tri)
+        cu, ck = np.nonzero(chords)
+        if not cu.size:
+            break
+        nxt = np.where(ck + 1 < counts[cu], ck + 1, 0)
+        a, b = polys[cu, ck], polys[cu, nxt]
+        c = 0.5 * (a + b)
+        outward = np.cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
+        real = np.arange(k)[None, :] < counts[:, None]
+        # Inward target: the odd vertex where there is one (its visibility is
+        # known), else the polygon's centroid (tested).
+        centroid = (np.where(real[:, :, None], polys, 0.0).sum(axis=1) / np.maximum(counts, 1)[:, None])[cu]
+        apex = odd_apex[cu]
+        centroid = np.where(apex[:, None], tri[cu, 0], centroid)
+        pts = points[cu]
+        chord_tests = np.ones(cu.size, dtype=np.int64)
+        v_c = ~visibility.occluded(pts, c)
+        out = v_c == minority_visible[cu]  # c lies in the minority region: bulge outwards
+        target = np.where(out[:, None], _exit_point(c, outward, tri[cu]), centroid)
+        ok = out | apex  # the odd vertex needs no test
+        inward = np.flatnonzero(~out & ~apex)
+        if inward.size:
+            v_y = ~visibility.occluded(pts[inward], centroid[inward])
+            chord_tests[inward] += 1
+            ok[inward] = v_y == minority_visible[cu[inward]]
+        go = np.flatnonzero(ok)
+        found = np.full((cu.size, 3), np.nan)
+        if go.size:
+            probe = SegmentProbe(visibility, pts[go], c[go], target[go], query[cu[go]], face[cu[go]],
+                                 key[cu[go]] * 64 + level * 16 + ck[go], seed)
+            t = rsb(probe, np.arange(go.size), np.zeros(go.size), np.ones(go.size), v_c[go], eps)
+            found[go] = c[go] + t[:, None] * (target[go] - c[go])
+            chord_tests[go] += probe.tests
+        np.add.at(tests, cu, chord_tests)
+        # Interleave: vertex j at 2j, the point refining chord j at 2j + 1.
+        wide = np.repeat(polys, 2, axis=1)
+        keep = np.repeat(real, 2, axis=1)
+        keep[:, 1::2] = False
+        wide[cu[go], 2 * ck[go] + 1] = found[go]
+        keep[cu[go], 2 * ck[go] + 1] = True
+        # A fixed capacity (never the batch's largest count), so padding and
+        # hence Lambert's summation order do not depend on the chunk.
+        polys, counts = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1))
+    return polys, counts, tests

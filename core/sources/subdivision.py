@@ -1,0 +1,428 @@
+"""Adaptive source subdivision and out-of-class repair (issues 6 and 7; beyond the paper's Sections 3-4).
+
+``shade_faces`` runs the paper's per-light algorithm (``polygon_source``,
+Sections 3-4) on every (point, face) pair of a light, then flags the pairs
+that need refinement and, for those points only, re-runs the SAME algorithm
+on the face split at its edge midpoints, recursively up to
+``settings.max_depth``:
+
+- triangle -> 4 triangles (corner triangles and the middle one);
+- quad / n-gon (n >= 4) -> n quads (corner, edge midpoint, centroid, edge
+  midpoint), i.e. a quad gives 4 quads.
+
+The children form a derived ``PolygonLight`` with shared midpoint vertices,
+so vertex and edge results are shared between children automatically. The
+flagged points keep their sweep order; ``prev`` is restricted to them (-1
+where the predecessor is not flagged), so TDF coherence still runs along
+rows and chunking never changes an answer. Each level draws from its own
+seed (hash of the parent's seed, ``Stream.SUBDIVISION``, depth and face).
+
+Triggers (per (point, face), from its (point, triangle) pairs):
+
+(a) accuracy (active when ``subdivision_tolerance`` > 0): the face carries
+    discontinuities (configuration != C000, or MF used) and its error bound
+    exceeds the tolerance. The bound is the face's share of the point's
+    whole unshadowed light, ``F_face / F_light``: the error of the visible
+    polygon (chords and MF points in place of the true outline) is the area
+    between outline and polygon, which lies inside the face, so it can never
+    exceed the face's own contribution. Children split along the outline
+    carry ~2^-depth of it each, so the answer converges as the tolerance
+    shrinks (the bound is loose: the real error is a small fraction of it).
+(b) out-of-class evidence (active when ``max_depth`` > 0):
+    - validation: the predicted visible domain is checked with tests at
+      well-spread points of the triangle: the first k points of Roberts' R2
+      low-discrepancy sequence, randomly shifted (Cranley-Patterson, keyed
+      by (level seed, query id, triangle slot), ``Stream.SUBDIVISION``) and
+      folded into the triangle. Each point's expected visibility is the
+      predicted domain's there (winding number of the minority polygon(s),
+      so non-convex and zig-zag pieces are judged correctly); points within
+      ``VALIDATION_MARGIN`` of a minority edge are skipped (the chord
+      polygon and the true outline legitimately differ there). A test that
+      disagrees means more visibility changes than the configuration allows
+      (more than two along an edge, a hole, thin or periodic occluders
+      aliased by VS's regular probes: the shift breaks the aliasing). The
+      1-D finders report at most two changes per edge, so these tests are
+      how extra changes are detected. k is sized by what a miss can cost:
+      ``VALIDATION_SCALE`` x the triangle's share of the point's whole
+      light, clipped to [``VALIDATION_MIN``, ``VALIDATION_POINTS``]; a
+      fully occluded C000 triangle gets at most ``VALIDATION_OCCLUDED``;
+      children of a face that already failed validation at this point
+      ("suspect": out-of-class occluders are known to be there) get
+      ``VALIDATION_POINTS`` whatever their share;
+    - the C000 blind spot: a C000 triangle seen fully lit whose frustum
+      meets an occluder triangle (``occluder_bounds``, an exact test) hides
+      an occluder wholly inside it: it is subdivided (children whose frusta
+      meet none are then exactly lit). At ``max_depth`` such a triangle is
+      validated like one with discontinuities instead (a thin occluder can
+      cross a small child between the edge probes).
+
+At ``max_depth`` a face whose validation still fails falls back to jittered
+stratified sampling of that child (``FALLBACK_GRID``^2 samples per fan
+triangle, ratio estimator against its exact unshadowed form factor, random
+numbers ``Stream.STRATIFIED`` keyed by the query id). A face is *cluttered*
+when at least ``CLUTTER_MIN`` validation tests and ``CLUTTER_FRACTION`` of
+them disagree (slats, foliage: many changes everywhere): its children would
+fail too, so it falls back at once, at the sample density the depth limit
+would have reached (grid x 2 per level left), without paying the levels in
+between (the slatted fence: 1 372 -> 478 tests per texel, same max error).
+Subdivided pairs are flagged ``SUBDIVIDED``, fallen-back ones ``FALLBACK``.
+
+With ``occluder_bounds`` given, a (point, face) pair whose frustum meets no
+occluder box is fully lit: shadowed = unshadowed with zero visibility tests.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import rng
+from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
+from ..integrate.lambert import form_factor
+from ..light import PolygonLight
+from .polygon_source import light_domains, light_layout, vertex_visibility
+
+FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
+FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
+CLUTTER_MIN = 2  # a face is cluttered when at least this many validation tests disagree ...
+CLUTTER_FRACTION = 0.15  # ... and at least this fraction of them
+VALIDATION_POINTS = 21  # most validation points on one triangle (R2 set, module docstring)
+VALIDATION_SCALE = 40.0  # validation points per unit share of the point's whole light
+VALIDATION_MIN = 4  # at least this many on a triangle that is validated at all
+VALIDATION_OCCLUDED = 3  # at most this many on a fully occluded C000 triangle
+VALIDATION_MARGIN = 0.03  # skip points this close (x triangle size) to a minority polygon's edge
+
+
+@dataclass
+class FaceShading:
+    unshadowed: np.ndarray  # (N, F) form factors (>= 0)
+    shadowed: np.ndarray  # (N, F)
+    tests: np.ndarray  # (N,) int64
+    flags: np.ndarray  # (N,) uint8: SUBDIVIDED / FALLBACK seen anywhere below
+    ld: object = None  # the top-level LightDomains (None if nothing ran)
+    counts: dict = field(default_factory=dict)  # subdivided / fallback / bounds_lit pair counts
+
+
+def split_face(corners: np.ndarray):
+    """Children of one planar convex polygon (K, 3) split at its edge
+    midpoints: (vertices (V, 3), faces [index lists]) with the parent's
+    orientation. Triangle -> 4 triangles; K >= 4 -> K quads around the
+    centroid."""
+    k = len(corners)
+    mids = 0.5 * (corners + np.roll(corners, -1, axis=0))  # mids[i] on edge i -> i+1
+    if k == 3:
+        verts = np.vstack([corners, mids])  # 0..2 corners, 3 = m01, 4 = m12, 5 = m20
+        faces = [[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]]
+    else:
+        verts = np.vstack([corners, mids, corners.mean(axis=0, keepdims=True)])
+        c = 2 * k
+        faces = [[i, k + i, c, k + (i - 1) % k] for i in range(k)]
+    return verts, faces
+
+
+def child_light(light: PolygonLight, face: int) -> PolygonLight:
+    verts, faces = split_face(light.vertices[light.faces[face]])
+    rad = np.broadcast_to(light.radiance[face], (len(faces), 3))
+    return PolygonLight(f"{light.name}/{face}", verts, tuple(faces), rad, light.one_sided)
+
+
+def _child_seed(seed: int, depth: int, face: int) -> int:
+    h = rng.hash_keys(seed, int(rng.Stream.SUBDIVISION), depth, face)
+    return int(h >> np.uint64(2))
+
+
+def _restrict_prev(prev: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    pos = np.full(len(prev), -1, dtype=np.int64)
+    pos[sel] = np.arange(sel.size)
+    p = prev[sel]
+    return np.where(p >= 0, pos[np.maximum(p, 0)], -1)
+
+
+def face_geometry(points, normals, light):
+    """Phase 0 of ``shade_light``: (active (N, F), sign (N, F), unshadowed (N, F)).
+    A pair is active when some of the face lies above the point's horizon and
+    the point is on an emitting side; sign gives |F| for two-sided faces seen
+    from behind; unshadowed is the face's form factor (>= 0)."""
+    X = light.vertices
+    n = len(points)
+    n_faces = len(light.faces)
+    side = np.stack([(points - X[f[0]]) @ light.normals[fi] for fi, f in enumerate(light.faces)], axis=1)
+    above = np.stack([((X[f] @ normals.T).T - np.einsum("ij,ij->i", points, normals)[:, None] > 0.0).any(axis=1)
+                      for f in light.faces], axis=1)
+    facing = side > 0.0 if light.one_sided else side != 0.0
+    active = above & facing
+    sign = np.where(side > 0.0, 1.0, -1.0)
+    un = np.zeros((n, n_faces))
+    for fi, f in enumerate(light.faces):
+        r = np.flatnonzero(active[:, fi])
+        if r.size:
+            poly = np.broadcast_to(X[f], (r.size, len(f), 3))
+            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], poly, np.full(r.size, len(f)))
+    return active, sign, np.maximum(un, 0.0)
+
+
+def _lattice(k: int) -> np.ndarray:
+    """The first ``k`` points of Roberts' R2 sequence in the unit square
+    (k, 2): additive recurrence on the plastic number, low discrepancy for
+    every prefix and no preferred direction (a Fibonacci lattice lines up
+    along u + v after the fold into a triangle)."""
+    g = 1.32471795724474602596  # plastic number: g^3 = g + 1
+    i = np.arange(1, k + 1)[:, None]
+    return (0.5 + i * np.array([1.0 / g, 1.0 / (g * g)])) % 1.0
+
+
+def _validation_counts(ld, points, normals, total, suspect, lit_check):
+    """Validation points per pair: VALIDATION_POINTS scaled by the triangle's
+    share of the point's whole light (a miss costs at most that share),
+    at least VALIDATION_MIN; VALIDATION_OCCLUDED for fully occluded C000."""
+    dom = ld.domains
+    pp = ld.pair_point
+    f_tri = np.abs(form_factor(points[pp], normals[pp], dom.triangles, np.full(len(pp), 3)))
+    share = f_tri / np.where(total[pp] > 0, total[pp], 1.0)
+    k = np.clip(np.ceil(VALIDATION_SCALE * share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
+    if suspect is not None:
+        k = np.where(suspect[pp], VALIDATION_POINTS, k)
+    base = dom.config & CONFIG_MASK
+    disc = (base != Config.C000) | ((dom.config & MF_USED) != 0)
+    occ = (base == Config.C000) & ~dom.base_visible
+    lit = lit_check if lit_check is not None else np.zeros(len(pp), bool)
+    return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
+
+
+def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect=None, lit_check=None):
+    """Section 3's prediction checked at well-spread points of each triangle:
+    (wrong (P,) int: tests that disagree, tests (P,)). ``suspect`` (N,): points whose parent face
+    failed validation; ``lit_check`` (P,): C000-lit pairs to validate too.
+
+    A randomly shifted R2 point set (Cranley-Patterson rotation keyed by
+    (seed, query, triangle slot)) folded into the triangle; each point's
+    expected visibility is the predicted domain's there (inside a minority
+    polygon: its visibility, else the majority's). Points within
+    VALIDATION_MARGIN (relative to the triangle's size) of a minority
+    polygon's boundary are skipped: there the chord polygon and the true
+    outline legitimately differ. The shift breaks any alignment between the
+    points and periodic occluders (slats aliasing VS's regular probes)."""
+    dom = ld.domains
+    p = len(ld.pair_point)
+    wrong = np.zeros(p, np.int64)
+    tests = np.zeros(p, np.int64)
+    kp = _validation_counts(ld, points, normals, total, suspect, lit_check)
+    rows = np.flatnonzero(kp > 0)
+    if not rows.size:
+        return wrong, tests
+    L = VALIDATION_POINTS
+    lat = _lattice(L)
+    pp = ld.pair_point[rows]
+    q = query[pp][:, None]
+    slot = ld.pair_slot[rows][:, None]
+    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
+    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
+    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
+    t = (lat[None, :, 1] + dv) % 1.0
+    fold = s + t > 1.0
+    s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
+    tri = dom.triangles[rows]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    # The points in the triangle's own 2-D frame (counter-clockwise about its normal).
+    nrm = np.cross(b - a, c - a)
+    size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
+    nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
+    e2 = np.cross(nrm_u, e1)
+    bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
+    bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
+    xu = s * bu[:, None] + t * cu[:, None]
+    xv = s * bv[:, None] + t * cv[:, None]
+    use = np.arange(L)[None, :] < kp[rows][:, None]
+    weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
+    margin2 = (VALIDATION_MARGIN * size) ** 2
+    sign = np.where(dom.minority_visible[rows], 1, -1)
+    for sl in range(2):
+        cnt = dom.minority_counts[rows, sl]
+        # Rows grouped by their polygon's vertex count: every array is
+        # (rows, points, edges) with no padding edges.
+        for k in np.unique(cnt[cnt >= 3]):
+            rb = np.flatnonzero(cnt == k)
+            poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
+            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])[:, None, :]  # (Rb, 1, k): edge e -> e+1, the last wraps to 0
+            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])[:, None, :]
+            u1, v1 = np.roll(u0, -1, axis=2), np.roll(v0, -1, axis=2)
+            X, Y = xu[rb][:, :, None], xv[rb][:, :, None]
+            du_, dv_ = u1 - u0, v1 - v0
+            left = du_ * (Y - v0) - (X - u0) * dv_
+            wind = (((v0 <= Y) & (Y < v1) & (left > 0)).sum(axis=2)
+                    - ((v1 <= Y) & (Y < v0) & (left < 0)).sum(axis=2))
+            dd = du_ * du_ + dv_ * dv_
+            h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+            ex, ey = X - u0 - h * du_, Y - v0 - h * dv_
+            d2 = (ex * ex + ey * ey).min(axis=2)
+            weight[rb] += sign[rb, None] * wind
+            use[rb] &= d2 > margin2[rb, None]
+    # The predicted domain counts each point weight times (0 or 1 when the
+    # prediction is a valid domain): it expects visibility where weight > 0.
+    rr, ll = np.nonzero(use)
+    if rr.size:
+        x = a[rr] + s[rr, ll, None] * (b - a)[rr] + t[rr, ll, None] * (c - a)[rr]
+        seen = ~visibility.occluded(points[pp[rr]], x)
+        np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
+        np.add.at(tests, rows[rr], 1)
+    return wrong, tests
+
+
+def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FALLBACK_GRID):
+    """Jittered stratified visible fraction of face ``faces_of[i]`` at point i:
+    (ratio (M,), tests (M,)). Samples per fan triangle: grid^2, in blocks of
+    points so the sample arrays stay small."""
+    block = max(1, FALLBACK_BLOCK // (grid * grid))
+    if len(points) > block:
+        parts = [_fallback(points[i:i + block], normals[i:i + block], light, faces_of[i:i + block], visibility,
+                           query[i:i + block], seed, grid) for i in range(0, len(points), block)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    g = grid
+    m = len(points)
+    num = np.zeros(m)
+    den = np.zeros(m)
+    tests = np.zeros(m, np.int64)
+    X = light.vertices
+    k_max = max(len(f) for f in light.faces)
+    polys = np.stack([np.vstack([X[f], np.repeat(X[f][-1:], k_max - len(f), axis=0)]) for f in light.faces])
+    kf = np.array([len(f) for f in light.faces])
+    P = polys[faces_of]  # (M, K, 3)
+    cell = np.arange(g * g)
+    ci, cj = cell // g, cell % g
+    for t in range(1, k_max - 1):
+        ok = t + 1 < kf[faces_of]
+        a, b, c = P[:, 0], P[:, t], P[:, t + 1]
+        step = (t - 1) * g * g + cell
+        ju = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None])
+        jv = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None] + 1)
+        su = np.sqrt((ci[None] + ju) / g)
+        v = (cj[None] + jv) / g
+        x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None] + (su * v)[..., None] * c[:, None])
+        r = x - points[:, None]
+        r2 = np.einsum("mbj,mbj->mb", r, r)
+        cos_r = np.maximum(np.einsum("mbj,mj->mb", r, normals), 0.0)
+        cos_e = np.abs(np.einsum("mbj,mj->mb", r, light.normals[faces_of]))
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        w = cos_r * cos_e / np.maximum(r2, 1e-300) ** 2 * (area * ok)[:, None]
+        need = w > 0
+        vis = np.ones(w.shape, bool)
+        rr, cc = np.nonzero(need)
+        if rr.size:
+            vis[rr, cc] = ~visibility.occluded(points[rr], x[rr, cc])
+        tests += need.sum(axis=1)
+        num += (w * vis).sum(axis=1)
+        den += w.sum(axis=1)
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0), tests
+
+
+def shade_faces(points, normals, light, visibility, settings, query, prev, *, total=None, depth: int = 0,
+                bounds=None, minimum_finding: bool = True, suspect=None) -> FaceShading:
+    """Per-face unshadowed / shadowed form factors of ``light`` at N points,
+    with subdivision below ``depth`` (see the module docstring). ``total``
+    (N,): the point's whole unshadowed form factor of the top-level light
+    (for trigger (a)); computed here at depth 0."""
+    n = len(points)
+    n_faces = len(light.faces)
+    counts = {"subdivided": 0, "fallback": 0, "bounds_lit": 0}
+    active, sign, un = face_geometry(points, normals, light)
+    if total is None:
+        total = un.sum(axis=1)
+    tests = np.zeros(n, dtype=np.int64)
+    flags = np.zeros(n, dtype=np.uint8)
+    run = active.copy()
+    vertex_vis = None
+    if bounds is not None:
+        # Which pairs may meet an occluder, cheapest proof first: a blocked
+        # ray to a light vertex (Phase 1, needed anyway) proves the frustum
+        # meets one; a tile of neighbouring points whose frustum meets none
+        # settles them all; only the rest get the exact test. Every way
+        # gives the exact test's answer at the same cost in rays, so how the
+        # points were chunked changes nothing.
+        vertex_vis, v_tests = vertex_visibility(light, visibility, points, active)
+        tests += v_tests
+        for fi, f in enumerate(light.faces):
+            r = np.flatnonzero(active[:, fi] & vertex_vis[:, f].all(axis=1))  # no ray proved an occluder
+            if r.size:
+                maybe = bounds.tiles_maybe(points[r], light.vertices[f])
+                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], light.vertices[f])
+                run[r, fi] = maybe
+        counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
+    sh = np.where(active & ~run, un, 0.0)
+    if not run.any():
+        return FaceShading(un, sh, tests, flags, None, counts)
+    ld = light_domains(light, light_layout(light), visibility, points, run, query, prev, settings,
+                       use_minimum_finding=minimum_finding, vertex_vis=vertex_vis)
+    tests += ld.tests
+    dom = ld.domains
+    f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
+    np.add.at(sh, (ld.pair_point, ld.pair_face), f_pair)
+    sh = np.clip(sh, 0.0, un)
+    if settings.max_depth <= 0:
+        return FaceShading(un, sh, tests, flags, ld, counts)
+
+    # --- Triggers per (point, triangle) pair, then per (point, face).
+    base = dom.config & CONFIG_MASK
+    disc = (base != Config.C000) | ((dom.config & MF_USED) != 0)
+    blind = np.zeros(len(base), bool)
+    if bounds is not None:
+        lit = np.flatnonzero((base == Config.C000) & dom.base_visible)
+        # A triangular face is its own triangle: its exact test said "maybe"
+        # already (every vertex is visible, so no ray proved it).
+        whole = np.array([len(f) == 3 for f in light.faces])[ld.pair_face[lit]]
+        blind[lit[whole]] = True
+        lit = lit[~whole]
+        if lit.size:
+            blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
+    last = depth >= settings.max_depth
+    wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, total, suspect,
+                                     blind if last else None)
+    np.add.at(tests, ld.pair_point, v_tests)
+    key = (ld.pair_point, ld.pair_face)
+    f_wrong = np.zeros((n, n_faces), np.int64)
+    f_checked = np.zeros((n, n_faces), np.int64)
+    f_disc = np.zeros((n, n_faces), bool)
+    f_blind = np.zeros((n, n_faces), bool)
+    np.add.at(f_wrong, key, wrong)
+    np.add.at(f_checked, key, v_tests)
+    np.logical_or.at(f_disc, key, disc)
+    np.logical_or.at(f_blind, key, blind)
+    f_bad = (f_wrong > 0) & run
+    # Cluttered: many validation tests disagree (slats, foliage): children
+    # would fail too, so sample the face now at the density the depth limit
+    # would reach, without paying for the levels in between.
+    clutter = f_bad & (f_wrong >= CLUTTER_MIN) & (f_wrong >= CLUTTER_FRACTION * f_checked) & (not last)
+    refine = (f_bad & ~clutter) | f_blind
+    if settings.subdivision_tolerance > 0.0:
+        share = un / np.where(total > 0, total, 1.0)[:, None]
+        refine |= f_disc & (share > settings.subdivision_tolerance)
+    refine &= run & ~clutter
+    fall = f_bad if last else clutter
+    grid = FALLBACK_GRID * 2 ** (settings.max_depth - depth)  # a child per level splits the face in 4
+
+    for fi in range(n_faces):
+        sel = np.flatnonzero(fall[:, fi])
+        if sel.size:
+            seed = _child_seed(settings.seed, depth, 1000 + fi)
+            ratio, f_tests = _fallback(points[sel], normals[sel], light, np.full(sel.size, fi), visibility,
+                                       query[sel], seed, grid)
+            sh[sel, fi] = un[sel, fi] * ratio
+            tests[sel] += f_tests
+            flags[sel] |= np.uint8(FALLBACK)
+            counts["fallback"] += int(sel.size)
+        if not last:
+            sel = np.flatnonzero(refine[:, fi])
+            if not sel.size:
+                continue
+            sub_settings = settings.with_(seed=_child_seed(settings.seed, depth, fi))
+            sub = shade_faces(points[sel], normals[sel], child_light(light, fi), visibility, sub_settings,
+                              query[sel], _restrict_prev(prev, sel), total=total[sel], depth=depth + 1,
+                              bounds=bounds, minimum_finding=minimum_finding,
+                              suspect=f_bad[sel, fi])
+            sh[sel, fi] = np.clip(sub.shadowed.sum(axis=1), 0.0, un[sel, fi])
+            tests[sel] += sub.tests
+            flags[sel] |= np.uint8(SUBDIVIDED) | sub.flags
+            counts["subdivided"] += int(sel.size) + sub.counts["subdivided"]
+            counts["fallback"] += sub.counts["fallback"]
+            counts["bounds_lit"] += sub.counts["bounds_lit"]
+    return FaceShading(un, sh, tests, flags, ld, counts)

@@ -1,0 +1,404 @@
+"""Conservative occluder bounds against light frusta (the paper's C000 blind spot, Section 3.1).
+
+The paper's algorithm sees an occluder only where it crosses a light vertex
+or an edge segment: an occluder wholly inside the frustum spanned by a
+shading point and a light triangle is invisible to it (the "C000 blind
+spot"). This module answers, for a (point, light polygon) pair, "may any
+occluder meet the frustum?" -- conservatively: it may say *maybe* when
+nothing is there, never *no* when something is. The frustum is exactly the
+set of segments the ray tracer is asked about: the hull of the point and the
+polygon with both ends trimmed by ``segment_epsilon`` as
+``Visibility.occluded`` trims them, so a glowing mesh's own faces (which
+Blender leaves casting shadows) never make its frustum "maybe".
+
+Bounds: the occluder triangles are clustered by a fixed-depth median split
+of their centroids along the longest axis (numpy only) into at most
+``max_leaves`` leaves (default 256); each leaf keeps the AABB of its
+triangles' vertices (slightly padded).
+
+Test (separating-axis theorem): boxes are culled with a subset of the axes
+(conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
+the box's axes x, y, z (the frustum's AABB misses the box), (2) the
+polygon's plane normal, (3) the outward normals of the frustum's side
+planes (through the point and one polygon edge). The triangles of the
+surviving leaves then get the complete test for two convex polytopes: also
+(4) the triangle's own plane and (5) the cross product of every frustum
+edge (point to vertex, polygon edge) with every triangle edge. With all
+axes the test is exact (up to a round-off margin that errs towards
+"maybe"): "maybe" then means an occluder triangle really meets the
+frustum, i.e. blocks some segment from the point to the polygon, so points
+next to a shadow are not sent to the ray tracer (or subdivided) for
+nothing. The per-point axes are computed once per call (``_Frusta``).
+``tiles_maybe`` runs the same test once for a tile of neighbouring points
+(the hull of the tile's points as the apex): a clear tile settles them all.
+
+Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
+no occluder is fully lit -- its shadowed value is the unshadowed one, after
+the light-vertex rays only -- and a C000-lit triangle whose frustum does
+meet one is subdivided (the blind-spot repair).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .interface import SEGMENT_EPSILON, as_points
+
+_CHUNK = 1 << 19  # (pair, box) candidates per batch
+_POINT_BLOCK = 4096  # points per walk of the box hierarchy
+_TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
+
+
+class OccluderBounds:
+    """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
+
+    def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7,
+                 segment_epsilon: float = SEGMENT_EPSILON, tile_size: float | None = None):
+        """``segment_epsilon``: the relative trim of both ends of every
+        visibility segment (``Visibility.occluded``); the frusta are trimmed
+        the same way, so they hold exactly the segments the ray tracer is
+        asked about. ``tile_size``: the side of the world-space tiles of
+        ``tiles_maybe`` (default: the occluders' largest extent / 32)."""
+        verts = as_points("vertices", vertices)
+        if not (0.0 <= segment_epsilon < 0.5):
+            raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
+        self.segment_epsilon = float(segment_epsilon)
+        self.max_leaves, self.pad = int(max_leaves), float(pad)
+        tris = np.asarray(triangles)
+        if tris.size == 0:
+            tris = np.zeros((0, 3), dtype=np.int64)
+        if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer):
+            raise ValueError(f"triangles must be an integer (T, 3) array, got {tris.dtype} {tris.shape}")
+        if tris.size and (tris.min() < 0 or tris.max() >= len(verts)):
+            raise ValueError("triangles refer to vertices that do not exist")
+        if not (isinstance(max_leaves, (int, np.integer)) and max_leaves >= 1):
+            raise ValueError(f"max_leaves must be a positive integer, got {max_leaves!r}")
+        self.n_triangles = len(tris)
+        if tile_size is None:
+            extent = float(np.ptp(verts[np.unique(tris)], axis=0).max()) if tris.size else 1.0
+            tile_size = extent / _TILES_PER_EXTENT if extent > 0 else 1.0
+        if not (math.isfinite(tile_size) and tile_size > 0):
+            raise ValueError(f"tile_size must be a positive number, got {tile_size!r}")
+        self.tile_size = float(tile_size)
+        if not len(tris):
+            self.corners = np.zeros((0, 3, 3))
+            self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
+            self.leaf_tri = np.zeros((0, 1), dtype=np.int64)
+            self.lo = np.zeros((0, 3))
+            self.hi = np.zeros((0, 3))
+            return
+        corners = verts[tris]  # (T, 3, 3)
+        tlo, thi = corners.min(axis=1), corners.max(axis=1)
+        cent = corners.mean(axis=1)
+        depth = int(np.clip(np.floor(np.log2(max_leaves)), 0, 16))
+        depth = min(depth, int(np.ceil(np.log2(max(len(tris), 1)))))
+        # Fixed-depth median split: a node is a contiguous run of ``order``.
+        order = np.arange(len(tris))
+        bounds = [(0, len(tris))]
+        for _ in range(depth):
+            nxt = []
+            for a, b in bounds:
+                if b - a < 2:
+                    nxt.append((a, b))
+                    continue
+                idx = order[a:b]
+                c = cent[idx]
+                axis = int(np.argmax(np.ptp(c, axis=0)))
+                idx = idx[np.argsort(c[:, axis], kind="stable")]
+                order[a:b] = idx
+                mid = (a + b) // 2
+                nxt += [(a, mid), (mid, b)]
+            bounds = nxt
+        # Per leaf its triangles, padded to the largest leaf by repeating one.
+        size = max(b - a for a, b in bounds)
+        self.corners = corners  # (T, 3, 3)
+        self.centre = corners.mean(axis=1)
+        self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
+        self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
+        lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
+        hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
+        extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
+        p = pad * max(extent, 1e-12)
+        self.lo, self.hi = lo - p, hi + p
+        self._build_levels()
+
+    def _build_levels(self):
+        """A box hierarchy over the leaves, bottom-up by pairing neighbours
+        (neighbours in the median split's order are near in space).
+        ``levels`` runs from the root down to the leaves; each entry is
+        (lo, hi, child_start, child_count), children indexing the next level
+        (None for the leaves)."""
+        levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
+        while len(levels[-1][0]) > 1:
+            lo, hi = levels[-1][0], levels[-1][1]
+            start = np.arange(0, len(lo), 2)
+            count = np.minimum(2, len(lo) - start)
+            last = start + count - 1
+            levels.append((np.minimum(lo[start], lo[last]), np.maximum(hi[start], hi[last]), start, count))
+        self.levels = levels[::-1]
+
+    @property
+    def params(self) -> dict:
+        """The constructor's keyword arguments that rebuild these bounds
+        from the same triangles (in a worker process)."""
+        return {"max_leaves": self.max_leaves, "pad": self.pad, "segment_epsilon": self.segment_epsilon,
+                "tile_size": self.tile_size}
+
+    @property
+    def n_boxes(self) -> int:
+        return len(self.lo)
+
+    def tiles_maybe(self, points, polygon) -> np.ndarray:
+        """(N,) bool, conservative: may an occluder meet the frustum from
+        the tile ``points[i]`` lies in towards the one planar convex
+        ``polygon`` (K, 3)? A tile is the points given that share a cube of
+        a fixed world grid (side ``tile_size``); its frustum is the hull of
+        those points and the polygon, so it holds every point's frustum and
+        False settles them all at once (no occluder meets their frusta);
+        True says nothing. A tile hugs its points (a patch of a receiver
+        never meets the receiver's own surface), so it depends on which
+        points are asked together: use it only to skip work whose answer is
+        the same either way (``subdivision.shade_faces``)."""
+        points = as_points("points", points)
+        poly = np.asarray(polygon, dtype=np.float64)
+        n = len(points)
+        if not n or self.n_boxes == 0:
+            return np.zeros(n, dtype=bool)
+        cell = np.unique(np.floor(points / self.tile_size).astype(np.int64), axis=0, return_inverse=True)[1]
+        cell = cell.reshape(-1)
+        order = np.argsort(cell, kind="stable")
+        group = cell[order]
+        pts = points[order]
+        starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        count = np.diff(np.r_[starts, n])
+        maybe = np.zeros(len(starts), dtype=bool)
+        for i in range(0, len(starts), _POINT_BLOCK):
+            c = np.arange(i, min(len(starts), i + _POINT_BLOCK))
+            a, b = starts[c[0]], (starts[c[-1]] + count[c[-1]])
+            local = np.repeat(np.arange(c.size), count[c])
+            p, st = pts[a:b], starts[c] - a
+            centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
+            radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
+            tf = _Frusta(centre, np.broadcast_to(poly, (c.size,) + poly.shape), self.segment_epsilon,
+                         radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
+            tf.hug(p, st, local)
+            maybe[c] = self._meets(tf, *self._walk(tf, np.arange(c.size)))
+        out = np.empty(n, dtype=bool)
+        out[order] = np.repeat(maybe, count)
+        return out
+
+    def frustum_maybe(self, points, polygons, triangles: bool = True) -> np.ndarray:
+        """(N,) bool: may an occluder meet the convex hull of ``points[i]``
+        and ``polygons[i]``? ``polygons`` (N, K, 3) planar convex polygons
+        (or one (K, 3) polygon shared by all points). With ``triangles``
+        (default) a box that may meet the frustum is settled triangle by
+        triangle with the complete separating-axis test (exact: "maybe"
+        means an occluder triangle does meet the frustum), else the boxes
+        alone answer (conservative)."""
+        points = as_points("points", points)
+        polygons = np.asarray(polygons, dtype=np.float64)
+        polys = polygons
+        if polys.ndim == 2:
+            polys = np.broadcast_to(polys, (len(points),) + polys.shape)
+        if polys.ndim != 3 or polys.shape[0] != len(points) or polys.shape[2] != 3 or polys.shape[1] < 3:
+            raise ValueError(f"polygons must be (N, K>=3, 3) or (K, 3), got shape {np.shape(polygons)}")
+        n = len(points)
+        out = np.zeros(n, dtype=bool)
+        if n == 0 or self.n_boxes == 0:
+            return out
+        if n > _POINT_BLOCK:  # blocks of points bound the (point, box) pair arrays
+            for i in range(0, n, _POINT_BLOCK):
+                poly = polygons if polygons.ndim == 2 else polys[i:i + _POINT_BLOCK]
+                out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], poly, triangles)
+            return out
+        fr = _Frusta(points, polys, self.segment_epsilon)
+        pi, bi = self._walk(fr, np.arange(n))
+        if not pi.size:
+            return out
+        if not triangles:
+            out[pi] = True
+            return out
+        return self._meets(fr, pi, bi)
+
+    def _meets(self, fr, pi, bi) -> np.ndarray:
+        """(N,) bool from (frustum, leaf) pairs: does a triangle of the leaf
+        meet the frustum? Leaf by leaf per frustum, in rounds: a frustum
+        that meets a triangle is settled and drops out (shadowed points meet
+        one quickly), so the triangle tests concentrate on the near misses."""
+        out = np.zeros(len(fr.r), dtype=bool)
+        if not pi.size:
+            return out
+        order = np.argsort(pi, kind="stable")
+        pi, bi = pi[order], bi[order]
+        run_start = np.r_[0, np.flatnonzero(np.diff(pi)) + 1]
+        rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
+        per_leaf = self.leaf_tri.shape[1]
+        sub = max(1, _CHUNK // (8 * per_leaf))
+        for r in range(int(rank.max()) + 1):  # one leaf per frustum per round (measured best)
+            sel = np.flatnonzero(rank == r)
+            sel = sel[~out[pi[sel]]]
+            for t in range(0, sel.size, sub):
+                ps = np.repeat(pi[sel[t:t + sub]], per_leaf)
+                ts = self.leaf_tri[bi[sel[t:t + sub]]].reshape(-1)
+                # Bounding spheres first (one dot per plane), the exact test on what is left.
+                near = fr.sphere_maybe(ps, self.centre[ts], self.radius[ts])
+                ps, ts = ps[near], ts[near]
+                hit = fr.triangle_meets(ps, self.corners[ts])
+                out[ps[hit]] = True
+        return out
+
+    def _walk(self, fr, pi):
+        """(point, leaf) pairs no box of the hierarchy separates: the walk
+        from the root, a pair expanding into the box's children while no
+        frustum axis separates them."""
+        bi = np.zeros(len(pi), dtype=np.int64)
+        for lo, hi, child_start, child_count in self.levels:
+            keep = fr.box_maybe(pi, lo[bi], hi[bi])
+            pi, bi = pi[keep], bi[keep]
+            if not pi.size:
+                break
+            if child_start is not None:  # expand each surviving box into its children
+                num = child_count[bi]
+                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
+                bi = np.repeat(child_start[bi], num) + offset
+                pi = np.repeat(pi, num)
+        return pi, bi
+
+
+
+
+class _Frusta:
+    """The frusta of N (point, polygon) pairs, with every separating axis
+    precomputed once: the polygon's plane (a slab), the K side planes
+    through p and an edge, and the 2K frustum edges (p -> vertex, polygon
+    edges) for the edge-edge axes of the complete test.
+
+    A frustum is the union of the segments the ray tracer is asked about:
+    p + t (x - p) for x on the polygon and t in [trim, 1 - trim], the
+    convex hull of p and the polygon cut by two planes parallel to the
+    polygon. The cut at the base keeps the light's own faces (and any face
+    that touches the frustum only in the polygon's plane) out of it: a
+    glowing mesh never blocks its own frustum, exactly as its own surface
+    never blocks the trimmed rays (``Visibility.occluded``).
+
+    With ``radius`` r > 0 the apex is the ball of radius r about p (a tile
+    of points, ``tiles_maybe``): every plane is pushed out by r, so the frustum
+    holds the segments from any point of the ball; ``hug`` then fits the
+    planes to the tile's own points. Exact for r = 0, conservative (a
+    superset) for r > 0."""
+
+    def __init__(self, p, poly, trim: float = 0.0, radius=None):
+        r = np.zeros(len(p)) if radius is None else radius
+        self.r = r
+        self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
+        self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
+        nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
+        self.nrm_len = np.linalg.norm(nrm, axis=1)
+        pc = np.einsum("ij,ij->i", p, nrm)
+        vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
+        # A segment point's height over the polygon's plane is (1 - t) d, with
+        # t in [trim, 1 - trim] and d the apex's height: the extremes lie at
+        # the corners of that box.
+        d = np.stack([pc - vc - r * self.nrm_len, pc - vc + r * self.nrm_len])
+        ends = np.concatenate([trim * d, (1.0 - trim) * d])
+        margin = 1e-12 * (np.abs(pc) + np.abs(vc))  # round-off errs towards "maybe"
+        self._poly_lo, self._poly_hi = poly.min(axis=1), poly.max(axis=1)
+        self._vc, self._trim, self._margin = vc, trim, margin
+        self.nrm = nrm
+        self.slab_lo = vc + ends.min(axis=0) - margin
+        self.slab_hi = vc + ends.max(axis=0) + margin
+        a = poly - p[:, None]
+        side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
+        inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
+        self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
+        self.side_len = np.linalg.norm(self.side, axis=2)
+        self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
+        self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
+        self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
+        self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
+
+    def hug(self, pts, starts, group):
+        """Fit the box, slab and side planes to each apex's own points
+        (``pts[starts[i]:starts[i + 1]]``, ``group`` their apex) instead of
+        its ball: their hull with the polygon is what the segments fill. The
+        ball still bounds the axes that depend on the occluder triangle."""
+        self.lo = np.minimum(np.minimum.reduceat(pts, starts, axis=0), self._poly_lo)
+        self.hi = np.maximum(np.maximum.reduceat(pts, starts, axis=0), self._poly_hi)
+        pc = np.einsum("mj,mj->m", pts, self.nrm[group])
+        d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
+        ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
+        self.slab_lo = self._vc + ends.min(axis=0) - self._margin
+        self.slab_hi = self._vc + ends.max(axis=0) + self._margin
+        self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
+
+    def box_maybe(self, pi, lo, hi) -> np.ndarray:
+        """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
+        polygon's plane and the side planes (a subset: conservative)."""
+        keep = np.all((self.lo[pi] <= hi) & (self.hi[pi] >= lo), axis=1)
+        idx = np.flatnonzero(keep)
+        if idx.size:
+            q = pi[idx]
+            c, h = 0.5 * (lo[idx] + hi[idx]), 0.5 * (hi[idx] - lo[idx])
+            nrm = self.nrm[q]
+            bc = np.einsum("ij,ij->i", c, nrm)
+            br = np.einsum("ij,ij->i", h, np.abs(nrm))
+            ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
+            side = self.side[q]
+            box_min = np.einsum("ikj,ij->ik", side, c) - np.einsum("ikj,ij->ik", np.abs(side), h)
+            ok &= ~np.any(box_min > self.top[q], axis=1)
+            keep[idx] = ok
+        return keep
+
+    def sphere_maybe(self, pi, c, r) -> np.ndarray:
+        """(M,) bool: may the ball (c, r) meet frustum pi? The polygon's
+        plane and the side planes (conservative)."""
+        bc = np.einsum("ij,ij->i", c, self.nrm[pi])
+        br = r * self.nrm_len[pi]
+        keep = (bc + br >= self.slab_lo[pi]) & (bc - br <= self.slab_hi[pi])
+        d = np.einsum("ikj,ij->ik", self.side[pi], c) - r[:, None] * self.side_len[pi]
+        return keep & ~np.any(d > self.top[pi], axis=1)
+
+    def triangle_meets(self, pi, tri) -> np.ndarray:
+        """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
+        complete separating-axis test for two convex polytopes: the face
+        normals of both (polygon plane, side planes, triangle plane) and the
+        cross products of every frustum edge with every triangle edge. Cheap
+        axes first (and a triangle vertex inside the frustum settles a pair
+        at once); each stage runs only on what the last left undecided."""
+        keep = np.zeros(len(pi), bool)
+        tc = np.einsum("mvj,mj->mv", tri, self.nrm[pi])
+        in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
+        alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
+        q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
+        below = np.einsum("mvj,mkj->mkv", t, self.side[q]) <= self.top[q][:, :, None]  # (M, K, 3)
+        # A vertex inside the frustum settles the pair (most pairs in shadow).
+        inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
+        keep[alive[inside]] = True
+        ok = ~inside & ~np.any(~np.any(below, axis=2), axis=1)
+        alive, q, t = alive[ok], q[ok], t[ok]
+        # The triangle's plane: every frustum vertex strictly on one side.
+        tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - np.einsum("mj,mj->m", t[:, 0], tn)[:, None]
+        tn_len = np.linalg.norm(tn, axis=1)
+        eps = 1e-9 * tn_len * self.scale[q]
+        ball = self.r[q] * tn_len  # the apex ball's reach along the axis
+        d_min = np.minimum(d[:, 1:].min(axis=1), d[:, 0] - ball)
+        d_max = np.maximum(d[:, 1:].max(axis=1), d[:, 0] + ball)
+        ok = ~((d_min > eps) | (d_max < -eps))
+        alive, q, t = alive[ok], q[ok], t[ok]
+        if alive.size:
+            # Edge x edge axes (2K frustum edges x 3 triangle edges).
+            te = t[:, [1, 2, 0]] - t  # (M, 3, 3)
+            ax = np.cross(self.edges[q][:, :, None, :], te[:, None, :, :]).reshape(len(q), -1, 3)
+            fp = np.einsum("maj,mvj->mav", ax, self.verts[q])
+            tp = np.einsum("maj,mvj->mav", ax, t)
+            ax_len = np.linalg.norm(ax, axis=2)
+            eps = 1e-9 * ax_len * self.scale[q][:, None]
+            ball = self.r[q][:, None] * ax_len
+            f_max = np.maximum(fp[..., 1:].max(axis=2), fp[..., 0] + ball)
+            f_min = np.minimum(fp[..., 1:].min(axis=2), fp[..., 0] - ball)
+            sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
+            keep[alive[~np.any(sep, axis=1)]] = True
+        return keep
+

@@ -1,0 +1,1 @@
+"""Development only, left out of the extension zip: the demo scene, procedural scenes, exact references and exact visibility for tests and benchmarks."""

@@ -1,0 +1,496 @@
+"""Gather Blender scene data into the plain arrays the core works on.
+
+The ONLY module that reads ``bpy`` scene data for the core, in the style of
+glTF-Blender-IO's gather functions: an evaluated depsgraph in, numpy arrays
+and dataclasses out (``core/light.PolygonLight``, occluder triangles, a
+``ReceiverMesh``). Everything is in world space, read from the EVALUATED
+depsgraph (modifiers, geometry nodes, instances applied), with per-vertex
+data read via ``foreach_get`` (no Python loop per vertex or texel; loops run
+per object, instance or light only).
+
+Units match Cycles (see docs/ARCHITECTURE.md): a light's ``radiance`` is
+what Cycles' DIFFUSE direct bake (colour off) divides by the form factor F.
+ - Area light: L = colour x power x 2^exposure / (pi x A), A the world-space
+   area of its shape when "Normalize" is on (Cycles' default), else
+   colour x power x 2^exposure / pi. Verified against a Cycles bake in
+   tests/test_cycles_units.py.
+ - Emissive mesh: L = emission colour x strength, emitted from both sides
+   (Cycles' mesh lights are two-sided; the material's emission sampling
+   setting only changes how Cycles samples, not what is emitted).
+
+Visibility follows what Cycles renders: objects with ``hide_render`` (or an
+instancer with it) are skipped; a viewport depsgraph already leaves out
+viewport-hidden objects. Occluders are objects with ``visible_shadow``.
+Emissive meshes stay in the occluder set (they cast shadows in Cycles, and
+may shadow other lights and their own back faces); the segment trim of
+``core/visibility/interface.Visibility`` keeps a light from shadowing the very point
+a segment ends on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from ..core.light import PolygonLight
+from . import blender_compat
+
+# Object types Blender can turn into a mesh with ``to_mesh``.
+MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+LIGHTMAP_UV_NAME = "Lightmap"
+
+
+# ---------------------------------------------------------------------------
+# Small helpers
+
+
+def _matrix(m) -> np.ndarray:
+    return np.array(m, dtype=np.float64).reshape(4, 4)
+
+
+def _transform_points(mat: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    return pts @ mat[:3, :3].T + mat[:3, 3]
+
+
+def _mesh_arrays(mesh):
+    """Vertex positions (V,3), loop-triangle vertex indices (T,3), corner
+    indices (T,3) and polygon index (T,) of a mesh, via foreach_get."""
+    nv = len(mesh.vertices)
+    co = np.empty(nv * 3, dtype=np.float64)
+    mesh.vertices.foreach_get("co", co)
+    mesh.calc_loop_triangles()
+    nt = len(mesh.loop_triangles)
+    tv = np.empty(nt * 3, dtype=np.int64)
+    tl = np.empty(nt * 3, dtype=np.int64)
+    tp = np.empty(nt, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tv)
+    mesh.loop_triangles.foreach_get("loops", tl)
+    mesh.loop_triangles.foreach_get("polygon_index", tp)
+    return co.reshape(nv, 3), tv.reshape(nt, 3), tl.reshape(nt, 3), tp
+
+
+def _hidden_from_render(inst) -> bool:
+    obj = inst.object
+    if obj.hide_render or obj.original.hide_render:
+        return True
+    # An instancer hidden from render hides what it instances.
+    return bool(inst.is_instance and inst.parent is not None and inst.parent.original.hide_render)
+
+
+def _instances(depsgraph):
+    """(evaluated object, world matrix (4,4), display name, instancer name)
+    for every render-visible object instance of the depsgraph."""
+    seen = {}
+    for inst in depsgraph.object_instances:
+        if inst.is_instance and not inst.show_self:
+            continue
+        if _hidden_from_render(inst):
+            continue
+        obj = inst.object
+        name = obj.name
+        k = seen.get(name, 0)
+        seen[name] = k + 1
+        parent = inst.parent.name if (inst.is_instance and inst.parent is not None) else None
+        # Instances of the same object get "#k" so light names stay unique.
+        yield obj, _matrix(inst.matrix_world), (name if k == 0 else f"{name}#{k}"), parent
+
+
+def scene_scale(vertices) -> float:
+    """Length of the bounding-box diagonal of ``vertices`` (N,3), at least
+    1e-6: the yardstick for absolute ray offsets (e.g. 1e-6 x scene_scale)."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    if len(v) == 0:
+        return 1.0
+    finite = v[np.all(np.isfinite(v), axis=1)]
+    if len(finite) == 0:
+        return 1.0
+    return max(float(np.linalg.norm(finite.max(axis=0) - finite.min(axis=0))), 1e-6)
+
+
+# ---------------------------------------------------------------------------
+# Emission of materials
+
+
+def _socket_value(sock, warnings, where):
+    if sock.is_linked:
+        warnings.append(f"{where}: input {sock.name!r} is linked; using its unlinked value")
+    v = sock.default_value
+    try:
+        return np.array(v[:3], dtype=np.float64)
+    except TypeError:
+        return float(v)
+
+
+def _shader_emission(node, warnings, where, depth=0) -> np.ndarray:
+    """RGB radiance a surface shader node emits (0 where it emits nothing)."""
+    zero = np.zeros(3)
+    if node is None or depth > 16 or node.mute:
+        return zero
+    t = node.type
+    if t == "EMISSION":
+        c = _socket_value(node.inputs["Color"], warnings, where)
+        return c * _socket_value(node.inputs["Strength"], warnings, where)
+    if t == "BSDF_PRINCIPLED":
+        strength = node.inputs["Emission Strength"]
+        if not strength.is_linked and strength.default_value == 0.0:
+            return zero
+        c = _socket_value(node.inputs["Emission Color"], warnings, where)
+        return c * _socket_value(strength, warnings, where)
+    if t == "ADD_SHADER":
+        return sum(
+            (_shader_emission(_linked_node(s), warnings, where, depth + 1) for s in node.inputs[:2]), zero
+        )
+    if t == "MIX_SHADER":
+        fac = float(np.clip(_socket_value(node.inputs[0], warnings, where), 0.0, 1.0))
+        a = _shader_emission(_linked_node(node.inputs[1]), warnings, where, depth + 1)
+        b = _shader_emission(_linked_node(node.inputs[2]), warnings, where, depth + 1)
+        return (1.0 - fac) * a + fac * b
+    return zero
+
+
+def _linked_node(sock):
+    if not sock.is_linked:
+        return None
+    link = sock.links[0]
+    if link.is_muted:
+        return None
+    node = link.from_node
+    while node.type == "REROUTE":
+        if not node.inputs[0].is_linked:
+            return None
+        node = node.inputs[0].links[0].from_node
+    return node
+
+
+def material_emission(mat, warnings=None) -> np.ndarray:
+    """RGB emitted radiance of a material's surface (Cycles' active output):
+    Emission colour x strength, Principled emission colour x strength, through
+    Add/Mix shaders with unlinked factors. Zero for None or non-emissive."""
+    warnings = [] if warnings is None else warnings
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
+        return np.zeros(3)
+    outputs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
+    active = [n for n in outputs if n.is_active_output and n.target in ("ALL", "CYCLES")]
+    out = (active or [n for n in outputs if n.target in ("ALL", "CYCLES")] or [None])[0]
+    if out is None:
+        return np.zeros(3)
+    return np.maximum(_shader_emission(_linked_node(out.inputs["Surface"]), warnings, f"material {mat.name!r}"), 0.0)
+
+
+# ---------------------------------------------------------------------------
+# Lights
+
+
+def _area_light(obj, mat, name, disk_sides, warnings):
+    light = obj.data
+    a = float(light.size)
+    b = float(light.size_y) if light.shape in ("RECTANGLE", "ELLIPSE") else a
+    if light.shape in ("SQUARE", "RECTANGLE"):
+        # Clockwise seen from +Z, so the Newell normal is local -Z (the
+        # emitting side) and the polygon is CCW seen from below.
+        local = np.array([[-a, -b], [-a, b], [a, b], [a, -b]]) * 0.5
+        shape_area = a * b
+    else:
+        n = int(disk_sides)
+        ang = -2.0 * math.pi * np.arange(n) / n
+        # Scale the inscribed n-gon so its area equals the ellipse's: same
+        # power, and Cycles' normalisation by the ellipse area is matched.
+        s = math.sqrt(math.pi / (0.5 * n * math.sin(2.0 * math.pi / n)))
+        local = 0.5 * s * np.stack([a * np.cos(ang), b * np.sin(ang)], axis=1)
+        shape_area = math.pi * a * b / 4.0
+    local3 = np.concatenate([local, np.zeros((len(local), 1))], axis=1)
+    verts = _transform_points(mat, local3)
+    # World area: the shape's area scaled by the transformed local X/Y axes.
+    ax, ay = mat[:3, 0], mat[:3, 1]
+    area = shape_area * float(np.linalg.norm(np.cross(ax, ay)))
+    if not (area > 0.0 and math.isfinite(area)):
+        warnings.append(f"light {name!r}: zero area (size {a:g} x {b:g} with its scale); skipped")
+        return None
+    colour = blender_compat.light_colour(light)
+    power = float(light.energy) * blender_compat.light_power_scale(light)
+    radiance = colour * power / math.pi
+    if blender_compat.light_normalized(light):
+        radiance = radiance / area
+    if not np.any(radiance > 0.0):
+        warnings.append(f"light {name!r}: zero emission (power or colour is 0); skipped")
+        return None
+    if float(light.spread) < math.pi - 1e-6:
+        warnings.append(f"light {name!r}: spread below 180 degrees is not modelled; treated as 180")
+    return PolygonLight(name, verts, (np.arange(len(verts)),), radiance, one_sided=True)
+
+
+def _planar_convex(co, loop_vert, start, count):
+    """Per polygon: True where it is planar and convex (so it can be one
+    PolygonLight face as is); vectorised over all polygons."""
+    p = co[loop_vert]  # (L,3) corner positions
+    idx = np.arange(len(loop_vert))
+    poly = np.repeat(np.arange(len(start)), count)
+    nxt = np.where(idx + 1 < start[poly] + count[poly], idx + 1, start[poly])
+    n = np.add.reduceat(np.cross(p, p[nxt]), start, axis=0)  # Newell
+    nlen = np.linalg.norm(n, axis=1)
+    ok = nlen > 0.0
+    n = n / np.maximum(nlen, 1e-300)[:, None]
+    centre = np.add.reduceat(p, start, axis=0) / count[:, None]
+    ext = np.maximum.reduceat(np.linalg.norm(p - centre[poly], axis=1), start)
+    dev = np.maximum.reduceat(np.abs(np.einsum("ij,ij->i", p - centre[poly], n[poly])), start)
+    ok &= dev <= 1e-6 * np.maximum(ext, 1e-300)
+    e1 = p[nxt] - p
+    turn = np.einsum("ij,ij->i", np.cross(e1, e1[nxt]), n[poly])
+    ok &= np.minimum.reduceat(turn, start) >= -1e-12 * np.maximum(ext, 1e-300) ** 2
+    # One revolution in all: a self-intersecting (star) polygon turns the
+    # same way at every corner but twice around; PolygonLight refuses it.
+    winding = np.add.reduceat(np.arctan2(turn, np.einsum("ij,ij->i", e1, e1[nxt])), start)
+    ok &= np.abs(winding - 2.0 * np.pi) <= 1e-6
+    return ok
+
+
+def _mesh_light(obj, mat, name, warnings):
+    """One PolygonLight of the emissive faces of an evaluated mesh object, or
+    None if it emits nothing."""
+    if obj.type not in MESH_LIKE or not obj.material_slots:
+        return None
+    slot_emission = [material_emission(s.material, warnings) for s in obj.material_slots]
+    if not any(np.any(e > 0.0) for e in slot_emission):
+        if any(_has_emitter(s.material) for s in obj.material_slots):
+            warnings.append(f"light {name!r}: emissive material with zero strength; skipped")
+        return None
+    mesh = obj.to_mesh()
+    try:
+        co, tri_v, _tri_l, tri_p = _mesh_arrays(mesh)
+        npoly = len(mesh.polygons)
+        start = np.empty(npoly, dtype=np.int64)
+        count = np.empty(npoly, dtype=np.int64)
+        mat_idx = np.empty(npoly, dtype=np.int64)
+        mesh.polygons.foreach_get("loop_start", start)
+        mesh.polygons.foreach_get("loop_total", count)
+        mesh.polygons.foreach_get("material_index", mat_idx)
+        loop_vert = np.empty(len(mesh.loops), dtype=np.int64)
+        mesh.loops.foreach_get("vertex_index", loop_vert)
+    finally:
+        obj.to_mesh_clear()
+    if npoly == 0:
+        return None
+    table = np.array(slot_emission)
+    emission = table[np.clip(mat_idx, 0, len(table) - 1)]
+    emits = np.any(emission > 0.0, axis=1)
+    co_w = _transform_points(mat, co)
+    good = _planar_convex(co_w, loop_vert, start, count)
+    faces, rad = [], []
+    # Planar convex polygons stay whole; others are split into their triangles.
+    for i in np.flatnonzero(emits & good):
+        faces.append(loop_vert[start[i] : start[i] + count[i]])
+        rad.append(emission[i])
+    bad = emits & ~good
+    if np.any(bad):
+        sel = bad[tri_p]
+        faces.extend(tri_v[sel])
+        rad.extend(emission[tri_p[sel]])
+    # Drop zero-area faces (PolygonLight rejects them) and report them.
+    p = [co_w[f] for f in faces]
+    areas = np.array([np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) * 0.5 for q in p])
+    scale = scene_scale(co_w)
+    keep = areas > 1e-12 * scale * scale
+    if not np.all(keep):
+        warnings.append(f"light {name!r}: {int((~keep).sum())} emissive face(s) of zero area ignored")
+    faces = [f for f, k in zip(faces, keep) if k]
+    rad = [r for r, k in zip(rad, keep) if k]
+    if not faces:
+        warnings.append(f"light {name!r}: emissive faces have zero area; skipped")
+        return None
+    used, inverse = np.unique(np.concatenate(faces), return_inverse=True)
+    splits = np.cumsum([len(f) for f in faces])[:-1]
+    # Faces share (compacted) vertex indices, as the core expects.
+    faces = tuple(np.split(inverse, splits))
+    return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False)
+
+
+def _has_emitter(mat) -> bool:
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
+        return False
+    for n in tree.nodes:
+        if n.type == "EMISSION":
+            return True
+        if n.type == "BSDF_PRINCIPLED" and (n.inputs["Emission Strength"].is_linked or n.inputs["Emission Strength"].default_value != 0.0):
+            return True
+    return False
+
+
+def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) -> list:
+    """Every light Penumbra can bake, as ``PolygonLight`` in world space.
+
+    Blender AREA lights become one one-sided polygon (square/rectangle: a
+    quad; disk/ellipse: a ``disk_sides``-gon of the ellipse's area) facing
+    local -Z. Mesh-like objects whose materials emit become one two-sided
+    light whose faces are their emissive polygons (non-planar or concave
+    polygons are split into triangles). ``include``: optional object names
+    to restrict to (an instance matches by its own or its instancer's name).
+    Skipped lights and approximations are reported by appending a line to
+    ``warnings`` (a list) when given.
+    """
+    if not (isinstance(disk_sides, int) and disk_sides >= 3):
+        raise ValueError(f"disk_sides must be an integer >= 3, got {disk_sides!r}")
+    warnings = [] if warnings is None else warnings
+    names = None if include is None else set(include)
+    lights = []
+    for obj, mat, name, parent in _instances(depsgraph):
+        if names is not None and obj.name not in names and parent not in names:
+            continue
+        if obj.type == "LIGHT":
+            if obj.data.type != "AREA":
+                warnings.append(f"light {name!r}: {obj.data.type.lower()} lights are not supported; ignored")
+                continue
+            pl = _area_light(obj, mat, name, disk_sides, warnings)
+        elif obj.type in MESH_LIKE:
+            pl = _mesh_light(obj, mat, name, warnings)
+        else:
+            continue
+        if pl is not None:
+            lights.append(pl)
+    return lights
+
+
+# ---------------------------------------------------------------------------
+# Occluders
+
+
+def gather_occluders(depsgraph, exclude=()):
+    """World-space triangles of everything that casts shadows.
+
+    Every render-visible mesh-like object instance of the evaluated
+    depsgraph with ``visible_shadow`` on (modifiers, geometry-node and
+    collection instances, world transforms applied). ``exclude``: object
+    names to leave out (matched against the object and its instancer).
+    Returns ``(vertices (V,3) float64, triangles (T,3) int64)``.
+    """
+    exclude = set(exclude)
+    cache = {}  # evaluated geometry shared by several instances
+    verts, tris, offset = [], [], 0
+    for obj, mat, _name, parent in _instances(depsgraph):
+        if obj.type not in MESH_LIKE or obj.name in exclude or parent in exclude:
+            continue
+        if not getattr(obj, "visible_shadow", True):
+            continue
+        key = obj.data.as_pointer() if (obj.data is not None and obj.type == "MESH") else None
+        if key is not None and key in cache:
+            co, tri = cache[key]
+        else:
+            try:
+                mesh = obj.to_mesh()
+            except RuntimeError:
+                continue
+            try:
+                co, tri, _l, _p = _mesh_arrays(mesh)
+            finally:
+                obj.to_mesh_clear()
+            if key is not None:
+                cache[key] = (co, tri)
+        if len(tri) == 0:
+            continue
+        verts.append(_transform_points(mat, co))
+        tris.append(tri + offset)
+        offset += len(co)
+    if not verts:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    return np.concatenate(verts), np.concatenate(tris)
+
+
+# ---------------------------------------------------------------------------
+# Receivers
+
+
+@dataclass(frozen=True)
+class ReceiverMesh:
+    """The triangles of one lightmap receiver, in world space.
+
+    ``uv`` (T,3,2) in the UV map ``uv_map``; ``positions`` (T,3,3) and unit
+    corner ``normals`` (T,3,3) world space; ``polygon_index`` (T,) and
+    ``material_index`` (T,) of the Blender polygon each triangle came from.
+    """
+
+    name: str
+    uv_map: str
+    uv: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    polygon_index: np.ndarray
+    material_index: np.ndarray
+
+    @property
+    def n_triangles(self) -> int:
+        return len(self.uv)
+
+
+def default_uv_map(mesh) -> str | None:
+    """"Lightmap" if the mesh has it, else its active render UV map, else
+    its first, else None."""
+    layers = mesh.uv_layers
+    if len(layers) == 0:
+        return None
+    if LIGHTMAP_UV_NAME in layers:
+        return LIGHTMAP_UV_NAME
+    for layer in layers:
+        if layer.active_render:
+            return layer.name
+    return layers[0].name
+
+
+def gather_receiver(depsgraph, obj, uv_map=None, drop_degenerate: bool = False) -> ReceiverMesh:
+    """The evaluated, world-space triangles of the lightmap receiver ``obj``.
+
+    ``uv_map``: the UV map to bake into (default: see ``default_uv_map``).
+    Raises ValueError if ``obj`` is not a mesh, has no (or not that) UV map,
+    or has zero-area or non-finite triangles; ``drop_degenerate=True`` drops
+    zero-area triangles instead (non-finite data always raises).
+    """
+    if obj is None or getattr(obj, "type", None) != "MESH":
+        kind = getattr(obj, "type", type(obj).__name__)
+        name = getattr(obj, "name", repr(obj))
+        raise ValueError(f"receiver {name!r} is not a mesh (it is {kind}); lightmaps need a mesh with a UV map")
+    obj_eval = obj.evaluated_get(depsgraph)
+    mat = _matrix(obj_eval.matrix_world)
+    mesh = obj_eval.to_mesh()
+    try:
+        name = obj.name
+        if len(mesh.uv_layers) == 0:
+            raise ValueError(f"receiver {name!r} has no UV map; add one (ideally named {LIGHTMAP_UV_NAME!r}) and unwrap it")
+        if uv_map is None:
+            uv_map = default_uv_map(mesh)
+        elif uv_map not in mesh.uv_layers:
+            have = ", ".join(repr(u.name) for u in mesh.uv_layers)
+            raise ValueError(f"receiver {name!r} has no UV map {uv_map!r} (it has {have})")
+        co, tri_v, tri_l, tri_p = _mesh_arrays(mesh)
+        if len(tri_v) == 0:
+            raise ValueError(f"receiver {name!r} has no faces")
+        nl = len(mesh.loops)
+        uv = np.empty(nl * 2, dtype=np.float64)
+        mesh.uv_layers[uv_map].uv.foreach_get("vector", uv)
+        cn = np.empty(nl * 3, dtype=np.float64)
+        mesh.corner_normals.foreach_get("vector", cn)
+        mat_idx = np.empty(len(mesh.polygons), dtype=np.int64)
+        mesh.polygons.foreach_get("material_index", mat_idx)
+    finally:
+        obj_eval.to_mesh_clear()
+    uv = uv.reshape(nl, 2)[tri_l]
+    pos = _transform_points(mat, co)[tri_v]
+    # Normals transform by the inverse transpose of the linear part.
+    nmat = np.linalg.inv(mat[:3, :3]).T
+    nrm = cn.reshape(nl, 3)[tri_l] @ nmat.T
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
+    finite = np.all(np.isfinite(pos), axis=(1, 2)) & np.all(np.isfinite(uv), axis=(1, 2)) & np.all(np.isfinite(nrm), axis=(1, 2))
+    if not np.all(finite):
+        raise ValueError(f"receiver {name!r}: {int((~finite).sum())} of {len(finite)} triangles have NaN or infinite positions, normals or UVs")
+    area2 = np.linalg.norm(np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]), axis=1)
+    s = scene_scale(pos.reshape(-1, 3))
+    degenerate = ~(area2 > 1e-12 * s * s)
+    if np.any(degenerate):
+        if not drop_degenerate:
+            raise ValueError(
+                f"receiver {name!r}: {int(degenerate.sum())} of {len(degenerate)} triangles have zero area "
+                "(merge by distance or dissolve degenerate faces)"
+            )
+        keep = ~degenerate
+        uv, pos, nrm, tri_p = uv[keep], pos[keep], nrm[keep], tri_p[keep]
+    return ReceiverMesh(name, uv_map, uv, pos, nrm, tri_p, mat_idx[tri_p])

@@ -1,0 +1,397 @@
+"""The Bake operator (``penumbra.bake``): the panel's button and the script call.
+
+Invoked from the UI it runs modally: a window-manager timer steps the
+``BakeJob`` (``bake_job.py``) in slices of about 0.1 s, so Blender stays
+responsive, shows progress and ETA, and Esc cancels with nothing written.
+Called from a script (``bpy.ops.penumbra.bake(...)``) it runs to the end at
+once; keyword arguments override the scene's Penumbra settings.
+
+``ModalBakeDriver`` is the stepping logic without the event loop, used by the
+operator, the headless command and tests alike.
+
+Undo: with ``bl_options = {"REGISTER", "UNDO"}`` Blender pushes one undo step
+("Penumbra Bake") when the operator returns FINISHED, from ``execute`` and
+from a modal run alike, so the image datablocks a bake made or changed go
+back in one Ctrl+Z. A cancelled or failed bake returns CANCELLED: no undo
+step, and nothing was changed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+
+import bpy
+from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from ..pipeline.request import BACKENDS, MAX_RESOLUTION, BakeRequest
+
+
+def bake_job_module():
+    """The ``bake_job`` module (looked up at call time so tests may replace it)."""
+    from ..pipeline import lightmap_job as bake_job
+
+    return bake_job
+
+
+def bake_error_class():
+    return bake_job_module().BakeError
+
+
+# --------------------------------------------------------------------------
+# Stepping without an event loop
+# --------------------------------------------------------------------------
+
+class ModalBakeDriver:
+    """Runs a bake job (lightmaps or the camera pass) in time slices.
+
+    ``tick()`` steps the job for up to ``budget`` seconds and returns True
+    once the bake is complete (then ``outcome`` holds the BakeOutcome:
+    ``finish()`` has written the images/files). ``cancel()`` drops the job;
+    nothing is written. BakeError from creating, stepping or finishing the
+    job propagates to the caller; after an error the job is cancelled.
+    """
+
+    def __init__(self, context_or_scene, request: BakeRequest, budget: float = 0.1):
+        self.request = request
+        self.budget = float(budget)
+        self.job = bake_job_module().create_job(context_or_scene, request)
+        self.outcome = None
+        self.cancelled = False
+        self.started = time.perf_counter()
+        self._steps_done = False
+
+    # -- state -------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    @property
+    def running(self) -> bool:
+        return not self.done and not self.cancelled
+
+    @property
+    def progress(self) -> float:
+        if self.done:
+            return 1.0
+        return float(getattr(self.job, "progress", 0.0) or 0.0)
+
+    @property
+    def eta_seconds(self):
+        return getattr(self.job, "eta_seconds", None)
+
+    @property
+    def current_object(self) -> str:
+        return getattr(self.job, "current_object", "") or ""
+
+    def status_line(self) -> str:
+        """e.g. "Penumbra: Floor 42% ETA 3.1s (Esc to cancel)"."""
+        return f"Penumbra: {progress_text(self.current_object, self.progress, self.eta_seconds)} (Esc to cancel)"
+
+    # -- work --------------------------------------------------------------
+    def tick(self) -> bool:
+        if self.done:
+            return True
+        if self.cancelled:
+            raise RuntimeError("tick() after cancel()")
+        deadline = time.perf_counter() + self.budget
+        try:
+            while not self._steps_done:
+                self._steps_done = bool(self.job.step())
+                if time.perf_counter() >= deadline:
+                    break
+            if self._steps_done:
+                self.outcome = self.job.finish()
+                return True
+        except BaseException:
+            self.cancel()
+            raise
+        return False
+
+    def run(self, progress=None):
+        """Step to the end; ``progress(driver)`` is called after every tick."""
+        while not self.tick():
+            if progress is not None:
+                progress(self)
+        return self.outcome
+
+    def cancel(self) -> None:
+        if self.cancelled or self.done:
+            return
+        self.cancelled = True
+        self.job.cancel()
+
+
+def progress_text(obj: str, fraction: float, eta) -> str:
+    pct = f"{100.0 * max(0.0, min(1.0, fraction)):.0f}%"
+    parts = [p for p in (obj, pct) if p]
+    if eta is not None:
+        parts.append(f"ETA {eta:.1f}s")
+    return " ".join(parts)
+
+
+def outcome_summary(outcome) -> str:
+    """One line for a finished bake: texels, tests per texel, time, output."""
+    stats = getattr(outcome, "stats", {}) or {}
+    bits = []
+    if "texels" in stats:
+        bits.append(f"{int(stats['texels'])} texels")
+    if "tests_per_texel_mean" in stats:
+        bits.append(f"{float(stats['tests_per_texel_mean']):.1f} tests/texel")
+    if "seconds_total" in stats:
+        bits.append(f"{float(stats['seconds_total']):.2f} s")
+    files = list(getattr(outcome, "files", []) or [])
+    images = list(getattr(outcome, "images", []) or [])
+    if files:
+        folders = sorted({os.path.dirname(f) for f in files})
+        where = folders[0] if len(folders) == 1 else f"{len(folders)} folders"
+        bits.append(f"{len(files)} file{'s' if len(files) != 1 else ''} in {where}")
+    if images:
+        bits.append(f"images: {', '.join(images)}")
+    if not files and not images:
+        bits.append("nothing written")
+    return ", ".join(bits)
+
+
+# The bake running in this Blender session (the panel reads it for the
+# progress bar); None when idle.
+_running: ModalBakeDriver | None = None
+
+
+def running_driver() -> ModalBakeDriver | None:
+    return _running
+
+
+# --------------------------------------------------------------------------
+# The operator
+# --------------------------------------------------------------------------
+
+def _tag_redraw(context):
+    screen = getattr(context, "screen", None)
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type in {"PROPERTIES", "VIEW_3D"}:
+            area.tag_redraw()
+
+
+MODE_ITEMS = [
+    ("shadow", "Shadow", "How much of the light reaches each texel"),
+    ("irradiance", "Irradiance", "Direct light arriving at each texel, in colour"),
+    ("shadowmask", "Shadow Mask", "One shadow value per light in the colour channels"),
+]
+QUALITY_ITEMS = [
+    ("DRAFT", "Draft", "Fast preview"),
+    ("PAPER", "Paper", "The paper's settings"),
+    ("HIGH", "High", "Finest tolerances, slowest"),
+]
+FORMAT_ITEMS = [("EXR", "OpenEXR", "Floating point files"), ("PNG", "PNG", "16-bit PNG files")]
+BACKEND_ITEMS = [(b, b.upper() if b == "bvh" else b.title(), f"{b} visibility") for b in BACKENDS]
+
+_SKIP = {"SKIP_SAVE"}
+# Operator property -> BakeRequest field (value conversion in _apply_overrides).
+OVERRIDES = (
+    "mode", "per_light", "resolution", "texel_density", "uv_map", "quality",
+    "epsilon", "nu", "mu", "seed", "margin", "backend", "output_dir",
+    "file_format", "half_float", "overwrite", "write_images", "camera", "stats_path",
+)
+
+
+class PENUMBRA_OT_bake(bpy.types.Operator):
+    """Bake soft shadows from the area lights and glowing meshes into lightmaps"""
+
+    bl_idname = "penumbra.bake"
+    bl_label = "Bake Penumbra"
+    bl_options = {"REGISTER", "UNDO"}
+
+    # Optional overrides of the scene settings (for scripts). Only those set
+    # in the call are used; SKIP_SAVE so a value is never remembered for the
+    # next press of the button.
+    objects: CollectionProperty(type=bpy.types.OperatorFileListElement, name="Objects", options={"SKIP_SAVE"},
+                                description="Receiver objects, e.g. objects=[{'name': 'Floor'}]")
+    lights: CollectionProperty(type=bpy.types.OperatorFileListElement, name="Lights", options={"SKIP_SAVE"},
+                               description="Lights to bake, e.g. lights=[{'name': 'Area'}]")
+    mode: EnumProperty(name="Bake", items=MODE_ITEMS, options=_SKIP, description="What the lightmap stores")
+    per_light: BoolProperty(name="One Map per Light", options=_SKIP, description="A separate shadow map per light")
+    resolution: IntProperty(name="Resolution", default=512, min=1, max=MAX_RESOLUTION, options=_SKIP,
+                            description="Lightmap width and height in texels")
+    texel_density: FloatProperty(name="Texels per Metre", default=0.0, min=0.0, options=_SKIP,
+                                 description="Size lightmaps by surface area (0 = use Resolution)")
+    uv_map: StringProperty(name="UV Map", options=_SKIP, description="UV map to bake into")
+    quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="PAPER", options=_SKIP,
+                          description="Tolerance preset")
+    epsilon: FloatProperty(name="\u03b5", default=0.05, min=0.001, max=0.999, options=_SKIP,
+                           description="Edge tolerance")
+    nu: FloatProperty(name="\u03bd", default=0.25, min=0.001, max=0.999, options=_SKIP, description="Gap tolerance")
+    mu: FloatProperty(name="\u03bc", default=0.333, min=0.001, max=0.999, options=_SKIP,
+                      description="Minimum tolerance")
+    seed: IntProperty(name="Seed", default=0, min=0, options=_SKIP, description="Random seed")
+    margin: IntProperty(name="Margin", default=16, min=0, options=_SKIP, description="Dilation margin in texels")
+    backend: EnumProperty(name="Ray Tracer", items=BACKEND_ITEMS, default="auto", options=_SKIP,
+                          description="Visibility backend")
+    output_dir: StringProperty(name="Output Folder", subtype="DIR_PATH", options=_SKIP,
+                               description="Folder for the lightmap files (empty = no files)")
+    file_format: EnumProperty(name="File Format", items=FORMAT_ITEMS, default="EXR", options=_SKIP,
+                              description="File type")
+    half_float: BoolProperty(name="Half Float", options=_SKIP, description="Half-precision EXR")
+    overwrite: BoolProperty(name="Overwrite", options=_SKIP, description="Replace existing files")
+    write_images: BoolProperty(name="Images", default=True, options=_SKIP,
+                               description="Create or update Blender images with the result")
+    camera: BoolProperty(name="Camera Pass", options=_SKIP, description="Bake the camera pass")
+    stats_path: StringProperty(name="Stats File", subtype="FILE_PATH", options=_SKIP,
+                               description="Where to write the bake statistics (JSON)")
+
+    _driver = None
+    _timer = None
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene is None or not hasattr(context.scene, "penumbra"):
+            cls.poll_message_set("No scene")
+            return False
+        if _running is not None and _running.running:
+            cls.poll_message_set("A Penumbra bake is already running")
+            return False
+        # In the UI the button is greyed out with the first pre-bake error;
+        # from scripts (no area) the call may carry overrides, so BakeJob's
+        # own validation decides.
+        if getattr(context, "area", None) is not None:
+            from .panels import cached_precheck
+
+            errors = [m for sev, m in cached_precheck(context) if sev == "ERROR"]
+            if errors:
+                cls.poll_message_set(errors[0])
+                return False
+        return True
+
+    # -- request -----------------------------------------------------------
+    def build_request(self, context) -> BakeRequest:
+        from .properties import request_from_scene, resolve_output_dir
+
+        req = request_from_scene(context.scene, context)
+        props = self.properties
+        changes = {}
+        for name in OVERRIDES:
+            if not props.is_property_set(name):
+                continue
+            value = getattr(self, name)
+            if name in ("quality", "file_format"):
+                value = value.lower()
+            elif name == "output_dir":
+                value = resolve_output_dir(value)
+            elif name == "stats_path":
+                value = bpy.path.abspath(value) if value else ""
+            changes[name] = value
+        if "quality" in changes and not any(props.is_property_set(n) for n in ("epsilon", "nu", "mu")):
+            # A preset named in the call wins over the scene's tolerances.
+            changes.update(epsilon=None, nu=None, mu=None)
+        if props.is_property_set("resolution") and not props.is_property_set("texel_density"):
+            changes["texel_density"] = 0.0
+        if props.is_property_set("objects"):
+            changes["objects"] = [e.name for e in self.objects]
+        if props.is_property_set("lights"):
+            changes["lights"] = [e.name for e in self.lights]
+        return dataclasses.replace(req, **changes)
+
+    def _report_outcome(self, outcome):
+        self.report({"INFO"}, "Penumbra bake done: " + outcome_summary(outcome))
+        for w in getattr(outcome, "warnings", []) or []:
+            self.report({"WARNING"}, f"Penumbra: {w}")
+
+    # -- script path -------------------------------------------------------
+    def execute(self, context):
+        global _running
+        BakeError = bake_error_class()
+        try:
+            driver = ModalBakeDriver(context, self.build_request(context), budget=3600.0)
+            _running = driver
+            outcome = driver.run()
+        except BakeError as exc:
+            self.report({"ERROR"}, f"Penumbra: {exc}")
+            return {"CANCELLED"}
+        finally:
+            _running = None
+        self._report_outcome(outcome)
+        return {"FINISHED"}
+
+    # -- interactive path --------------------------------------------------
+    def invoke(self, context, event):
+        global _running
+        BakeError = bake_error_class()
+        try:
+            self._driver = ModalBakeDriver(context, self.build_request(context))
+        except BakeError as exc:
+            self.report({"ERROR"}, f"Penumbra: {exc}")
+            return {"CANCELLED"}
+        if context.window is None or bpy.app.background:  # no event loop: bake now
+            try:
+                _running = self._driver
+                outcome = self._driver.run()
+            except BakeError as exc:
+                self.report({"ERROR"}, f"Penumbra: {exc}")
+                return {"CANCELLED"}
+            finally:
+                _running = None
+            self._report_outcome(outcome)
+            return {"FINISHED"}
+        _running = self._driver
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.progress_begin(0, 1000)
+        wm.modal_handler_add(self)
+        self._status(context)
+        return {"RUNNING_MODAL"}
+
+    def _status(self, context):
+        ws = getattr(context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(self._driver.status_line())
+        context.window_manager.progress_update(int(1000 * self._driver.progress))
+        _tag_redraw(context)
+
+    def _cleanup(self, context):
+        global _running
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        ws = getattr(context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(None)
+        _running = None
+        _tag_redraw(context)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._driver.cancel()
+            self._cleanup(context)
+            self.report({"WARNING"}, "Penumbra bake cancelled: nothing was written")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        BakeError = bake_error_class()
+        try:
+            finished = self._driver.tick()
+        except BakeError as exc:
+            self._cleanup(context)
+            self.report({"ERROR"}, f"Penumbra: {exc}")
+            return {"CANCELLED"}
+        except Exception:
+            self._cleanup(context)
+            raise
+        if not finished:
+            self._status(context)
+            return {"RUNNING_MODAL"}
+        self._cleanup(context)
+        self._report_outcome(self._driver.outcome)
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        # Blender calls this when the window closes or a file loads mid-bake.
+        if self._driver is not None:
+            self._driver.cancel()
+        self._cleanup(context)
+
+
+classes = (PENUMBRA_OT_bake,)
