@@ -24,22 +24,7 @@ import gc
 
 import numpy as np
 
-from .interface import Visibility, as_points, no_hits
-
-
-def _check_mesh(vertices, triangles):
-    verts = as_points("vertices", vertices)
-    tris = np.asarray(triangles)
-    if tris.size == 0:
-        tris = tris.reshape(0, 3)
-    if tris.ndim != 2 or tris.shape[1] != 3:
-        raise ValueError(f"triangles must be a (T, 3) index array, got shape {tris.shape}")
-    if not np.issubdtype(tris.dtype, np.integer):
-        raise ValueError(f"triangles must hold integer vertex indices, got dtype {tris.dtype}")
-    tris = tris.astype(np.int64)
-    if len(tris) and (tris.min() < 0 or tris.max() >= len(verts)):
-        raise ValueError(f"triangles index vertices outside [0, {len(verts)})")
-    return verts, tris
+from .interface import Visibility, check_mesh, no_hits
 
 
 @contextlib.contextmanager
@@ -79,7 +64,7 @@ class BVHTreeVisibility(Visibility):
 
     def __init__(self, vertices, triangles, segment_epsilon: float = 1e-4):
         super().__init__(segment_epsilon)
-        verts, tris = _check_mesh(vertices, triangles)
+        verts, tris = check_mesh(vertices, triangles)
         BVHTree = _import_bvhtree()
         self.vertices = verts
         self.triangles = tris

@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bvh import _check_mesh
-from .interface import Visibility, no_hits
+from .interface import Visibility, check_mesh, no_hits
 
 
 def _import_embree():
@@ -33,7 +32,7 @@ class EmbreeVisibility(Visibility):
 
     def __init__(self, vertices, triangles, segment_epsilon: float = 1e-4, robust: bool = True):
         super().__init__(segment_epsilon)
-        verts, tris = _check_mesh(vertices, triangles)
+        verts, tris = check_mesh(vertices, triangles)
         rtcore_scene, mesh_construction = _import_embree()
         self.vertices = verts
         self.triangles = tris

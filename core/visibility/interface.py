@@ -25,6 +25,23 @@ def as_points(name: str, a) -> np.ndarray:
     return a
 
 
+def check_mesh(vertices, triangles):
+    """An occluder mesh as float64 (V, 3) vertices and int64 (T, 3) indices,
+    refused with a specific message when malformed (every backend's rule)."""
+    verts = as_points("vertices", vertices)
+    tris = np.asarray(triangles)
+    if tris.size == 0:
+        tris = tris.reshape(0, 3)
+    if tris.ndim != 2 or tris.shape[1] != 3:
+        raise ValueError(f"triangles must be a (T, 3) index array, got shape {tris.shape}")
+    if not np.issubdtype(tris.dtype, np.integer):
+        raise ValueError(f"triangles must hold integer vertex indices, got dtype {tris.dtype}")
+    tris = tris.astype(np.int64)
+    if len(tris) and (tris.min() < 0 or tris.max() >= len(verts)):
+        raise ValueError(f"triangles index vertices outside [0, {len(verts)})")
+    return verts, tris
+
+
 class Visibility:
     """Base class of visibility backends.
 
