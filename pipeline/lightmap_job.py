@@ -25,7 +25,7 @@ from ..core.visibility.occluder_bounds import OccluderBounds
 from ..core.sources.configurations import CONFIG_NAMES
 from ..core.settings import Settings
 from ..core.visibility.backends import make_visibility
-from . import blender_compat, gather, outputs
+from . import atlas, bake_digest, blender_compat, gather, lightmap_uvs, outputs, scene_lightmaps
 from .request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
 PENUMBRA_VERSION = "0.1.0"
@@ -69,6 +69,11 @@ class _Receiver:
     config_counts: dict = field(default_factory=dict)
     dominant: np.ndarray = None  # texels per dominant configuration (8 base codes)
     shade_seconds: float = 0.0
+    members: list = field(default_factory=list)  # object names baked into this image (an atlas page: several)
+    owner: np.ndarray = None  # (T,) index into members of each triangle
+    bake_members: np.ndarray = None  # changed-only: the members to bake; the others come from ``base``
+    base: dict = None  # key -> previous pixels (h, w, C) of the members not re-baked
+    tile: int = 0  # UDIM tile of an atlas page
 
     @property
     def done(self) -> bool:
@@ -368,6 +373,20 @@ class BakeJob(SteppedJob):
             raise BakeError(f"a shadowmask holds at most 4 lights (one per RGBA channel); {len(self.lights)} found — choose up to 4 with the light list")
         self.seconds["gather_lights"] = time.perf_counter() - t0
 
+        self._unwrapped = []
+        if request.unwrap:
+            try:
+                self._unwrapped = scene_lightmaps.unwrap(self.view_layer, objs, request)
+            except lightmap_uvs.UnwrapError as exc:
+                raise BakeError(str(exc)) from None
+            depsgraph = _scene_and_depsgraph(context_or_scene)[2]
+        try:
+            self._init_receivers(request, objs, depsgraph, t0)
+        except BaseException:
+            lightmap_uvs.remove_lightmaps(self._unwrapped)  # a refused bake leaves the file as it was
+            raise
+
+    def _init_receivers(self, request, objs, depsgraph, t0):
         # Receivers are read before the occluders, so a bad receiver (no UV
         # map, NaN or zero-area faces) is named as such.
         receiver_meshes = []
@@ -397,7 +416,6 @@ class BakeJob(SteppedJob):
             check_output_folder(self.output_dir, create=request.create_output_dir)
         self.receivers: list = []
         self.light_names = [l.name for l in self.lights]
-        self._plan_workers(request, sum(_resolution_for(request, rm) ** 2 for rm in receiver_meshes), verts, tris)
         for obj, rm in zip(objs, receiver_meshes):
             bad_uv = raster.uv_out_of_range(rm.uv)
             if np.any(bad_uv):
@@ -408,7 +426,19 @@ class BakeJob(SteppedJob):
             uv_area = 0.5 * np.abs(_cross2(rm.uv[:, 1] - rm.uv[:, 0], rm.uv[:, 2] - rm.uv[:, 0])).sum()
             if not uv_area > 0:
                 raise BakeError(f"receiver {obj.name!r}: every triangle of UV map {rm.uv_map!r} has zero UV area; unwrap it")
-            res = _resolution_for(request, rm)
+        # What is baked as one image: each receiver, or each atlas page; and
+        # with changed-only, which of them (or which members of a page) need it.
+        try:
+            self.plan = scene_lightmaps.plan_targets(self, request, objs, receiver_meshes, verts, tris)
+        except (atlas.AtlasError, ValueError) as exc:
+            raise BakeError(str(exc)) from None
+        if self.plan.previous_overwrite:
+            request = self.request = scene_lightmaps.replace_overwrite(request)
+        targets = self.plan.targets
+        self._plan_workers(request, sum(t.resolution ** 2 for t in targets), verts, tris)
+        for t in targets:
+            rm, res = t.mesh, t.resolution
+            obj = t  # named like the receiver it bakes (or the page)
             # An estimate is enough for the warning; capped so a 16k bake does
             # not rasterise its whole map just to count overlaps.
             grid = min(res, OVERLAP_GRID_MAX)
@@ -418,11 +448,15 @@ class BakeJob(SteppedJob):
             rows = max(1, self.band_points // res)
             bands = [(r0, min(res, r0 + rows)) for r0 in range(0, res, rows)]
             outs = []
-            for key, chans, stem in _channel_outputs(request, obj.name, self.light_names):
+            for key, chans, stem in scene_lightmaps.channel_outputs(t, _channel_outputs(request, t.base_name, self.light_names), self.scene.name):
                 path = os.path.join(self.output_dir, f"{stem}.{request.file_format}") if self.output_dir else None
                 image_name = f"Penumbra {key.replace('/', ' ')}"
                 outs.append((key, chans, path, image_name))
-            self.receivers.append(_Receiver(obj.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs, bands))
+            r = _Receiver(obj.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs, bands,
+                          members=t.members, owner=t.owner, bake_members=t.bake_members, tile=t.tile)
+            if t.bake_members is not None:
+                r.base = scene_lightmaps.previous_pixels(outs, res)
+            self.receivers.append(r)
         self.seconds["rasterize"] = time.perf_counter() - t2
         self._plan_writes()
         self.total_steps = sum(len(r.bands) for r in self.receivers)
@@ -505,6 +539,12 @@ class BakeJob(SteppedJob):
             for key, chans, _, _ in r.outputs:
                 fill = 0.0 if self.request.mode == "irradiance" else 1.0
                 r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
+                if r.base is not None:
+                    r.images[key][...] = r.base[key]
+        if r.bake_members is not None:
+            # Every covered texel counts for the margin; only the changed members' are baked.
+            r.mask[tex.xy[:, 1], tex.xy[:, 0]] = True
+            tex = scene_lightmaps.texels_of_members(tex, r.owner, r.bake_members)
         r.band_texels = tex
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         ps = PointSet(pts, tex.normals, tex.query_ids, tex.prev)
@@ -564,7 +604,10 @@ class BakeJob(SteppedJob):
         for r in self.receivers:
             for key, _, _, _ in r.outputs:
                 # Dilate the margin so mip-maps and bilinear filtering do not bleed.
-                outcome.arrays[key] = np.ascontiguousarray(raster.dilate(r.images[key], r.mask, self.request.margin))
+                dilated = raster.dilate(r.images[key], r.mask, self.request.margin)
+                if self.request.fix_seams:
+                    dilated = scene_lightmaps.blend_seams(dilated, r.mesh, self.request.mode)
+                outcome.arrays[key] = np.ascontiguousarray(dilated)
             r.images = {}
             self.seconds["shade"] = self.seconds.get("shade", 0.0) + r.shade_seconds
         self.seconds["assemble"] = time.perf_counter() - t0
@@ -587,6 +630,7 @@ class BakeJob(SteppedJob):
                         overwrite=self.request.overwrite,
                     )
                     outcome.files.append(path)
+        scene_lightmaps.after_bake(self, outcome)  # atlas placements, material hookup, --save-blend
         self.seconds["write"] = time.perf_counter() - t1
         outcome.stats = self._stats()
         if self.stats_path:
@@ -639,6 +683,7 @@ class BakeJob(SteppedJob):
                 }
                 for r in self.receivers
             ],
+            **scene_lightmaps.stats(self),
             "warnings": list(self.warnings),
         }
 

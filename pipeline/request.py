@@ -49,3 +49,10 @@ class BakeRequest:
     camera: bool = False  # bake the camera render pass instead of lightmaps
     chunk_points: int = 32768  # work unit; never changes the result
     workers: int = 0  # worker processes baking chunks (Embree only); 0 = all cores, 1 = in this process alone
+    # Lightmapping around the bake (pipeline/lightmap_uvs, atlas, material_hookup, bake_digest):
+    unwrap: bool = False  # give receivers without a "Lightmap" UV map one (Smart UV Project)
+    atlas_size: int = 0  # > 0: pack every receiver into shared atlas pages of this many texels a side
+    apply: bool = False  # wire the lightmaps into the receivers' materials after the bake
+    save_blend: str = ""  # save the baked, hooked-up file here (never over the opened file)
+    changed_only: bool = False  # skip receivers whose digest matches the previous bake's stats
+    fix_seams: bool = True  # blend the texels on both sides of UV seams so no line shows

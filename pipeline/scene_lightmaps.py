@@ -1,0 +1,342 @@
+"""The lightmapping around a lightmap bake: what is baked as one image (a
+receiver or an atlas page), which receivers a changed-only bake skips,
+the seams, and what is done to the scene afterwards (placements stored,
+materials hooked up, the file saved as a copy).
+
+The lightmap job calls these at its stages; each step's substance lives
+in its own module: ``lightmap_uvs`` (unwrap), ``atlas`` and
+``core/atlas_layout`` (pages), ``bake_digest`` (what changed),
+``core/points/seams`` (seam blending), ``material_hookup`` (nodes).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.points import seams
+from . import atlas, bake_digest, lightmap_uvs, material_hookup, outputs
+
+# Irradiance is a function of the normal: across a crease it jumps for real,
+# so only seams whose two sides share their normals are blended. The
+# shadow factor is a ratio of the light seen, continuous along an edge on
+# both faces, so every seam is blended.
+SMOOTH_SEAM_ANGLE = 1.0
+
+
+@dataclass
+class Target:
+    """One image of the bake: a receiver, or an atlas page of several."""
+
+    name: str  # the receiver's name, or the page's ("atlas0")
+    base_name: str  # the name its outputs are called by ("atlas" for every page)
+    mesh: object  # gather.ReceiverMesh (a page: its members' triangles in page UVs)
+    resolution: int
+    members: list  # object names in it
+    owner: np.ndarray = None  # (T,) index into members per triangle
+    bake_members: np.ndarray = None  # changed-only: the member indices to re-bake (None: all)
+    tile: int = 0
+    page: int = -1
+
+
+@dataclass
+class Plan:
+    targets: list
+    objects: list = field(default_factory=list)  # per object: the stats record (name, digest, page, ...)
+    skipped: list = field(default_factory=list)  # objects not re-baked (changed-only, digest unchanged)
+    placements: dict = field(default_factory=dict)  # object name -> atlas.Placement
+    previous_overwrite: bool = False  # a previous bake's files are replaced (changed-only)
+    save_blend: str = ""
+
+
+def unwrap(view_layer, objs, request) -> list:
+    """``lightmap_uvs.unwrap_lightmaps`` with the margin for the texel size
+    the maps will be baked at."""
+    from ..core import atlas_layout
+
+    areas = {o.name: lightmap_uvs.world_area(o) for o in objs if o.type == "MESH"}
+    density = request.texel_density
+    if request.atlas_size and density <= 0:
+        # The automatic density, with Smart UV Project's typical coverage.
+        fps = [atlas_layout.Footprint(n, max(a, 1e-12), 0.45, (0.0, 0.0), (1.0, 1.0)) for n, a in areas.items()]
+        density = atlas_layout.auto_density(fps, request.atlas_size)
+
+    def resolution_of(mesh, users):
+        sides = []
+        for o in users:
+            if o.name in request.resolutions:
+                sides.append(request.resolutions[o.name])
+            elif density > 0:
+                sides.append(density * (areas.get(o.name, 1.0) / 0.45) ** 0.5)
+            else:
+                sides.append(request.resolution)
+        return max(8, int(min(sides)))
+
+    return lightmap_uvs.unwrap_lightmaps(view_layer, objs, resolution_of)
+
+
+def replace_overwrite(request):
+    return dataclasses.replace(request, overwrite=True)
+
+
+def stats_path(job, request) -> str | None:
+    import bpy
+
+    if request.stats_path:
+        return os.path.abspath(bpy.path.abspath(request.stats_path))
+    if job.output_dir:
+        return os.path.join(job.output_dir, f"{outputs.sanitize_name(job.scene.name)}_stats.json")
+    return None
+
+
+def _check_apply(job, request) -> str:
+    """Refuse, before any work, an apply or save that cannot be done; the
+    absolute path of the copy to save, or ""."""
+    import bpy
+
+    if request.apply and request.atlas_size and not job.output_dir:
+        raise ValueError("--apply with an atlas reads the pages from their files: choose an output folder")
+    if request.apply and not request.atlas_size and not job.output_dir and not request.write_images:
+        raise ValueError("--apply needs the lightmaps as files (an output folder) or as Blender images")
+    if request.save_blend and not request.apply:
+        raise ValueError("--save-blend saves the file with the lightmaps wired in: use it with --apply")
+    if not request.save_blend:
+        return ""
+    path = os.path.abspath(bpy.path.abspath(request.save_blend))
+    if not path.endswith(".blend"):
+        raise ValueError(f"--save-blend {path!r}: the file name must end in .blend")
+    if bpy.data.filepath and os.path.abspath(bpy.data.filepath) == path:
+        raise ValueError(f"--save-blend {path!r} is the file being baked; it is never modified: choose another name")
+    if os.path.exists(path) and not request.overwrite:
+        raise ValueError(f"{path} already exists; turn on overwrite to replace it")
+    from .lightmap_job import check_output_folder
+
+    check_output_folder(os.path.dirname(path), create=True)
+    return path
+
+
+def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
+    """The images to bake (see ``Target``), the digests and what changed-only skips."""
+    from .lightmap_job import PENUMBRA_VERSION, _resolution_for
+
+    save_blend = _check_apply(job, request)
+    lights_hex = bake_digest.lights_digest(job.lights)
+    prev = {}
+    previous = None
+    if request.changed_only:
+        previous = bake_digest.previous_stats(stats_path(job, request))
+        prev = bake_digest.previous_digests(previous)
+    plan = Plan(targets=[], save_blend=save_blend, previous_overwrite=previous is not None)
+
+    if not request.atlas_size:
+        for obj, rm in zip(objs, meshes):
+            res = _resolution_for(request, rm)
+            digest = bake_digest.receiver_digest(rm, job.lights, verts, tris,
+                                                 bake_digest.settings_digest(request, PENUMBRA_VERSION, res), lights_hex)
+            record = {"name": obj.name, "digest": digest, "resolution": res}
+            old = prev.get(obj.name)
+            if old and old["digest"] == digest and old.get("files") and all(os.path.exists(f) for f in old["files"]):
+                plan.skipped.append(obj.name)
+                plan.objects.append({**old, "baked": False})
+                continue
+            plan.objects.append({**record, "baked": True})
+            plan.targets.append(Target(obj.name, obj.name, rm, res, [obj.name]))
+        return plan
+
+    placements = atlas.plan(meshes, request.atlas_size, request.texel_density, resolutions=request.resolutions)
+    settings = bake_digest.settings_digest(request, PENUMBRA_VERSION, request.atlas_size)
+    pages = {}
+    for i, (obj, rm, pl) in enumerate(zip(objs, meshes, placements)):
+        plan.placements[obj.name] = pl
+        extra = {"page": pl.page, "scale": pl.scale, "offset": list(pl.offset), "atlas_size": request.atlas_size}
+        digest = bake_digest.receiver_digest(rm, job.lights, verts, tris, settings, lights_hex, extra)
+        old = prev.get(obj.name)
+        unchanged = bool(old and old["digest"] == digest)
+        plan.objects.append({"name": obj.name, "digest": digest, "page": pl.page, "tile": atlas.tile_of(pl.page),
+                             "scale": pl.scale, "offset": list(pl.offset), "baked": not unchanged})
+        pages.setdefault(pl.page, []).append((i, unchanged))
+    prev_members = {}
+    for o in prev.values():
+        if "page" in o:
+            prev_members.setdefault(o["page"], set()).add(o["name"])
+    names = [o.name for o in objs]
+    page_files_exist = previous is not None and all(
+        os.path.exists(f) for f in previous.get("atlas", {}).get("files", []))
+    for page in sorted(pages):
+        mesh, owner = atlas.page_mesh(meshes, placements, page)
+        idx = [i for i, _ in pages[page]]
+        members = [names[i] for i in idx]
+        local = np.searchsorted(idx, owner)  # owner -> position in this page's members
+        changed = np.array([k for k, (_, same) in enumerate(pages[page]) if not same], dtype=np.int64)
+        same_layout = prev_members.get(page) == set(members) and page_files_exist
+        t = Target(atlas.page_name(page), "atlas", mesh, int(request.atlas_size), members, owner=local,
+                   tile=atlas.tile_of(page), page=page)
+        if same_layout and len(changed) == 0:
+            plan.skipped.extend(members)
+            continue
+        if same_layout:
+            t.bake_members = changed
+            plan.skipped.extend(m for k, m in enumerate(members) if k not in set(changed.tolist()))
+        else:
+            for rec in plan.objects:
+                if rec["name"] in members:
+                    rec["baked"] = True
+        plan.targets.append(t)
+    return plan
+
+
+def channel_outputs(target: Target, outs, scene_name: str) -> list:
+    """The job's (key, channels, file stem) for a target; an atlas page's
+    are named ``<scene>_atlas_<kind>.<tile>`` (one UDIM tile per page) and
+    keyed ``atlas<k>/<kind>``."""
+    if target.page < 0:
+        return outs
+    prefix = outputs.sanitize_name(scene_name)
+    return [(target.name + key[len("atlas"):], chans, f"{prefix}_{stem}.{target.tile}") for key, chans, stem in outs]
+
+
+def previous_pixels(outs, resolution: int) -> dict:
+    """The images a previous bake wrote for a page (the unchanged members'
+    texels are kept from them)."""
+    base = {}
+    for key, chans, path, _ in outs:
+        pixels, _names = outputs.read_image_file(path)
+        if pixels.shape[:2] != (resolution, resolution):
+            raise ValueError(f"{path} is {pixels.shape[1]} x {pixels.shape[0]}, not the atlas size {resolution}: "
+                             "bake without changed-only")
+        base[key] = pixels[:, :, :len(chans)]
+    return base
+
+
+def texels_of_members(tex, owner, members):
+    """The band's texels whose triangle belongs to ``members`` (a row's
+    texels of one island are all one member's, so the ``prev`` links stay
+    within the kept ones and the sweep gives the same pixels)."""
+    keep = np.isin(owner[tex.face], members)
+    idx = np.flatnonzero(keep)
+    remap = np.full(len(keep), -1, dtype=np.int64)
+    remap[idx] = np.arange(len(idx))
+    prev = tex.prev[idx]
+    prev = np.where(prev >= 0, remap[np.maximum(prev, 0)], -1)
+    return _Texels(tex.xy[idx], tex.points[idx], tex.normals[idx], tex.query_ids[idx], prev, tex.face[idx])
+
+
+@dataclass
+class _Texels:
+    """The fields of ``raster.TexelSet`` a band's bake reads, for a subset."""
+
+    xy: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    query_ids: np.ndarray
+    prev: np.ndarray
+    face: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.query_ids)
+
+
+def blend_seams(image, mesh, mode: str):
+    """``image`` with its UV seams blended (``core/points/seams.py``)."""
+    angle = SMOOTH_SEAM_ANGLE if mode == "irradiance" else 180.0
+    uva, uvb = seams.find_seams(mesh.positions, mesh.uv, mesh.normals, max_normal_angle=angle)
+    samples = seams.sample_seams(uva, uvb, image.shape[:2])
+    return seams.blend_seams(image, samples)
+
+
+def after_bake(job, outcome) -> None:
+    """Store the placements, hook up the materials and save the copy."""
+    import bpy
+
+    plan = job.plan
+    request = job.request
+    if request.atlas_size:
+        for name, pl in plan.placements.items():
+            atlas.store(bpy.data.objects[name], pl, request.atlas_size)
+    if not request.apply:
+        return
+    objs = [bpy.data.objects[o["name"]] for o in plan.objects]
+    lights = len(job.light_names)
+    if request.atlas_size:
+        kind = _first_kind(request)
+        paths = {}
+        for page in sorted({pl.page for pl in plan.placements.values()}):
+            stem = f"{outputs.sanitize_name(job.scene.name)}_atlas_{kind}.{atlas.tile_of(page)}"
+            paths[atlas.tile_of(page)] = os.path.join(job.output_dir, f"{stem}.{request.file_format}")
+        image = material_hookup.lightmap_image(paths, f"Penumbra {job.scene.name} lightmaps")
+        done = material_hookup.hook_up(objs, lambda obj: image, request.mode, lights)
+    else:
+        images = {}
+        for obj in objs:
+            atlas.store_whole(obj)
+            images[obj.name] = _receiver_image(job, obj.name, outcome)
+        done = material_hookup.hook_up(objs, lambda obj: images[obj.name], request.mode, lights)
+    outcome.warnings.extend(done["warnings"])
+    job.apply_report = done
+    if plan.save_blend:
+        os.makedirs(os.path.dirname(plan.save_blend), exist_ok=True)
+        bpy.ops.wm.save_as_mainfile(filepath=plan.save_blend, copy=True, check_existing=False)
+        outcome.files.append(plan.save_blend)
+
+
+def _first_kind(request) -> str:
+    return {"irradiance": "irradiance", "shadowmask": "shadowmask"}.get(request.mode, "shadow")
+
+
+def _receiver_image(job, name, outcome):
+    """The Image of receiver ``name``'s (first) lightmap: its file, or the
+    datablock the bake made."""
+    import bpy
+
+    for o in job.plan.objects:
+        if o["name"] == name and o.get("files"):
+            path = o["files"][0]
+            img = bpy.data.images.load(path, check_existing=True)
+            img.colorspace_settings.name = "Non-Color"
+            return img
+    for r in job.receivers:
+        if r.name == name:
+            key, _, path, image_name = r.outputs[0]
+            if path:
+                img = bpy.data.images.load(path, check_existing=True)
+                img.colorspace_settings.name = "Non-Color"
+                return img
+            return bpy.data.images[image_name]
+    raise material_hookup.HookupError(f"no lightmap of {name!r} to wire in")
+
+
+def stats(job) -> dict:
+    """The stats' lightmapping part: per object its digest (read by the next
+    changed-only bake), page and placement; what was skipped; the pages."""
+    plan = getattr(job, "plan", None)
+    if plan is None:
+        return {}
+    by_name = {r.name: r for r in job.receivers}
+    objects = []
+    for rec in plan.objects:
+        rec = dict(rec)
+        r = by_name.get(rec["name"])
+        if r is not None:
+            rec["files"] = [p for (_, _, p, _) in r.outputs if p]
+        objects.append(rec)
+    out = {"objects": objects, "skipped_unchanged": list(plan.skipped),
+           "rebaked": [o["name"] for o in objects if o.get("baked")]}
+    if job.request.atlas_size:
+        pages = sorted({pl.page for pl in plan.placements.values()})
+        files = []
+        if job.output_dir:
+            for page in pages:
+                for key, chans, stem in channel_outputs(
+                        Target(atlas.page_name(page), "atlas", None, 0, [], tile=atlas.tile_of(page), page=page),
+                        job_channel_outputs(job), job.scene.name):
+                    files.append(os.path.join(job.output_dir, f"{stem}.{job.request.file_format}"))
+        out["atlas"] = {"size": job.request.atlas_size, "pages": len(pages), "files": files}
+    return out
+
+
+def job_channel_outputs(job):
+    from .lightmap_job import _channel_outputs
+
+    return _channel_outputs(job.request, "atlas", job.light_names)
