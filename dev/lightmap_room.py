@@ -21,9 +21,10 @@ CHAIRS = ("Chair 1", "Chair 2", "Chair 3", "Chair 4")
 def _material(name, colour):
     import bpy
 
+    from ..pipeline import blender_compat
+
     mat = bpy.data.materials.new(name)
-    if hasattr(mat, "use_nodes") and not mat.use_nodes:
-        mat.use_nodes = True
+    blender_compat.ensure_material_nodes(mat)
     bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
     bsdf.inputs["Base Color"].default_value = (*colour, 1.0)
     return mat
@@ -148,4 +149,12 @@ def main(argv) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    import pathlib
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tools"))
+    from package_loader import load_package
+
+    load_package()
+    from penumbra.dev.lightmap_room import main as _main  # the package's copy (relative imports)
+
+    sys.exit(_main(sys.argv[1:]))

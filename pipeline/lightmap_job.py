@@ -645,8 +645,9 @@ class BakeJob(SteppedJob):
 
         texels = sum(r.texels for r in self.receivers)
         tests = sum(r.tests_sum for r in self.receivers)
-        hist = sum(r.tests_hist for r in self.receivers)
-        dominant = sum(r.dominant for r in self.receivers)
+        # (start values: a changed-only bake may have no receiver to bake)
+        hist = sum((r.tests_hist for r in self.receivers), np.zeros(len(TESTS_HISTOGRAM_EDGES) - 1, dtype=np.int64))
+        dominant = sum((r.dominant for r in self.receivers), np.zeros(8, dtype=np.int64))
         counts = {}
         for r in self.receivers:
             for k, v in r.config_counts.items():

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 
-from . import atlas
+from . import atlas, blender_compat
 from .lightmap_uvs import LIGHTMAP_UV_NAME
 
 NODE_PREFIX = "Penumbra "
@@ -179,8 +179,7 @@ def new_material(name: str):
     import bpy
 
     mat = bpy.data.materials.new(name)
-    if hasattr(mat, "use_nodes") and not mat.use_nodes:
-        mat.use_nodes = True  # Blender before 5.0: nodes are opt-in
+    blender_compat.ensure_material_nodes(mat)
     return mat
 
 
@@ -223,9 +222,7 @@ def hook_material(mat, image, mode: str, lights: int = 1, warnings=None) -> bool
     import bpy  # noqa: F401
 
     warnings = [] if warnings is None else warnings
-    if hasattr(mat, "use_nodes") and not mat.use_nodes:
-        mat.use_nodes = True
-    tree = mat.node_tree
+    tree = blender_compat.ensure_material_nodes(mat)
     _remove_hookup(tree)
     bsdf = _shading_node(tree)
     if bsdf is None:

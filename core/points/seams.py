@@ -8,11 +8,10 @@ erasure (Liu, Ferguson, Jacobson, Gingold, "Seamless", 2017) and the seam
 fixers of The Lightmapper, Bakery and Godot, we sample each seam edge at
 points spaced finer than a texel, and make the bilinear lookups of the two
 sides agree there, changing the texels as little as possible: each sample
-asks bilinear(A) = bilinear(B); the system is solved by simultaneous
-projections (Cimmino's method: every sample's correction computed from
-the current image, the corrections of all samples averaged per texel),
-which, started from the baked values, moves towards the agreeing image
-nearest to them in the least-squares sense. Everything is vectorised over
+asks bilinear(A) = bilinear(B), a row of a sparse system A v = 0 over the
+texels the seams read, and the least change to the baked values v0 that
+satisfies it is v = v0 - Aᵀ y with (A Aᵀ) y = A v0, solved by conjugate
+gradients (Jacobi-preconditioned) with matrix-free products. Everything is vectorised over
 samples (no Python loop per texel or sample).
 
 Which edges: shared by exactly two triangles in 3D (positions equal to
@@ -152,10 +151,10 @@ def seam_jumps(image, samples: SeamSamples) -> np.ndarray:
     return np.abs(bilinear(img, samples.a) - bilinear(img, samples.b)).max(axis=1)
 
 
-def blend_seams(image, samples: SeamSamples, iterations: int = 64) -> np.ndarray:
+def blend_seams(image, samples: SeamSamples, iterations: int = 400, tolerance: float = 1e-6) -> np.ndarray:
     """``image`` (h, w, C) with the texels around every seam changed so the
-    two sides' bilinear lookups agree (see the module note); other texels
-    are untouched. Returns a new float32 array."""
+    two sides' bilinear lookups agree, by the least change (see the module
+    note); other texels are untouched. Returns a new float32 array."""
     img = np.asarray(image)
     squeeze = img.ndim == 2
     x = (img[:, :, None] if squeeze else img).astype(np.float64).copy()
@@ -166,21 +165,44 @@ def blend_seams(image, samples: SeamSamples, iterations: int = 64) -> np.ndarray
     ib, wb = _footprint(samples.b, h, w)
     idx = np.concatenate([ia, ib], axis=1)  # (S, 8)
     wts = np.concatenate([wa, -wb], axis=1)  # the constraint's row: A - B = 0
-    # Texels shared by both sides of a sample (a seam whose sides are one
-    # texel apart) add up their weights in the row; merged rows have the same norm.
-    norm2 = np.einsum("sk,sk->s", wts, wts)
-    live = norm2 > 1e-12
-    idx, wts, norm2 = idx[live], wts[live], norm2[live]
     touched, local = np.unique(idx, return_inverse=True)
     local = local.reshape(idx.shape)
-    count = np.bincount(local.ravel(), minlength=len(touched)).astype(np.float64)
-    v = x.reshape(h * w, c)[touched]  # (U, C) the texels the seams read
+    v0 = x.reshape(h * w, c)[touched]  # (U, C) the texels the seams read
+    n_u = len(touched)
+
+    def a_mul(v):  # (U, C) -> (S, C): the constraints' residuals
+        return np.einsum("sk,skc->sc", wts, v[local])
+
+    def at_mul(r):  # (S, C) -> (U, C)
+        out = np.zeros((n_u, c))
+        np.add.at(out, local.ravel(), (wts[:, :, None] * r[:, None, :]).reshape(-1, c))
+        return out
+
+    # The least change: v = v0 - Aᵀ y with (A Aᵀ) y = A v0, by conjugate
+    # gradients (A Aᵀ is positive semi-definite and A v0 lies in its range),
+    # preconditioned by its diagonal (each row's squared weights).
+    diag = np.einsum("sk,sk->s", wts, wts)[:, None]
+    inv = np.where(diag > 1e-12, 1.0 / np.maximum(diag, 1e-12), 0.0)
+    b = a_mul(v0)
+    y = np.zeros_like(b)
+    r = b.copy()
+    z = inv * r
+    p = z.copy()
+    rz = np.einsum("sc,sc->c", r, z)
+    stop = (tolerance ** 2) * max(float(np.einsum("sc,sc->", b, b)), 1e-300)
     for _ in range(iterations):
-        r = np.einsum("sk,skc->sc", wts, v[local])  # (S, C) residual A - B
-        step = (r / norm2[:, None])[:, None, :] * wts[:, :, None]  # (S, 8, C) projection
-        corr = np.zeros_like(v)
-        np.add.at(corr, local.ravel(), step.reshape(-1, c))
-        v -= corr / count[:, None]
+        if float(np.einsum("sc,sc->", r, r)) <= stop:
+            break
+        q = a_mul(at_mul(p))
+        pq = np.einsum("sc,sc->c", p, q)
+        alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
+        y += alpha * p
+        r -= alpha * q
+        z = inv * r
+        rz_new = np.einsum("sc,sc->c", r, z)
+        p = z + np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0) * p
+        rz = rz_new
+    v = v0 - at_mul(y)
     out = x.reshape(h * w, c)
     out[touched] = v
     out = out.reshape(h, w, c).astype(np.float32)

@@ -1,0 +1,77 @@
+"""Atlas layout (core/atlas_layout.py): rectangles sized by area and
+density, disjoint on as few pages as fit, deterministic, refusals."""
+import math
+
+import pytest
+
+from penumbra.core.atlas_layout import RECT_PADDING, AtlasError, Footprint, layout, page_count
+
+
+def _unit(name, side_m, **kw):
+    """A receiver of side_m x side_m metres whose UVs fill the unit square."""
+    return Footprint(name, side_m * side_m, 1.0, (0.0, 0.0), (1.0, 1.0), **kw)
+
+
+def test_rectangle_follows_area_and_density():
+    # A 2 m square at 10 texels per metre spans 20 texels; 1 m: 10; plus padding.
+    placed = {p.name: p for p in layout([_unit("big", 2.0), _unit("small", 1.0)], 256, density=10.0)}
+    assert placed["big"].rect[2:] == (20 + 2 * RECT_PADDING,) * 2
+    assert placed["small"].rect[2:] == (10 + 2 * RECT_PADDING,) * 2
+    # The UV unit square lands inside the rectangle at that scale.
+    big = placed["big"]
+    assert big.scale * 256 == pytest.approx(20.0)
+    x, y, _, _ = big.rect
+    assert big.offset[0] * 256 == pytest.approx(x + RECT_PADDING)
+    assert big.offset[1] * 256 == pytest.approx(y + RECT_PADDING)
+
+
+def test_per_object_density_and_resolution_override():
+    placed = {p.name: p for p in layout([_unit("a", 1.0, density=30.0), _unit("b", 1.0, resolution=50),
+                                         _unit("c", 1.0)], 256, density=10.0)}
+    assert placed["a"].rect[2] == 30 + 2 * RECT_PADDING
+    assert placed["b"].rect[2] == 50 + 2 * RECT_PADDING
+    assert placed["c"].rect[2] == 10 + 2 * RECT_PADDING
+
+
+def _overlap(a, b):
+    ax, ay, aw, ah = a.rect
+    bx, by, bw, bh = b.rect
+    return a.page == b.page and ax < bx + bw and bx < ax + aw and ay < by + bh and by < ay + ah
+
+
+def test_rectangles_are_disjoint_inside_pages_and_pages_are_few():
+    fps = [_unit(f"r{i}", 0.5 + 0.37 * (i % 7)) for i in range(60)]
+    placed = layout(fps, 128, density=20.0)
+    for i, a in enumerate(placed):
+        x, y, w, h = a.rect
+        assert 0 <= x and 0 <= y and x + w <= 128 and y + h <= 128
+        for b in placed[i + 1:]:
+            assert not _overlap(a, b), (a, b)
+    texels = sum(p.rect[2] * p.rect[3] for p in placed)
+    lower_bound = math.ceil(texels / 128 ** 2)
+    assert page_count(placed) <= lower_bound + 1
+
+
+def test_layout_is_deterministic_whatever_the_order():
+    fps = [_unit(f"r{i}", 0.3 + 0.11 * (i % 5)) for i in range(30)]
+    a = {p.name: p for p in layout(fps, 128, density=25.0)}
+    b = {p.name: p for p in layout(list(reversed(fps)), 128, density=25.0)}
+    assert a == b
+
+
+def test_automatic_density_fits_about_one_page():
+    fps = [_unit(f"r{i}", 1.0 + i % 3) for i in range(12)]
+    placed = layout(fps, 512)
+    assert page_count(placed) == 1
+
+
+def test_receiver_too_big_for_the_page_is_refused_by_name():
+    with pytest.raises(AtlasError, match=r"'Floor' needs 404 x 404 texels.*256 x 256"):
+        layout([_unit("Floor", 20.0), _unit("Cup", 0.1)], 256, density=20.0)
+
+
+def test_bad_sizes_and_empty_receivers_are_refused():
+    with pytest.raises(AtlasError, match="at least 16"):
+        layout([_unit("a", 1.0)], 8, density=1.0)
+    with pytest.raises(AtlasError, match="no surface"):
+        layout([Footprint("flat", 0.0, 1.0, (0, 0), (1, 1))], 256, density=1.0)

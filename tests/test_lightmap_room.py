@@ -1,0 +1,222 @@
+"""The room of dev/lightmap_room.py, whose receivers have no lightmap UVs
+(four chairs are linked duplicates, their mesh has no material): unwrap,
+one shared atlas, the materials wired, a saved copy that renders with the
+lightmap, and a changed-only re-bake after moving one chair."""
+import hashlib
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from penumbra.dev import lightmap_room  # noqa: E402
+from penumbra.pipeline import atlas, material_hookup, outputs  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
+
+ATLAS = 256
+
+
+def _request(out, **kw):
+    base = dict(objects=list(lightmap_room.RECEIVERS), unwrap=True, atlas_size=ATLAS, apply=True,
+                output_dir=str(out), create_output_dir=True, quality="draft", write_images=False, margin=4)
+    base.update(kw)
+    return BakeRequest(**base)
+
+
+def _sha(path):
+    return hashlib.sha256(open(path, "rb").read()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("room")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    src = str(tmp / "room.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=src)
+    digest = _sha(src)
+    out = tmp / "out"
+    job = BakeJob(bpy.context, _request(out, save_blend=str(out / "baked.blend")))
+    outcome = job.run()
+    return {"src": src, "src_sha": digest, "out": out, "job": job, "outcome": outcome}
+
+
+def test_every_receiver_is_on_one_shared_page(room):
+    stats = room["outcome"].stats
+    assert stats["atlas"]["pages"] == 1
+    assert sorted(o["name"] for o in stats["objects"]) == sorted(lightmap_room.RECEIVERS)
+    assert os.path.isfile(room["out"] / "Scene_atlas_shadow.1001.exr")
+    assert {o["page"] for o in stats["objects"]} == {0}
+
+
+def test_input_file_is_not_modified_and_the_copy_is_saved(room):
+    assert _sha(room["src"]) == room["src_sha"]
+    assert os.path.isfile(room["out"] / "baked.blend")
+
+
+def test_linked_duplicates_share_the_layout_and_get_their_own_rectangles(room):
+    chairs = [bpy.data.objects[n] for n in lightmap_room.CHAIRS]
+    assert len({c.data.name for c in chairs}) == 1
+    placed = [atlas.stored(c) for c in chairs]
+    offsets = {tuple(np.round(p[2], 6)) for p in placed}
+    assert len(offsets) == 4  # four places on the page
+    # Equal surface areas: equal scales (the same texel density).
+    assert max(p[1] for p in placed) == pytest.approx(min(p[1] for p in placed))
+
+
+def test_texel_density_is_even_across_receivers(room):
+    """Texels per metre from each placement (scale × page size × sqrt(UV
+    area / world area)) agree across receivers of very different sizes."""
+    job = room["job"]
+    pl = job.plan.placements
+    dens = []
+    for t in job.plan.targets:
+        for k, name in enumerate(t.members):
+            tri = t.owner == k
+            p, uv = t.mesh.positions[tri], t.mesh.uv[tri]
+            world = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+            e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+            page_uv = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+            dens.append(ATLAS * np.sqrt(page_uv / world))
+            assert pl[name].page == 0
+    assert max(dens) / min(dens) == pytest.approx(1.0, abs=1e-6)
+
+
+def _nodes_of(mat):
+    return {n.name: n for n in mat.node_tree.nodes}
+
+
+def test_materials_read_the_lightmap_through_the_lightmap_uvs(room):
+    saved = str(room["out"] / "baked.blend")
+    with bpy.data.libraries.load(saved) as (src, dst):
+        dst.materials = list(src.materials)
+        dst.objects = list(src.objects)
+    objects = {o.name.split(".")[0]: o for o in dst.objects}
+    for name in lightmap_room.RECEIVERS:
+        obj = objects[name]
+        assert obj.get(atlas.SCALE_ATTRIBUTE) is not None
+        mats = [s.material for s in obj.material_slots if s.material]
+        assert mats, name
+        for mat in mats:
+            nodes = _nodes_of(mat)
+            tex = nodes[material_hookup.IMAGE_NODE_NAME]
+            assert tex.image.source == "TILED"
+            assert tex.image.filepath.endswith("Scene_atlas_shadow.<UDIM>.exr")
+            mapping = tex.inputs["Vector"].links[0].from_node
+            assert mapping.type == "MAPPING"
+            uvnode = mapping.inputs["Vector"].links[0].from_node
+            assert uvnode.type == "UVMAP" and uvnode.uv_map == "Lightmap"
+            assert mapping.inputs["Scale"].links[0].from_node.attribute_name == atlas.SCALE_ATTRIBUTE
+            assert mapping.inputs["Location"].links[0].from_node.attribute_name == atlas.OFFSET_ATTRIBUTE
+            grp = nodes[material_hookup.GROUP_NODE_NAME]
+            assert grp.node_tree.name.startswith("Penumbra Lightmap (shadow)")
+            bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+            assert bsdf.inputs["Base Color"].links[0].from_node == grp
+    # The chairs' mesh had no material slot: one was created for it.
+    assert objects["Chair 1"].material_slots[0].material.name.startswith("Chair 1 Lightmapped")
+
+
+def _render(enable: float, path):
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    sc.cycles.samples = 4
+    sc.cycles.use_denoising = False
+    sc.cycles.device = "CPU"
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 80, 60, 100
+    bpy.data.objects["Lamp"].hide_render = True  # only the lightmap carries the lamp's shadows
+    world = bpy.data.worlds.new("Sky")
+    sc.world = world
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True  # from 5.0 a world always has its node tree
+    for mat in bpy.data.materials:
+        if mat.node_tree and material_hookup.GROUP_NODE_NAME in mat.node_tree.nodes:
+            mat.node_tree.nodes[material_hookup.GROUP_NODE_NAME].inputs["Enable"].default_value = enable
+    sc.render.filepath = str(path)
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    bpy.ops.render.render(write_still=True)
+    return outputs.read_image_file(str(path))[0][..., :3].mean(axis=2)
+
+
+def test_cycles_render_shows_the_lightmap_and_the_switch_turns_it_off(room, tmp_path):
+    bpy.ops.wm.open_mainfile(filepath=str(room["out"] / "baked.blend"))
+    on = _render(1.0, tmp_path / "on.exr")
+    off = _render(0.0, tmp_path / "off.exr")
+    # Under the sky alone nothing is in the lamp's shadow; with the lightmap,
+    # the floor under the table (image centre, lower half) is darker.
+    h, w = on.shape
+    patch = (slice(h // 4, h // 2), slice(w // 3, 2 * w // 3))  # bottom-up rows: under the table
+    assert on[patch].mean() < 0.8 * off[patch].mean()
+    assert on.mean() < off.mean()
+
+
+def test_changed_only_rebakes_what_moving_one_chair_affects(room, tmp_path):
+    """Bake, move Chair 1, re-bake changed-only: only the receivers whose
+    reach (their box with the lamp's) meets the chair's old or new place are
+    baked, and the page equals a full bake of the moved scene texel for texel
+    (seam blending off: it is applied once per bake, over the whole page)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    out = tmp_path / "cache"
+    first = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False)).run()
+    again = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False, changed_only=True)).run()
+    assert again.stats["rebaked"] == [] and again.stats["texels"] == 0
+    assert sorted(again.stats["skipped_unchanged"]) == sorted(lightmap_room.RECEIVERS)
+
+    chair = bpy.data.objects["Chair 1"]
+    old_box = _world_box(chair)
+    chair.location.x += 0.3
+    bpy.context.view_layer.update()
+    new_box = _world_box(chair)
+    lamp = _world_box(bpy.data.objects["Lamp"], light=True)
+    expect = sorted(n for n in lightmap_room.RECEIVERS
+                    if n == "Chair 1" or any(_meets(_union(_world_box(bpy.data.objects[n]), lamp), b)
+                                             for b in (old_box, new_box)))
+    part = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False, changed_only=True)).run()
+    assert sorted(part.stats["rebaked"]) == expect
+    assert 0 < part.stats["texels"] < first.stats["texels"]
+    partial = outputs.read_image_file(str(out / "Scene_atlas_shadow.1001.exr"))[0]
+    full = BakeJob(bpy.context, _request(tmp_path / "full", apply=False, fix_seams=False)).run()
+    assert np.array_equal(partial, next(iter(full.arrays.values())))
+
+
+def _world_box(obj, light=False):
+    import mathutils
+
+    if light:
+        a, b = obj.data.size / 2, obj.data.size_y / 2
+        pts = [obj.matrix_world @ mathutils.Vector((x, y, 0)) for x in (-a, a) for y in (-b, b)]
+    else:
+        pts = [obj.matrix_world @ v.co for v in obj.data.vertices]
+    p = np.array([tuple(v) for v in pts])
+    return p.min(axis=0), p.max(axis=0)
+
+
+def _union(a, b):
+    return np.minimum(a[0], b[0]), np.maximum(a[1], b[1])
+
+
+def _meets(a, b):
+    return bool(np.all(a[1] >= b[0]) and np.all(b[1] >= a[0]))
+
+
+def test_atlas_too_small_is_refused_and_nothing_is_written(tmp_path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    out = tmp_path / "small"
+    with pytest.raises(BakeError, match=r"receiver 'Floor' needs .* texels at 200 texels per metre.*atlas"):
+        BakeJob(bpy.context, _request(out, texel_density=200.0))
+    assert not out.exists()
+    # The unwrap is taken back: the file is as it was.
+    assert all("Lightmap" not in bpy.data.objects[n].data.uv_layers for n in lightmap_room.RECEIVERS)
+
+
+def test_save_blend_over_the_input_is_refused(tmp_path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    src = str(tmp_path / "room.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=src)
+    with pytest.raises(BakeError, match="never modified"):
+        BakeJob(bpy.context, _request(tmp_path / "o", save_blend=src))
+    assert not (tmp_path / "o").exists()

@@ -1,0 +1,74 @@
+"""Seam finding and blending (core/points/seams.py) against cases whose
+answer is known by construction."""
+import numpy as np
+
+from penumbra.core.points import seams
+
+
+def _two_islands():
+    """A unit square in 3D as two triangles sharing the diagonal, split in
+    UV: triangle A on the left half of the map, triangle B on the right."""
+    p = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0]],
+                  [[0, 0, 0], [1, 1, 0], [0, 1, 0]]], dtype=float)
+    uv = np.array([[[0.05, 0.05], [0.45, 0.05], [0.45, 0.45]],
+                   [[0.55, 0.05], [0.95, 0.45], [0.55, 0.45]]], dtype=float)
+    return p, uv
+
+
+def test_the_shared_split_edge_is_the_one_seam():
+    p, uv = _two_islands()
+    uva, uvb = seams.find_seams(p, uv)
+    assert len(uva) == 1
+    ends_a = {tuple(np.round(e, 6)) for e in uva[0]}
+    ends_b = {tuple(np.round(e, 6)) for e in uvb[0]}
+    assert ends_a == {(0.05, 0.05), (0.45, 0.45)}
+    assert ends_b == {(0.55, 0.05), (0.95, 0.45)}
+
+
+def test_a_cube_with_one_island_per_face_has_twelve_seams_and_creases_can_be_kept():
+    # 6 faces x 2 triangles, each face its own UV square: every one of the 12 cube edges is a seam.
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    pos, uv, nrm = [], [], []
+    for k, (a, b, c, d) in enumerate(faces):
+        ox = (k % 3) / 3.0
+        oy = (k // 3) / 2.0
+        sq = np.array([[ox, oy], [ox + 0.3, oy], [ox + 0.3, oy + 0.4], [ox, oy + 0.4]])
+        q = corners[[a, b, c, d]]
+        n = np.cross(q[1] - q[0], q[2] - q[0])
+        n /= np.linalg.norm(n)
+        for tri in ((0, 1, 2), (0, 2, 3)):
+            pos.append(q[list(tri)])
+            uv.append(sq[list(tri)])
+            nrm.append(np.repeat(n[None], 3, axis=0))
+    uva, _ = seams.find_seams(np.array(pos), np.array(uv), np.array(nrm))
+    assert len(uva) == 12
+    # Every cube edge is a 90-degree crease: none is smooth.
+    uva, _ = seams.find_seams(np.array(pos), np.array(uv), np.array(nrm), max_normal_angle=1.0)
+    assert len(uva) == 0
+
+
+def test_blending_makes_the_two_sides_agree_and_leaves_other_texels_alone():
+    p, uv = _two_islands()
+    res = (64, 64)
+    img = np.zeros(res + (1,), dtype=np.float32)
+    img[:, 32:] = 1.0  # side A reads 0, side B reads 1: a jump of 1 along the seam
+    uva, uvb = seams.find_seams(p, uv)
+    samples = seams.sample_seams(uva, uvb, res)
+    assert seams.seam_jumps(img, samples).min() > 0.99
+    out = seams.blend_seams(img, samples)
+    assert seams.seam_jumps(out, samples).max() < 1e-3
+    # The agreed value lies between the sides; texels far from the seam keep theirs.
+    mid = seams.bilinear(out.astype(float), samples.a)
+    assert np.all((mid > 0.3) & (mid < 0.7))
+    assert out[5, 20, 0] == 0.0 and out[60, 10, 0] == 0.0 and out[5, 60, 0] == 1.0
+
+
+def test_no_seam_no_change():
+    p, uv = _two_islands()
+    uv[1] = np.array([[0.05, 0.05], [0.45, 0.45], [0.05, 0.45]])  # welded: one island
+    uva, uvb = seams.find_seams(p, uv)
+    assert len(uva) == 0
+    img = np.random.default_rng(1).random((16, 16, 3)).astype(np.float32)
+    out = seams.blend_seams(img, seams.sample_seams(uva, uvb, (16, 16)))
+    assert np.array_equal(out, img)
