@@ -202,12 +202,23 @@ def previous_pixels(outs, resolution: int) -> dict:
     texels are kept from them)."""
     base = {}
     for key, chans, path, _ in outs:
-        pixels, _names = outputs.read_image_file(path)
+        pixels, names = outputs.read_image_file(path)
         if pixels.shape[:2] != (resolution, resolution):
             raise ValueError(f"{path} is {pixels.shape[1]} x {pixels.shape[0]}, not the atlas size {resolution}: "
                              "bake without changed-only")
-        base[key] = pixels[:, :, :len(chans)]
+        base[key] = _in_channel_order(pixels, names, chans, path)
     return base
+
+
+def _in_channel_order(pixels, names, chans, path):
+    """The file's channels in the order the bake writes them (a reader may
+    list an EXR's channels alphabetically); a PNG's by position."""
+    names = list(names)
+    if all(c in names for c in chans):
+        return np.stack([pixels[:, :, names.index(c)] for c in chans], axis=2)
+    if pixels.shape[2] >= len(chans):
+        return pixels[:, :, :len(chans)]
+    raise ValueError(f"{path} has channels {names}, not the {chans} this bake writes: bake without changed-only")
 
 
 def texels_of_members(tex, owner, members):

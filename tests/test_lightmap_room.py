@@ -125,30 +125,38 @@ def _render(enable: float, path):
     sc.cycles.use_denoising = False
     sc.cycles.device = "CPU"
     sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 80, 60, 100
-    bpy.data.objects["Lamp"].hide_render = True  # only the lightmap carries the lamp's shadows
-    world = bpy.data.worlds.new("Sky")
-    sc.world = world
+    lamp = bpy.data.objects["Lamp"]
+    lamp.hide_render = True  # only the lightmap carries the lamp's shadows
+    lamp.data.energy = 0.0  # (Blender 4.2 renders a light hidden after the file was opened)
+    world = bpy.data.worlds.new("Sky")  # a uniform grey sky
     if bpy.app.version < (5, 0, 0):
         world.use_nodes = True  # from 5.0 a world always has its node tree
+    bg = next(n for n in world.node_tree.nodes if n.type == "BACKGROUND")
+    bg.inputs["Color"].default_value = (0.5, 0.5, 0.5, 1.0)
+    sc.world = world
+    sc.render.film_transparent = True  # the sky seen through the open sides is left out (alpha 0)
     for mat in bpy.data.materials:
         if mat.node_tree and material_hookup.GROUP_NODE_NAME in mat.node_tree.nodes:
             mat.node_tree.nodes[material_hookup.GROUP_NODE_NAME].inputs["Enable"].default_value = enable
+            mat.node_tree.update_tag()  # Blender 4.2 re-syncs the shader for a second render only when told
     sc.render.filepath = str(path)
     sc.render.image_settings.file_format = "OPEN_EXR"
     bpy.ops.render.render(write_still=True)
-    return outputs.read_image_file(str(path))[0][..., :3].mean(axis=2)
+    pixels, names = outputs.read_image_file(str(path))  # channels by name: readers differ in their order
+    rgb = np.stack([pixels[..., list(names).index(c)] for c in "RGB"], axis=2)
+    return rgb.mean(axis=2), pixels[..., list(names).index("A")] > 0.99
 
 
 def test_cycles_render_shows_the_lightmap_and_the_switch_turns_it_off(room, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(room["out"] / "baked.blend"))
-    on = _render(1.0, tmp_path / "on.exr")
-    off = _render(0.0, tmp_path / "off.exr")
-    # Under the sky alone nothing is in the lamp's shadow; with the lightmap,
-    # the floor under the table (image centre, lower half) is darker.
-    h, w = on.shape
-    patch = (slice(h // 4, h // 2), slice(w // 3, 2 * w // 3))  # bottom-up rows: under the table
-    assert on[patch].mean() < 0.8 * off[patch].mean()
-    assert on.mean() < off.mean()
+    on, surface = _render(1.0, tmp_path / "on.exr")
+    off, _ = _render(0.0, tmp_path / "off.exr")
+    # Under the sky alone the lamp casts nothing; with the lightmap on, the
+    # surfaces in its baked shadow darken, and nothing brightens (beyond noise).
+    ratio = on[surface] / np.maximum(off[surface], 1e-6)
+    assert on[surface].mean() < 0.9 * off[surface].mean()
+    assert np.mean(ratio < 0.5) > 0.05  # a visible share of the picture is in baked shadow
+    assert np.percentile(ratio, 95) < 1.2
 
 
 def test_changed_only_rebakes_what_moving_one_chair_affects(room, tmp_path):
