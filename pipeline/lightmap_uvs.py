@@ -15,6 +15,15 @@ coverage on a sphere, a cube and Suzanne, Blender 4.2 and 5.0) and, with
 its default concave shapes, to take 8-26 s a mesh in Blender 5.0's
 background mode, so it is not run.
 
+xatlas (MIT; pip wheels) was measured against it on the same meshes
+(``xatlas.Atlas``, padding 2 texels at 256²): it covers 51 % of the square
+on a subdivided Suzanne (Smart UV Project: 39 %, 41 % of its bounding box,
+which is what an atlas rectangle takes), 55 % on a UV sphere (Smart UV
+Project: 48 %, 71 % of its box) and 90 % on a cube (61 %, 95 % of its box),
+at 40 times the time on Suzanne (0.38 s against 0.009 s) and a native
+wheel per platform to bundle. Inside the atlas, where a receiver takes its
+UV bounding box, it wins only on Suzanne (by a quarter), so it is not used.
+
 What is never touched: the mesh's other UV maps (the new map is made with
 ``do_init=False`` and only it is active while the operators run), the
 active and render UV maps, the object and face/edge/vertex selection, the

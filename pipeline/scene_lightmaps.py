@@ -121,13 +121,14 @@ def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
     """The images to bake (see ``Target``), the digests and what changed-only skips."""
     from .lightmap_job import PENUMBRA_VERSION, _resolution_for
 
-    save_blend = _check_apply(job, request)
     lights_hex = bake_digest.lights_digest(job.lights)
     prev = {}
     previous = None
     if request.changed_only:
         previous = bake_digest.previous_stats(stats_path(job, request))
         prev = bake_digest.previous_digests(previous)
+    # A changed-only bake updates what a previous one wrote, its saved copy included.
+    save_blend = _check_apply(job, replace_overwrite(request) if previous is not None else request)
     plan = Plan(targets=[], save_blend=save_blend, previous_overwrite=previous is not None)
 
     if not request.atlas_size:
@@ -137,7 +138,8 @@ def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
                                                  bake_digest.settings_digest(request, PENUMBRA_VERSION, res), lights_hex)
             record = {"name": obj.name, "digest": digest, "resolution": res}
             old = prev.get(obj.name)
-            if old and old["digest"] == digest and old.get("files") and all(os.path.exists(f) for f in old["files"]):
+            if (old and old["digest"] == digest and old.get("files") and job.output_dir
+                    and all(os.path.exists(os.path.join(job.output_dir, f)) for f in old["files"])):
                 plan.skipped.append(obj.name)
                 plan.objects.append({**old, "baked": False})
                 continue
@@ -162,8 +164,8 @@ def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
         if "page" in o:
             prev_members.setdefault(o["page"], set()).add(o["name"])
     names = [o.name for o in objs]
-    page_files_exist = previous is not None and all(
-        os.path.exists(f) for f in previous.get("atlas", {}).get("files", []))
+    page_files_exist = previous is not None and job.output_dir is not None and all(
+        os.path.exists(os.path.join(job.output_dir, f)) for f in previous.get("atlas", {}).get("files", []))
     for page in sorted(pages):
         mesh, owner = atlas.page_mesh(meshes, placements, page)
         idx = [i for i, _ in pages[page]]
@@ -302,8 +304,8 @@ def _receiver_image(job, name, outcome):
     import bpy
 
     for o in job.plan.objects:
-        if o["name"] == name and o.get("files"):
-            path = o["files"][0]
+        if o["name"] == name and o.get("files") and job.output_dir:
+            path = os.path.join(job.output_dir, o["files"][0])
             img = bpy.data.images.load(path, check_existing=True)
             img.colorspace_settings.name = "Non-Color"
             return img
@@ -329,8 +331,9 @@ def stats(job) -> dict:
     for rec in plan.objects:
         rec = dict(rec)
         r = by_name.get(rec["name"])
-        if r is not None:
-            rec["files"] = [p for (_, _, p, _) in r.outputs if p]
+        if r is not None and not job.request.atlas_size:
+            # File names in the output folder (the stats travel with the files).
+            rec["files"] = [os.path.basename(p) for (_, _, p, _) in r.outputs if p]
         objects.append(rec)
     out = {"objects": objects, "skipped_unchanged": list(plan.skipped),
            "rebaked": [o["name"] for o in objects if o.get("baked")]}
@@ -342,7 +345,7 @@ def stats(job) -> dict:
                 for key, chans, stem in channel_outputs(
                         Target(atlas.page_name(page), "atlas", None, 0, [], tile=atlas.tile_of(page), page=page),
                         job_channel_outputs(job), job.scene.name):
-                    files.append(os.path.join(job.output_dir, f"{stem}.{job.request.file_format}"))
+                    files.append(f"{stem}.{job.request.file_format}")
         out["atlas"] = {"size": job.request.atlas_size, "pages": len(pages), "files": files}
     return out
 

@@ -228,3 +228,22 @@ def test_save_blend_over_the_input_is_refused(tmp_path):
     with pytest.raises(BakeError, match="never modified"):
         BakeJob(bpy.context, _request(tmp_path / "o", save_blend=src))
     assert not (tmp_path / "o").exists()
+
+
+def test_changed_only_without_an_atlas_skips_unchanged_receivers_files_untouched(tmp_path):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    out = tmp_path / "own"
+    names = ["Table", "Ball", "Chair 3", "Chair 4"]
+    req = dict(objects=names, atlas_size=0, apply=False, resolution=32, fix_seams=False)
+    BakeJob(bpy.context, _request(out, **req)).run()
+    stamp = {n: os.stat(out / f"{n}_shadow.exr").st_mtime_ns for n in names}
+    # Chair 4 stands outside the box of each other receiver with the lamp.
+    bpy.data.objects["Chair 4"].location.x -= 0.1
+    bpy.context.view_layer.update()
+    again = BakeJob(bpy.context, _request(out, changed_only=True, **req)).run()
+    assert again.stats["rebaked"] == ["Chair 4"]
+    assert sorted(again.stats["skipped_unchanged"]) == ["Ball", "Chair 3", "Table"]
+    for n in ("Ball", "Chair 3", "Table"):
+        assert os.stat(out / f"{n}_shadow.exr").st_mtime_ns == stamp[n]
+    assert os.stat(out / "Chair 4_shadow.exr").st_mtime_ns != stamp["Chair 4"]

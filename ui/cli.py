@@ -168,6 +168,23 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stats", metavar="FILE",
                    help="write bake statistics as JSON to FILE (default: <output>/<scene>_stats.json)")
     g.add_argument("--quiet", "-q", action="store_true", help="no progress lines on stderr")
+    g = p.add_argument_group("lightmapping")
+    g.add_argument("--unwrap", action="store_true",
+                   help="give receivers without a \"Lightmap\" UV map one (Smart UV Project, margin from the "
+                        "texel size); other UV maps are not touched. Default receivers become every mesh")
+    g.add_argument("--atlas", type=_int_range(16, MAX_RESOLUTION, "atlas size"), metavar="SIZE",
+                   help="pack every receiver into shared SIZE x SIZE pages (one UDIM tile each), each sized by "
+                        "its surface area and the texel density (automatic unless --texel-density)")
+    g.add_argument("--apply", action="store_true",
+                   help="wire the lightmaps into the receivers' materials (one node group, \"Penumbra Lightmap\"); "
+                        "needs --save-blend")
+    g.add_argument("--save-blend", metavar="FILE",
+                   help="save the baked file, lightmaps wired in, as FILE (the input file is never modified)")
+    g.add_argument("--changed-only", action="store_true",
+                   help="re-bake only the receivers whose geometry, lights, nearby occluders or settings changed "
+                        "since the bake recorded in the stats file; the others keep their files")
+    g.add_argument("--no-seam-blend", action="store_true",
+                   help="leave UV seams as baked (default: blend the texels on both sides so no line shows)")
     return p
 
 
@@ -176,17 +193,27 @@ def parse_args(argv) -> argparse.Namespace:
     args = build_parser().parse_args(list(argv))
     if args.half and args.file_format == "png":
         raise UsageError("--half applies to EXR files only, not --format png")
+    if args.apply and not args.save_blend:
+        raise UsageError("--apply needs --save-blend FILE: the input file is never modified")
+    if args.save_blend and not args.apply:
+        raise UsageError("--save-blend saves the file with the lightmaps wired in: add --apply")
+    if args.save_blend and os.path.abspath(args.save_blend) == os.path.abspath(args.blend):
+        raise UsageError("--save-blend must not be the input file: it is never modified")
     return args
 
 
 # ---- scene defaults ---------------------------------------------------------
 
-def default_receivers(scene, uv_map: str = "") -> list:
+def default_receivers(scene, uv_map: str = "", unwrap: bool = False) -> list:
     """The scene settings' collection if one is chosen, else every mesh
-    object with a UV map named ``uv_map`` (default "Lightmap")."""
+    object with a UV map named ``uv_map`` (default "Lightmap"), or, with
+    ``unwrap``, every render-visible mesh object with faces."""
     settings = getattr(scene, "penumbra", None)
     if settings is not None and settings.receivers_source == "COLLECTION" and settings.receivers_collection:
         return sorted({o.name for o in settings.receivers_collection.all_objects if o.type == "MESH"})
+    if unwrap:
+        return sorted(o.name for o in scene.objects
+                      if o.type == "MESH" and o.data is not None and len(o.data.polygons) and not o.hide_render)
     name = uv_map or "Lightmap"
     return sorted(o.name for o in scene.objects
                   if o.type == "MESH" and o.data is not None and name in o.data.uv_layers)
@@ -198,7 +225,7 @@ def request_from_args(args, scene) -> BakeRequest:
 
     req = request_from_scene(scene) if hasattr(scene, "penumbra") else BakeRequest()
     ch = {
-        "objects": list(args.objects) if args.objects else default_receivers(scene, args.uv_map or ""),
+        "objects": list(args.objects) if args.objects else default_receivers(scene, args.uv_map or "", args.unwrap),
         "lights": list(args.lights) if args.lights else (light_names(scene) if hasattr(scene, "penumbra") else None),
         "output_dir": os.path.abspath(args.output),
         "write_images": False,
@@ -220,6 +247,15 @@ def request_from_args(args, scene) -> BakeRequest:
             ch[flag] = True
     if args.half:
         ch["half_float"] = True
+    for flag in ("unwrap", "apply", "changed_only"):
+        if getattr(args, flag):
+            ch[flag] = True
+    if args.atlas:
+        ch["atlas_size"] = args.atlas
+    if args.save_blend:
+        ch["save_blend"] = os.path.abspath(args.save_blend)
+    if args.no_seam_blend:
+        ch["fix_seams"] = False
     return dataclasses.replace(req, **ch)
 
 
@@ -298,6 +334,13 @@ def run_bake(args) -> int:
     for w in getattr(outcome, "warnings", []) or []:
         _err(f"warning: {w}")
     print(f"{PROG}: baked {outcome_summary(outcome)}")
+    stats = getattr(outcome, "stats", {}) or {}
+    if stats.get("skipped_unchanged"):
+        skipped = stats["skipped_unchanged"]
+        print(f"{PROG}: {len(skipped)} receiver{'s' if len(skipped) != 1 else ''} unchanged, not re-baked: "
+              f"{', '.join(skipped)}")
+    if stats.get("atlas"):
+        print(f"{PROG}: {stats['atlas']['pages']} atlas page(s) of {stats['atlas']['size']}²")
     for f in getattr(outcome, "files", []) or []:
         print(f"wrote {f}")
     sys.stdout.flush()
