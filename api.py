@@ -1,7 +1,7 @@
 """Penumbra's Python API: bake lightmaps and camera passes from a script.
 
-The same ``BakeJob`` as the panel's Bake button and the headless command
-runs underneath, so the same settings and seed give the same pixels. By
+The same job as the panel's Bake button and the headless command
+(``pipeline/modal_driver.ModalBakeDriver``) runs underneath, so the same settings and seed give the same pixels. By
 default nothing is written: you get numpy arrays and statistics back.
 
 Finding the module. Under Blender's extension platform the add-on lives at
@@ -35,46 +35,18 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from dataclasses import dataclass
 
-from .core.settings import DEFAULT_QUALITY
-from .pipeline.request import BakeRequest
+from .pipeline.request import BakeRequest, complete
 
 __all__ = ["BakeSettings", "bake_lightmaps", "bake_camera_pass", "request_for"]
 
-
-@dataclass
-class BakeSettings:
-    """Settings of a bake, with defaults that write nothing.
-
-    Field names and meanings are those of ``BakeRequest`` (see
-    ``pipeline/request.py``); ``resolution=None`` means the add-on
-    preference "Default Resolution" (512 unless changed)."""
-
-    mode: str = "shadow"
-    per_light: bool = False
-    resolution: int | None = None
-    resolutions: dict = dataclasses.field(default_factory=dict)
-    texel_density: float = 0.0
-    uv_map: str = ""
-    quality: str = DEFAULT_QUALITY  # one of core.settings.QUALITY_PRESETS
-    epsilon: float | None = None
-    nu: float | None = None
-    mu: float | None = None
-    seed: int = 0
-    light_threshold: float = 0.0  # skip lights below this fraction of a texel's strongest light
-    margin: int = 16
-    disk_sides: int = 16
-    backend: str | None = None  # None = the add-on preference
-    output_dir: str | None = None
-    file_format: str = "exr"
-    half_float: bool = False
-    png_bit_depth: int = 16
-    overwrite: bool = False
-    write_images: bool = False
-    stats_path: str = ""
-    chunk_points: int | None = None  # None = the add-on preference
-    workers: int | None = None  # worker processes (Embree): None = the add-on preference, 0 = one per core, 1 = none
+# The settings of an API bake are a BakeRequest (``pipeline/request.py``):
+# one type for the API, the panel and the command line. Left unsaid (None),
+# ``resolution``, ``backend``, ``chunk_points`` and ``workers`` come from the
+# add-on preferences ("Default Resolution": 512 unless changed), and
+# ``write_images`` is off: by default an API bake writes nothing. The
+# receivers, lights and camera flag are the call's arguments.
+BakeSettings = BakeRequest
 
 
 def _names(items) -> list:
@@ -103,24 +75,20 @@ def request_for(objects, lights=None, settings: BakeSettings | None = None, writ
     out_dir = output_dir if output_dir is not None else s.output_dir
     if write and not out_dir:
         raise ValueError("write=True needs an output_dir (argument or BakeSettings.output_dir)")
-    values = {f.name: getattr(s, f.name) for f in dataclasses.fields(BakeSettings)}
-    values["resolution"] = int(preferences.default_resolution) if s.resolution is None else s.resolution
-    values["backend"] = preferences.backend if s.backend is None else s.backend
-    values["chunk_points"] = int(preferences.chunk_points) if s.chunk_points is None else s.chunk_points
-    values["workers"] = int(getattr(preferences, "workers", 0)) if s.workers is None else s.workers
-    # "//" paths stay relative to the .blend (BakeJob resolves them); the
+    # "//" paths stay relative to the .blend (the job resolves them); the
     # folder is made when the bake ends, as the command line does.
-    values["output_dir"] = os.path.expanduser(out_dir) if (write and out_dir) else ""
-    if not write:
-        values["stats_path"] = ""
-    return BakeRequest(objects=_names(objects) or [], lights=_names(lights), camera=camera,
-                       create_output_dir=bool(write), **values)
+    request = dataclasses.replace(
+        s, objects=_names(objects) or [], lights=_names(lights), camera=camera, create_output_dir=bool(write),
+        output_dir=os.path.expanduser(out_dir) if (write and out_dir) else "",
+        stats_path=s.stats_path if write else "",
+    )
+    return complete(request, preferences, write_images=False)
 
 
 def _run(request, scene, progress):
     import bpy
 
-    from .ui.bake_operator import ModalBakeDriver
+    from .pipeline.modal_driver import ModalBakeDriver
 
     scene = bpy.context.scene if scene is None else (bpy.data.scenes[scene] if isinstance(scene, str) else scene)
     return ModalBakeDriver(scene, request, budget=0.5).run(progress=progress)
@@ -136,7 +104,7 @@ def bake_lightmaps(objects, lights=None, settings: BakeSettings | None = None, s
     called between steps (``driver.progress`` 0..1, ``driver.eta_seconds``).
     Returns the BakeOutcome: ``arrays`` {receiver or pass: (h, w, C) float32,
     bottom-up}, ``stats``, ``files``, ``images``, ``warnings``. Raises
-    BakeError (from ``pipeline.lightmap_job``) with a one-line reason."""
+    BakeError (from ``pipeline.validation``) with a one-line reason."""
     return _run(request_for(objects, lights, settings, write, output_dir), scene, progress)
 
 

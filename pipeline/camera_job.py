@@ -1,6 +1,6 @@
-"""The camera render pass (issue 5): penumbrae of every pixel's first visible surface.
+"""The camera render pass: penumbrae of every pixel's first visible surface.
 
-``CameraJob`` mirrors ``BakeJob`` (``bake_job.py``): ``__init__`` validates
+``CameraJob`` is a ``job.Job`` like the lightmaps: ``__init__`` validates
 everything and plans every write before any work (no active camera, a
 panoramic camera, a camera inside a closed mesh, a render size of 0 or over
 16384 pixels per side, no lights: a ``BakeError``, nothing written), traces
@@ -40,22 +40,18 @@ the 4.x ``scene.node_tree``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-import os
 import re
 import time
 
 import numpy as np
 
-from ..core.points import raster
 from ..core.parallel.point_baker import PointSet
+from ..core.points import raster
 from ..core.points.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_limits, scanline_prev
 from ..core.sources.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
-from ..core.visibility.occluder_bounds import OccluderBounds
-from ..core.visibility.backends import make_visibility
-from . import blender_compat, gather, outputs
-from .lightmap_job import IMAGE_TAG, PENUMBRA_VERSION, BakeError, BakeOutcome, SteppedJob, _scene_and_depsgraph
-from .lightmap_job import check_output_folder, resolve_output_dir, settings_from_request, validate_request
-from .request import BakeRequest
+from . import blender_compat, outputs
+from .job import TESTS_HISTOGRAM_EDGES, BakeOutcome, Job
+from .validation import BakeError
 
 MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
 
@@ -153,7 +149,7 @@ def camera_inside(visibility, vertices, triangles, eye) -> bool:
     return bool(np.mean(back) >= 0.75)
 
 
-HISTOGRAM_EDGES = [0, 1, 4, 8, 12, 16, 20, 26, 32, 48, 64, 96, 128, 256, 1 << 30]
+HISTOGRAM_EDGES = TESTS_HISTOGRAM_EDGES  # the lightmaps' bins
 
 
 @dataclass
@@ -192,80 +188,46 @@ def camera_hits(camera: CameraModel, visibility, scale: float, rows=None) -> Cam
     return CameraHits(index, points, normals, depth, PointSet(pts, normals, index, prev))
 
 
-class CameraJob(SteppedJob):
-    """The camera pass in steps; the same interface as ``BakeJob``."""
+class CameraJob(Job):
+    """The camera pass: one point per pixel whose primary ray hits."""
 
     message_prefix = "camera "
+    mode_name = "camera"
+    stats_suffix = "_camera_stats"
 
-    def __init__(self, context_or_scene, request: BakeRequest):
-        t0 = time.perf_counter()
-        validate_request(request)
-        self.request = request
-        self.settings = settings_from_request(request)
-        self.scene, self.view_layer, depsgraph = _scene_and_depsgraph(context_or_scene)
-        self.warnings: list = []
-        self.cancelled = False
-        self.finished = False
-        self.seconds = {}
+    def _check_targets(self) -> None:
         self.camera = gather_camera(self.scene)
         self.camera_name = self.scene.camera.name
-        if request.file_format != "exr":
+        if self.request.file_format != "exr":
             self.warnings.append("the camera pass is always written as a multilayer EXR (plus a PNG of the configurations)")
 
-        include = list(request.lights) if request.lights else None
-        try:
-            self.lights = gather.gather_lights(depsgraph, include=include, disk_sides=request.disk_sides, warnings=self.warnings)
-        except ValueError as exc:
-            raise BakeError(str(exc)) from None
-        if include:
-            found = {l.name for l in self.lights}
-            missing = [n for n in include if n not in found]
-            if missing:
-                raise BakeError(f"no usable light named {', '.join(map(repr, missing))} (an Area light or an emissive mesh with non-zero area and emission)")
-        if not self.lights:
-            raise BakeError("no lights found: add an Area light or a mesh with an emissive material (zero-strength and zero-area lights are skipped)")
-        self.light_channels = [channel_safe(l.name) for l in self.lights]
+    def _check_scene(self, vertices, triangles) -> None:
+        self.light_channels = [channel_safe(name) for name in self.light_names]
         seen = {}
         for i, c in enumerate(self.light_channels):  # unique channel names
             k = seen.get(c, 0)
             seen[c] = k + 1
             if k:
                 self.light_channels[i] = f"{c}_{k}"
-        self.seconds["gather_lights"] = time.perf_counter() - t0
-
-        t1 = time.perf_counter()
-        verts, tris = gather.gather_occluders(depsgraph)
-        self.scale = gather.scene_scale(verts) if len(verts) else 1.0
-        try:
-            self.visibility, notice = make_visibility(verts, tris, backend=request.backend, segment_epsilon=self.settings.segment_epsilon)
-        except RuntimeError as exc:
-            raise BakeError(str(exc)) from None
-        if notice:
-            self.warnings.append(notice)
-        self.backend_name = type(self.visibility).__name__
         _, eye = self.camera.rotation_and_origin()
-        if camera_inside(self.visibility, verts, tris, eye):
+        if camera_inside(self.visibility, vertices, triangles, eye):
             raise BakeError(
                 f"camera {self.camera_name!r} is inside a closed mesh: every direction from it first meets a back face; "
                 "move the camera out of the object"
             )
-        self.seconds["gather_occluders"] = time.perf_counter() - t1
 
-        self._plan_writes()
+    def _point_count(self) -> int:
+        w, h = self.camera.resolution
+        return w * h
 
+    def _plan_bands(self) -> list:
         # Bands of whole scanlines, each one PointBaker: memory stays bounded
         # at any render size (the passes themselves are the only whole-frame
         # arrays); pixel-index random keys make the bands invisible.
         w, h = self.camera.resolution
-        self.occluder_bounds = OccluderBounds(verts, tris, segment_epsilon=self.settings.segment_epsilon) if len(tris) else None
-        self._plan_workers(request, w * h, verts, tris)
         rows = max(1, self.band_points // w)
-        self.bands = [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
-        self._band = 0
-        self._baker = None
-        self._hits = None
         nl = len(self.lights)
-        miss = 65504.0 if request.half_float else MISS_DEPTH  # half floats top out at 65504
+        miss = 65504.0 if self.request.half_float else MISS_DEPTH  # half floats top out at 65504
         self._frame = {  # (H*W, C) float32 passes, filled band by band
             "Shadow": np.ones((h * w, 1 + nl), np.float32),  # combined, then one per light
             "Irradiance": np.zeros((h * w, 3), np.float32),
@@ -275,50 +237,14 @@ class CameraJob(SteppedJob):
             "Normal": np.zeros((h * w, 3), np.float32),
             "Alpha": np.zeros((h * w, 1), np.float32),
         }
-        self._tests_sum = 0
-        self._hit_count = 0
-        self._tests_hist = np.zeros(len(HISTOGRAM_EDGES) - 1, np.int64)
-        self._dominant = {name: 0 for name in CONFIG_NAMES.values()}
-        self._config_counts = {}
         self.seconds["primary_rays"] = 0.0
         self.seconds["shade"] = 0.0
-        self.total_steps = len(self.bands)
-        self.done_steps = 0
-        self._t_start = time.perf_counter()
-        self._t_init = self._t_start - t0
+        return [(self.camera_name, (r0, min(h, r0 + rows))) for r0 in range(0, h, rows)]
 
-    # -- planning ---------------------------------------------------------
-    def _plan_writes(self):
-        import bpy
-
-        req = self.request
-        self.output_dir = resolve_output_dir(req.output_dir) if req.output_dir else None
+    def _outputs(self):
         stem = outputs.sanitize_name(self.scene.name)
-        self.exr_path = self.png_path = self.stats_path = None
-        if self.output_dir:
-            # Like the lightmaps: a missing folder is made when the bake ends
-            # (with ``create_output_dir``), so a refused bake leaves nothing.
-            check_output_folder(self.output_dir, create=req.create_output_dir)
-            self.exr_path = os.path.join(self.output_dir, f"{stem}_camera.exr")
-            self.png_path = os.path.join(self.output_dir, f"{stem}_camera_config.png")
-            self.stats_path = os.path.join(self.output_dir, f"{stem}_camera_stats.json")
-        if req.stats_path:
-            self.stats_path = os.path.abspath(bpy.path.abspath(req.stats_path))
-            check_output_folder(os.path.dirname(self.stats_path), create=req.create_output_dir)
-        paths = [p for p in (self.exr_path, self.png_path, self.stats_path) if p]
-        if len(set(paths)) != len(paths):
-            raise BakeError("two outputs would be written to the same file; choose another stats path")
-        if not req.overwrite:
-            existing = [p for p in paths if os.path.exists(p)]
-            if existing:
-                more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
-                raise BakeError(f"{existing[0]} already exists{more}; turn on overwrite to replace it")
-        self.image_names = {p: f"Penumbra camera {p}" for p in self.pass_names()}
-        if req.write_images and not req.overwrite:
-            for name in self.image_names.values():
-                img = bpy.data.images.get(name)
-                if img is not None and not img.get(IMAGE_TAG):
-                    raise BakeError(f"an image named {name!r} exists and was not made by Penumbra; rename it or turn on overwrite")
+        files = {"exr": f"{stem}_camera.exr", "png": f"{stem}_camera_config.png"}
+        return files, [f"Penumbra camera {p}" for p in self.pass_names()]
 
     def channel_names(self) -> list:
         """The EXR's channels, in the order the passes are stacked."""
@@ -328,45 +254,22 @@ class CameraJob(SteppedJob):
     def pass_names(self) -> list:
         return ["Shadow", *(f"Shadow {c}" for c in self.light_channels), "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"]
 
+    @property
+    def exr_path(self):
+        return self.paths.get("exr")
+
+    @property
+    def png_path(self):
+        return self.paths.get("png")
+
     # -- stepping ---------------------------------------------------------
-    @property
-    def current_object(self) -> str:
-        return self.camera_name
-
-    @property
-    def progress(self) -> float:
-        if self.total_steps == 0:
-            return 1.0
-        part = self._baker.progress if self._baker is not None else 0.0
-        return min(1.0, (self.done_steps + part) / self.total_steps)
-
-    def step(self) -> bool:
-        """Bake the next chunk(s) of the current band of scanlines; True once
-        every band is done."""
-        if self.cancelled:
-            raise BakeError("the bake was cancelled")
-        if self.done_steps >= self.total_steps:
-            return True
-        if self._baker is None:
-            self._start_band()
-        if self._baker_step(self._baker):
-            self._finish_band()
-        return self.done_steps >= self.total_steps
-
-    def _start_band(self) -> None:
+    def _start_band(self, target, band):
         t0 = time.perf_counter()
-        self._hits = camera_hits(self.camera, self.visibility, self.scale, self.bands[self._band])
+        hits = camera_hits(self.camera, self.visibility, self.scale, band)
         self.seconds["primary_rays"] += time.perf_counter() - t0
-        self._baker = self._band_baker(self._hits.pointset)
+        return hits.pointset, hits
 
-    def _finish_band(self) -> None:
-        hits, baker = self._hits, self._baker
-        self._hits = self._baker = None
-        self._band += 1
-        self.done_steps += 1
-        if not len(hits.pixel_index):
-            return
-        res = baker.result()
+    def _scatter(self, target, band, hits, res) -> None:
         i, f = hits.pixel_index, self._frame
         f["Shadow"][i, 0] = res.shadow_factor()
         for li in range(len(self.lights)):
@@ -377,21 +280,6 @@ class CameraJob(SteppedJob):
         f["Depth"][i, 0] = hits.depth
         f["Normal"][i] = hits.normals
         f["Alpha"][i, 0] = 1.0
-        self._hit_count += len(i)
-        self._tests_sum += int(res.tests.sum())
-        self._tests_hist += np.histogram(res.tests, bins=HISTOGRAM_EDGES)[0]
-        base = res.config & CONFIG_MASK
-        for code, name in CONFIG_NAMES.items():
-            self._dominant[name] += int(np.count_nonzero(base == code))
-        for k, v in res.config_counts.items():
-            self._config_counts[k] = self._config_counts.get(k, 0) + v
-        self.seconds["shade"] += res.seconds.get("shade", 0.0)
-
-    def cancel(self) -> None:
-        """Drop the work: nothing has been written and no image was touched."""
-        self.cancelled = True
-        self._baker = None
-        self._stop_pool()
 
     # -- results ----------------------------------------------------------
     def _passes(self):
@@ -409,96 +297,61 @@ class CameraJob(SteppedJob):
         p["Alpha"] = (f["Alpha"], ["A"])
         return {k: (np.ascontiguousarray(a.reshape(h, w, a.shape[1])), names) for k, (a, names) in p.items()}
 
-    def finish(self) -> BakeOutcome:
-        self._stop_pool()
-        if self.cancelled:
-            raise BakeError("the bake was cancelled")
-        if self.done_steps < self.total_steps:
-            raise BakeError("the bake is not done yet")
-        t0 = time.perf_counter()
-        if self._hit_count == 0:
-            self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
-        outcome = BakeOutcome(warnings=list(self.warnings))
-        passes = self._passes()
-        self._frame = {}
-        for name, (arr, _) in passes.items():
-            outcome.arrays[name] = arr
-        config_img = passes["Config"][0][..., 0].astype(np.int64)
-        colours = np.concatenate([config_colours(config_img), passes["Alpha"][0]], axis=2)
-        outcome.arrays["Config colour"] = colours
-        self.seconds["assemble"] = time.perf_counter() - t0
+    def _hit_count(self) -> int:
+        t = self.tallies.get(self.camera_name)
+        return t.points if t else 0
 
-        t1 = time.perf_counter()
-        if self.output_dir and not os.path.isdir(self.output_dir):
-            os.makedirs(self.output_dir, exist_ok=True)  # checked creatable in __init__
-        if self.request.write_images:
-            for name, (arr, _) in passes.items():
-                img = outputs.store_image_datablock(self.image_names[name], arr, non_color=name != "Irradiance")
-                img[IMAGE_TAG] = True
+    def _assemble(self) -> dict:
+        if self._hit_count() == 0:
+            self.warnings.append(f"camera {self.camera_name!r} sees no surface: every pixel is empty")
+        self._pass_channels = self._passes()
+        self._frame = {}
+        arrays = {name: arr for name, (arr, _) in self._pass_channels.items()}
+        config_img = arrays["Config"][..., 0].astype(np.int64)
+        arrays["Config colour"] = np.concatenate([config_colours(config_img), arrays["Alpha"]], axis=2)
+        return arrays
+
+    def _write(self, outcome: BakeOutcome) -> None:
+        req = self.request
+        passes, self._pass_channels = self._pass_channels, None
+        if req.write_images:
+            for name, image in zip(passes, self.image_names):
+                img = self._store_image(image, passes[name][0], non_color=name != "Irradiance")
                 outcome.images.append(img.name)
         if self.exr_path:
             stack = np.concatenate([arr for arr, _ in passes.values()], axis=2)
             chans = [c for _, names in passes.values() for c in names]
             assert chans == self.channel_names()
-            outputs.write_image_file(self.exr_path, stack, "exr", channel_names=chans, half=self.request.half_float,
-                                     overwrite=self.request.overwrite)
+            outputs.write_image_file(self.exr_path, stack, "exr", channel_names=chans, half=req.half_float,
+                                     overwrite=req.overwrite)
             outcome.files.append(self.exr_path)
-            outputs.write_image_file(self.png_path, colours, "png", channel_names=["R", "G", "B", "A"], bit_depth=8,
-                                     overwrite=self.request.overwrite)
+            outputs.write_image_file(self.png_path, outcome.arrays["Config colour"], "png",
+                                     channel_names=["R", "G", "B", "A"], bit_depth=8, overwrite=req.overwrite)
             outcome.files.append(self.png_path)
-        self.seconds["write"] = time.perf_counter() - t1
-        outcome.stats = self._stats()
-        if self.stats_path:
-            os.makedirs(os.path.dirname(self.stats_path), exist_ok=True)  # checked in _plan_writes
-            outputs.write_json(self.stats_path, outcome.stats, overwrite=self.request.overwrite)
-            outcome.files.append(self.stats_path)
-        self.finished = True
-        return outcome
 
-    def _stats(self) -> dict:
-        import bpy
+    def _margin(self) -> int:
+        return 0
 
-        dominant = dict(self._dominant)
-        hist = {"bin_edges": HISTOGRAM_EDGES[:-1], "counts": self._tests_hist.tolist()}
-        total = time.perf_counter() - self._t_start + self._t_init
-        s = self.settings
+    def _stats_extra(self) -> dict:
+        t = self.tallies.get(self.camera_name)
+        hits = t.points if t else 0
         w, h = self.camera.resolution
-        mean = self._tests_sum / self._hit_count if self._hit_count else 0.0
         c = self.camera
         return {
-            "penumbra_version": PENUMBRA_VERSION,
-            "blender_version": bpy.app.version_string,
-            "scene": self.scene.name,
-            "mode": "camera",
-            "texels": int(self._hit_count),
-            "tests_per_texel_mean": mean,
-            "tests_per_texel_histogram": hist,
             "pixels": int(w * h),
-            "hit_pixels": int(self._hit_count),
-            "tests_per_pixel_mean": mean,
-            "tests_per_pixel_histogram": hist,
-            "configuration_counts": dict(self._config_counts),
-            "dominant_configuration_texels": dominant,
-            "dominant_configuration_pixels": dominant,
+            "hit_pixels": int(hits),
+            "tests_per_pixel_mean": t.tests_sum / hits if hits else 0.0,
+            "tests_per_pixel_histogram": {"bin_edges": HISTOGRAM_EDGES[:-1],
+                                          "counts": (t.tests_hist if t else np.zeros(len(HISTOGRAM_EDGES) - 1, np.int64)).tolist()},
+            "dominant_configuration_pixels": {name: int(t.dominant[code]) if t else 0 for code, name in CONFIG_NAMES.items()},
             "config_palette": {k: list(v) for k, v in CONFIG_PALETTE.items()},
             "config_palette_mf_mix_to_white": MF_MIX,
-            "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
-            "seconds_total": round(total, 4),
-            "settings": {
-                "quality": self.request.quality, "epsilon": s.epsilon, "nu": s.nu, "mu": s.mu,
-                "max_depth": s.max_depth, "subdivision_tolerance": s.subdivision_tolerance,
-                "margin": 0, "backend": self.backend_name,
-            },
-            "seed": s.seed,
-            "lights": [l.name for l in self.lights],
-            "receivers": [],
             "camera": {
                 "name": self.camera_name, "type": c.type, "resolution": [w, h], "lens_mm": c.lens_mm,
                 "sensor_fit": c.sensor_fit, "shift": [c.shift_x, c.shift_y], "ortho_scale": c.ortho_scale,
                 "clip": [c.clip_start, c.clip_end],
             },
             "channels": self.channel_names(),
-            "warnings": list(self.warnings),
         }
 
 

@@ -35,10 +35,10 @@ import numpy as np
 
 from ..core.light import PolygonLight
 from . import blender_compat
+from .request import DEFAULT_UV_MAP
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
-LIGHTMAP_UV_NAME = "Lightmap"
 
 
 # ---------------------------------------------------------------------------
@@ -249,11 +249,10 @@ def _planar_convex(co, loop_vert, start, count):
 def _mesh_light(obj, mat, name, warnings):
     """One PolygonLight of the emissive faces of an evaluated mesh object, or
     None if it emits nothing."""
-    if obj.type not in MESH_LIKE or not obj.material_slots:
-        return None
     slot_emission = [material_emission(s.material, warnings) for s in obj.material_slots]
-    if not any(np.any(e > 0.0) for e in slot_emission):
-        if any(_has_emitter(s.material) for s in obj.material_slots):
+    memo = {material_key(s.material): e for s, e in zip(obj.material_slots, slot_emission)}
+    if light_kind(obj, memo) != "emissive":
+        if any(has_emitter(s.material) for s in obj.material_slots):
             warnings.append(f"light {name!r}: emissive material with zero strength; skipped")
         return None
     mesh = obj.to_mesh()
@@ -306,7 +305,10 @@ def _mesh_light(obj, mat, name, warnings):
     return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False)
 
 
-def _has_emitter(mat) -> bool:
+def has_emitter(mat) -> bool:
+    """True when the material has an emitting node at all (even of zero
+    strength): the difference between "not a light" and "a light that
+    emits nothing"."""
     tree = blender_compat.material_node_tree(mat)
     if tree is None:
         return False
@@ -316,6 +318,33 @@ def _has_emitter(mat) -> bool:
         if n.type == "BSDF_PRINCIPLED" and (n.inputs["Emission Strength"].is_linked or n.inputs["Emission Strength"].default_value != 0.0):
             return True
     return False
+
+
+def material_key(mat):
+    """The key of a material in a ``light_kind`` memo."""
+    return mat.name_full if mat is not None else None
+
+
+def light_kind(obj, memo=None) -> str | None:
+    """What Penumbra bakes as a light, decided in this one place (the bake,
+    the panel's light list and the pre-bake checks ask it): "area" for an
+    Area light, "emissive" for a mesh-like object with a material that
+    emits (``material_emission`` > 0), None for anything else. ``memo``
+    ({material_key: RGB emission}) spares re-reading shared materials."""
+    if obj is None:
+        return None
+    if obj.type == "LIGHT":
+        return "area" if obj.data is not None and obj.data.type == "AREA" else None
+    if obj.type not in MESH_LIKE or not obj.material_slots:
+        return None
+    memo = {} if memo is None else memo
+    for slot in obj.material_slots:
+        key = material_key(slot.material)
+        if key not in memo:
+            memo[key] = material_emission(slot.material)
+        if np.any(memo[key] > 0.0):
+            return "emissive"
+    return None
 
 
 def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) -> list:
@@ -339,7 +368,7 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
         if names is not None and obj.name not in names and parent not in names:
             continue
         if obj.type == "LIGHT":
-            if obj.data.type != "AREA":
+            if light_kind(obj) != "area":
                 warnings.append(f"light {name!r}: {obj.data.type.lower()} lights are not supported; ignored")
                 continue
             pl = _area_light(obj, mat, name, disk_sides, warnings)
@@ -429,8 +458,8 @@ def default_uv_map(mesh) -> str | None:
     layers = mesh.uv_layers
     if len(layers) == 0:
         return None
-    if LIGHTMAP_UV_NAME in layers:
-        return LIGHTMAP_UV_NAME
+    if DEFAULT_UV_MAP in layers:
+        return DEFAULT_UV_MAP
     for layer in layers:
         if layer.active_render:
             return layer.name
@@ -455,7 +484,7 @@ def gather_receiver(depsgraph, obj, uv_map=None, drop_degenerate: bool = False) 
     try:
         name = obj.name
         if len(mesh.uv_layers) == 0:
-            raise ValueError(f"receiver {name!r} has no UV map; add one (ideally named {LIGHTMAP_UV_NAME!r}) and unwrap it")
+            raise ValueError(f"receiver {name!r} has no UV map; add one (ideally named {DEFAULT_UV_MAP!r}) and unwrap it")
         if uv_map is None:
             uv_map = default_uv_map(mesh)
         elif uv_map not in mesh.uv_layers:

@@ -91,11 +91,17 @@ def plan_outputs(out_dir, files: dict, overwrite: bool = False, create: bool = F
 
     ``files`` maps a caller's key (e.g. ``("lightmap", "Floor")``) to a file
     name (e.g. ``"Floor_shadow.exr"``); each name is passed through
-    ``sanitize_name``. Checks the folder (``check_output_dir``), that no two
-    keys land on the same file (compared case-insensitively, as on Windows and
-    macOS) and, unless ``overwrite``, that none exists yet; every problem is
-    reported in one error. Returns {key: absolute Path}."""
-    folder = check_output_dir(out_dir, create=create)
+    ``sanitize_name``. Checks the folder (``check_output_dir``; with
+    ``create``, a missing folder's nearest existing parent, and the folder is
+    not made here: the first write makes it), that no two keys land on the
+    same file (compared case-insensitively, as on Windows and macOS) and,
+    unless ``overwrite``, that none exists yet; every problem is reported in
+    one error. Returns {key: absolute Path}."""
+    folder = pathlib.Path(out_dir).expanduser().absolute()
+    probe = folder
+    while create and not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    check_output_dir(probe)
     plan, seen, clashes = {}, {}, []
     for key, name in files.items():
         safe = sanitize_name(name)
@@ -106,13 +112,14 @@ def plan_outputs(out_dir, files: dict, overwrite: bool = False, create: bool = F
         seen[low] = key
         plan[key] = target
     if clashes:
-        raise ValueError("output names collide: " + "; ".join(clashes))
+        raise ValueError("output names collide: " + "; ".join(clashes) + "; rename the objects or lights")
     if not overwrite:
         existing = sorted(str(p) for p in plan.values() if os.path.lexists(p))
         if existing:
+            more = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise FileExistsError(
-                f"{len(existing)} output file(s) already exist and overwrite is off (nothing was written): "
-                + ", ".join(existing))
+                f"{existing[0]} already exists{more}; turn on overwrite to replace it "
+                f"({len(existing)} output file{'s' if len(existing) > 1 else ''} in all; nothing was written)")
     return plan
 
 

@@ -20,8 +20,10 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.pipeline import lightmap_job as bake_job# noqa: E402
-from penumbra.pipeline.lightmap_job import IMAGE_TAG, BakeError, BakeJob, precheck  # noqa: E402
+from penumbra.pipeline import precheck as precheck_module  # noqa: E402
+from penumbra.pipeline.job import IMAGE_TAG  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
+from penumbra.pipeline.precheck import precheck  # noqa: E402
 from penumbra.pipeline.request import MAX_RESOLUTION, BakeRequest  # noqa: E402
 from penumbra.pipeline import blender_compat# noqa: E402
 
@@ -521,9 +523,9 @@ def test_precheck_writes_nothing_to_the_output_folder(tmp_path):
 def test_precheck_module_cache_is_bounded():
     receiver()
     area_light()
-    for res in range(1, 2 * bake_job._PRECHECK_CACHE_SIZE + 2):
+    for res in range(1, 2 * precheck_module._PRECHECK_CACHE_SIZE + 2):
         precheck(bpy.context.scene, request(None, resolution=res))
-    assert len(bake_job._precheck_cache) <= bake_job._PRECHECK_CACHE_SIZE
+    assert len(precheck_module._precheck_cache) <= precheck_module._PRECHECK_CACHE_SIZE
 
 
 def test_light_faces_must_be_convex():

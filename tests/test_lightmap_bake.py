@@ -47,7 +47,7 @@ def test_texels_sit_where_the_uv_map_says(baked):
     expected = (tex.xy + 0.5) / RES * 4.0 - 2.0  # u = (x + 2) / 4 on the 4 m floor
     assert np.abs(tex.points[:, :2] - expected).max() < 1e-9
     assert np.allclose(tex.normals, [0, 0, 1])
-    assert len(job.receivers[0].bands) > 4
+    assert len(job.bands) > 4
 
 
 def test_lightmap_matches_the_exact_reference(baked):

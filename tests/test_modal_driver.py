@@ -7,7 +7,7 @@ import pytest
 
 import penumbra
 from penumbra import api
-from penumbra.pipeline import lightmap_job as bake_job# noqa: F401  (an import error must fail, not skip)
+from penumbra.pipeline import modal_driver  # noqa: F401  (an import error must fail, not skip)
 from penumbra.ui import bake_operator
 from penumbra.pipeline.request import BakeRequest
 
@@ -63,7 +63,7 @@ def pixels(name):
 
 
 def test_tick_until_done(scene, tmp_path):
-    driver = bake_operator.ModalBakeDriver(scene, request(tmp_path), budget=0.0)
+    driver = modal_driver.ModalBakeDriver(scene, request(tmp_path), budget=0.0)
     assert driver.job.total_steps > 2
     ticks, last = 0, -1.0
     while not driver.tick():
@@ -79,18 +79,18 @@ def test_tick_until_done(scene, tmp_path):
     arr = out.arrays["DrvFloor/shadow"]
     assert arr.shape[:2] == (16, 16) and arr.dtype == np.float32
     assert 0.0 <= arr.min() < arr.max() <= 1.0  # some shadow, some light
-    summary = bake_operator.outcome_summary(out)
+    summary = modal_driver.outcome_summary(out)
     assert "texels" in summary and "tests/texel" in summary and str(tmp_path) in summary
 
 
 def test_cancel_half_way_writes_nothing(scene, tmp_path):
-    first = bake_operator.ModalBakeDriver(scene, request(), budget=0.0).run()
+    first = modal_driver.ModalBakeDriver(scene, request(), budget=0.0).run()
     image = first.images[0]
     before = pixels(image).copy()
     images_before = set(bpy.data.images.keys())
     out_dir = tmp_path / "cancelled"
     out_dir.mkdir()
-    driver = bake_operator.ModalBakeDriver(scene, request(out_dir, seed=11, mode="shadow"), budget=0.0)
+    driver = modal_driver.ModalBakeDriver(scene, request(out_dir, seed=11, mode="shadow"), budget=0.0)
     for _ in range(driver.job.total_steps // (2 * driver.job.workers)):  # half-way
         assert not driver.tick()
     driver.cancel()
@@ -108,7 +108,7 @@ def test_operator_execute_with_overrides(scene, tmp_path):
     assert (tmp_path / "DrvFloor_shadow.exr").is_file()
     with pytest.raises(RuntimeError, match="NoSuchLight"):
         bpy.ops.penumbra.bake(objects=[{"name": "DrvFloor"}], lights=[{"name": "NoSuchLight"}], resolution=8)
-    assert bake_operator.running_driver() is None
+    assert modal_driver.running_driver() is None
 
 
 def test_operator_request_overrides_only_what_is_set(scene):
@@ -132,7 +132,7 @@ def test_api_matches_driver_and_writes_nothing(scene, tmp_path):
     images_before = set(bpy.data.images.keys())
     out = api.bake_lightmaps([bpy.data.objects["DrvFloor"]], lights=["DrvKey"], settings=settings, scene=scene)
     assert out.files == [] and out.images == [] and set(bpy.data.images.keys()) == images_before
-    ref = bake_operator.ModalBakeDriver(scene, request(seed=4, write_images=False)).run()
+    ref = modal_driver.ModalBakeDriver(scene, request(seed=4, write_images=False)).run()
     np.testing.assert_array_equal(out.arrays["DrvFloor/shadow"], ref.arrays["DrvFloor/shadow"])
     with pytest.raises(ValueError, match="output_dir"):
         api.bake_lightmaps(["DrvFloor"], write=True, settings=settings)
@@ -189,8 +189,8 @@ def _fake_operator(driver):
 
 @pytest.mark.parametrize("cancel", [False, True])
 def test_modal_events(scene, tmp_path, cancel):
-    driver = bake_operator.ModalBakeDriver(scene, request(tmp_path, seed=21), budget=0.0)
-    bake_operator._running = driver
+    driver = modal_driver.ModalBakeDriver(scene, request(tmp_path, seed=21), budget=0.0)
+    modal_driver.set_running(driver)
     fake, ctx = _fake_operator(driver)
     timer = type("Ev", (), {"type": "TIMER"})()
     assert fake.modal(ctx, type("Ev", (), {"type": "MOUSEMOVE"})()) == {"PASS_THROUGH"}
@@ -207,4 +207,4 @@ def test_modal_events(scene, tmp_path, cancel):
         assert (tmp_path / "DrvFloor_shadow.exr").is_file()
     assert ctx.workspace.text is None and ("end",) in ctx.window_manager.calls
     assert ("timer_remove", "timer") in ctx.window_manager.calls
-    assert bake_operator.running_driver() is None
+    assert modal_driver.running_driver() is None

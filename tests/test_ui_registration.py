@@ -3,7 +3,7 @@ import bpy
 import pytest
 
 import penumbra
-from penumbra.ui import panels, preferences, properties
+from penumbra.ui import panels, precheck_cache, preferences, properties
 from penumbra.pipeline import blender_compat
 
 PANEL_NAMES = [c.__name__ for c in panels.classes if issubclass(c, bpy.types.Panel)]
@@ -159,7 +159,7 @@ def test_preferences_bl_idname_is_top_package(registered):
 def test_precheck_cache_reports_no_receivers(registered):
     for ob in bpy.context.scene.objects:
         ob.select_set(False)
-    checks = panels.cached_precheck(bpy.context)
+    checks = precheck_cache.cached_precheck(bpy.context)
     assert any(sev == "ERROR" and "receiver" in msg.lower() for sev, msg in checks)
 
 
@@ -172,7 +172,7 @@ def test_unregister_cleanly_and_again():
         assert not hasattr(bpy.types.Scene, "penumbra")
         for name in PANEL_NAMES + ["PENUMBRA_UL_lights", "PENUMBRA_OT_bake", "PenumbraPreferences"]:
             assert not hasattr(bpy.types, name), name
-        assert panels._bump_generation not in bpy.app.handlers.depsgraph_update_post
+        assert precheck_cache._bump_generation not in bpy.app.handlers.depsgraph_update_post
     finally:
         penumbra.register()
         if not was:

@@ -105,10 +105,11 @@ def test_only_embree_is_rebuilt_in_a_worker():
 bpy = pytest.importorskip("bpy")
 
 from penumbra import api  # noqa: E402
-from penumbra.pipeline import lightmap_job as bake_job
+from penumbra.pipeline import job as bake_job  # noqa: E402
 from penumbra.dev import demo# noqa: E402
-from penumbra.pipeline.lightmap_job import BakeError, BakeJob, SteppedJob  # noqa: E402
-from penumbra.ui.bake_operator import ModalBakeDriver  # noqa: E402
+from penumbra.pipeline.job import Job as SteppedJob  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
+from penumbra.pipeline.modal_driver import ModalBakeDriver  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
 

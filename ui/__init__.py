@@ -6,7 +6,7 @@ Bake operator (``penumbra.bake``) and the headless command
 """
 import bpy
 
-from . import bake_operator, cli, panels, preferences, properties
+from . import bake_operator, cli, panels, precheck_cache, preferences, properties
 
 classes = (
     *properties.classes,
@@ -21,12 +21,12 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 def register():
     _register_classes()
     properties.attach()
-    panels.add_handlers()
+    precheck_cache.add_handlers()
     cli.register()
 
 
 def unregister():
     cli.unregister()
-    panels.remove_handlers()
+    precheck_cache.remove_handlers()
     properties.detach()
     _unregister_classes()

@@ -1,13 +1,11 @@
 """The Bake operator (``penumbra.bake``): the panel's button and the script call.
 
-Invoked from the UI it runs modally: a window-manager timer steps the
-``BakeJob`` (``bake_job.py``) in slices of about 0.1 s, so Blender stays
-responsive, shows progress and ETA, and Esc cancels with nothing written.
-Called from a script (``bpy.ops.penumbra.bake(...)``) it runs to the end at
-once; keyword arguments override the scene's Penumbra settings.
-
-``ModalBakeDriver`` is the stepping logic without the event loop, used by the
-operator, the headless command and tests alike.
+Invoked from the UI it runs modally: a window-manager timer ticks a
+``pipeline/modal_driver.ModalBakeDriver`` in slices of about 0.1 s, so
+Blender stays responsive, shows progress and ETA, and Esc cancels with
+nothing written. Called from a script (``bpy.ops.penumbra.bake(...)``) it
+runs to the end at once; keyword arguments override the scene's Penumbra
+settings.
 
 Undo: with ``bl_options = {"REGISTER", "UNDO"}`` Blender pushes one undo step
 ("Penumbra Bake") when the operator returns FINISHED, from ``execute`` and
@@ -18,149 +16,18 @@ step, and nothing was changed.
 from __future__ import annotations
 
 import dataclasses
-import os
-import time
 
 import bpy
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..pipeline.request import BACKENDS, MAX_RESOLUTION, BakeRequest
-
-
-def bake_job_module():
-    """The ``bake_job`` module (looked up at call time so tests may replace it)."""
-    from ..pipeline import lightmap_job as bake_job
-
-    return bake_job
-
-
-def bake_error_class():
-    return bake_job_module().BakeError
-
-
-# --------------------------------------------------------------------------
-# Stepping without an event loop
-# --------------------------------------------------------------------------
-
-class ModalBakeDriver:
-    """Runs a bake job (lightmaps or the camera pass) in time slices.
-
-    ``tick()`` steps the job for up to ``budget`` seconds and returns True
-    once the bake is complete (then ``outcome`` holds the BakeOutcome:
-    ``finish()`` has written the images/files). ``cancel()`` drops the job;
-    nothing is written. BakeError from creating, stepping or finishing the
-    job propagates to the caller; after an error the job is cancelled.
-    """
-
-    def __init__(self, context_or_scene, request: BakeRequest, budget: float = 0.1):
-        self.request = request
-        self.budget = float(budget)
-        self.job = bake_job_module().create_job(context_or_scene, request)
-        self.outcome = None
-        self.cancelled = False
-        self.started = time.perf_counter()
-        self._steps_done = False
-
-    # -- state -------------------------------------------------------------
-    @property
-    def done(self) -> bool:
-        return self.outcome is not None
-
-    @property
-    def running(self) -> bool:
-        return not self.done and not self.cancelled
-
-    @property
-    def progress(self) -> float:
-        if self.done:
-            return 1.0
-        return float(getattr(self.job, "progress", 0.0) or 0.0)
-
-    @property
-    def eta_seconds(self):
-        return getattr(self.job, "eta_seconds", None)
-
-    @property
-    def current_object(self) -> str:
-        return getattr(self.job, "current_object", "") or ""
-
-    def status_line(self) -> str:
-        """e.g. "Penumbra: Floor 42% ETA 3.1s (Esc to cancel)"."""
-        return f"Penumbra: {progress_text(self.current_object, self.progress, self.eta_seconds)} (Esc to cancel)"
-
-    # -- work --------------------------------------------------------------
-    def tick(self) -> bool:
-        if self.done:
-            return True
-        if self.cancelled:
-            raise RuntimeError("tick() after cancel()")
-        deadline = time.perf_counter() + self.budget
-        try:
-            while not self._steps_done:
-                self._steps_done = bool(self.job.step())
-                if time.perf_counter() >= deadline:
-                    break
-            if self._steps_done:
-                self.outcome = self.job.finish()
-                return True
-        except BaseException:
-            self.cancel()
-            raise
-        return False
-
-    def run(self, progress=None):
-        """Step to the end; ``progress(driver)`` is called after every tick."""
-        while not self.tick():
-            if progress is not None:
-                progress(self)
-        return self.outcome
-
-    def cancel(self) -> None:
-        if self.cancelled or self.done:
-            return
-        self.cancelled = True
-        self.job.cancel()
-
-
-def progress_text(obj: str, fraction: float, eta) -> str:
-    pct = f"{100.0 * max(0.0, min(1.0, fraction)):.0f}%"
-    parts = [p for p in (obj, pct) if p]
-    if eta is not None:
-        parts.append(f"ETA {eta:.1f}s")
-    return " ".join(parts)
-
-
-def outcome_summary(outcome) -> str:
-    """One line for a finished bake: texels, tests per texel, time, output."""
-    stats = getattr(outcome, "stats", {}) or {}
-    bits = []
-    if "texels" in stats:
-        bits.append(f"{int(stats['texels'])} texels")
-    if "tests_per_texel_mean" in stats:
-        bits.append(f"{float(stats['tests_per_texel_mean']):.1f} tests/texel")
-    if "seconds_total" in stats:
-        bits.append(f"{float(stats['seconds_total']):.2f} s")
-    files = list(getattr(outcome, "files", []) or [])
-    images = list(getattr(outcome, "images", []) or [])
-    if files:
-        folders = sorted({os.path.dirname(f) for f in files})
-        where = folders[0] if len(folders) == 1 else f"{len(folders)} folders"
-        bits.append(f"{len(files)} file{'s' if len(files) != 1 else ''} in {where}")
-    if images:
-        bits.append(f"images: {', '.join(images)}")
-    if not files and not images:
-        bits.append("nothing written")
-    return ", ".join(bits)
-
-
-# The bake running in this Blender session (the panel reads it for the
-# progress bar); None when idle.
-_running: ModalBakeDriver | None = None
-
-
-def running_driver() -> ModalBakeDriver | None:
-    return _running
-
+from ..pipeline import enums, modal_driver
+from ..pipeline.modal_driver import ModalBakeDriver, outcome_summary
+from ..pipeline.request import (
+    DEFAULT_MARGIN, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, MAX_MARGIN, MAX_RESOLUTION, BakeRequest,
+)
+from ..pipeline.validation import BakeError, resolve_output_dir
+from .precheck_cache import cached_precheck
+from .properties import request_from_scene
 
 # --------------------------------------------------------------------------
 # The operator
@@ -174,19 +41,6 @@ def _tag_redraw(context):
         if area.type in {"PROPERTIES", "VIEW_3D"}:
             area.tag_redraw()
 
-
-MODE_ITEMS = [
-    ("shadow", "Shadow", "How much of the light reaches each texel"),
-    ("irradiance", "Irradiance", "Direct light arriving at each texel, in colour"),
-    ("shadowmask", "Shadow Mask", "One shadow value per light in the colour channels"),
-]
-QUALITY_ITEMS = [
-    ("DRAFT", "Draft", "Fast preview"),
-    ("PAPER", "Paper", "The paper's settings"),
-    ("HIGH", "High", "Finest tolerances, slowest"),
-]
-FORMAT_ITEMS = [("EXR", "OpenEXR", "Floating point files"), ("PNG", "PNG", "16-bit PNG files")]
-BACKEND_ITEMS = [(b, b.upper() if b == "bvh" else b.title(), f"{b} visibility") for b in BACKENDS]
 
 _SKIP = {"SKIP_SAVE"}
 # Operator property -> BakeRequest field (value conversion in _apply_overrides).
@@ -211,27 +65,27 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
                                 description="Receiver objects, e.g. objects=[{'name': 'Floor'}]")
     lights: CollectionProperty(type=bpy.types.OperatorFileListElement, name="Lights", options={"SKIP_SAVE"},
                                description="Lights to bake, e.g. lights=[{'name': 'Area'}]")
-    mode: EnumProperty(name="Bake", items=MODE_ITEMS, options=_SKIP, description="What the lightmap stores")
+    mode: EnumProperty(name="Bake", items=enums.MODE_ITEMS, options=_SKIP, description="What the lightmap stores")
     per_light: BoolProperty(name="One Map per Light", options=_SKIP, description="A separate shadow map per light")
-    resolution: IntProperty(name="Resolution", default=512, min=1, max=MAX_RESOLUTION, options=_SKIP,
+    resolution: IntProperty(name="Resolution", default=DEFAULT_RESOLUTION, min=1, max=MAX_RESOLUTION, options=_SKIP,
                             description="Lightmap width and height in texels")
     texel_density: FloatProperty(name="Texels per Metre", default=0.0, min=0.0, options=_SKIP,
                                  description="Size lightmaps by surface area (0 = use Resolution)")
     uv_map: StringProperty(name="UV Map", options=_SKIP, description="UV map to bake into")
-    quality: EnumProperty(name="Quality", items=QUALITY_ITEMS, default="PAPER", options=_SKIP,
+    quality: EnumProperty(name="Quality", items=enums.QUALITY_ITEMS, default=enums.DEFAULT_QUALITY.upper(), options=_SKIP,
                           description="Tolerance preset")
-    epsilon: FloatProperty(name="\u03b5", default=0.05, min=0.001, max=0.999, options=_SKIP,
+    epsilon: FloatProperty(name="\u03b5", default=DEFAULT_TOLERANCES.epsilon, min=0.001, max=0.999, options=_SKIP,
                            description="Edge tolerance")
-    nu: FloatProperty(name="\u03bd", default=0.25, min=0.001, max=0.999, options=_SKIP, description="Gap tolerance")
-    mu: FloatProperty(name="\u03bc", default=0.333, min=0.001, max=0.999, options=_SKIP,
+    nu: FloatProperty(name="\u03bd", default=DEFAULT_TOLERANCES.nu, min=0.001, max=0.999, options=_SKIP, description="Gap tolerance")
+    mu: FloatProperty(name="\u03bc", default=DEFAULT_TOLERANCES.mu, min=0.001, max=0.999, options=_SKIP,
                       description="Minimum tolerance")
     seed: IntProperty(name="Seed", default=0, min=0, options=_SKIP, description="Random seed")
-    margin: IntProperty(name="Margin", default=16, min=0, options=_SKIP, description="Dilation margin in texels")
-    backend: EnumProperty(name="Ray Tracer", items=BACKEND_ITEMS, default="auto", options=_SKIP,
+    margin: IntProperty(name="Margin", default=DEFAULT_MARGIN, min=0, max=MAX_MARGIN, options=_SKIP, description="Dilation margin in texels")
+    backend: EnumProperty(name="Ray Tracer", items=enums.BACKEND_ITEMS, default="auto", options=_SKIP,
                           description="Visibility backend")
     output_dir: StringProperty(name="Output Folder", subtype="DIR_PATH", options=_SKIP,
                                description="Folder for the lightmap files (empty = no files)")
-    file_format: EnumProperty(name="File Format", items=FORMAT_ITEMS, default="EXR", options=_SKIP,
+    file_format: EnumProperty(name="File Format", items=enums.FORMAT_ITEMS, default="EXR", options=_SKIP,
                               description="File type")
     half_float: BoolProperty(name="Half Float", options=_SKIP, description="Half-precision EXR")
     overwrite: BoolProperty(name="Overwrite", options=_SKIP, description="Replace existing files")
@@ -249,15 +103,14 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
         if context.scene is None or not hasattr(context.scene, "penumbra"):
             cls.poll_message_set("No scene")
             return False
-        if _running is not None and _running.running:
+        running = modal_driver.running_driver()
+        if running is not None and running.running:
             cls.poll_message_set("A Penumbra bake is already running")
             return False
         # In the UI the button is greyed out with the first pre-bake error;
-        # from scripts (no area) the call may carry overrides, so BakeJob's
+        # from scripts (no area) the call may carry overrides, so the job's
         # own validation decides.
         if getattr(context, "area", None) is not None:
-            from .panels import cached_precheck
-
             errors = [m for sev, m in cached_precheck(context) if sev == "ERROR"]
             if errors:
                 cls.poll_message_set(errors[0])
@@ -266,8 +119,6 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
 
     # -- request -----------------------------------------------------------
     def build_request(self, context) -> BakeRequest:
-        from .properties import request_from_scene, resolve_output_dir
-
         req = request_from_scene(context.scene, context)
         props = self.properties
         changes = {}
@@ -300,24 +151,20 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
 
     # -- script path -------------------------------------------------------
     def execute(self, context):
-        global _running
-        BakeError = bake_error_class()
         try:
             driver = ModalBakeDriver(context, self.build_request(context), budget=3600.0)
-            _running = driver
+            modal_driver.set_running(driver)
             outcome = driver.run()
         except BakeError as exc:
             self.report({"ERROR"}, f"Penumbra: {exc}")
             return {"CANCELLED"}
         finally:
-            _running = None
+            modal_driver.set_running(None)
         self._report_outcome(outcome)
         return {"FINISHED"}
 
     # -- interactive path --------------------------------------------------
     def invoke(self, context, event):
-        global _running
-        BakeError = bake_error_class()
         try:
             self._driver = ModalBakeDriver(context, self.build_request(context))
         except BakeError as exc:
@@ -325,16 +172,16 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         if context.window is None or bpy.app.background:  # no event loop: bake now
             try:
-                _running = self._driver
+                modal_driver.set_running(self._driver)
                 outcome = self._driver.run()
             except BakeError as exc:
                 self.report({"ERROR"}, f"Penumbra: {exc}")
                 return {"CANCELLED"}
             finally:
-                _running = None
+                modal_driver.set_running(None)
             self._report_outcome(outcome)
             return {"FINISHED"}
-        _running = self._driver
+        modal_driver.set_running(self._driver)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.05, window=context.window)
         wm.progress_begin(0, 1000)
@@ -350,7 +197,6 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
         _tag_redraw(context)
 
     def _cleanup(self, context):
-        global _running
         wm = context.window_manager
         if self._timer is not None:
             wm.event_timer_remove(self._timer)
@@ -359,7 +205,7 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
         ws = getattr(context, "workspace", None)
         if ws is not None:
             ws.status_text_set(None)
-        _running = None
+        modal_driver.set_running(None)
         _tag_redraw(context)
 
     def modal(self, context, event):
@@ -370,7 +216,6 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        BakeError = bake_error_class()
         try:
             finished = self._driver.tick()
         except BakeError as exc:

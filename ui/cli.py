@@ -18,7 +18,11 @@ import os
 import sys
 
 from ..core.settings import DEFAULT_QUALITY, QUALITY_PRESETS
-from ..pipeline.request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
+from ..pipeline.enums import BACKENDS, FORMATS, MODES
+from ..pipeline.request import (
+    DEFAULT_MARGIN, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, DEFAULT_UV_MAP, MAX_MARGIN, MAX_RESOLUTION, MAX_WORKERS,
+    BakeRequest,
+)
 
 PROG = "penumbra"
 DEBUG_HINT = "(run with PENUMBRA_DEBUG=1 for the traceback)"
@@ -130,24 +134,24 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("size")
     size = g.add_mutually_exclusive_group()
     size.add_argument("--resolution", type=_int_range(1, MAX_RESOLUTION, "resolution"), metavar="N",
-                      help=f"lightmap width and height in texels, 1..{MAX_RESOLUTION} (default 512)")
+                      help=f"lightmap width and height in texels, 1..{MAX_RESOLUTION} (default {DEFAULT_RESOLUTION})")
     size.add_argument("--texel-density", type=_positive, metavar="D",
                       help="size each lightmap by surface area: D texels per metre")
     g.add_argument("--uv-map", metavar="NAME",
                    help="UV map to bake into (default: \"Lightmap\", else the active render UV map)")
-    g.add_argument("--margin", type=_int_range(0, 1024, "margin"), metavar="N",
-                   help="texels to extend colours past UV island edges (default 16)")
+    g.add_argument("--margin", type=_int_range(0, MAX_MARGIN, "margin"), metavar="N",
+                   help=f"texels to extend colours past UV island edges, 0..{MAX_MARGIN} (default {DEFAULT_MARGIN})")
     g = p.add_argument_group("quality")
     g.add_argument("--quality", type=_choice(QUALITY_PRESETS), metavar="|".join(QUALITY_PRESETS),
                    help=f"tolerance preset: draft is fastest, paper is the paper's algorithm alone (no "
                         f"repairs), standard adds outline refinement and subdivision ({DEFAULT_QUALITY} "
                         f"is the default), high is finest")
     g.add_argument("--epsilon", type=_open_unit, metavar="E",
-                   help="edge tolerance in (0, 1), overrides the preset (paper and standard: 0.05)")
+                   help=f"edge tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.epsilon:g})")
     g.add_argument("--nu", type=_open_unit, metavar="V",
-                   help="gap tolerance in (0, 1), overrides the preset (paper and standard: 0.25)")
+                   help=f"gap tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.nu:g})")
     g.add_argument("--mu", type=_open_unit, metavar="M",
-                   help="minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: 0.333)")
+                   help=f"minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.mu:g})")
     g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",
@@ -156,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--backend", type=_choice(BACKENDS), metavar="|".join(BACKENDS),
                    help="ray tracer: embree (fast, needs the Embree wheel), bvh (Blender's own), "
                         "auto picks embree when available (default)")
-    g.add_argument("--workers", type=_int_range(0, 64, "workers"), metavar="N",
+    g.add_argument("--workers", type=_int_range(0, MAX_WORKERS, "workers"), metavar="N",
                    help="worker processes baking at once with Embree (default 0: one per core, up to 8; "
                         "1: this process alone); the pixels are the same")
     g = p.add_argument_group("files")
@@ -187,7 +191,7 @@ def default_receivers(scene, uv_map: str = "") -> list:
     settings = getattr(scene, "penumbra", None)
     if settings is not None and settings.receivers_source == "COLLECTION" and settings.receivers_collection:
         return sorted({o.name for o in settings.receivers_collection.all_objects if o.type == "MESH"})
-    name = uv_map or "Lightmap"
+    name = uv_map or DEFAULT_UV_MAP
     return sorted(o.name for o in scene.objects
                   if o.type == "MESH" and o.data is not None and name in o.data.uv_layers)
 
@@ -263,15 +267,15 @@ def _err(msg):
 def run_bake(args) -> int:
     import bpy
 
-    from .bake_operator import ModalBakeDriver, bake_error_class, outcome_summary, progress_text
+    from ..pipeline.modal_driver import ModalBakeDriver, outcome_summary, progress_text
+    from ..pipeline.validation import BakeError
 
-    BakeError = bake_error_class()
     _ensure_registered()
     open_blend(args.blend)
     scene = bpy.data.scenes.get(args.scene) if args.scene else bpy.context.scene
     if scene is None:
         raise CliError(f"no scene named {args.scene!r} in {args.blend}")
-    # BakeJob checks the folder and makes it (and only) when the bake ends.
+    # The job checks the folder and makes it (and only) when the bake ends.
     request = dataclasses.replace(request_from_args(args, scene), create_output_dir=True)
     driver = None
     try:

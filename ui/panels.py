@@ -2,79 +2,15 @@
 sidebar tab "Penumbra".
 
 Both show the same content (one mixin per panel kind): the Bake button with
-the pre-bake checks (``bake_job.precheck``) above it, the progress bar while
+the pre-bake checks (``pipeline/precheck.py``, cached by ``precheck_cache``) above it, the progress bar while
 a bake runs, and sub-panels for lights, receivers, quality and output.
 """
 from __future__ import annotations
 
 import bpy
 
-from .properties import request_from_scene
-
-# --------------------------------------------------------------------------
-# Pre-bake checks, cached: panels redraw often and poll() runs on every draw
-# --------------------------------------------------------------------------
-
-_generation = 0
-_cache: dict = {"key": None, "result": []}
-
-
-@bpy.app.handlers.persistent
-def _bump_generation(*_args):
-    global _generation
-    _generation += 1
-
-
-def _precheck_function():
-    try:
-        from .bake_operator import bake_job_module
-
-        return bake_job_module().precheck
-    except (ImportError, AttributeError):
-        return None
-
-
-def cached_precheck(context) -> list:
-    """[(severity, message)] for the scene's current settings; recomputed
-    only after the scene changed (depsgraph update) or the request did."""
-    scene = context.scene
-    if scene is None or not hasattr(scene, "penumbra"):
-        return []
-    try:
-        request = request_from_scene(scene, context)
-    except Exception as exc:  # never break drawing
-        return [("ERROR", f"Settings cannot be read: {exc}")]
-    key = (scene.name, _generation, bpy.data.filepath, repr(request))
-    if _cache["key"] == key:
-        return _cache["result"]
-    fn = _precheck_function()
-    result = []
-    if fn is not None:
-        try:
-            result = list(fn(scene, request))
-        except Exception as exc:
-            result = [("ERROR", f"Pre-bake check failed: {exc}")]
-    elif not request.objects:
-        result = [("ERROR", "No receivers: select mesh objects or choose a collection")]
-    _cache["key"], _cache["result"] = key, result
-    return result
-
-
-def handlers():
-    return [bpy.app.handlers.depsgraph_update_post, bpy.app.handlers.load_post]
-
-
-def add_handlers():
-    for h in handlers():
-        if _bump_generation not in h:
-            h.append(_bump_generation)
-
-
-def remove_handlers():
-    for h in handlers():
-        while _bump_generation in h:
-            h.remove(_bump_generation)
-
+from ..pipeline.modal_driver import running_driver
+from .precheck_cache import cached_precheck
 
 # --------------------------------------------------------------------------
 # Lights list
@@ -107,8 +43,6 @@ class PENUMBRA_UL_lights(bpy.types.UIList):
 # --------------------------------------------------------------------------
 
 def draw_main(layout, context):
-    from .bake_operator import running_driver
-
     driver = running_driver()
     if driver is not None and driver.running:
         col = layout.column()

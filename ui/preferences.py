@@ -10,17 +10,14 @@ from __future__ import annotations
 import bpy
 from bpy.props import EnumProperty, IntProperty
 
-from ..pipeline.request import MAX_RESOLUTION
+from ..pipeline import enums
+from ..pipeline.request import MAX_RESOLUTION, MAX_WORKERS, MIN_CHUNK_POINTS, Preferences
 
 # The add-on's package is the parent of ``ui`` ("penumbra" in tests,
 # "bl_ext.<repo>.penumbra" under the extension platform).
 ADDON_PACKAGE = __package__.rpartition(".")[0]
 
-BACKEND_ITEMS = [
-    ("auto", "Automatic", "Use Embree when it is available on this computer, otherwise Blender's own BVH"),
-    ("embree", "Embree", "Intel Embree ray tracing: about ten times faster. Fails if Embree is not installed"),
-    ("bvh", "Blender BVH", "Blender's built-in ray tracer: always available, slower"),
-]
+_DEFAULTS = Preferences()
 
 
 class PenumbraPreferences(bpy.types.AddonPreferences):
@@ -28,14 +25,14 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
 
     backend: EnumProperty(
         name="Ray Tracer",
-        items=BACKEND_ITEMS,
-        default="auto",
+        items=enums.BACKEND_ITEMS,
+        default=_DEFAULTS.backend,
         description="Which ray tracer tests whether the light is blocked",
     )
     chunk_points: IntProperty(
         name="Texels per Step",
-        default=32768,
-        min=256,
+        default=_DEFAULTS.chunk_points,
+        min=MIN_CHUNK_POINTS,
         soft_max=1 << 20,
         description=(
             "How many texels are baked between progress updates. Smaller keeps Blender more "
@@ -44,9 +41,9 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
     )
     workers: IntProperty(
         name="Worker Processes",
-        default=0,
+        default=_DEFAULTS.workers,
         min=0,
-        max=64,
+        max=MAX_WORKERS,
         description=(
             "Processes baking at once with Embree, each on its own core (0: one per core, up to 8; "
             "1: only Blender itself). Fewer leave cores free for other work; the result is the same"
@@ -54,7 +51,7 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
     )
     default_resolution: IntProperty(
         name="Default Resolution",
-        default=512,
+        default=_DEFAULTS.default_resolution,
         min=1,
         max=MAX_RESOLUTION,
         subtype="PIXEL",
@@ -70,16 +67,6 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
         layout.prop(self, "default_resolution")
 
 
-class _Defaults:
-    """Stand-in with the preference defaults when the add-on is registered
-    without being enabled (tests, the repo launcher)."""
-
-    backend = "auto"
-    chunk_points = 32768
-    workers = 0
-    default_resolution = 512
-
-
 def get_preferences(context=None):
     """The add-on's preferences, or their defaults when not enabled."""
     ctx = context if context is not None else bpy.context
@@ -87,7 +74,7 @@ def get_preferences(context=None):
     addon = prefs.addons.get(ADDON_PACKAGE) if prefs is not None else None
     if addon is not None and addon.preferences is not None:
         return addon.preferences
-    return _Defaults()
+    return _DEFAULTS  # not enabled as an add-on (tests, the repo launcher): the defaults
 
 
 classes = (PenumbraPreferences,)

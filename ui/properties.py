@@ -20,36 +20,24 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.settings import DEFAULT_QUALITY, PRESET_DESCRIPTIONS, QUALITY_PRESETS, Settings
-from ..pipeline.request import MAX_RESOLUTION, BakeRequest
-
-DEFAULT_UV_MAP = "Lightmap"
+from ..core.settings import DEFAULT_QUALITY, Settings
+from ..pipeline import enums
+from ..pipeline.gather import light_kind
+from ..pipeline.request import (
+    DEFAULT_MARGIN, DEFAULT_OUTPUT_DIR, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, MAX_MARGIN,
+    MAX_RESOLUTION, BakeRequest,
+)
+from ..pipeline.validation import resolve_output_dir
 
 
 # --------------------------------------------------------------------------
 # Lights: which scene objects cast light, as the panel's list shows them
 # --------------------------------------------------------------------------
 
-def is_emissive_mesh(obj) -> bool:
-    """True when a mesh object has a material that emits light (judged as
-    the bake judges it: ``pipeline.gather.material_emission``)."""
-    if obj is None or obj.type != "MESH":
-        return False
-    from ..pipeline.gather import material_emission
-
-    return any(
-        slot.material is not None and float(material_emission(slot.material).max()) > 0.0
-        for slot in obj.material_slots
-    )
-
-
 def is_penumbra_light(obj) -> bool:
-    """Area lamps and emissive meshes are the lights Penumbra bakes."""
-    if obj is None:
-        return False
-    if obj.type == "LIGHT":
-        return obj.data is not None and obj.data.type == "AREA"
-    return is_emissive_mesh(obj)
+    """Area lamps and emissive meshes are the lights Penumbra bakes
+    (``pipeline.gather.light_kind`` decides, for the bake too)."""
+    return light_kind(obj) is not None
 
 
 def scene_lights(scene) -> list:
@@ -76,12 +64,8 @@ class PenumbraLightItem(bpy.types.PropertyGroup):
 # Quality presets
 # --------------------------------------------------------------------------
 
-# Derived from core.settings' one table of presets; Custom = the default
-# preset's repairs with your own tolerances.
-QUALITY_ITEMS = [(name.upper(), name.capitalize(), PRESET_DESCRIPTIONS[name]) for name in QUALITY_PRESETS] + [
-    ("CUSTOM", "Custom", f"Your own tolerance values (set below), with the {DEFAULT_QUALITY} preset's repairs"),
-]
-CUSTOM_INDEX = len(QUALITY_PRESETS)  # the enum's integer value of CUSTOM
+QUALITY_ITEMS = enums.QUALITY_ITEMS_WITH_CUSTOM
+CUSTOM_INDEX = enums.CUSTOM_INDEX  # the enum's integer value of CUSTOM
 
 
 def preset_values(quality: str) -> tuple[float, float, float]:
@@ -158,7 +142,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     resolution: IntProperty(
         name="Resolution",
-        default=512,
+        default=DEFAULT_RESOLUTION,
         min=1,
         max=MAX_RESOLUTION,
         soft_min=16,
@@ -185,7 +169,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     epsilon: FloatProperty(
         name="Edge Tolerance (\u03b5)",
-        default=0.05,
+        default=DEFAULT_TOLERANCES.epsilon,
         min=0.001,
         max=0.999,
         soft_max=0.5,
@@ -198,7 +182,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     nu: FloatProperty(
         name="Gap Tolerance (\u03bd)",
-        default=0.25,
+        default=DEFAULT_TOLERANCES.nu,
         min=0.001,
         max=0.999,
         soft_max=0.5,
@@ -211,7 +195,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     mu: FloatProperty(
         name="Minimum Tolerance (\u03bc)",
-        default=0.333,
+        default=DEFAULT_TOLERANCES.mu,
         min=0.001,
         max=0.999,
         soft_max=0.5,
@@ -226,11 +210,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     # --- what to bake ---
     mode: EnumProperty(
         name="Bake",
-        items=[
-            ("shadow", "Shadow", "How much of the light reaches each texel: 1 = fully lit, 0 = fully in shadow"),
-            ("irradiance", "Irradiance", "Direct light arriving at each texel, in colour, as Cycles' direct diffuse bake"),
-            ("shadowmask", "Shadow Mask", "One shadow value per light in the colour channels (up to four lights)"),
-        ],
+        items=enums.MODE_ITEMS,
         default="shadow",
         description="What the lightmap stores",
     )
@@ -264,8 +244,9 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     margin: IntProperty(
         name="Margin",
-        default=16,
+        default=DEFAULT_MARGIN,
         min=0,
+        max=MAX_MARGIN,
         soft_max=64,
         subtype="PIXEL",
         description="How many texels the baked colours are spread past the edges of each UV island, so filtering does not bleed in black",
@@ -278,7 +259,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     # --- output ---
     output_dir: StringProperty(
         name="Output Folder",
-        default="//lightmaps/",
+        default=DEFAULT_OUTPUT_DIR,
         subtype="DIR_PATH",
         description=(
             "Folder the lightmap files are saved to. \"//\" means next to the .blend file. "
@@ -287,10 +268,7 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     )
     file_format: EnumProperty(
         name="File Format",
-        items=[
-            ("EXR", "OpenEXR", "Floating point: keeps values above 1 (use for irradiance)"),
-            ("PNG", "PNG", "16 bits per channel, values clamped to 0..1 (fine for shadow maps)"),
-        ],
+        items=enums.FORMAT_ITEMS,
         default="EXR",
         description="File type the lightmaps are saved as",
     )
@@ -378,18 +356,6 @@ def light_names(scene) -> list | None:
     if len(settings.lights) == 0:
         return None
     return [item.object.name for item in settings.lights if item.include and item.object is not None]
-
-
-def resolve_output_dir(path: str) -> str:
-    """Absolute folder for a "//"-relative path when the .blend is saved;
-    unchanged otherwise (so BakeJob/precheck can report the unsaved file)."""
-    if not path:
-        return ""
-    if path.startswith("//"):
-        if not bpy.data.filepath:
-            return path
-        return bpy.path.abspath(path)
-    return bpy.path.abspath(path)
 
 
 def _tolerance(value) -> float:
