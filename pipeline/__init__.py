@@ -1,1 +1,1 @@
-"""Blender glue with no UI: bake requests and their validation, gathering the scene into plain arrays, the lightmap and camera jobs, outputs, images."""
+"""Blender glue with no UI: the bake request, its validation and precheck, gathering the scene, the job skeleton and its lightmap and camera jobs, the modal driver, outputs."""

@@ -12,6 +12,7 @@ along rows, so bands never change an answer).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from ..core.parallel.point_baker import PointSet
 from ..core.points import raster
 from . import gather, outputs, validation
-from .job import TESTS_HISTOGRAM_EDGES, BakeOutcome, Job  # noqa: F401  (the stats' bins, used by tests)
+from .job import BakeOutcome, Job
 from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
 
@@ -117,10 +118,10 @@ class LightmapJob(Job):
     def _start_band(self, target, band):
         r = self._by_name[target]
         rm = r.mesh
-        t0 = self._clock()
+        t0 = time.perf_counter()
         tex = raster.rasterize(rm.uv, rm.positions, rm.normals, (r.resolution, r.resolution),
                                margin=self.request.margin, islands=r.islands, rows=band)
-        self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + self._clock() - t0
+        self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + time.perf_counter() - t0
         if r.mask is None:
             r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
             fill = 0.0 if self.request.mode == "irradiance" else 1.0
@@ -193,12 +194,6 @@ class LightmapJob(Job):
                 "files": [self.paths[key] for (key, _, _, _) in r.outputs if key in self.paths],
             })
         return {"receivers": receivers}
-
-    @staticmethod
-    def _clock() -> float:
-        import time
-
-        return time.perf_counter()
 
 
 BakeJob = LightmapJob  # the name scripts and benchmarks know it by

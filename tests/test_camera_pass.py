@@ -9,7 +9,7 @@ bpy = pytest.importorskip("bpy")
 from penumbra.core.parallel.point_baker import PointBaker, PointSet  # noqa: E402
 from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
 from penumbra.pipeline import blender_compat, outputs# noqa: E402
-from penumbra.pipeline.lightmap_job import BakeError  # noqa: E402
+from penumbra.pipeline.validation import BakeError  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 from penumbra.pipeline.camera_job import (  # noqa: E402
     CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, camera_hits, config_colours, gather_camera,

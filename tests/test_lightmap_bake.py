@@ -17,7 +17,8 @@ from penumbra.core.sources.configurations import CONFIG_NAMES  # noqa: E402
 from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
 from penumbra.pipeline import gather# noqa: E402
 from penumbra.dev import demo# noqa: E402
-from penumbra.pipeline.lightmap_job import TESTS_HISTOGRAM_EDGES, BakeJob  # noqa: E402
+from penumbra.pipeline.job import TESTS_HISTOGRAM_EDGES  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeJob  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
 RES = 64

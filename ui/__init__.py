@@ -1,9 +1,4 @@
-"""Penumbra's user interface: scene settings, add-on preferences, panels, the
-Bake operator (``penumbra.bake``) and the headless command
-(``blender --command penumbra``).
-
-``register`` attaches the settings group as ``bpy.types.Scene.penumbra``.
-"""
+"""Every bpy.types class and entry point: scene settings, preferences, panels, the Bake operator and the headless command; ``register`` attaches the settings as ``Scene.penumbra``."""
 import bpy
 
 from . import bake_operator, cli, panels, precheck_cache, preferences, properties

@@ -149,10 +149,10 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
         for w in getattr(outcome, "warnings", []) or []:
             self.report({"WARNING"}, f"Penumbra: {w}")
 
-    # -- script path -------------------------------------------------------
-    def execute(self, context):
+    def _run_to_end(self, make_driver):
+        """Bake at once (no event loop): the operator's result."""
         try:
-            driver = ModalBakeDriver(context, self.build_request(context), budget=3600.0)
+            driver = make_driver()
             modal_driver.set_running(driver)
             outcome = driver.run()
         except BakeError as exc:
@@ -163,6 +163,10 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
         self._report_outcome(outcome)
         return {"FINISHED"}
 
+    # -- script path -------------------------------------------------------
+    def execute(self, context):
+        return self._run_to_end(lambda: ModalBakeDriver(context, self.build_request(context), budget=3600.0))
+
     # -- interactive path --------------------------------------------------
     def invoke(self, context, event):
         try:
@@ -171,16 +175,7 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
             self.report({"ERROR"}, f"Penumbra: {exc}")
             return {"CANCELLED"}
         if context.window is None or bpy.app.background:  # no event loop: bake now
-            try:
-                modal_driver.set_running(self._driver)
-                outcome = self._driver.run()
-            except BakeError as exc:
-                self.report({"ERROR"}, f"Penumbra: {exc}")
-                return {"CANCELLED"}
-            finally:
-                modal_driver.set_running(None)
-            self._report_outcome(outcome)
-            return {"FINISHED"}
+            return self._run_to_end(lambda: self._driver)
         modal_driver.set_running(self._driver)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.05, window=context.window)

@@ -5,7 +5,7 @@
 
 Both call ``main(argv)`` with argv starting at the subcommand ("bake"); it
 opens the file, builds a ``BakeRequest`` from the scene's Penumbra settings
-overridden by the flags, and runs the same ``BakeJob`` as the panel's Bake
+overridden by the flags, and runs the same job (``pipeline/job.py``) as the panel's Bake
 button. Exit status: 0 done, 1 the bake failed (one line on stderr), 2 bad
 arguments, 130 interrupted (nothing written).
 """
