@@ -115,6 +115,7 @@ class Job:
 
     message_prefix = ""
     mode_name = ""  # the stats' "mode"; "" = the request's
+    stats_suffix = "_stats"  # the stats file: <scene><suffix>.json in the output folder
     # Fewer points than this in a whole job bake in Blender's process:
     # starting a worker (an interpreter, numpy, the scene) costs about as
     # much as baking this many points.
@@ -282,8 +283,6 @@ class Job:
                 if img is not None and not img.get(IMAGE_TAG):
                     raise BakeError(f"an image named {name!r} exists and was not made by Penumbra; "
                                     "rename it or turn on overwrite")
-
-    stats_suffix = "_stats"
 
     # -- stepping ---------------------------------------------------------
     @property

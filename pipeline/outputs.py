@@ -35,7 +35,8 @@ import tempfile
 
 import numpy as np
 
-IMAGE_FORMATS = ("exr", "png")
+from .enums import FORMATS as IMAGE_FORMATS
+
 _WINDOWS_RESERVED = {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)), *(f"LPT{i}" for i in range(1, 10))}
 _BAD_CHARS = re.compile(r'[\x00-\x1f\x7f/\\:*?"<>|]')
 _MAX_NAME = 120

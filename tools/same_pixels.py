@@ -60,32 +60,25 @@ def child(tree: pathlib.Path, out: pathlib.Path, demo_res: int, room_res: int) -
 
     demo = _first_module("penumbra.dev.demo", "penumbra.operators.demo")
 
-    def bake(case, fn, **kw):
+    def bake(case, fn, *args, **settings):
+        """``fn(*args)`` (an API bake) writing into its own folder; its arrays saved."""
         folder = out / case
         folder.mkdir(parents=True)
-        result = fn(write=True, output_dir=str(folder), **kw)
+        result = fn(*args, settings=api.BakeSettings(workers=1, **settings), write=True, output_dir=str(folder))
         np.savez(out / f"{case}.npz", **{k.replace("/", "|"): v for k, v in result.arrays.items()})
 
     demo.build_fig7_scene()
-    S = api.BakeSettings
-    bake("demo_shadow", lambda **kw: api.bake_lightmaps(["Floor"], settings=S(resolution=demo_res, seed=1, workers=1,
-                                                                              output_dir=kw.pop("output_dir")), **kw))
-    bake("demo_irradiance", lambda **kw: api.bake_lightmaps(
-        ["Floor"], settings=S(mode="irradiance", resolution=demo_res, seed=2, workers=1,
-                              output_dir=kw.pop("output_dir")), **kw))
+    bake("demo_shadow", api.bake_lightmaps, ["Floor"], resolution=demo_res, seed=1)
+    bake("demo_irradiance", api.bake_lightmaps, ["Floor"], mode="irradiance", resolution=demo_res, seed=2)
     sc = bpy.context.scene
     sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 64, 48, 100
-    bake("demo_camera", lambda **kw: api.bake_camera_pass(settings=S(seed=3, workers=1, output_dir=kw.pop("output_dir")),
-                                                          **kw))
+    bake("demo_camera", api.bake_camera_pass, None, seed=3)
 
     sys.path.insert(0, str(tree / "bench"))
     room_scene = importlib.import_module("room_scene")
     names = room_scene.build_room()
-    bake("room_irradiance", lambda **kw: api.bake_lightmaps(
-        names, settings=S(mode="irradiance", resolution=room_res, workers=1, output_dir=kw.pop("output_dir")), **kw))
-    bake("room_shadow_per_light", lambda **kw: api.bake_lightmaps(
-        names, settings=S(per_light=True, resolution=room_res, seed=4, workers=1, output_dir=kw.pop("output_dir")),
-        **kw))
+    bake("room_irradiance", api.bake_lightmaps, names, mode="irradiance", resolution=room_res)
+    bake("room_shadow_per_light", api.bake_lightmaps, names, per_light=True, resolution=room_res, seed=4)
 
 
 # ---------------------------------------------------------------- comparing

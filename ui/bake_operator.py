@@ -81,7 +81,7 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
                       description="Minimum tolerance")
     seed: IntProperty(name="Seed", default=0, min=0, options=_SKIP, description="Random seed")
     margin: IntProperty(name="Margin", default=DEFAULT_MARGIN, min=0, max=MAX_MARGIN, options=_SKIP, description="Dilation margin in texels")
-    backend: EnumProperty(name="Ray Tracer", items=enums.BACKEND_ITEMS, default="auto", options=_SKIP,
+    backend: EnumProperty(name="Ray Tracer", items=enums.BACKEND_ITEMS, default=enums.BACKENDS[0], options=_SKIP,
                           description="Visibility backend")
     output_dir: StringProperty(name="Output Folder", subtype="DIR_PATH", options=_SKIP,
                                description="Folder for the lightmap files (empty = no files)")

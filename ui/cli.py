@@ -27,10 +27,10 @@ from ..pipeline.request import (
 PROG = "penumbra"
 DEBUG_HINT = "(run with PENUMBRA_DEBUG=1 for the traceback)"
 
-EPILOG = """\
+EPILOG = f"""\
 examples:
   penumbra bake level.blend --output lightmaps/
-      bake every mesh with a "Lightmap" UV map, 512x512 shadow maps, EXR
+      bake every mesh with a "{DEFAULT_UV_MAP}" UV map, {DEFAULT_RESOLUTION}x{DEFAULT_RESOLUTION} shadow maps, EXR
   penumbra bake level.blend --output out/ --objects Floor Wall --lights Key \\
       --mode irradiance --resolution 1024 --quality high --seed 7 --stats out/stats.json
   blender --background --command penumbra bake level.blend --output out/

@@ -10,6 +10,7 @@ from __future__ import annotations
 import bpy
 
 from ..pipeline.modal_driver import running_driver
+from ..pipeline.request import DEFAULT_UV_MAP
 from .precheck_cache import cached_precheck
 
 # --------------------------------------------------------------------------
@@ -78,7 +79,7 @@ def draw_receivers(layout, context):
     if settings.receivers_source == "COLLECTION":
         layout.prop(settings, "receivers_collection")
     try:
-        layout.prop(settings, "uv_map", placeholder="Lightmap")
+        layout.prop(settings, "uv_map", placeholder=DEFAULT_UV_MAP)
     except TypeError:  # "placeholder" is newer than some 4.x releases
         layout.prop(settings, "uv_map")
     layout.prop(settings, "resolution_mode")
