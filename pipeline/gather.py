@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from ..core.light import PolygonLight
-from . import blender_compat
+from . import blender_compat, validation
 from .request import DEFAULT_UV_MAP
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
@@ -508,18 +508,10 @@ def gather_receiver(depsgraph, obj, uv_map=None, drop_degenerate: bool = False) 
     nmat = np.linalg.inv(mat[:3, :3]).T
     nrm = cn.reshape(nl, 3)[tri_l] @ nmat.T
     nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
-    finite = np.all(np.isfinite(pos), axis=(1, 2)) & np.all(np.isfinite(uv), axis=(1, 2)) & np.all(np.isfinite(nrm), axis=(1, 2))
-    if not np.all(finite):
-        raise ValueError(f"receiver {name!r}: {int((~finite).sum())} of {len(finite)} triangles have NaN or infinite positions, normals or UVs")
-    area2 = np.linalg.norm(np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]), axis=1)
-    s = scene_scale(pos.reshape(-1, 3))
-    degenerate = ~(area2 > 1e-12 * s * s)
+    problems, degenerate = validation.triangle_problems(name, pos, uv, scene_scale(pos), nrm)
+    if problems and not (drop_degenerate and np.any(degenerate)):
+        raise ValueError(problems[0][1])
     if np.any(degenerate):
-        if not drop_degenerate:
-            raise ValueError(
-                f"receiver {name!r}: {int(degenerate.sum())} of {len(degenerate)} triangles have zero area "
-                "(merge by distance or dissolve degenerate faces)"
-            )
         keep = ~degenerate
         uv, pos, nrm, tri_p = uv[keep], pos[keep], nrm[keep], tri_p[keep]
     return ReceiverMesh(name, uv_map, uv, pos, nrm, tri_p, mat_idx[tri_p])

@@ -131,21 +131,11 @@ def _receiver_geometry_problems(obj, layer, request: BakeRequest) -> list:
     name = obj.name
     if len(tv) == 0:
         return [("ERROR", f"receiver {name!r} has no faces")]
-    finite_v = np.all(np.isfinite(co_w), axis=1)
-    finite_uv = np.all(np.isfinite(uv), axis=1)
-    if not (finite_v.all() and finite_uv.all()):
-        bad = ~(finite_v[tv].all(axis=1) & finite_uv[tl].all(axis=1))
-        return [("ERROR", f"receiver {name!r}: {int(bad.sum())} of {len(bad)} triangles have NaN or infinite "
-                          "positions or UVs")]
-    out = []
-    mask = np.zeros(len(co_w), dtype=bool)
-    mask[tv] = True
-    s = gather.scene_scale(co_w[mask])
-    degenerate = ~(_triangle_area2(co_w[tv]) > 1e-12 * s * s)
-    if np.any(degenerate):
-        out.append(("ERROR", f"receiver {name!r}: {int(degenerate.sum())} of {len(degenerate)} triangles have "
-                             "zero area (merge by distance or dissolve degenerate faces)"))
     tuv = uv[tl]
+    positions = co_w[tv]
+    out, degenerate = validation.triangle_problems(name, positions, tuv, gather.scene_scale(positions))
+    if out and not degenerate.any():
+        return out  # non-finite data: nothing more can be judged
     uv_errors = validation.uv_problems(name, layer.name, tuv)
     if uv_errors or len(tl) > _OVERLAP_MAX_TRIANGLES:
         return out + uv_errors

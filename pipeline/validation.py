@@ -196,6 +196,25 @@ def receiver_problems(scene, request: BakeRequest, view_layer) -> tuple[list, li
     return objs, problems
 
 
+def triangle_problems(name: str, positions, uvs, scale: float, normals=None) -> tuple[list, np.ndarray]:
+    """([problems], (T,) degenerate mask) of one receiver's (T, 3, 3)
+    world-space triangles and (T, 3, 2) UVs: NaN or infinite data, or
+    triangles of zero area relative to ``scale`` (both errors)."""
+    finite = np.all(np.isfinite(positions), axis=(1, 2)) & np.all(np.isfinite(uvs), axis=(1, 2))
+    if normals is not None:
+        finite &= np.all(np.isfinite(normals), axis=(1, 2))
+    if not np.all(finite):
+        return [("ERROR", f"receiver {name!r}: {int((~finite).sum())} of {len(finite)} triangles have NaN or "
+                          "infinite positions, normals or UVs")], np.zeros(len(finite), bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        area2 = np.linalg.norm(np.cross(positions[:, 1] - positions[:, 0], positions[:, 2] - positions[:, 0]), axis=1)
+    degenerate = ~(area2 > 1e-12 * scale * scale)
+    if np.any(degenerate):
+        return [("ERROR", f"receiver {name!r}: {int(degenerate.sum())} of {len(degenerate)} triangles have zero "
+                          "area (merge by distance or dissolve degenerate faces)")], degenerate
+    return [], degenerate
+
+
 def uv_problems(name: str, uv_map: str, tri_uv: np.ndarray, overlap=None) -> list:
     """UV checks of one receiver's (T, 3, 2) triangle UVs: outside [0, 1]
     or no UV area (errors), ``overlap`` (the fraction of texels claimed

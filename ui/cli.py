@@ -66,34 +66,23 @@ def _int_range(lo, hi, what):
     return parse
 
 
-def _open_unit(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 < v < 1.0):
-        raise argparse.ArgumentTypeError(f"must be a number strictly between 0 and 1, got {text}")
-    return v
+def _number(ok, what, expected):
+    """A float parser: ``ok(value)`` decides; ``what`` names the number for
+    text that is none, ``expected`` for a value out of range."""
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if not (math.isfinite(v) and ok(v)):
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {text}")
+        return v
+    return parse
 
 
-def _fraction(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1), got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"must be a number from 0 up to (not including) 1, got {text}")
-    return v
-
-
-def _positive(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
+_open_unit = _number(lambda v: 0.0 < v < 1.0, "a number in (0, 1)", "a number strictly between 0 and 1")
+_fraction = _number(lambda v: 0.0 <= v < 1.0, "a number in [0, 1)", "a number from 0 up to (not including) 1")
+_positive = _number(lambda v: v > 0.0, "a positive number", "a positive number")
 
 
 def _choice(options):
