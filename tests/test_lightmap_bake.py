@@ -17,7 +17,8 @@ from penumbra.core.sources.configurations import CONFIG_NAMES  # noqa: E402
 from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
 from penumbra.pipeline import gather# noqa: E402
 from penumbra.dev import demo# noqa: E402
-from penumbra.pipeline.lightmap_job import TESTS_HISTOGRAM_EDGES, BakeJob  # noqa: E402
+from penumbra.pipeline.job import TESTS_HISTOGRAM_EDGES  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeJob  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
 RES = 64
@@ -47,7 +48,7 @@ def test_texels_sit_where_the_uv_map_says(baked):
     expected = (tex.xy + 0.5) / RES * 4.0 - 2.0  # u = (x + 2) / 4 on the 4 m floor
     assert np.abs(tex.points[:, :2] - expected).max() < 1e-9
     assert np.allclose(tex.normals, [0, 0, 1])
-    assert len(job.receivers[0].bands) > 4
+    assert len(job.bands) > 4
 
 
 def test_lightmap_matches_the_exact_reference(baked):
