@@ -111,7 +111,7 @@ def _check_apply(job, request) -> str:
         raise ValueError(f"--save-blend {path!r} is the file being baked; it is never modified: choose another name")
     if os.path.exists(path) and not request.overwrite:
         raise ValueError(f"{path} already exists; turn on overwrite to replace it")
-    from .lightmap_job import check_output_folder
+    from .validation import check_output_folder
 
     check_output_folder(os.path.dirname(path), create=True)
     return path
@@ -119,7 +119,8 @@ def _check_apply(job, request) -> str:
 
 def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
     """The images to bake (see ``Target``), the digests and what changed-only skips."""
-    from .lightmap_job import PENUMBRA_VERSION, _resolution_for
+    from .job import PENUMBRA_VERSION
+    from .lightmap_job import _resolution_for
 
     lights_hex = bake_digest.lights_digest(job.lights)
     prev = {}
@@ -200,10 +201,10 @@ def channel_outputs(target: Target, outs, scene_name: str) -> list:
 
 
 def previous_pixels(outs, resolution: int) -> dict:
-    """The images a previous bake wrote for a page (the unchanged members'
-    texels are kept from them)."""
+    """The images a previous bake wrote for a page, ``outs`` [(key,
+    channel names, path)] (the unchanged members' texels are kept from them)."""
     base = {}
-    for key, chans, path, _ in outs:
+    for key, chans, path in outs:
         pixels, names = outputs.read_image_file(path)
         if pixels.shape[:2] != (resolution, resolution):
             raise ValueError(f"{path} is {pixels.shape[1]} x {pixels.shape[0]}, not the atlas size {resolution}: "
@@ -311,7 +312,8 @@ def _receiver_image(job, name, outcome):
             return img
     for r in job.receivers:
         if r.name == name:
-            key, _, path, image_name = r.outputs[0]
+            key, _, _, image_name = r.outputs[0]
+            path = job.paths.get(key)
             if path:
                 img = bpy.data.images.load(path, check_existing=True)
                 img.colorspace_settings.name = "Non-Color"
@@ -333,7 +335,7 @@ def stats(job) -> dict:
         r = by_name.get(rec["name"])
         if r is not None and not job.request.atlas_size:
             # File names in the output folder (the stats travel with the files).
-            rec["files"] = [os.path.basename(p) for (_, _, p, _) in r.outputs if p]
+            rec["files"] = [os.path.basename(job.paths[key]) for (key, _, _, _) in r.outputs if key in job.paths]
         objects.append(rec)
     out = {"objects": objects, "skipped_unchanged": list(plan.skipped),
            "rebaked": [o["name"] for o in objects if o.get("baked")]}

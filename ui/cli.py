@@ -5,7 +5,7 @@
 
 Both call ``main(argv)`` with argv starting at the subcommand ("bake"); it
 opens the file, builds a ``BakeRequest`` from the scene's Penumbra settings
-overridden by the flags, and runs the same ``BakeJob`` as the panel's Bake
+overridden by the flags, and runs the same job (``pipeline/job.py``) as the panel's Bake
 button. Exit status: 0 done, 1 the bake failed (one line on stderr), 2 bad
 arguments, 130 interrupted (nothing written).
 """
@@ -18,15 +18,19 @@ import os
 import sys
 
 from ..core.settings import DEFAULT_QUALITY, QUALITY_PRESETS
-from ..pipeline.request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
+from ..pipeline.enums import BACKENDS, FORMATS, MODES
+from ..pipeline.request import (
+    DEFAULT_MARGIN, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, DEFAULT_UV_MAP, MAX_MARGIN, MAX_RESOLUTION, MAX_WORKERS,
+    MIN_ATLAS_SIZE, BakeRequest,
+)
 
 PROG = "penumbra"
 DEBUG_HINT = "(run with PENUMBRA_DEBUG=1 for the traceback)"
 
-EPILOG = """\
+EPILOG = f"""\
 examples:
   penumbra bake level.blend --output lightmaps/
-      bake every mesh with a "Lightmap" UV map, 512x512 shadow maps, EXR
+      bake every mesh with a "{DEFAULT_UV_MAP}" UV map, {DEFAULT_RESOLUTION}x{DEFAULT_RESOLUTION} shadow maps, EXR
   penumbra bake level.blend --output out/ --objects Floor Wall --lights Key \\
       --mode irradiance --resolution 1024 --quality high --seed 7 --stats out/stats.json
   blender --background --command penumbra bake level.blend --output out/
@@ -62,34 +66,23 @@ def _int_range(lo, hi, what):
     return parse
 
 
-def _open_unit(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 < v < 1.0):
-        raise argparse.ArgumentTypeError(f"must be a number strictly between 0 and 1, got {text}")
-    return v
+def _number(ok, what, expected):
+    """A float parser: ``ok(value)`` decides; ``what`` names the number for
+    text that is none, ``expected`` for a value out of range."""
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if not (math.isfinite(v) and ok(v)):
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {text}")
+        return v
+    return parse
 
 
-def _fraction(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1), got {text!r}") from None
-    if not (math.isfinite(v) and 0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"must be a number from 0 up to (not including) 1, got {text}")
-    return v
-
-
-def _positive(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return v
+_open_unit = _number(lambda v: 0.0 < v < 1.0, "a number in (0, 1)", "a number strictly between 0 and 1")
+_fraction = _number(lambda v: 0.0 <= v < 1.0, "a number in [0, 1)", "a number from 0 up to (not including) 1")
+_positive = _number(lambda v: v > 0.0, "a positive number", "a positive number")
 
 
 def _choice(options):
@@ -130,24 +123,24 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("size")
     size = g.add_mutually_exclusive_group()
     size.add_argument("--resolution", type=_int_range(1, MAX_RESOLUTION, "resolution"), metavar="N",
-                      help=f"lightmap width and height in texels, 1..{MAX_RESOLUTION} (default 512)")
+                      help=f"lightmap width and height in texels, 1..{MAX_RESOLUTION} (default {DEFAULT_RESOLUTION})")
     size.add_argument("--texel-density", type=_positive, metavar="D",
                       help="size each lightmap by surface area: D texels per metre")
     g.add_argument("--uv-map", metavar="NAME",
                    help="UV map to bake into (default: \"Lightmap\", else the active render UV map)")
-    g.add_argument("--margin", type=_int_range(0, 1024, "margin"), metavar="N",
-                   help="texels to extend colours past UV island edges (default 16)")
+    g.add_argument("--margin", type=_int_range(0, MAX_MARGIN, "margin"), metavar="N",
+                   help=f"texels to extend colours past UV island edges, 0..{MAX_MARGIN} (default {DEFAULT_MARGIN})")
     g = p.add_argument_group("quality")
     g.add_argument("--quality", type=_choice(QUALITY_PRESETS), metavar="|".join(QUALITY_PRESETS),
                    help=f"tolerance preset: draft is fastest, paper is the paper's algorithm alone (no "
                         f"repairs), standard adds outline refinement and subdivision ({DEFAULT_QUALITY} "
                         f"is the default), high is finest")
     g.add_argument("--epsilon", type=_open_unit, metavar="E",
-                   help="edge tolerance in (0, 1), overrides the preset (paper and standard: 0.05)")
+                   help=f"edge tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.epsilon:g})")
     g.add_argument("--nu", type=_open_unit, metavar="V",
-                   help="gap tolerance in (0, 1), overrides the preset (paper and standard: 0.25)")
+                   help=f"gap tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.nu:g})")
     g.add_argument("--mu", type=_open_unit, metavar="M",
-                   help="minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: 0.333)")
+                   help=f"minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.mu:g})")
     g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",
@@ -156,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--backend", type=_choice(BACKENDS), metavar="|".join(BACKENDS),
                    help="ray tracer: embree (fast, needs the Embree wheel), bvh (Blender's own), "
                         "auto picks embree when available (default)")
-    g.add_argument("--workers", type=_int_range(0, 64, "workers"), metavar="N",
+    g.add_argument("--workers", type=_int_range(0, MAX_WORKERS, "workers"), metavar="N",
                    help="worker processes baking at once with Embree (default 0: one per core, up to 8; "
                         "1: this process alone); the pixels are the same")
     g = p.add_argument_group("files")
@@ -170,9 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quiet", "-q", action="store_true", help="no progress lines on stderr")
     g = p.add_argument_group("lightmapping")
     g.add_argument("--unwrap", action="store_true",
-                   help="give receivers without a \"Lightmap\" UV map one (Smart UV Project, margin from the "
-                        "texel size); other UV maps are not touched. Default receivers become every mesh")
-    g.add_argument("--atlas", type=_int_range(16, MAX_RESOLUTION, "atlas size"), metavar="SIZE",
+                   help=f"give receivers without a \"{DEFAULT_UV_MAP}\" UV map one (Smart UV Project, margin from "
+                        "the texel size); other UV maps are not touched. Default receivers: every mesh with faces")
+    g.add_argument("--atlas", type=_int_range(MIN_ATLAS_SIZE, MAX_RESOLUTION, "atlas size"), metavar="SIZE",
                    help="pack every receiver into shared SIZE x SIZE pages (one UDIM tile each), each sized by "
                         "its surface area and the texel density (automatic unless --texel-density)")
     g.add_argument("--apply", action="store_true",
@@ -214,7 +207,7 @@ def default_receivers(scene, uv_map: str = "", unwrap: bool = False) -> list:
     if unwrap:
         return sorted(o.name for o in scene.objects
                       if o.type == "MESH" and o.data is not None and len(o.data.polygons) and not o.hide_render)
-    name = uv_map or "Lightmap"
+    name = uv_map or DEFAULT_UV_MAP
     return sorted(o.name for o in scene.objects
                   if o.type == "MESH" and o.data is not None and name in o.data.uv_layers)
 
@@ -299,15 +292,15 @@ def _err(msg):
 def run_bake(args) -> int:
     import bpy
 
-    from .bake_operator import ModalBakeDriver, bake_error_class, outcome_summary, progress_text
+    from ..pipeline.modal_driver import ModalBakeDriver, outcome_summary, progress_text
+    from ..pipeline.validation import BakeError
 
-    BakeError = bake_error_class()
     _ensure_registered()
     open_blend(args.blend)
     scene = bpy.data.scenes.get(args.scene) if args.scene else bpy.context.scene
     if scene is None:
         raise CliError(f"no scene named {args.scene!r} in {args.blend}")
-    # BakeJob checks the folder and makes it (and only) when the bake ends.
+    # The job checks the folder and makes it (and only) when the bake ends.
     request = dataclasses.replace(request_from_args(args, scene), create_output_dir=True)
     driver = None
     try:
