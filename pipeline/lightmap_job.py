@@ -117,7 +117,7 @@ class LightmapJob(Job):
                 validation.raise_errors(validation.uv_problems(obj.name, rm.uv_map, rm.uv))
             try:
                 self.plan = scene_lightmaps.plan_targets(self, self.request, self._objects, self._meshes,
-                                                         *self._occluders_for_digest)
+                                                         *self._occluders_for_digest, _resolution_for)
             except (ValueError, OSError) as exc:
                 raise BakeError(str(exc)) from None
             if self.plan.previous_overwrite:  # changed-only replaces the files it re-bakes
@@ -248,7 +248,7 @@ class LightmapJob(Job):
                 "tests_per_texel_mean": t.tests_sum / texels if texels else 0.0,
                 "files": [self.paths[key] for (key, _, _, _) in r.outputs if key in self.paths],
             })
-        return {"receivers": receivers, **scene_lightmaps.stats(self)}
+        return {"receivers": receivers, **scene_lightmaps.stats(self, _channel_outputs)}
 
 
 BakeJob = LightmapJob  # the name scripts and benchmarks know it by

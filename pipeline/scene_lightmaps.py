@@ -117,10 +117,10 @@ def _check_apply(job, request) -> str:
     return path
 
 
-def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
-    """The images to bake (see ``Target``), the digests and what changed-only skips."""
+def plan_targets(job, request, objs, meshes, verts, tris, resolution_for) -> Plan:
+    """The images to bake (see ``Target``), the digests and what changed-only
+    skips; ``resolution_for(request, receiver mesh)``: a receiver's own size."""
     from .job import PENUMBRA_VERSION
-    from .lightmap_job import _resolution_for
 
     lights_hex = bake_digest.lights_digest(job.lights)
     prev = {}
@@ -134,7 +134,7 @@ def plan_targets(job, request, objs, meshes, verts, tris) -> Plan:
 
     if not request.atlas_size:
         for obj, rm in zip(objs, meshes):
-            res = _resolution_for(request, rm)
+            res = resolution_for(request, rm)
             digest = bake_digest.receiver_digest(rm, job.lights, verts, tris,
                                                  bake_digest.settings_digest(request, PENUMBRA_VERSION, res), lights_hex)
             record = {"name": obj.name, "digest": digest, "resolution": res}
@@ -322,9 +322,10 @@ def _receiver_image(job, name, outcome):
     raise material_hookup.HookupError(f"no lightmap of {name!r} to wire in")
 
 
-def stats(job) -> dict:
+def stats(job, channel_outputs_of) -> dict:
     """The stats' lightmapping part: per object its digest (read by the next
-    changed-only bake), page and placement; what was skipped; the pages."""
+    changed-only bake), page and placement; what was skipped; the pages.
+    ``channel_outputs_of(request, name, light names)``: the job's outputs."""
     plan = getattr(job, "plan", None)
     if plan is None:
         return {}
@@ -346,13 +347,8 @@ def stats(job) -> dict:
             for page in pages:
                 for key, chans, stem in channel_outputs(
                         Target(atlas.page_name(page), "atlas", None, 0, [], tile=atlas.tile_of(page), page=page),
-                        job_channel_outputs(job), job.scene.name):
+                        channel_outputs_of(job.request, "atlas", job.light_names), job.scene.name):
                     files.append(f"{stem}.{job.request.file_format}")
         out["atlas"] = {"size": job.request.atlas_size, "pages": len(pages), "files": files}
     return out
 
-
-def job_channel_outputs(job):
-    from .lightmap_job import _channel_outputs
-
-    return _channel_outputs(job.request, "atlas", job.light_names)
