@@ -136,7 +136,7 @@ def test_refresh_lights_lists_area_lights_and_emissive_meshes(registered):
 def test_panels_and_operators_registered(registered):
     for name in PANEL_NAMES + ["PENUMBRA_UL_lights"]:
         assert hasattr(bpy.types, name), name
-    assert len(PANEL_NAMES) == 10
+    assert len(PANEL_NAMES) == 12  # two places x (main + five subpanels)
     assert panels.PENUMBRA_PT_render.bl_context == "render"
     assert panels.PENUMBRA_PT_view3d.bl_category == "Penumbra"
     assert panels.PENUMBRA_PT_view3d.bl_region_type == "UI"

@@ -117,6 +117,17 @@ def draw_output(layout, context):
     layout.prop(settings, "overwrite")
 
 
+def draw_lightmapping(layout, context):
+    settings = context.scene.penumbra
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    layout.prop(settings, "unwrap")
+    layout.prop(settings, "atlas_size")
+    layout.prop(settings, "apply_materials")
+    layout.prop(settings, "changed_only")
+    layout.prop(settings, "fix_seams")
+
+
 class PenumbraPanelMixin:
     """What every Penumbra panel shares: where it lives is set per panel kind."""
 
@@ -140,6 +151,7 @@ SUBPANELS = (
     ("receivers", "Receivers", draw_receivers),
     ("quality", "Quality", draw_quality),
     ("output", "Output", draw_output),
+    ("lightmapping", "Lightmapping", draw_lightmapping),
 )
 
 

@@ -282,6 +282,37 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
         default=False,
         description="Replace lightmap files that already exist. When off, the bake stops before writing anything if a file would be replaced",
     )
+    # Lightmapping around the bake (pipeline/lightmap_uvs, atlas, material_hookup, bake_digest)
+    unwrap: BoolProperty(
+        name="Make Lightmap UVs",
+        default=False,
+        description="Give receivers without a \"Lightmap\" UV map one (Smart UV Project, margin from the texel size); "
+                    "their other UV maps are not touched",
+    )
+    atlas_size: IntProperty(
+        name="Atlas Size",
+        default=0, min=0, max=MAX_RESOLUTION, soft_max=4096,
+        description="Pack every receiver into shared pages of this many texels a side, each sized by its surface "
+                    "area and the texel density (0: one image per receiver)",
+    )
+    apply_materials: BoolProperty(
+        name="Wire Into Materials",
+        default=False,
+        description="After the bake, read each receiver's lightmap in its materials through one node group, "
+                    "\"Penumbra Lightmap\", with an Enable switch (a material is made for an object without one); "
+                    "Ctrl+Z undoes it",
+    )
+    changed_only: BoolProperty(
+        name="Only What Changed",
+        default=False,
+        description="Re-bake only the receivers whose geometry, lights, nearby occluders or settings changed since "
+                    "the bake recorded in the output folder's stats; the others keep their files",
+    )
+    fix_seams: BoolProperty(
+        name="Blend Seams",
+        default=True,
+        description="Make the texels on both sides of UV seams agree, so no line shows where a surface is cut in UV",
+    )
 
 
 # --------------------------------------------------------------------------
@@ -399,6 +430,11 @@ def request_from_scene(scene, context=None) -> BakeRequest:
         file_format=settings.file_format.lower(),
         half_float=bool(settings.half_float),
         overwrite=bool(settings.overwrite),
+        unwrap=bool(settings.unwrap),
+        atlas_size=int(settings.atlas_size),
+        apply=bool(settings.apply_materials),
+        changed_only=bool(settings.changed_only),
+        fix_seams=bool(settings.fix_seams),
         write_images=True,
         camera=bool(settings.camera),
         chunk_points=int(prefs.chunk_points),
