@@ -6,11 +6,14 @@ A receiver's map is a function of: its evaluated geometry in world space
 transform are in), the lights (shape, placement, radiance), the occluders
 that can shadow it, the settings that change pixels (mode, resolution,
 tolerances, seed, margin, file format, atlas placement...) and Penumbra's
-version. The occluders are taken conservatively: every occluder triangle
-whose bounding box meets the box around the receiver and all the lights;
-a shadow ray runs from a receiver point to a light point, so it stays in
-the convex hull of the two, which that box contains. Moving an object that
-never enters that box (in its old or new place) leaves the digest alone.
+version. The occluders are taken conservatively: a shadow ray runs from a
+receiver point to a point of one light, so it stays in the convex hull of
+the receiver and that light; that hull lies inside the 26-sided polytope
+(k-DOP) bounding both along 13 directions (the axes, the face and the body
+diagonals), and a triangle whose extent along one of those directions
+misses the polytope's cannot meet the hull. Every occluder triangle not
+ruled out so, for some light, is in the digest. Moving an object that is
+ruled out in its old and its new place leaves the digest alone.
 
 The digests are stored in the bake's stats JSON (``receivers[].digest``
 and ``objects[].digest``), next to the files they describe, and read from
@@ -61,24 +64,29 @@ def lights_digest(lights) -> str:
     return h.hexdigest()
 
 
-def reach_box(receiver_positions, lights):
-    """(lo, hi) of the box around the receiver and every light: any shadow
-    ray of the receiver lies in it."""
-    pts = [np.asarray(receiver_positions, dtype=np.float64).reshape(-1, 3)]
-    pts += [np.asarray(light.vertices, dtype=np.float64).reshape(-1, 3) for light in lights]
-    allp = np.concatenate(pts)
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    pad = 1e-6 * max(float(np.linalg.norm(hi - lo)), 1e-12)
-    return lo - pad, hi + pad
+_D = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1],
+               [1, 1, 0], [1, -1, 0], [1, 0, 1], [1, 0, -1], [0, 1, 1], [0, 1, -1],
+               [1, 1, 1], [1, 1, -1], [1, -1, 1], [-1, 1, 1]], dtype=np.float64)
+KDOP_DIRECTIONS = _D / np.linalg.norm(_D, axis=1, keepdims=True)  # 13 directions: a 26-DOP
 
 
-def occluders_in_reach(lo, hi, vertices, triangles) -> np.ndarray:
-    """(T,) bool: occluder triangles whose bounding box meets [lo, hi]."""
+def occluders_in_reach(receiver_positions, lights, vertices, triangles) -> np.ndarray:
+    """(T,) bool: the occluder triangles that may meet a shadow ray of the
+    receiver (see the module note: per light, the 26-DOP of the receiver
+    and the light, padded by a millionth of its size)."""
     if len(triangles) == 0:
         return np.zeros(0, dtype=bool)
-    p = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)]
-    tlo, thi = p.min(axis=1), p.max(axis=1)
-    return np.all(thi >= lo, axis=1) & np.all(tlo <= hi, axis=1)
+    d = KDOP_DIRECTIONS
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)] @ d.T  # (T, 3, 13)
+    tlo, thi = tri.min(axis=1), tri.max(axis=1)
+    rec = np.asarray(receiver_positions, dtype=np.float64).reshape(-1, 3) @ d.T
+    near = np.zeros(len(tlo), dtype=bool)
+    for light in lights:
+        pts = np.concatenate([rec, np.asarray(light.vertices, dtype=np.float64).reshape(-1, 3) @ d.T])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 1e-6 * max(float((hi - lo).max()), 1e-12)
+        near |= np.all(thi >= lo - pad, axis=1) & np.all(tlo <= hi + pad, axis=1)
+    return near
 
 
 def receiver_digest(rm, lights, vertices, triangles, settings: str, lights_hex: str, extra=None) -> str:
@@ -91,8 +99,7 @@ def receiver_digest(rm, lights, vertices, triangles, settings: str, lights_hex: 
     h.update(rm.uv_map.encode())
     for a in (rm.positions, rm.normals, rm.uv):
         _update(h, np.asarray(a, dtype=np.float64))
-    lo, hi = reach_box(rm.positions, lights)
-    near = occluders_in_reach(lo, hi, vertices, triangles)
+    near = occluders_in_reach(rm.positions, lights, vertices, triangles)
     # The triangles themselves, in world space, in gathering order.
     _update(h, np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)[near]] if len(triangles) else np.zeros(0))
     if extra is not None:

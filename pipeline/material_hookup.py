@@ -212,6 +212,12 @@ def _remove_hookup(tree) -> None:
                 tree.links.new(upstream, to)
             else:
                 to.default_value = value
+        for link in list(grp.outputs["Emission"].links):
+            # Linked only where the material did not emit: it goes back to no emission.
+            strength = link.to_node.inputs.get("Emission Strength")
+            tree.links.remove(link)
+            if strength is not None and not strength.is_linked:
+                strength.default_value = 0.0
     for nd in [nd for nd in tree.nodes if nd.name.startswith(NODE_PREFIX) or nd.name == FRAME_NAME]:
         tree.nodes.remove(nd)
 

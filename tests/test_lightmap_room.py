@@ -160,14 +160,18 @@ def test_cycles_render_shows_the_lightmap_and_the_switch_turns_it_off(room, tmp_
 
 
 def test_changed_only_rebakes_what_moving_one_chair_affects(room, tmp_path):
-    """Bake, move Chair 1, re-bake changed-only: only the receivers whose
-    reach (their box with the lamp's) meets the chair's old or new place are
-    baked, and the page equals a full bake of the moved scene texel for texel
-    (seam blending off: it is applied once per bake, over the whole page)."""
+    """Bake, move Chair 1, re-bake changed-only. What it re-bakes is (a)
+    every receiver whose pixels a full bake changes (so nothing stale is
+    kept), (b) within the receivers whose box with the lamp's meets the
+    chair's old or new place (the digest takes no more than it must by a
+    plain bounding-box argument), and the page equals a full bake of the
+    moved scene texel for texel (seam blending off: it is applied once per
+    bake, over the whole page)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     lightmap_room.build_room()
     out = tmp_path / "cache"
-    first = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False)).run()
+    first_job = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False))
+    first = first_job.run()
     again = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False, changed_only=True)).run()
     assert again.stats["rebaked"] == [] and again.stats["texels"] == 0
     assert sorted(again.stats["skipped_unchanged"]) == sorted(lightmap_room.RECEIVERS)
@@ -178,15 +182,29 @@ def test_changed_only_rebakes_what_moving_one_chair_affects(room, tmp_path):
     bpy.context.view_layer.update()
     new_box = _world_box(chair)
     lamp = _world_box(bpy.data.objects["Lamp"], light=True)
-    expect = sorted(n for n in lightmap_room.RECEIVERS
-                    if n == "Chair 1" or any(_meets(_union(_world_box(bpy.data.objects[n]), lamp), b)
-                                             for b in (old_box, new_box)))
+    by_boxes = {n for n in lightmap_room.RECEIVERS
+                if n == "Chair 1" or any(_meets(_union(_world_box(bpy.data.objects[n]), lamp), b)
+                                         for b in (old_box, new_box))}
     part = BakeJob(bpy.context, _request(out, apply=False, fix_seams=False, changed_only=True)).run()
-    assert sorted(part.stats["rebaked"]) == expect
-    assert 0 < part.stats["texels"] < first.stats["texels"]
+    rebaked = set(part.stats["rebaked"])
     partial = outputs.read_image_file(str(out / "Scene_atlas_shadow.1001.exr"))[0]
-    full = BakeJob(bpy.context, _request(tmp_path / "full", apply=False, fix_seams=False)).run()
-    assert np.array_equal(partial, next(iter(full.arrays.values())))
+    full = next(iter(BakeJob(bpy.context, _request(tmp_path / "full", apply=False, fix_seams=False)).run()
+                     .arrays.values()))
+    before = next(iter(first.arrays.values()))
+    # The texels each receiver covers on the page (its triangles rasterised).
+    from penumbra.core.points import raster
+
+    page = first_job.receivers[0]
+    tex = raster.rasterize(page.mesh.uv, page.mesh.positions, page.mesh.normals, (ATLAS, ATLAS), margin=0)
+    who = np.asarray(page.members)[page.owner[tex.face]]
+    x, y = tex.xy[:, 0], tex.xy[:, 1]
+    moved = np.any(before[y, x] != full[y, x], axis=1)
+    changed = set(who[moved].tolist())
+    assert "Chair 1" in changed and "Floor" in changed  # the chair and its shadow moved
+    assert changed <= rebaked <= by_boxes, (changed, rebaked, by_boxes)
+    assert rebaked != by_boxes  # the 26-DOP rules out more than the boxes do
+    assert 0 < part.stats["texels"] < first.stats["texels"]
+    assert np.array_equal(partial, full)
 
 
 def _world_box(obj, light=False):
@@ -247,3 +265,54 @@ def test_changed_only_without_an_atlas_skips_unchanged_receivers_files_untouched
     for n in ("Ball", "Chair 3", "Table"):
         assert os.stat(out / f"{n}_shadow.exr").st_mtime_ns == stamp[n]
     assert os.stat(out / "Chair 4_shadow.exr").st_mtime_ns != stamp["Chair 4"]
+
+
+def test_each_receiver_lands_inside_its_own_rectangle(room):
+    """page_uv = uv × scale + offset puts every triangle of a receiver inside
+    its rectangle's inner part (padding kept free), and rectangles are disjoint."""
+    from penumbra.core.atlas_layout import RECT_PADDING
+
+    job = room["job"]
+    rects = {}
+    for t in job.plan.targets:
+        for k, name in enumerate(t.members):
+            x, y, w, h = job.plan.placements[name].rect
+            uv = t.mesh.uv[t.owner == k].reshape(-1, 2) * ATLAS
+            assert uv[:, 0].min() >= x + RECT_PADDING - 1e-6 and uv[:, 0].max() <= x + w - RECT_PADDING + 1e-6
+            assert uv[:, 1].min() >= y + RECT_PADDING - 1e-6 and uv[:, 1].max() <= y + h - RECT_PADDING + 1e-6
+            rects[name] = (x, y, w, h)
+    names = sorted(rects)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            ax, ay, aw, ah = rects[a]
+            bx, by, bw, bh = rects[b]
+            assert not (ax < bx + bw and bx < ax + aw and ay < by + bh and by < ay + ah), (a, b)
+
+
+@pytest.mark.parametrize("mode", ["irradiance", "shadowmask"])
+def test_hookup_per_mode_and_again_without_duplicates(mode):
+    """Irradiance adds light through the Principled emission; a shadowmask
+    averages the channels of the lights baked; hooking up twice leaves one
+    set of nodes."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_plane_add()
+    obj = bpy.context.object
+    from penumbra.pipeline import atlas as atlas_mod
+
+    atlas_mod.store_whole(obj)
+    img = bpy.data.images.new("lm", 4, 4, float_buffer=True)
+    for _ in range(2):
+        report = material_hookup.hook_up([obj], lambda o: img, mode, lights=2)
+    mat = obj.material_slots[0].material
+    assert report["created"] == [] and mat.name in report["materials"]
+    names = [n.name for n in mat.node_tree.nodes]
+    assert names.count(material_hookup.GROUP_NODE_NAME) == 1 and not any(n.endswith(".001") for n in names)
+    grp = mat.node_tree.nodes[material_hookup.GROUP_NODE_NAME]
+    assert grp.node_tree.name == f"Penumbra Lightmap ({mode})"
+    bsdf = next(n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED")
+    if mode == "irradiance":
+        assert bsdf.inputs["Emission Color"].links[0].from_node == grp
+        assert bsdf.inputs["Emission Strength"].default_value == 1.0
+    else:
+        assert not bsdf.inputs["Emission Color"].is_linked
+        assert grp.inputs["Lights"].default_value == 2.0
