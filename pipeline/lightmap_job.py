@@ -12,6 +12,7 @@ along rows, so bands never change an answer).
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -77,6 +78,7 @@ class LightmapJob(Job):
     """Lightmaps of the request's receivers."""
 
     _unwrapped: list = []  # meshes given a Lightmap UV map by this job (taken back if it is refused)
+    _uv_layouts: dict = {}  # geometry key -> the UVs of the meshes it unwrapped (written for changed-only)
     plan = None  # scene_lightmaps.Plan: the images to bake (receivers or atlas pages) and what changed-only skips
 
     def __init__(self, context_or_scene, request: BakeRequest):
@@ -91,9 +93,15 @@ class LightmapJob(Job):
         validation.raise_errors(problems, self.warnings)
 
     def _gather_targets(self, depsgraph) -> None:
+        self._uv_layouts = {}
         if self.request.unwrap:
+            cache = {}
+            folder = validation.resolve_output_dir(self.request.output_dir)
+            if self.request.changed_only and folder and not folder.startswith("//"):
+                cache = scene_lightmaps.read_uv_cache(os.path.join(folder, scene_lightmaps.uv_cache_name(self.scene.name)))
             try:
-                self._unwrapped = scene_lightmaps.unwrap(self.view_layer, self._objects, self.request)
+                self._unwrapped, self._uv_layouts = scene_lightmaps.unwrap(self.view_layer, self._objects,
+                                                                           self.request, cache)
             except lightmap_uvs.UnwrapError as exc:
                 raise BakeError(str(exc)) from None
             if self._unwrapped:  # the evaluated meshes must have the new map
@@ -154,6 +162,8 @@ class LightmapJob(Job):
 
     def _outputs(self):
         files = {key: name for r in self.receivers for (key, _, name, _) in r.outputs}
+        if self._uv_layouts:  # the unwrap's layouts, reused by a changed-only bake
+            files["lightmap_uvs"] = scene_lightmaps.uv_cache_name(self.scene.name)
         images = [image for r in self.receivers for (_, _, _, image) in r.outputs]
         return files, images
 
@@ -234,6 +244,9 @@ class LightmapJob(Job):
                 outputs.write_image_file(path, outcome.arrays[key], req.file_format, channel_names=chans,
                                          half=req.half_float, bit_depth=req.png_bit_depth, overwrite=req.overwrite)
                 outcome.files.append(path)
+        if "lightmap_uvs" in self.paths:
+            scene_lightmaps.write_uv_cache(self.paths["lightmap_uvs"], self._uv_layouts)
+            outcome.files.append(self.paths["lightmap_uvs"])
         scene_lightmaps.after_bake(self, outcome)  # atlas placements, material hookup, --save-blend
 
     def _stats_extra(self) -> dict:

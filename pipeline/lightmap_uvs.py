@@ -31,6 +31,12 @@ active object and the interaction mode; all are restored, also on error.
 A mesh shared by several objects (linked duplicates) is unwrapped once:
 its objects share the layout and get their own part of an atlas through
 a scale and offset (``atlas.py``).
+
+Smart UV Project is not repeatable from run to run (measured: a UV sphere's
+equal islands are packed in a different order in one run of two), so a
+bake records the layouts it made (``geometry_key`` -> UVs, in the output
+folder) and a changed-only bake reuses them for unchanged meshes
+(``add_lightmap_uvs``) instead of unwrapping again.
 """
 from __future__ import annotations
 
@@ -121,6 +127,42 @@ def world_area(obj) -> float:
     m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
     p = (co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3])[tv.reshape(-1, 3)]
     return 0.5 * float(np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def geometry_key(mesh) -> str:
+    """A digest of what a mesh's unwrap depends on (vertex positions, face
+    corners): equal keys, the same faces to lay out."""
+    import hashlib
+
+    co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", co)
+    corners = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    totals = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", totals)
+    h = hashlib.sha256()
+    for a in (co, corners, totals):
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def lightmap_uv_array(mesh) -> np.ndarray:
+    """The mesh's ``Lightmap`` UVs, (loops, 2) float32."""
+    a = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    mesh.uv_layers[LIGHTMAP_UV_NAME].uv.foreach_get("vector", a)
+    return a.reshape(-1, 2)
+
+
+def add_lightmap_uvs(mesh, uv) -> None:
+    """Give ``mesh`` a ``Lightmap`` map with the UVs ``uv`` (loops, 2) (a
+    previous unwrap of the same geometry), other maps untouched."""
+    state = _uv_state(mesh)
+    layer = mesh.uv_layers.new(name=LIGHTMAP_UV_NAME, do_init=False)
+    if layer is None:
+        raise UnwrapError(f"cannot add a {LIGHTMAP_UV_NAME!r} UV map to {mesh.name!r}: it has the most UV maps Blender allows")
+    layer.uv.foreach_set("vector", np.ascontiguousarray(uv, dtype=np.float32).ravel())
+    _restore_uv_state(mesh, state)
+    mesh.update()
 
 
 def remove_lightmaps(meshes) -> None:

@@ -51,11 +51,54 @@ class Plan:
     save_blend: str = ""
 
 
-def unwrap(view_layer, objs, request) -> list:
-    """``lightmap_uvs.unwrap_lightmaps`` with the margin for the texel size
-    the maps will be baked at."""
+UV_CACHE_SUFFIX = "_lightmap_uvs.npz"  # the layouts a bake's unwrap made, next to its stats
+
+
+def uv_cache_name(scene_name: str) -> str:
+    return f"{outputs.sanitize_name(scene_name)}{UV_CACHE_SUFFIX}"
+
+
+def read_uv_cache(path) -> dict:
+    """{geometry key: (loops, 2) UVs} a previous bake recorded, or {}."""
+    if not path or not os.path.isfile(path):
+        return {}
+    try:
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError):
+        return {}
+
+
+def write_uv_cache(path, layouts: dict) -> None:
+    """Write the layouts next to the stats (a temporary file moved into place)."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **layouts)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def unwrap(view_layer, objs, request, cache=None) -> tuple[list, dict]:
+    """Give the receivers without a ``Lightmap`` map one: the recorded
+    layout of the same geometry from ``cache`` when there is one, else
+    ``lightmap_uvs.unwrap_lightmaps`` with the margin for the texel size the
+    maps will be baked at. Returns (names of the meshes given a map,
+    {geometry key: UVs} of them, to record)."""
     from ..core import atlas_layout
 
+    cache = cache or {}
+    todo = lightmap_uvs.meshes_to_unwrap(objs)
+    made, layouts = [], {}
+    for mesh in list(todo):
+        key = lightmap_uvs.geometry_key(mesh)
+        uv = cache.get(key)
+        if uv is not None and len(uv) == len(mesh.loops):
+            lightmap_uvs.add_lightmap_uvs(mesh, uv)
+            made.append(mesh.name)
+            layouts[key] = uv
     areas = {o.name: lightmap_uvs.world_area(o) for o in objs if o.type == "MESH"}
     density = request.texel_density
     if request.atlas_size and density <= 0:
@@ -74,7 +117,17 @@ def unwrap(view_layer, objs, request) -> list:
                 sides.append(request.resolution)
         return max(8, int(min(sides)))
 
-    return lightmap_uvs.unwrap_lightmaps(view_layer, objs, resolution_of)
+    try:
+        fresh = lightmap_uvs.unwrap_lightmaps(view_layer, objs, resolution_of)
+    except BaseException:
+        lightmap_uvs.remove_lightmaps(made)
+        raise
+    import bpy
+
+    for name in fresh:
+        mesh = bpy.data.meshes[name]
+        layouts[lightmap_uvs.geometry_key(mesh)] = lightmap_uvs.lightmap_uv_array(mesh)
+    return made + fresh, layouts
 
 
 def replace_overwrite(request):

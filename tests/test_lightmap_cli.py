@@ -44,7 +44,9 @@ def test_round_trip_and_changed_only(room_blend, tmp_path):
     assert hashlib.sha256(room_blend.read_bytes()).hexdigest() == before  # the input is never modified
     stats = json.loads((out / "Scene_stats.json").read_text())
     assert sorted(o["name"] for o in stats["objects"]) == sorted(lightmap_room.RECEIVERS)
-    # Unchanged file, changed-only: the unwrap is made again the same way, so nothing is re-baked.
+    # Unchanged file, changed-only: the layouts the first unwrap made are reused
+    # (Smart UV Project is not repeatable run to run), so nothing is re-baked.
+    assert (out / "Scene_lightmap_uvs.npz").exists()
     r = _launch(room_blend, *flags, "--changed-only")
     assert r.returncode == 0, r.stderr
     assert f"{len(lightmap_room.RECEIVERS)} receivers unchanged, not re-baked" in r.stdout
