@@ -15,9 +15,12 @@ misses the polytope's cannot meet the hull. Every occluder triangle not
 ruled out so, for some light, is in the digest. Moving an object that is
 ruled out in its old and its new place leaves the digest alone.
 
-The digests are stored in the bake's stats JSON (``receivers[].digest``
-and ``objects[].digest``), next to the files they describe, and read from
-there by the next bake.
+The digests are stored in the bake's stats JSON (``objects[].digest`` and
+``objects[].occluders_digest``), next to the files they describe, and the
+occluder triangles in ``<scene>_occluders.npz``; the next bake reads both.
+A receiver whose own digest is unchanged but whose occluders changed
+re-bakes only the texels whose light frusta meet a changed triangle (its
+old or new place): every other texel's rays meet the same triangles.
 """
 from __future__ import annotations
 
@@ -89,22 +92,47 @@ def occluders_in_reach(receiver_positions, lights, vertices, triangles) -> np.nd
     return near
 
 
-def receiver_digest(rm, lights, vertices, triangles, settings: str, lights_hex: str, extra=None) -> str:
-    """The digest of one receiver (a ``gather.ReceiverMesh``); ``settings``
-    and ``lights_hex`` from ``settings_digest`` / ``lights_digest``;
-    ``extra``: anything else its map depends on (an atlas placement)."""
+def receiver_digest(rm, lights, vertices, triangles, settings: str, lights_hex: str, extra=None) -> tuple:
+    """The digests of one receiver (a ``gather.ReceiverMesh``): (its own:
+    settings, lights, its geometry, ``extra`` (an atlas placement); the
+    occluders in its reach). ``settings`` and ``lights_hex`` from
+    ``settings_digest`` / ``lights_digest``. When only the second changes,
+    only the texels whose light frusta meet a changed occluder can change."""
     h = hashlib.sha256()
     h.update(settings.encode())
     h.update(lights_hex.encode())
     h.update(rm.uv_map.encode())
     for a in (rm.positions, rm.normals, rm.uv):
         _update(h, np.asarray(a, dtype=np.float64))
-    near = occluders_in_reach(rm.positions, lights, vertices, triangles)
-    # The triangles themselves, in world space, in gathering order.
-    _update(h, np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)[near]] if len(triangles) else np.zeros(0))
     if extra is not None:
         h.update(json.dumps(extra, sort_keys=True, default=repr).encode())
-    return h.hexdigest()
+    near = occluders_in_reach(rm.positions, lights, vertices, triangles)
+    # The triangles themselves, in world space, in gathering order.
+    occ = hashlib.sha256()
+    _update(occ, np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)[near]] if len(triangles) else np.zeros(0))
+    return h.hexdigest(), occ.hexdigest()
+
+
+def triangle_rows(vertices, triangles) -> np.ndarray:
+    """(T, 9) float32 world-space corners of each occluder triangle: what a
+    bake records to find, next time, the triangles that moved."""
+    if len(triangles) == 0:
+        return np.zeros((0, 9), dtype=np.float32)
+    return np.asarray(vertices, dtype=np.float64)[np.asarray(triangles)].reshape(-1, 9).astype(np.float32)
+
+
+def changed_triangles(old_rows, new_rows) -> np.ndarray:
+    """(C, 3, 3) the triangles in one set and not the other (moved, added
+    or removed: their old and their new places)."""
+    def key(rows):
+        rows = np.ascontiguousarray(rows, dtype=np.float32)
+        return rows.view(np.dtype((np.void, rows.dtype.itemsize * 9))).ravel()
+
+    old_rows = np.asarray(old_rows, dtype=np.float32).reshape(-1, 9)
+    new_rows = np.asarray(new_rows, dtype=np.float32).reshape(-1, 9)
+    gone = old_rows[~np.isin(key(old_rows), key(new_rows))] if len(old_rows) else old_rows
+    came = new_rows[~np.isin(key(new_rows), key(old_rows))] if len(new_rows) else new_rows
+    return np.concatenate([gone, came]).reshape(-1, 3, 3).astype(np.float64)
 
 
 def previous_stats(path):
@@ -116,6 +144,28 @@ def previous_stats(path):
             return json.load(f)
     except (OSError, ValueError):
         return None
+
+
+def read_triangles(path):
+    """The occluder rows a previous bake recorded, or None."""
+    if not path or not os.path.isfile(path):
+        return None
+    try:
+        with np.load(path) as data:
+            return data["triangles"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def write_triangles(path, rows) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, triangles=rows)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def previous_digests(stats) -> dict:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..core.parallel.point_baker import PointSet
 from ..core.points import raster
-from . import gather, lightmap_uvs, outputs, scene_lightmaps, validation
+from . import bake_digest, gather, lightmap_uvs, outputs, scene_lightmaps, validation
 from .job import BakeOutcome, Job, scene_and_depsgraph
 from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
@@ -42,6 +42,7 @@ class _Receiver:
     members: list = field(default_factory=list)  # object names baked into this image (an atlas page: several)
     owner: np.ndarray = None  # (T,) index into members of each triangle
     bake_members: np.ndarray = None  # changed-only: the members to bake; the others' texels come from the last bake
+    filter_members: np.ndarray = None  # changed-only: members baked only where a changed occluder may shadow them
     tile: int = 0  # UDIM tile of an atlas page
 
 
@@ -79,6 +80,7 @@ class LightmapJob(Job):
 
     _unwrapped: list = []  # meshes given a Lightmap UV map by this job (taken back if it is refused)
     _uv_layouts: dict = {}  # geometry key -> the UVs of the meshes it unwrapped (written for changed-only)
+    _changed_bounds = None  # changed-only: boxes over the occluder triangles that changed since the last bake
     plan = None  # scene_lightmaps.Plan: the images to bake (receivers or atlas pages) and what changed-only skips
 
     def __init__(self, context_or_scene, request: BakeRequest):
@@ -155,7 +157,7 @@ class LightmapJob(Job):
                         t, _channel_outputs(request, t.base_name, self.light_names), self.scene.name)]
             self.receivers.append(_Receiver(t.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs,
                                             members=t.members, owner=t.owner, bake_members=t.bake_members,
-                                            tile=t.tile))
+                                            filter_members=t.filter_members, tile=t.tile))
         self._by_name = {r.name: r for r in self.receivers}
         self._meshes = None
         return bands
@@ -164,6 +166,8 @@ class LightmapJob(Job):
         files = {key: name for r in self.receivers for (key, _, name, _) in r.outputs}
         if self._uv_layouts:  # the unwrap's layouts, reused by a changed-only bake
             files["lightmap_uvs"] = scene_lightmaps.uv_cache_name(self.scene.name)
+        if scene_lightmaps.records_occluders(self.request):  # what moved, for the next changed-only bake
+            files["occluders"] = scene_lightmaps.occluders_name(self.scene.name)
         images = [image for r in self.receivers for (_, _, _, image) in r.outputs]
         return files, images
 
@@ -185,9 +189,19 @@ class LightmapJob(Job):
                 r.images[key] = (base[key].astype(np.float32) if base is not None else
                                  np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32))
         if r.bake_members is not None:
-            # Every covered texel counts for the margin; only the changed members' are baked.
+            # Every covered texel counts for the margin; only the changed members' are baked,
+            # and of the members only shadowed by what changed, the texels it may shadow.
             r.mask[tex.xy[:, 1], tex.xy[:, 0]] = True
-            tex = scene_lightmaps.texels_of_members(tex, r.owner, r.bake_members)
+            keep = np.isin(r.owner[tex.face], r.bake_members)
+            if r.filter_members is not None and len(r.filter_members):
+                cand = np.flatnonzero(np.isin(r.owner[tex.face], r.filter_members) & ~keep)
+                if len(cand):
+                    if self._changed_bounds is None:
+                        self._changed_bounds = scene_lightmaps.changed_occluder_bounds(
+                            self.plan, self.settings.segment_epsilon)
+                    pts = raster.offset_points(tex.points[cand], tex.normals[cand], self.scale)
+                    keep[cand[scene_lightmaps.frusta_meet(self._changed_bounds, pts, self.lights)]] = True
+            tex = scene_lightmaps.select_texels(tex, scene_lightmaps.whole_runs(tex.prev, keep))
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         return PointSet(pts, tex.normals, tex.query_ids, tex.prev), tex
 
@@ -244,6 +258,9 @@ class LightmapJob(Job):
                 outputs.write_image_file(path, outcome.arrays[key], req.file_format, channel_names=chans,
                                          half=req.half_float, bit_depth=req.png_bit_depth, overwrite=req.overwrite)
                 outcome.files.append(path)
+        if "occluders" in self.paths:
+            bake_digest.write_triangles(self.paths["occluders"], self.plan.occluder_rows)
+            outcome.files.append(self.paths["occluders"])
         if "lightmap_uvs" in self.paths:
             scene_lightmaps.write_uv_cache(self.paths["lightmap_uvs"], self._uv_layouts)
             outcome.files.append(self.paths["lightmap_uvs"])

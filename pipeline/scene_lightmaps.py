@@ -37,6 +37,7 @@ class Target:
     members: list  # object names in it
     owner: np.ndarray = None  # (T,) index into members per triangle
     bake_members: np.ndarray = None  # changed-only: the member indices to re-bake (None: all)
+    filter_members: np.ndarray = None  # changed-only: members re-baked only where a changed occluder may shadow
     tile: int = 0
     page: int = -1
 
@@ -170,6 +171,30 @@ def _check_apply(job, request) -> str:
     return path
 
 
+OCCLUDERS_SUFFIX = "_occluders.npz"  # the occluder triangles of a bake, for the next changed-only one
+
+
+def occluders_name(scene_name: str) -> str:
+    return f"{outputs.sanitize_name(scene_name)}{OCCLUDERS_SUFFIX}"
+
+
+def records_occluders(request) -> bool:
+    """Whether a bake records its occluder triangles (a lightmapping bake
+    that writes files: the next changed-only bake re-bakes texels, not
+    whole receivers, after an occluder moved)."""
+    return bool(request.output_dir) and bool(request.changed_only or request.atlas_size or request.unwrap)
+
+
+def _decide(old, own, occ, can_filter: bool) -> str:
+    """"bake" (all its texels), "filter" (those whose frusta meet a changed
+    occluder) or "skip", for one object against its previous record."""
+    if not old or old.get("digest") != own:
+        return "bake"
+    if old.get("occluders_digest") == occ:
+        return "skip"
+    return "filter" if can_filter else "bake"
+
+
 def plan_targets(job, request, objs, meshes, verts, tris, resolution_for) -> Plan:
     """The images to bake (see ``Target``), the digests and what changed-only
     skips; ``resolution_for(request, receiver mesh)``: a receiver's own size."""
@@ -178,27 +203,45 @@ def plan_targets(job, request, objs, meshes, verts, tris, resolution_for) -> Pla
     lights_hex = bake_digest.lights_digest(job.lights)
     prev = {}
     previous = None
+    old_rows = None
     if request.changed_only:
         previous = bake_digest.previous_stats(stats_path(job, request))
         prev = bake_digest.previous_digests(previous)
+        if previous is not None and job.output_dir:
+            old_rows = bake_digest.read_triangles(os.path.join(job.output_dir, occluders_name(job.scene.name)))
     # A changed-only bake updates what a previous one wrote, its saved copy included.
     save_blend = _check_apply(job, replace_overwrite(request) if previous is not None else request)
     plan = Plan(targets=[], save_blend=save_blend, previous_overwrite=previous is not None)
+    plan.occluder_rows = bake_digest.triangle_rows(verts, tris)
+    plan.changed_occluders = None
+    if old_rows is not None:
+        plan.changed_occluders = bake_digest.changed_triangles(old_rows, plan.occluder_rows)
+    can_filter = plan.changed_occluders is not None
+    # The points' offset off the surface follows the scene's size: in the digest.
+    scale = {"scene_scale": float(job.scale)}
+
+    def files_exist(names):
+        return bool(names) and job.output_dir and all(os.path.exists(os.path.join(job.output_dir, f)) for f in names)
 
     if not request.atlas_size:
         for obj, rm in zip(objs, meshes):
             res = resolution_for(request, rm)
-            digest = bake_digest.receiver_digest(rm, job.lights, verts, tris,
-                                                 bake_digest.settings_digest(request, PENUMBRA_VERSION, res), lights_hex)
-            record = {"name": obj.name, "digest": digest, "resolution": res}
+            own, occ = bake_digest.receiver_digest(rm, job.lights, verts, tris,
+                                                   bake_digest.settings_digest(request, PENUMBRA_VERSION, res),
+                                                   lights_hex, scale)
             old = prev.get(obj.name)
-            if (old and old["digest"] == digest and old.get("files") and job.output_dir
-                    and all(os.path.exists(os.path.join(job.output_dir, f)) for f in old["files"])):
+            record = {"name": obj.name, "digest": own, "occluders_digest": occ, "resolution": res}
+            how = _decide(old, own, occ, can_filter) if old and files_exist(old.get("files")) else "bake"
+            if how == "skip":
                 plan.skipped.append(obj.name)
                 plan.objects.append({**old, "baked": False})
                 continue
-            plan.objects.append({**record, "baked": True})
-            plan.targets.append(Target(obj.name, obj.name, rm, res, [obj.name]))
+            plan.objects.append({**record, "baked": True, "texels_filtered": how == "filter"})
+            t = Target(obj.name, obj.name, rm, res, [obj.name], owner=np.zeros(rm.n_triangles, dtype=np.int64))
+            if how == "filter":
+                t.bake_members = np.zeros(0, dtype=np.int64)
+                t.filter_members = np.zeros(1, dtype=np.int64)
+            plan.targets.append(t)
         return plan
 
     placements = atlas.plan(meshes, request.atlas_size, request.texel_density, resolutions=request.resolutions)
@@ -206,41 +249,69 @@ def plan_targets(job, request, objs, meshes, verts, tris, resolution_for) -> Pla
     pages = {}
     for i, (obj, rm, pl) in enumerate(zip(objs, meshes, placements)):
         plan.placements[obj.name] = pl
-        extra = {"page": pl.page, "scale": pl.scale, "offset": list(pl.offset), "atlas_size": request.atlas_size}
-        digest = bake_digest.receiver_digest(rm, job.lights, verts, tris, settings, lights_hex, extra)
-        old = prev.get(obj.name)
-        unchanged = bool(old and old["digest"] == digest)
-        plan.objects.append({"name": obj.name, "digest": digest, "page": pl.page, "tile": atlas.tile_of(pl.page),
-                             "scale": pl.scale, "offset": list(pl.offset), "baked": not unchanged})
-        pages.setdefault(pl.page, []).append((i, unchanged))
+        extra = {"page": pl.page, "scale": pl.scale, "offset": list(pl.offset), "atlas_size": request.atlas_size,
+                 **scale}
+        own, occ = bake_digest.receiver_digest(rm, job.lights, verts, tris, settings, lights_hex, extra)
+        how = _decide(prev.get(obj.name), own, occ, can_filter)
+        plan.objects.append({"name": obj.name, "digest": own, "occluders_digest": occ, "page": pl.page,
+                             "tile": atlas.tile_of(pl.page), "scale": pl.scale, "offset": list(pl.offset),
+                             "baked": how != "skip", "texels_filtered": how == "filter"})
+        pages.setdefault(pl.page, []).append((i, how))
     prev_members = {}
     for o in prev.values():
         if "page" in o:
             prev_members.setdefault(o["page"], set()).add(o["name"])
     names = [o.name for o in objs]
-    page_files_exist = previous is not None and job.output_dir is not None and all(
-        os.path.exists(os.path.join(job.output_dir, f)) for f in previous.get("atlas", {}).get("files", []))
+    page_files_exist = previous is not None and files_exist(previous.get("atlas", {}).get("files", []))
     for page in sorted(pages):
         mesh, owner = atlas.page_mesh(meshes, placements, page)
         idx = [i for i, _ in pages[page]]
         members = [names[i] for i in idx]
         local = np.searchsorted(idx, owner)  # owner -> position in this page's members
-        changed = np.array([k for k, (_, same) in enumerate(pages[page]) if not same], dtype=np.int64)
-        same_layout = prev_members.get(page) == set(members) and page_files_exist
+        hows = [h for _, h in pages[page]]
         t = Target(atlas.page_name(page), "atlas", mesh, int(request.atlas_size), members, owner=local,
                    tile=atlas.tile_of(page), page=page)
-        if same_layout and len(changed) == 0:
+        same_layout = prev_members.get(page) == set(members) and page_files_exist
+        if same_layout and all(h == "skip" for h in hows):
             plan.skipped.extend(members)
             continue
         if same_layout:
-            t.bake_members = changed
-            plan.skipped.extend(m for k, m in enumerate(members) if k not in set(changed.tolist()))
+            t.bake_members = np.array([k for k, h in enumerate(hows) if h == "bake"], dtype=np.int64)
+            t.filter_members = np.array([k for k, h in enumerate(hows) if h == "filter"], dtype=np.int64)
+            plan.skipped.extend(m for m, h in zip(members, hows) if h == "skip")
         else:
             for rec in plan.objects:
                 if rec["name"] in members:
-                    rec["baked"] = True
+                    rec["baked"], rec["texels_filtered"] = True, False
         plan.targets.append(t)
     return plan
+
+
+def changed_occluder_bounds(plan, segment_epsilon: float):
+    """Boxes over the changed occluder triangles, for the texel filter (None
+    when nothing changed)."""
+    from ..core.visibility.occluder_bounds import OccluderBounds
+
+    tri = plan.changed_occluders
+    if tri is None or len(tri) == 0:
+        return None
+    return OccluderBounds(tri.reshape(-1, 3), np.arange(len(tri) * 3).reshape(-1, 3), segment_epsilon=segment_epsilon)
+
+
+def frusta_meet(bounds, points, lights) -> np.ndarray:
+    """(N,) bool: may a changed occluder meet the frustum from a point to a
+    face of a light (exact: the separating-axis test on its triangles)?"""
+    hit = np.zeros(len(points), dtype=bool)
+    if bounds is None or not len(points):
+        return hit
+    for light in lights:
+        verts = np.asarray(light.vertices, dtype=np.float64)
+        for face in light.faces:
+            todo = ~hit
+            if not todo.any():
+                return hit
+            hit[todo] = bounds.frustum_maybe(points[todo], verts[np.asarray(face)])
+    return hit
 
 
 def channel_outputs(target: Target, outs, scene_name: str) -> list:
@@ -277,11 +348,21 @@ def _in_channel_order(pixels, names, chans, path):
     raise ValueError(f"{path} has channels {names}, not the {chans} this bake writes: bake without changed-only")
 
 
-def texels_of_members(tex, owner, members):
-    """The band's texels whose triangle belongs to ``members`` (a row's
-    texels of one island are all one member's, so the ``prev`` links stay
-    within the kept ones and the sweep gives the same pixels)."""
-    keep = np.isin(owner[tex.face], members)
+def whole_runs(prev, keep) -> np.ndarray:
+    """``keep`` widened to whole runs of texels linked by ``prev`` (a row of
+    one island): the sweep carries what it found from texel to texel along
+    a run (TDF's coherence, §2.2), so a texel bakes to its full-bake value
+    only with its run baked from the start."""
+    keep = np.asarray(keep, dtype=bool)
+    if not keep.any():
+        return keep
+    run = np.cumsum(np.asarray(prev) < 0) - 1
+    return np.isin(run, np.unique(run[keep]))
+
+
+def select_texels(tex, keep):
+    """The band's texels where ``keep`` (N,) is True (whole runs, see
+    ``whole_runs``), ``prev`` links kept within them."""
     idx = np.flatnonzero(keep)
     remap = np.full(len(keep), -1, dtype=np.int64)
     remap[idx] = np.arange(len(idx))
