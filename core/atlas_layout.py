@@ -111,7 +111,18 @@ def layout(footprints, size: int, density: float = 0.0) -> list:
         if not (fp.world_area > 0 and fp.uv_area > 0 and math.isfinite(fp.world_area)):
             raise AtlasError(f"receiver {fp.name!r} has no surface or no UV area to place in an atlas")
     if density <= 0:
+        # The automatic density: the receivers on one page, shrunk in steps
+        # of 10 % where the shelves' gaps push them onto a second.
         density = auto_density(footprints, size)
+        for _ in range(20):
+            placed = _pack(footprints, size, density)
+            if page_count(placed) == 1:
+                return placed
+            density *= 0.9
+    return _pack(footprints, size, density)
+
+
+def _pack(footprints, size: int, density: float) -> list:
     sized = []
     for fp in footprints:
         t, w, h = _rect_size(fp, density)

@@ -316,3 +316,16 @@ def test_hookup_per_mode_and_again_without_duplicates(mode):
     else:
         assert not bsdf.inputs["Emission Color"].is_linked
         assert grp.inputs["Lights"].default_value == 2.0
+
+
+def test_api_takes_the_lightmapping_fields(tmp_path):
+    from penumbra import api
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    out = api.bake_lightmaps(["Table", "Ball", "Chair 1"], write=True, output_dir=str(tmp_path / "api"),
+                             settings=api.BakeSettings(unwrap=True, atlas_size=128, apply=True, quality="draft",
+                                                       margin=2))
+    assert out.stats["atlas"]["pages"] == 1 and list(out.arrays) == ["atlas0/shadow"]
+    mat = bpy.data.objects["Chair 1"].material_slots[0].material  # the chairs' mesh had none: made
+    assert material_hookup.GROUP_NODE_NAME in mat.node_tree.nodes
