@@ -434,26 +434,31 @@ def _first_kind(request) -> str:
 
 
 def _receiver_image(job, name, outcome):
-    """The Image of receiver ``name``'s (first) lightmap: its file, or the
-    datablock the bake made."""
+    """The Image of receiver ``name``'s (first) lightmap: the datablock the
+    bake made (the panel's way), else its file (this bake's or, for a
+    receiver a changed-only bake kept, the last one's)."""
     import bpy
 
-    for o in job.plan.objects:
-        if o["name"] == name and o.get("files") and job.output_dir:
-            path = os.path.join(job.output_dir, o["files"][0])
-            img = bpy.data.images.load(path, check_existing=True)
-            img.colorspace_settings.name = "Non-Color"
-            return img
     for r in job.receivers:
         if r.name == name:
             key, _, _, image_name = r.outputs[0]
+            if job.request.write_images and bpy.data.images.get(image_name) is not None:
+                return bpy.data.images[image_name]
             path = job.paths.get(key)
             if path:
-                img = bpy.data.images.load(path, check_existing=True)
-                img.colorspace_settings.name = "Non-Color"
-                return img
-            return bpy.data.images[image_name]
+                return _load_data_image(path)
+    for o in job.plan.objects:
+        if o["name"] == name and o.get("files") and job.output_dir:
+            return _load_data_image(os.path.join(job.output_dir, o["files"][0]))
     raise material_hookup.HookupError(f"no lightmap of {name!r} to wire in")
+
+
+def _load_data_image(path):
+    import bpy
+
+    img = bpy.data.images.load(path, check_existing=True)
+    img.colorspace_settings.name = "Non-Color"
+    return img
 
 
 def stats(job, channel_outputs_of) -> dict:

@@ -329,3 +329,23 @@ def test_api_takes_the_lightmapping_fields(tmp_path):
     assert out.stats["atlas"]["pages"] == 1 and list(out.arrays) == ["atlas0/shadow"]
     mat = bpy.data.objects["Chair 1"].material_slots[0].material  # the chairs' mesh had none: made
     assert material_hookup.GROUP_NODE_NAME in mat.node_tree.nodes
+
+
+def test_apply_without_an_atlas_copies_a_material_shared_by_two_lightmaps(tmp_path):
+    """Floor and Wall Back share "Plaster" but have a lightmap each: the
+    wall gets its own copy of the material, reading its own image."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    lightmap_room.build_room()
+    BakeJob(bpy.context, _request(tmp_path / "own", objects=["Floor", "Wall Back"], atlas_size=0, resolution=16,
+                                  fix_seams=False)).run()
+    floor, wall = bpy.data.objects["Floor"], bpy.data.objects["Wall Back"]
+    images = []
+    for obj in (floor, wall):
+        mat = obj.material_slots[0].material
+        images.append(mat.node_tree.nodes[material_hookup.IMAGE_NODE_NAME].image)
+        assert tuple(obj[atlas.SCALE_ATTRIBUTE]) == (1.0, 1.0, 1.0)
+    assert floor.material_slots[0].material.name == "Plaster"
+    assert wall.material_slots[0].material.name.startswith("Plaster ") and wall.material_slots[0].link == "OBJECT"
+    assert [os.path.basename(i.filepath) for i in images] == ["Floor_shadow.exr", "Wall Back_shadow.exr"]
+    # The third user of Plaster, not baked, keeps the material as it was.
+    assert bpy.data.objects["Wall Left"].material_slots[0].material.name == "Plaster"
