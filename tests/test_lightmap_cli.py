@@ -91,13 +91,19 @@ def test_unwrap_of_a_mesh_without_faces_exits_1(tmp_path):
 
 
 def test_panel_settings_reach_the_request():
+    import penumbra
     from penumbra.ui import properties
 
-    cli._ensure_registered()
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    cli._ensure_registered()
-    s = bpy.context.scene.penumbra
-    s.unwrap, s.atlas_size, s.apply_materials, s.changed_only, s.fix_seams = True, 512, True, True, False
-    req = properties.request_from_scene(bpy.context.scene)
+    fresh = not hasattr(bpy.types.Scene, "penumbra")
+    if fresh:
+        penumbra.register()
+    try:
+        s = bpy.context.scene.penumbra
+        s.unwrap, s.atlas_size, s.apply_materials, s.changed_only, s.fix_seams = True, 512, True, True, False
+        req = properties.request_from_scene(bpy.context.scene)
+    finally:
+        if fresh:  # as test_ui_registration does: Blender 4.2 crashes at exit with the classes left registered
+            penumbra.unregister()
     assert (req.unwrap, req.atlas_size, req.apply, req.changed_only, req.fix_seams) == (True, 512, True, True, False)
     assert req.save_blend == ""  # the panel wires the open file (Ctrl+Z undoes it); it saves no copy
