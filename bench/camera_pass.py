@@ -17,14 +17,13 @@ import os
 import resource
 import time
 
+import bpy  # noqa: E402
 from _common import ROOT, penumbra  # noqa: F401  (loads the package)
 
-import bpy  # noqa: E402
-
 from penumbra.core.settings import QUALITY_PRESETS  # noqa: E402
-from penumbra.pipeline.request import BakeRequest  # noqa: E402
-from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
 from penumbra.dev.demo import build_fig7_scene  # noqa: E402
+from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
 
 def main():

@@ -13,15 +13,14 @@ import json
 import os
 
 import numpy as np
-
 from _common import ROOT, penumbra_rmse, timed
 
 from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.settings import QUALITY_PRESETS, Settings
+from penumbra.core.visibility.backends import make_visibility
 from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.dev.procedural_scenes import fig7_scene
 from penumbra.dev.reference import exact_shadow_factor, stratified_estimate
-from penumbra.core.settings import QUALITY_PRESETS, Settings
-from penumbra.core.visibility.backends import make_visibility
 
 
 def main():

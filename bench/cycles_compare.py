@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
 import json
 import os
 import platform
@@ -54,20 +55,16 @@ import sys
 import time
 import traceback
 
-import hashlib
-
 import numpy as np
-
-from _common import ROOT, kept_sections, write_doc_section
-
 import plots
+from _common import ROOT, kept_sections, write_doc_section
 
 from penumbra.core.integrate import lambert
 from penumbra.core.parallel.point_baker import PointSet, bake_points
-from penumbra.dev.procedural_scenes import fig7_scene, merge
-from penumbra.dev.reference import exact_form_factor, stratified_estimate
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.dev.procedural_scenes import fig7_scene, merge
+from penumbra.dev.reference import exact_form_factor, stratified_estimate
 
 OUT = ROOT / "out" / "bench"
 CACHE = OUT / "cache"

@@ -45,10 +45,8 @@ import sys
 import time
 
 import numpy as np
-
-from _common import ROOT, write_doc_section
-
 import room_scene
+from _common import ROOT, write_doc_section
 
 OUT = ROOT / "out" / "bench"
 CACHE = OUT / "cache"
@@ -67,8 +65,9 @@ def log(*a):
 
 def penumbra_child(res, out_path):
     """Build the room, bake it with the API, save arrays and stats (the child's side)."""
-    import bpy  # noqa: F401
     import resource
+
+    import bpy  # noqa: F401
 
     from penumbra import api
 

@@ -12,11 +12,9 @@ what the light costs by being among its own occluders.
 import argparse
 import time
 
-from _common import penumbra  # noqa: F401  (loads the package and bpy)
-
 import bpy
-
 import room_scene
+from _common import penumbra  # noqa: F401  (loads the package and bpy)
 
 from penumbra import api
 

@@ -19,16 +19,15 @@ import sys
 import time
 
 import numpy as np
-
 from _common import penumbra  # noqa: F401  (loads the package)
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.core.parallel.process_pool import ProcessPool
-from penumbra.dev.procedural_scenes import fig7_scene
-from penumbra.core.settings import Settings
 from penumbra.core.parallel.tasks import make_task
+from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import fig7_scene
 
 
 def _wall(fn):

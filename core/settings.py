@@ -5,8 +5,8 @@ t in [0, 1]), as in the paper: RSB epsilon, Voronoi Search nu, MF mu.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 

@@ -19,8 +19,8 @@ import sys
 
 import numpy as np
 
-from .procedural_scenes import fig7_scene
 from ..pipeline import blender_compat
+from .procedural_scenes import fig7_scene
 
 OCCLUDERS = ("Sphere", "Cone", "Box")
 DEMO_RESOLUTION = 512

@@ -12,9 +12,8 @@ import numpy as np
 from shapely.geometry import Point, Polygon
 
 from penumbra.core.light import PolygonLight
-from penumbra.core.visibility.interface import Visibility
-from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
+from penumbra.core.visibility.interface import Visibility
 
 
 class LightPlaneOccluder(Visibility):

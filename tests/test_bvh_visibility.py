@@ -7,8 +7,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.core.visibility.bvh import BVHTreeVisibility  # noqa: E402
 from penumbra.core.visibility.backends import make_visibility  # noqa: E402
+from penumbra.core.visibility.bvh import BVHTreeVisibility  # noqa: E402
 
 try:
     from penumbra.core.visibility.embree import EmbreeVisibility

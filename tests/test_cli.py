@@ -1,5 +1,4 @@
 """The headless command: flags -> BakeRequest, exit codes and messages."""
-import os
 import pathlib
 import subprocess
 import sys

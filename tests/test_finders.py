@@ -4,13 +4,12 @@ The segments run along the x axis from 0 to 1; an occluder is a set of
 x-intervals, so the true discontinuities are known exactly.
 """
 import numpy as np
-import pytest
 
 from penumbra.core.finders.edge_sweep import chain_depth, sweep_edges
 from penumbra.core.finders.rsb import max_rsb_steps, rsb
 from penumbra.core.finders.segment_probe import SegmentProbe
-from penumbra.core.visibility.interface import Visibility
 from penumbra.core.finders.voronoi_search import voronoi_search
+from penumbra.core.visibility.interface import Visibility
 
 
 class IntervalsOnX(Visibility):

@@ -1,7 +1,7 @@
 """Minimum Finding (Section 3.3, Fig. 4) against known boundaries."""
 import numpy as np
-
 from lightplane import LightPlaneOccluder
+
 from penumbra.core.finders.minimum_finding import minimum_finding
 
 V = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]])

@@ -1,12 +1,12 @@
 """Occluder bounds: conservative frustum tests, and fully lit points at zero tests."""
 import numpy as np
 
-from penumbra.core.parallel.point_baker import PointSet, bake_points
 from penumbra.core.integrate.lambert import form_factor
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
-from penumbra.dev.procedural_scenes import box, fig7_scene, merge
+from penumbra.core.parallel.point_baker import PointSet, bake_points
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import box, fig7_scene, merge
 
 
 def _random_boxes(rng, k=40):

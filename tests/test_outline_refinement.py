@@ -8,10 +8,10 @@ shrink level by level, well below the paper's polygon (level 0).
 """
 import numpy as np
 import pytest
-
 from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
-from penumbra.core.sources.outline_refinement import chord_mask
+
 from penumbra.core.settings import Settings
+from penumbra.core.sources.outline_refinement import chord_mask
 
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 

@@ -9,22 +9,27 @@ the code's own output.
 """
 import numpy as np
 import pytest
-
+from lightplane import (
+    LightPlaneOccluder,
+    above_points,
+    exact_visible,
+    plane_light,
+    rsb_area_bound,
+    visible_area_per_point,
+)
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
 import penumbra.core.finders.minimum_finding as mf_mod
-from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
-                        visible_area_per_point)
-from penumbra.core.sources.configurations import MF_USED, Config
-from penumbra.dev.analytic_visibility import SphereOccluders
-from penumbra.dev.reference import exact_shadow_factor_spheres
 from penumbra.core.finders.segment_probe import SegmentProbe
+from penumbra.core.finders.tdf import tdf
+from penumbra.core.finders.voronoi_search import voronoi_search
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
-from penumbra.core.finders.tdf import tdf
+from penumbra.core.sources.configurations import MF_USED, Config
 from penumbra.core.visibility.interface import Visibility
-from penumbra.core.finders.voronoi_search import voronoi_search
+from penumbra.dev.analytic_visibility import SphereOccluders
+from penumbra.dev.reference import exact_shadow_factor_spheres
 
 PAPER = Settings.preset("paper")
 

@@ -5,12 +5,11 @@ visible area is within 0.5 * n_d * eps * L_max * diam of the exact area.
 """
 import numpy as np
 import pytest
-
 from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
-from penumbra.core.sources.configurations import Config
+
 from penumbra.core.light import PolygonLight
-from penumbra.core.sources.polygon_source import light_layout
 from penumbra.core.settings import Settings
+from penumbra.core.sources.polygon_source import light_layout
 
 SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
 SETTINGS = Settings(epsilon=0.01, nu=0.1, mu=0.1, max_depth=0)  # Section 4 with outline refinement, no subdivision

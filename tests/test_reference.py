@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from penumbra.dev import analytic_visibility as av
-from penumbra.dev import reference as ref
 from penumbra.core.light import PolygonLight
 from penumbra.core.visibility.interface import Unoccluded
+from penumbra.dev import analytic_visibility as av
+from penumbra.dev import reference as ref
 
 # A 2 x 2 square light at z = 3 facing down (ccw seen from below).
 SQUARE = np.array([[-1, -1, 3], [1, -1, 3], [1, 1, 3], [-1, 1, 3.0]])[::-1]

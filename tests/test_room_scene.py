@@ -17,7 +17,7 @@ bpy = pytest.importorskip("bpy")
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "bench"))
 import room_scene  # noqa: E402
 
-from penumbra.pipeline import gather# noqa: E402
+from penumbra.pipeline import gather  # noqa: E402
 
 
 def _low_high(ob):

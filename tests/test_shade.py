@@ -1,8 +1,8 @@
 """shade_light end to end: integration, culling, determinism, coherence, input checks."""
 import numpy as np
 import pytest
+from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light
 
-from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_light, visible_area_per_point
 from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
 from penumbra.core.settings import Settings

@@ -9,12 +9,24 @@ shapely's exact "light minus occluder", n_d = number of discontinuities.
 """
 import numpy as np
 import pytest
+from lightplane import (
+    LightPlaneOccluder,
+    above_points,
+    exact_visible,
+    plane_light,
+    rsb_area_bound,
+    visible_area_per_point,
+)
 
-from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
-                        visible_area_per_point)
-from penumbra.core.sources.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
-                                          dominant_config)
 from penumbra.core.settings import Settings
+from penumbra.core.sources.configurations import (
+    FULLY_OCCLUDED,
+    MF_USED,
+    Config,
+    assemble_minority,
+    classify,
+    dominant_config,
+)
 
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 L_MAX = DIAM = np.sqrt(8.0)

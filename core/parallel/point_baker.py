@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .tasks import make_task, scene_payload, shade_chunk
 from ..visibility.interface import as_points
+from .tasks import make_task, scene_payload, shade_chunk
 
 
 @dataclass

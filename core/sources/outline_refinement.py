@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .configurations import MINORITY_CAPACITY
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-
+from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
 

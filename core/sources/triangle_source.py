@@ -40,12 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .configurations import (FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config,
-                             assemble_minority, classify)
 from ..finders.minimum_finding import minimum_finding
-from .outline_refinement import refine_outline
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
+from .configurations import FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config, assemble_minority, classify
+from .outline_refinement import refine_outline
 
 KEY_SPLIT = 1 << 40
 KEY_MF = 1 << 41
