@@ -47,18 +47,21 @@ def main():
     out = job.run()
     total = time.perf_counter() - t0
     s = out.stats
-    print(f"Fig. 7 camera pass {args.width}x{args.height}, {args.quality} settings, {s['settings']['backend']}, seed {args.seed}")
+    print(f"Fig. 7 camera pass {args.width}x{args.height}, {args.quality} settings, {s['settings']['backend']}, "
+          f"seed {args.seed}")
     print(f"  pixels hit: {s['hit_pixels']} of {s['pixels']}")
     print(f"  visibility tests per hit pixel (mean): {s['tests_per_pixel_mean']:.2f}")
     print(f"  seconds: total {total:.2f} (set-up {t_init:.2f}, primary rays {s['seconds']['primary_rays']:.2f}, "
-          f"shade {s['seconds']['shade']:.2f}, assemble {s['seconds']['assemble']:.2f}, write {s['seconds']['write']:.2f})")
+          f"shade {s['seconds']['shade']:.2f}, assemble {s['seconds']['assemble']:.2f}, "
+          f"write {s['seconds']['write']:.2f})")
     print(f"  throughput {s['hit_pixels'] / s['seconds']['shade'] / 1e3:.1f} k pixels/s shaded")
     print(f"  dominant configurations: {s['dominant_configuration_pixels']}")
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
     print(f"  peak resident memory: {peak_mb:.0f} MiB")
     print(f"  files: {', '.join(out.files)}")
     summary = {"width": args.width, "height": args.height, "quality": args.quality, "backend": s["settings"]["backend"],
-               "seconds_wall": total, "peak_rss_mib": peak_mb, "hit_pixels": s["hit_pixels"], "tests_per_pixel_mean": s["tests_per_pixel_mean"],
+               "seconds_wall": total, "peak_rss_mib": peak_mb, "hit_pixels": s["hit_pixels"],
+               "tests_per_pixel_mean": s["tests_per_pixel_mean"],
                "seconds": s["seconds"]}
     with open(os.path.join(args.out, f"bench_{args.width}x{args.height}_{args.quality}.json"), "w") as f:
         json.dump(summary, f, indent=2)

@@ -74,7 +74,8 @@ def main():
     print(f"  visibility tests per point (mean): {tests:.2f}   (paper: 26.2)")
     print(f"  penumbra points: {n_pen}")
     print(f"  Penumbra   shadow-factor RMSE {rmse:.4f}  max {emax:.3f}")
-    print(f"  stratified ({n_strat} jittered samples, {strat_tests.mean():.1f} tests) RMSE {s_rmse:.4f}  max {s_max:.3f}")
+    print(f"  stratified ({n_strat} jittered samples, {strat_tests.mean():.1f} tests) "
+          f"RMSE {s_rmse:.4f}  max {s_max:.3f}")
     print(f"  time {sec:.2f} s, throughput {out['throughput_point_tests_per_second'] / 1e6:.2f} M point-tests/s"
           f" (reference {sec_ref:.1f} s)")
     os.makedirs(ROOT / "out" / "bench", exist_ok=True)

@@ -370,7 +370,8 @@ class CyclesBaker:
         mat.node_tree.nodes.active = tex
         self.scene = sc
         self.info = dict(sampling_pattern=str(sc.cycles.sampling_pattern), threads=sc.render.threads, scene=SCENE,
-                         light_visible_shadow=bool(getattr(bpy.data.objects.get("TriangleLight"), "visible_shadow", False)),
+                         light_visible_shadow=bool(getattr(bpy.data.objects.get("TriangleLight"), "visible_shadow",
+                                                           False)),
                          light_tree=bool(getattr(sc.cycles, "use_light_tree", False)))
 
     def bake(self, samples):
@@ -475,7 +476,8 @@ def run_block(light, n, args):
     high = record("penumbra_high", "Penumbra, high preset", penumbra("high"))
     old = data["methods"].get("penumbra_standard", {})
     t_paper = std["tests_per_texel"] if std else old.get("tests_per_texel", 26.0)
-    t_high = high["tests_per_texel"] if high else data["methods"].get("penumbra_high", {}).get("tests_per_texel", 4 * t_paper)
+    t_high = (high["tests_per_texel"] if high
+              else data["methods"].get("penumbra_high", {}).get("tests_per_texel", 4 * t_paper))
     km, k4, kh = max(1, round(t_paper)), max(1, round(4 * t_paper)), max(1, round(t_high))
     record("strat_matched", f"Stratified, {km} samples (matched)", sampler(km, True), requested=km)
     record("regular_matched", f"Regular grid, {km} samples (matched)", sampler(km, False), requested=km)
@@ -493,7 +495,7 @@ def run_block(light, n, args):
                 cb = CyclesBaker(light, n)
                 data["meta"]["cycles"] = cb.info
 
-            def fn(s=s):
+            def fn(s=s, cb=cb):
                 v = cb.bake(s)
                 return v / (radiance * ref["F_half"]), s
             e = record(f"cycles_{s}", f"Cycles, {s} samples", fn, against="half",
@@ -604,14 +606,16 @@ def commit():
         return "unknown"
 
 
-ORDER = ["penumbra_standard", "penumbra_paper", "penumbra_high", "penumbra_paper_nobounds", "penumbra_high_nobounds", "strat_matched", "regular_matched", "strat_4x", "regular_4x",
+ORDER = ["penumbra_standard", "penumbra_paper", "penumbra_high", "penumbra_paper_nobounds", "penumbra_high_nobounds",
+         "strat_matched", "regular_matched", "strat_4x", "regular_4x",
          "strat_high"] + [f"cycles_{s}" for s in CYCLES_SAMPLES]
 SHORT = {"penumbra_standard": "Penumbra standard", "penumbra_paper": "Penumbra paper", "penumbra_high": "Penumbra high",
          "penumbra_paper_nobounds": "Penumbra paper (no bounds)", "penumbra_high_nobounds": "Penumbra high (no bounds)",
          "strat_matched": "Stratified matched",
          "regular_matched": "Regular grid matched", "strat_4x": "Stratified 4x", "regular_4x": "Regular grid 4x",
          "strat_high": "Stratified = high", **{f"cycles_{s}": f"Cycles {s}" for s in CYCLES_SAMPLES}}
-COLOURS = {"penumbra_standard": plots.PALETTE[0], "penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9], "strat_matched": plots.PALETTE[2],
+COLOURS = {"penumbra_standard": plots.PALETTE[0], "penumbra_paper": plots.PALETTE[0], "penumbra_high": plots.PALETTE[9],
+           "strat_matched": plots.PALETTE[2],
            "strat_4x": plots.PALETTE[2], "strat_high": plots.PALETTE[2], "regular_matched": plots.PALETTE[1],
            "regular_4x": plots.PALETTE[1], **{f"cycles_{s}": plots.PALETTE[3] for s in CYCLES_SAMPLES}}
 
@@ -639,7 +643,7 @@ def write_plots(blocks, sweeps, scene="paper"):
                           ("strat", ["strat_matched", "strat_high", "strat_4x"], "s"),
                           ("regular", ["regular_matched", "regular_4x"], "^"),
                           ("cycles", [f"cycles_{s}" for s in CYCLES_SAMPLES], "d"))
-                for g, keys, mk in groups:
+                for _g, keys, mk in groups:
                     pts = sorted((m[k][xkey], m[k]["rmse"]) for k in keys if k in m and "rmse" in m[k])
                     if pts:
                         ser.append(([p[0] for p in pts], [p[1] for p in pts], COLOURS[keys[0]], mk, True))
@@ -656,7 +660,7 @@ def write_plots(blocks, sweeps, scene="paper"):
             plots.save_png(p, img)
             written.append(p)
     # Crops side by side (256², or the largest resolution available).
-    for (light, n), d in sorted(blocks.items()):
+    for (light, n), _d in sorted(blocks.items()):
         cp = OUT / f"crops_{tag(light, n, scene)}.npz"
         if not cp.exists():
             continue
@@ -764,9 +768,11 @@ def targets(light, methods):
     old = json.loads(old.read_text())["methods"].get("penumbra_paper") if old.exists() else None
     if p and "rmse" in p:
         ok = p["tests_per_texel"] <= TARGET_TESTS[light]
-        out.append(f"- Target: default (standard) preset ≤ {TARGET_TESTS[light]} tests per texel: {p['tests_per_texel']:.1f} "
+        out.append(f"- Target: default (standard) preset ≤ {TARGET_TESTS[light]} tests per texel: "
+                   f"{p['tests_per_texel']:.1f} "
                    f"({'met' if ok else 'NOT met'}); its RMSE {p['rmse']:.5f}"
-                   + (f" (paper scene, its then-default preset: {old['rmse']:.5f}, {old['tests_per_texel']:.1f} tests)" if old and "rmse" in old else "")
+                   + (f" (paper scene, its then-default preset: {old['rmse']:.5f}, {old['tests_per_texel']:.1f} tests)"
+                      if old and "rmse" in old else "")
                    + ".")
     if h and "rmse" in h:
         sec, how = cycles_seconds_at(methods, h["rmse"])
@@ -813,7 +819,8 @@ def scene_report(scene):
                   + (f"; Cycles sampling pattern {meta['cycles']['sampling_pattern']}" if "cycles" in meta else "")
                   + f"; mode `{meta.get('mode')}`. Run by `{meta.get('command')}` on {meta.get('date')} at "
                   f"commit `{meta.get('commit')}`.", "",
-                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | max error off edges | mean error | Laplacian RMSE | scored texels |",
+                  "| method | wall s | runs | tests / texel | penumbra RMSE | max error | max error off edges | "
+                  "mean error | Laplacian RMSE | scored texels |",
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
             for k in ORDER:
                 e = d["methods"].get(k)
@@ -844,14 +851,16 @@ def scene_report(scene):
               + "; one run each."]
         notes = sorted({n for n in sweep_notes.values() if n})
         L += [f"{n}" for n in notes] + ["",
-              "| light | tolerance | max depth | ε | wall s | tests / texel | penumbra RMSE | max error | Laplacian RMSE |",
+              "| light | tolerance | max depth | ε | wall s | tests / texel | penumbra RMSE | max error | "
+              "Laplacian RMSE |",
               "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for light, rows in sorted(sweeps.items()):
             for r in rows:
                 if "rmse" not in r:
                     L.append(f"| {light} | {r['tolerance']} | failed: {r.get('error')} | | | | | | |")
                     continue
-                L.append(f"| {light} | {r['tolerance']} | {r.get('max_depth', '–')} | {_fmt(r.get('epsilon'), '.4f')} | "
+                L.append(f"| {light} | {r['tolerance']} | {r.get('max_depth', '–')} | "
+                         f"{_fmt(r.get('epsilon'), '.4f')} | "
                          f"{r['seconds']:.2f} | {r['tests_per_texel']:.1f} | "
                          f"{r['rmse']:.5f} | {r['max_error']:.4f} | {_fmt(r.get('laplacian_rmse'), '.5f')} |")
         L.append("")
@@ -868,8 +877,8 @@ def write_report(command):
          f"- Page written: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by `{command}`, "
          f"commit `{commit()}`.",
          f"- Machine: {machine()}",
-         "- Penumbra runs `core/parallel/point_baker.bake_points` with one worker thread and, where the core has them, the "
-         "occluder bounds the lightmap job uses (`penumbra_occluder_bounds` in the results JSON).",
+         "- Penumbra runs `core/parallel/point_baker.bake_points` with one worker thread and, where the core has "
+         "them, the occluder bounds the lightmap job uses (`penumbra_occluder_bounds` in the results JSON).",
          f"- Visibility backend for Penumbra and the supersamplers: {BACKEND} (one thread); Cycles: CPU, "
          "all cores (`threads_mode` AUTO), the bake of a DIFFUSE pass with pass_filter {DIRECT}, colour off, "
          "no denoising, adaptive sampling off, max bounces 0, margin 0.", "",
@@ -894,8 +903,8 @@ def write_report(command):
          "(one light sample and one BSDF ray per sample; Cycles' rays are not counted).",
          "- Supersampling: `dev/reference.stratified_estimate`, the light fan-triangulated, a g×g grid per "
          "triangle (so the actual test count differs from the request), jittered (stratified) or cell centres "
-         "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the standard (default) preset, "
-         "\"4x\" = four times that, \"= high\" = the tests of the high preset.",
+         "(regular grid, the paper's Fig. 7 baseline). \"Matched\" = the tests per texel of the standard (default) "
+         "preset, \"4x\" = four times that, \"= high\" = the tests of the high preset.",
          "- Wall seconds: median over the number of runs given (5 runs when one takes under 2 s, 3 under 20 s, "
          "1 otherwise; `--quick` at most 3; Cycles at 256 and 1024 samples once).",
          "- Exact reference: `dev/reference.exact_form_factor` (convex occluders, shapely), cached under "

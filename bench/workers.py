@@ -72,7 +72,7 @@ def _job(args):
         for k in times:
             req = BakeRequest(objects=["Floor"], resolution=args.n, quality=args.quality, write_images=False,
                               workers=k, backend="embree")
-            out[k], sec = _wall(lambda: BakeJob(bpy.context, req).run())
+            out[k], sec = _wall(lambda req=req: BakeJob(bpy.context, req).run())
             times[k].append(sec)
     t1, tw = min(times[1]), min(times[args.workers])
     same = np.array_equal(out[1].arrays["Floor/shadow"], out[args.workers].arrays["Floor/shadow"])
@@ -105,7 +105,7 @@ def main():
         ceilings.append(_ceiling(w))
         for k in (1, w):  # the pool's start-up is in W's time: a bake pays it too
             c0 = _cpu()
-            results[k], sec = _wall(lambda: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
+            results[k], sec = _wall(lambda k=k: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
             c1 = _cpu()
             times[k].append(sec)
             cpu[k].append((c1[0] - c0[0], c1[1] - c0[1]))

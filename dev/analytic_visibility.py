@@ -145,7 +145,8 @@ class ConvexPolytopes(Visibility):
             nrm = np.asarray(nrm, dtype=np.float64)
             off = np.asarray(off, dtype=np.float64).reshape(-1)
             if nrm.ndim != 2 or nrm.shape[1] != 3 or off.shape != (len(nrm),) or len(nrm) < 4:
-                raise ValueError(f"polytope {p}: needs normals (k>=4, 3) and offsets (k,), got {nrm.shape} and {off.shape}")
+                raise ValueError(f"polytope {p}: needs normals (k>=4, 3) and offsets (k,), "
+                                 f"got {nrm.shape} and {off.shape}")
             length = np.linalg.norm(nrm, axis=1)
             if not (np.all(np.isfinite(nrm)) and np.all(np.isfinite(off)) and np.all(length > 0)):
                 raise ValueError(f"polytope {p}: plane normals must be finite and non-zero, offsets finite")
@@ -331,7 +332,8 @@ def torus_mesh(center, major: float, minor: float, n_major: int = 32, n_minor: i
     i, j = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
     i1, j1 = (i + 1) % n_major, (j + 1) % n_minor
     idx = lambda ii, jj: (ii * n_minor + jj).reshape(-1)
-    tris = np.concatenate([np.stack([idx(i, j), idx(i1, j), idx(i1, j1)], 1), np.stack([idx(i, j), idx(i1, j1), idx(i, j1)], 1)])
+    tris = np.concatenate([np.stack([idx(i, j), idx(i1, j), idx(i1, j1)], 1),
+                           np.stack([idx(i, j), idx(i1, j1), idx(i, j1)], 1)])
     return verts, tris
 
 

@@ -117,7 +117,8 @@ def build_fig7_scene(light: str = "triangle", resting: bool = False, light_shado
     if light == "triangle":
         tri = np.array([lamp.faces[0]])
         # Blender's defaults: the glowing mesh keeps Visibility > Shadow on.
-        ob = _mesh_object(bpy, "TriangleLight", lamp.vertices, tri, _emission_material(bpy, "TriangleEmission", radiance))
+        ob = _mesh_object(bpy, "TriangleLight", lamp.vertices, tri,
+                          _emission_material(bpy, "TriangleEmission", radiance))
         ob.visible_shadow = bool(light_shadow)
     else:
         corners = lamp.vertices
@@ -177,7 +178,8 @@ def main(argv=None) -> int:
     blend = os.path.join(out, "fig7.blend")
     bpy.ops.wm.save_as_mainfile(filepath=blend)
     # The demo owns out/demo: re-running it replaces its own previous results.
-    request = BakeRequest(objects=["Floor"], resolution=args.resolution, output_dir=out, file_format="exr", overwrite=True)
+    request = BakeRequest(objects=["Floor"], resolution=args.resolution, output_dir=out, file_format="exr",
+                          overwrite=True)
     try:
         job = BakeJob(bpy.context, request)
         outcome = job.run(report=lambda j: print(f"penumbra demo: {j.message}", file=sys.stderr, flush=True))

@@ -37,7 +37,8 @@ class LightPlaneOccluder(Visibility):
         blocked = np.zeros(len(origins), dtype=bool)
         for poly in self.polygons:
             a, b = poly, np.roll(poly, -1, axis=0)
-            cr = (b[:, 0] - a[:, 0])[None] * (y[:, None] - a[:, 1][None]) - (b[:, 1] - a[:, 1])[None] * (x[:, None] - a[:, 0][None])
+            cr = ((b[:, 0] - a[:, 0])[None] * (y[:, None] - a[:, 1][None])
+                  - (b[:, 1] - a[:, 1])[None] * (x[:, None] - a[:, 0][None]))
             blocked |= np.all(cr > 0, axis=1) | np.all(cr < 0, axis=1)
         for cx, cy, r in self.discs:
             blocked |= (x - cx) ** 2 + (y - cy) ** 2 < r * r

@@ -45,14 +45,16 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[f"{c['type']}-{c['sensor_fit']}-{c['res'][0]}x{c['res'][1]}-{i}" for i, c in enumerate(CASES)])
+@pytest.mark.parametrize("case", CASES, ids=[f"{c['type']}-{c['sensor_fit']}-{c['res'][0]}x{c['res'][1]}-{i}"
+                                             for i, c in enumerate(CASES)])
 def test_rays_match_world_to_camera_view(case):
     scene = bpy.data.scenes.new("CamRays")
     r = scene.render
     r.resolution_x, r.resolution_y = case["res"]
     r.resolution_percentage = 100
     r.pixel_aspect_x, r.pixel_aspect_y = case.get("aspect", (1.0, 1.0))
-    kw = {k: case[k] for k in ("type", "sensor_fit", "shift_x", "shift_y", "lens", "sensor_height", "ortho_scale") if k in case}
+    kw = {k: case[k] for k in ("type", "sensor_fit", "shift_x", "shift_y", "lens", "sensor_height", "ortho_scale")
+          if k in case}
     obj = _camera(scene, **kw)
     obj.matrix_world = Matrix.LocRotScale(Vector((0.3, -4.0, 2.5)), Euler((1.1, 0.05, 0.2)), Vector((1.3, 0.7, 2.0)))
     bpy.context.view_layer.update()
@@ -85,7 +87,8 @@ def test_rays_match_world_to_camera_view(case):
     depth = (o - np.array(obj.matrix_world.translation)) @ -axes[:, 2]
     np.testing.assert_allclose(depth, model.clip_start, atol=1e-6)  # float32 matrices
     lim = ray_limits(model, d)
-    np.testing.assert_allclose(((o + lim[:, None] * d) - np.array(obj.matrix_world.translation)) @ -axes[:, 2], model.clip_end, rtol=1e-6)
+    np.testing.assert_allclose(((o + lim[:, None] * d) - np.array(obj.matrix_world.translation)) @ -axes[:, 2],
+                               model.clip_end, rtol=1e-6)
     if model.type == "ORTHO":
         np.testing.assert_allclose(d, np.tile(-axes[:, 2], (len(d), 1)), atol=1e-12)
     bpy.data.objects.remove(obj)

@@ -31,7 +31,7 @@ def test_rule_is_a_probability_measure(degree):
 def test_monomials_up_to_degree_are_exact(degree):
     for a in range(degree + 1):
         for b in range(degree + 1 - a):
-            got = cubature.integrate_over_triangles(lambda x: x[..., 0] ** a * x[..., 1] ** b, REF, degree)[0]
+            got = cubature.integrate_over_triangles(lambda x, a=a, b=b: x[..., 0] ** a * x[..., 1] ** b, REF, degree)[0]
             exact = math.factorial(a) * math.factorial(b) / math.factorial(a + b + 2)
             assert got == pytest.approx(exact, abs=1e-14), (a, b)
 

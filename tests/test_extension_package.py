@@ -26,13 +26,15 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64",
             ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
     (platform.system(), platform.machine()))
-EXCLUDED_TOP = ("tests/", "dev/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/", "requirements/")
+EXCLUDED_TOP = ("tests/", "dev/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/",
+                "requirements/")
 EXCLUDED_FILES = ("penumbra", "requirements.txt")
 
 
 def ext_tool() -> pathlib.Path:
     bpy = pytest.importorskip("bpy")
-    tool = pathlib.Path(bpy.utils.resource_path("LOCAL")) / "scripts" / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
+    tool = (pathlib.Path(bpy.utils.resource_path("LOCAL")) / "scripts" / "addons_core" / "bl_pkg" / "cli"
+            / "blender_ext.py")
     assert tool.exists(), f"Blender's extension tool is not at {tool}"
     return tool
 

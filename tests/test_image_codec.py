@@ -53,7 +53,8 @@ def test_exr_incompressible_and_single_row(tmp_path):
     for i, n in enumerate("RGB"):
         np.testing.assert_array_equal(chans[n], noise[::-1, :, i])
     tall = scene_like(h=300, w=40, c=2)  # 19 blocks of 16 scanlines: compressed in parallel, kept in order
-    p = outputs.write_image_file(tmp_path / "tall.exr", tall, "exr", channel_names=["b", "a"], half=True, writer="builtin")
+    p = outputs.write_image_file(tmp_path / "tall.exr", tall, "exr", channel_names=["b", "a"], half=True,
+                                 writer="builtin")
     _, chans = read_exr(p)
     np.testing.assert_array_equal(chans["b"], tall[::-1, :, 0].astype(np.float16))
     np.testing.assert_array_equal(chans["a"], tall[::-1, :, 1].astype(np.float16))

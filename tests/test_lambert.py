@@ -96,7 +96,8 @@ def test_non_convex_l_shape_is_sum_of_parts():
     for p, n in [((0.3, 0.4, 0.0), (0, 0, 1)), ((1.5, 1.5, 0.2), (0.5, 0.5, 1)), ((3.0, 0.5, 0.9), (-1, 0.2, 0.1))]:
         # The last one straddles the horizon: clipping a non-convex polygon.
         fl = lambert.polygon_form_factor(p, n, L)
-        assert fl == pytest.approx(lambert.polygon_form_factor(p, n, a) + lambert.polygon_form_factor(p, n, b), abs=1e-12)
+        assert fl == pytest.approx(lambert.polygon_form_factor(p, n, a) + lambert.polygon_form_factor(p, n, b),
+                                   abs=1e-12)
     assert lambert.polygon_form_factor((0.3, 0.4, 0.0), (0, 0, 1), L) == pytest.approx(
         mc_form_factor((0.3, 0.4, 0.0), (0, 0, 1), a) + mc_form_factor((0.3, 0.4, 0.0), (0, 0, 1), b, seed=1), abs=1e-3)
 

@@ -395,7 +395,8 @@ STRAIGHT = {
     "C000_visible": (LightPlaneOccluder(), Config.C000),
     "C000_occluded": (LightPlaneOccluder(polygons=[[(-5, -5), (5, -5), (5, 5), (-5, 5)]]), Config.C000),
     "C011": (LightPlaneOccluder(polygons=[[(-3, -3), (4.2, -3), (-3, 4.4)]]), Config.C011),
-    "C011_odd_visible": (LightPlaneOccluder(polygons=[[(3.0333, -3), (9, -3), (9, 9), (-3, 9), (-3, 4.7571)]]), Config.C011),
+    "C011_odd_visible": (LightPlaneOccluder(polygons=[[(3.0333, -3), (9, -3), (9, 9), (-3, 9), (-3, 4.7571)]]),
+                         Config.C011),
     "C112": (LightPlaneOccluder(polygons=[_rect((-1, -1), (3, 3), 0.3)]), Config.C112),
     "C022": (LightPlaneOccluder(polygons=[[(-3, 3.5), (3.5, -3), (4, -3), (-3, 4)]]), Config.C022),
     "C222": (LightPlaneOccluder(polygons=[[(1.5, 1.5), (-0.5, 0.8), (0.8, -0.5)]]), Config.C222),
@@ -478,7 +479,8 @@ def test_c022_curved_outline_sphere_form_factor():
     ours_no = res_no.shadowed[:, 0] / res_no.unshadowed[:, 0]
     assert np.all((res.config & 7) == Config.C022)
     err, err_no = np.abs(ours - ref), np.abs(ours_no - ref)
-    print("sphere C022: mean error with MF", err.mean(), "without", err_no.mean(), (ours - ref).min(), (ours_no - ref).min())
+    print("sphere C022: mean error with MF", err.mean(), "without", err_no.mean(), (ours - ref).min(),
+          (ours_no - ref).min())
     assert err.mean() < 0.7 * err_no.mean()
     # Chords and d(m) lie inside the convex shadow: the paper's polygon
     # under-estimates the occluded part (RSB's points lie within eps |e| of

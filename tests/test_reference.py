@@ -15,7 +15,8 @@ from penumbra.dev import reference as ref
 SQUARE = np.array([[-1, -1, 3], [1, -1, 3], [1, 1, 3], [-1, 1, 3.0]])[::-1]
 LIGHT = PolygonLight("square", SQUARE, (np.arange(4),), np.ones(3), one_sided=True)
 BOX_LO, BOX_HI = np.array([-0.5, -0.4, 1.0]), np.array([0.4, 0.5, 1.6])
-BOX = np.array([[x, y, z] for x in (BOX_LO[0], BOX_HI[0]) for y in (BOX_LO[1], BOX_HI[1]) for z in (BOX_LO[2], BOX_HI[2])])
+BOX = np.array([[x, y, z] for x in (BOX_LO[0], BOX_HI[0]) for y in (BOX_LO[1], BOX_HI[1])
+                for z in (BOX_LO[2], BOX_HI[2])])
 UP = np.array([0.0, 0.0, 1.0])
 
 
@@ -43,7 +44,8 @@ def test_exact_against_stratified_box():
     nrm = np.vstack([nrm, [UP, [1.0, 0, 0]]])
     un, sh = ref.exact_form_factor(pts, nrm, LIGHT, [BOX])
     sf = ref.exact_shadow_factor(pts, nrm, LIGHT, [BOX])
-    est_f, est_sf, tests = ref.stratified_estimate(pts, nrm, LIGHT, av.ConvexPolytopes.box(BOX_LO, BOX_HI), 4096, seed=3)
+    est_f, est_sf, tests = ref.stratified_estimate(pts, nrm, LIGHT, av.ConvexPolytopes.box(BOX_LO, BOX_HI), 4096,
+                                                   seed=3)
     assert sf == pytest.approx(sh / un)
     assert np.abs(est_sf - sf).max() < 1e-2
     assert np.abs(est_f - sh).max() < 2e-3
@@ -167,8 +169,10 @@ def test_two_sided_light_random_points_and_clipped_occluders():
     # Occluders crossing the light's plane and the points' planes, points on
     # both sides of a two-sided light with random normals.
     two = PolygonLight("two", SQUARE, (np.arange(4),), np.ones(3), one_sided=False)
-    boxes = [(np.array([0.3, -0.2, 2.5]), np.array([0.9, 0.4, 3.5])), (np.array([-1.5, -0.3, -1]), np.array([-1.0, 0.3, 2.0]))]
-    verts = [np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) for lo, hi in boxes]
+    boxes = [(np.array([0.3, -0.2, 2.5]), np.array([0.9, 0.4, 3.5])),
+             (np.array([-1.5, -0.3, -1]), np.array([-1.0, 0.3, 2.0]))]
+    verts = [np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+             for lo, hi in boxes]
     vis = av.ConvexPolytopes([av.box_planes(lo, hi) for lo, hi in boxes])
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-2, 2, 30), rng.uniform(-2, 2, 30), rng.uniform(-1, 5, 30)])

@@ -26,7 +26,8 @@ def _lambert_of(geom, pts, nrm):
             xy = np.asarray(ring.coords)[:-1]
             sgn = 1.0 if ring.is_ccw else -1.0
             v = np.column_stack([xy, np.zeros(len(xy))])
-            total += s * sgn * form_factor(pts, nrm, np.broadcast_to(v, (len(pts),) + v.shape), np.full(len(pts), len(v)))
+            total += s * sgn * form_factor(pts, nrm, np.broadcast_to(v, (len(pts),) + v.shape),
+                                           np.full(len(pts), len(v)))
     return total
 
 
@@ -103,7 +104,8 @@ def test_determinism_and_chunking():
     rows, cols = 64, 5
     pts, nrm, prev = _grid(rows, cols)
     light = plane_light(HEX)
-    occ = LightPlaneOccluder(discs=[(0.2, 0.1, 0.45)], polygons=[[(-2, 0.55), (2, 0.55), (2, 0.75), (-2, 0.75)]], height=0.6)
+    occ = LightPlaneOccluder(discs=[(0.2, 0.1, 0.45)], polygons=[[(-2, 0.55), (2, 0.55), (2, 0.75), (-2, 0.75)]],
+                             height=0.6)
     q = np.arange(len(pts), dtype=np.int64) * 7 + 3
     settings = Settings(max_depth=0)  # the paper's pipeline plus outline refinement (subdivision: test_subdivision)
     a = shade_light(pts, nrm, light, occ, settings, q, prev)
@@ -128,7 +130,8 @@ def test_tdf_coherence_saves_tests():
     xy = np.column_stack([np.linspace(0.5, 1.5, 200), np.full(200, 1.0)])
     pts, nrm = above_points(xy, 3.0)
     q = np.arange(200, dtype=np.int64)
-    settings = Settings(epsilon=0.005, chord_refinement=0, max_depth=0)  # the edge sweep alone; nu = 0.25 > the band's t-width 0.15: VS alone may miss it
+    # The edge sweep alone; nu = 0.25 > the band's t-width 0.15: VS alone may miss it.
+    settings = Settings(epsilon=0.005, chord_refinement=0, max_depth=0)
     coherent = shade_light(pts, nrm, light, occ, settings, q, np.arange(200, dtype=np.int64) - 1)
     cold = shade_light(pts, nrm, light, occ, settings, q, np.full(200, -1, dtype=np.int64))
     print("coherence: tests/point", coherent.tests.mean(), "vs", cold.tests.mean())

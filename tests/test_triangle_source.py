@@ -146,7 +146,8 @@ def test_classify_and_dominant():
     cfg, shift = classify(vis, counts)
     assert cfg.tolist() == [Config.C000, Config.C011, Config.C112, Config.C022, Config.C222, Config.C002]
     assert shift[1] == 0 and shift[2] == 0 and shift[3] == 0 and shift[5] == 1
-    codes = np.array([[Config.C000, Config.C011 | MF_USED], [Config.C222, Config.C112], [Config.C002, Config.C000 | FULLY_OCCLUDED]])
+    codes = np.array([[Config.C000, Config.C011 | MF_USED], [Config.C222, Config.C112],
+                      [Config.C002, Config.C000 | FULLY_OCCLUDED]])
     assert dominant_config(codes).tolist() == [Config.C011 | MF_USED, Config.C222, Config.C002 | FULLY_OCCLUDED]
 
 

@@ -145,7 +145,7 @@ def minimum_finding(visibility, points, verts, d1, d2, v_edge, query, face, key,
         rest = b & ~go_left
         if np.any(rest):
             ir = a[rest]
-            d_ml, p_ml = d_eval[rest], p_eval[rest]
+            d_ml = d_eval[rest]
             m_lo, m_hi = mid_lo[rest], mid_hi[rest]
             d_mh, p_mh = D(ir, m_hi, step)
             right = d_mh < d_mid[ir]

@@ -1,1 +1,4 @@
-"""The bake loop: points in chunks of whole rows, each chunk a self-contained task, run in this process or in worker processes."""
+"""The bake loop: points in chunks of whole rows.
+
+Each chunk is a self-contained task, run in this process or in worker processes.
+"""

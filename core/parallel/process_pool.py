@@ -79,7 +79,8 @@ class ProcessPool:
         self._tasks: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._closing = False
-        boot = pickle.dumps({"sys_path": list(sys.path), "core_dir": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))},
+        boot = pickle.dumps({"sys_path": list(sys.path),
+                             "core_dir": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))},
                             protocol=pickle.HIGHEST_PROTOCOL)
         payload = pickle.dumps(scene_payload, protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
@@ -116,7 +117,8 @@ class ProcessPool:
                 _send(proc.stdin, task)
                 result = pickle.load(proc.stdout)
                 if "error" in result:
-                    raise WorkerError(f"Penumbra worker process {proc.pid} failed on chunk {task['index']}: {result['error']}")
+                    raise WorkerError(f"Penumbra worker process {proc.pid} failed on chunk {task['index']}: "
+                                      f"{result['error']}")
                 self._results.put(result)
                 task = None
         except BaseException as exc:

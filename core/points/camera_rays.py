@@ -61,7 +61,8 @@ class CameraModel:
             raise ValueError(f"matrix_world must be a finite (4, 4) matrix, got shape {m.shape}")
         self.matrix_world = m
         if self.type not in TYPES:
-            raise ValueError(f"camera type must be one of {TYPES} (panoramic cameras are not supported), got {self.type!r}")
+            raise ValueError(f"camera type must be one of {TYPES} (panoramic cameras are not supported), "
+                             f"got {self.type!r}")
         if self.sensor_fit not in SENSOR_FITS:
             raise ValueError(f"sensor fit must be one of {SENSOR_FITS}, got {self.sensor_fit!r}")
         w, h = (int(v) for v in self.resolution)

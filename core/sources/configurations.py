@@ -118,7 +118,6 @@ def assemble_minority(verts, odd_apex, edge_counts, edge_points, mf_point, mf_va
     Returns ``(polygons (U, capacity, 3), counts (U,))``, padded with the
     last vertex, in the triangle's own orientation.
     """
-    u = len(verts)
     ec = np.asarray(edge_counts)
     cand = np.concatenate(
         [

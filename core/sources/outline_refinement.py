@@ -79,7 +79,8 @@ def _compact(polys, keep, capacity):
     order = np.argsort(~keep, axis=1, kind="stable")
     last = np.maximum(counts - 1, 0)
     slots = np.arange(capacity)[None, :]
-    order = order[:, :capacity] if order.shape[1] >= capacity else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge")
+    order = (order[:, :capacity] if order.shape[1] >= capacity
+             else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge"))
     order = np.where(slots < counts[:, None], order, np.take_along_axis(order, last[:, None], axis=1))
     return np.take_along_axis(polys, order[:, :, None], axis=1), counts
 

@@ -193,7 +193,8 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
     # --- Minimum Finding on C011 / C022 units (empty edge v1v2).
     mf_point = np.full((n_units, 3), np.nan)
     mf_valid = np.zeros(n_units, dtype=bool)
-    ill = np.flatnonzero((u_config == Config.C011) | (u_config == Config.C022)) if use_minimum_finding else np.zeros(0, int)
+    ill = (np.flatnonzero((u_config == Config.C011) | (u_config == Config.C022)) if use_minimum_finding
+           else np.zeros(0, int))
     if ill.size:
         last01 = u_counts[ill, 0] - 1
         d1 = u_pts[ill, 0][np.arange(ill.size), last01]

@@ -1,1 +1,5 @@
-"""Visibility, called with whole arrays of segments: the narrow interface, its Embree and mathutils-BVH backends, and the occluder bounds that settle fully lit points without rays."""
+"""Visibility, called with whole arrays of segments.
+
+The narrow interface, its Embree and mathutils-BVH backends, and the occluder bounds that settle fully lit points
+without rays.
+"""
