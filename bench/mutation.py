@@ -13,9 +13,17 @@ section after the ``<!-- notes -->`` marker (which survivors are equivalent
 mutants and why) is kept across runs.
 
 Default files: the three the paper's correctness hangs on most
-(minimum_finding.py, tdf.py, configurations.py); any of core/finders/rsb.py,
-voronoi_search.py, edge_sweep.py, triangle_source.py, polygon_source.py,
-lambert.py can be named with --files.
+(minimum_finding.py, tdf.py, configurations.py); any core/ file can be named
+with --files, and ``--all-core`` takes every module of core/ (``__init__``
+files aside). Each file's mutants run the fast core tests plus the tests of
+that file's own subject (``SUBJECT_TESTS``: the visibility backends'
+tests for core/visibility/, the worker tests for core/parallel/ ...), its
+own tests first so a killed mutant stops early. ``--per-file N`` keeps a
+fixed random N mutants of each file (the same ones every run), so all of
+core/ fits a time box; each file's score is then an estimate from N
+mutants (binomial standard error up to 0.5 / sqrt(N)).
+
+    .venv/bin/python bench/mutation.py --all-core --per-file 20 --mutlib ../mutlib
 """
 from __future__ import annotations
 
@@ -33,7 +41,44 @@ DEFAULT_FILES = ["core/finders/minimum_finding.py", "core/finders/tdf.py", "core
 # The paper-algorithm tests first: they kill most mutants, and -x stops there.
 FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", "tests/test_finders.py",
               "tests/test_triangle_source.py", "tests/test_polygon_source.py"]
+# The tests whose subject is a file (first), beside FAST_TESTS; a file not
+# listed gets FAST_TESTS only.
+SUBJECT_TESTS = {
+    "core/light.py": ["tests/test_shade.py", "tests/test_bad_input.py"],
+    "core/rng.py": ["tests/test_reference.py", "tests/test_cubature.py"],
+    "core/settings.py": ["tests/test_settings_presets.py", "tests/test_bad_input.py"],
+    "core/shade.py": ["tests/test_shade.py"],
+    "core/sources/subdivision.py": ["tests/test_subdivision.py"],
+    "core/sources/outline_refinement.py": ["tests/test_outline_refinement.py"],
+    "core/integrate/cubature.py": ["tests/test_cubature.py"],
+    "core/integrate/lambert.py": ["tests/test_lambert.py", "tests/test_cubature.py"],
+    "core/visibility/backends.py": ["tests/test_bvh_visibility.py"],
+    "core/visibility/bvh.py": ["tests/test_bvh_visibility.py"],
+    "core/visibility/embree.py": ["tests/test_bvh_visibility.py"],
+    "core/visibility/interface.py": ["tests/test_bvh_visibility.py", "tests/test_reference.py"],
+    "core/visibility/occluder_bounds.py": ["tests/test_occluder_bounds.py"],
+    "core/points/raster.py": ["tests/test_raster.py"],
+    "core/points/camera_rays.py": ["tests/test_camera_rays.py"],
+    "core/parallel/point_baker.py": ["tests/test_worker_processes.py"],
+    "core/parallel/process_pool.py": ["tests/test_worker_processes.py"],
+    "core/parallel/tasks.py": ["tests/test_worker_processes.py"],
+}
 NOTES = "<!-- notes -->"
+
+
+def core_files():
+    """Every module of core/ but the package ``__init__`` files, sorted."""
+    out = []
+    for d, _, names in os.walk(os.path.join(ROOT, "core")):
+        for n in names:
+            if n.endswith(".py") and n != "__init__.py":
+                out.append(os.path.relpath(os.path.join(d, n), ROOT).replace(os.sep, "/"))
+    return sorted(out)
+
+
+def tests_for(path):
+    own = SUBJECT_TESTS.get(path, [])
+    return own + [t for t in FAST_TESTS if t not in own]
 
 
 def _copy_repo(dst):
@@ -50,17 +95,21 @@ def _run(cmd, cwd, env):
     return r.stdout
 
 
-def _sample(db, fraction, seed=0):
-    """Keep a fixed random ``fraction`` of the mutants (same ones every run:
-    drawn with ``seed`` over the mutants in source order), so a long file
-    fits the time box; the score is then an estimate."""
+def _sample(db, fraction, seed=0, count=None):
+    """Keep a fixed random ``fraction`` (or ``count``) of the mutants (same
+    ones every run: drawn with ``seed`` over the mutants in source order), so
+    a long file fits the time box; the score is then an estimate."""
     import random
     import sqlite3
     con = sqlite3.connect(db)
     rows = con.execute("select job_id from mutation_specs order by start_pos_row, start_pos_col, "
                        "operator_name, occurrence").fetchall()
     rnd = random.Random(seed)
-    drop = [r[0] for r in rows if rnd.random() >= fraction]
+    if count is not None:
+        keep = set(rnd.sample(range(len(rows)), min(count, len(rows))))
+        drop = [r[0] for i, r in enumerate(rows) if i not in keep]
+    else:
+        drop = [r[0] for r in rows if rnd.random() >= fraction]
     con.executemany("delete from mutation_specs where job_id = ?", [(j,) for j in drop])
     con.executemany("delete from work_items where job_id = ?", [(j,) for j in drop])
     con.commit()
@@ -68,11 +117,11 @@ def _sample(db, fraction, seed=0):
     return len(rows)
 
 
-def mutate_file(path, work, env, timeout, python, fraction=1.0):
+def mutate_file(path, work, env, timeout, python, fraction=1.0, count=None):
     name = os.path.basename(path).replace(".py", "")
     cfg = os.path.join(work, f"cr_{name}.toml")
     db = os.path.join(work, f"cr_{name}.sqlite")
-    tests = " ".join(FAST_TESTS)
+    tests = " ".join(tests_for(path))
     with open(cfg, "w") as f:
         f.write(f"""[cosmic-ray]
 module-path = "{path}"
@@ -85,7 +134,7 @@ name = "local"
 """)
     cr = [python, "-m", "cosmic_ray.cli"]
     _run(cr + ["init", cfg, db], work, env)
-    made = _sample(db, fraction) if fraction < 1.0 else None
+    made = _sample(db, fraction, count=count) if (fraction < 1.0 or count is not None) else None
     _run(cr + ["baseline", cfg], work, env)
     t0 = time.time()
     _run(cr + ["exec", cfg, db], work, env)
@@ -129,7 +178,8 @@ def write_report(out, summaries, seconds):
             notes = text[text.index(NOTES):]
     lines = ["# Mutation testing", "",
              "Generated by `bench/mutation.py` (cosmic-ray, one mutant at a time, the fast core tests: "
-             + ", ".join(f"`{t}`" for t in FAST_TESTS) + "). Score = killed / (killed + survived).", "",
+             + ", ".join(f"`{t}`" for t in FAST_TESTS) + ", after each file's own tests, `SUBJECT_TESTS` in the "
+             "script). Score = killed / (killed + survived).", "",
              "| file | mutants run (of all) | killed | survived | score |", "|---|---|---|---|---|"]
     for s in summaries:
         of = f" (of {s['made']}, sampled)" if s.get("made") else ""
@@ -154,6 +204,9 @@ def write_report(out, summaries, seconds):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--files", nargs="+", default=DEFAULT_FILES)
+    ap.add_argument("--all-core", action="store_true", help="every module of core/ (overrides --files)")
+    ap.add_argument("--per-file", type=int, default=None, metavar="N",
+                    help="run a fixed random N mutants of each file (overrides --sample)")
     ap.add_argument("--mutlib", default=os.path.join(os.path.dirname(ROOT), "mutlib"),
                     help="folder cosmic-ray was pip-installed into with --target")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per mutant's test run")
@@ -170,15 +223,17 @@ def main(argv=None):
         repo = os.path.join(work, "repo")
         summaries, total = [], 0.0
         fractions = dict((k, float(v)) for k, v in (x.split("=") for x in args.sample))
-        for path in args.files:
-            rows, sec, made = mutate_file(path, repo, env, args.timeout, python, fractions.get(path, 1.0))
+        files = core_files() if args.all_core else args.files
+        for path in files:
+            rows, sec, made = mutate_file(path, repo, env, args.timeout, python, fractions.get(path, 1.0),
+                                          args.per_file)
             total += sec
             s = summarise(path, rows)
             s["made"] = made
             summaries.append(s)
             print(f"{path}: {s['mutants']} mutants, killed {s['killed']}, survived {len(s['survived'])}, "
                   f"score {s['score']:.3f} ({sec / 60:.1f} min)", flush=True)
-        write_report(args.out, summaries, total)
+            write_report(args.out, summaries, total)  # after every file: a stopped run keeps what it did
     finally:
         if args.keep:
             print("scratch copy:", work)

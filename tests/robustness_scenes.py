@@ -1,10 +1,27 @@
-"""The robustness suite's scenes (issue 7), built in code; shared by
+"""The robustness suite's scenes, built in code; shared by
 tests/test_robustness.py and bench/robustness.py.
 
 Each scene: one light, an occluder mesh (the visibility backend), the
 receiver points in sweep order, and its reference: exact
 (``reference.exact_shadow_factor``) when the occluders are convex pieces,
 else jittered stratified sampling with ``REF_SAMPLES`` samples per texel.
+
+The light is always in the occluder mesh too: a glowing mesh keeps
+Blender's default *Visibility > Shadow* (``visible_shadow``), so the bake
+traces against its faces, and only the trimmed segment ends
+(``core/visibility/interface.py``) keep a light from shadowing itself. For
+the exact reference a planar light needs no place among the occluders (a
+segment from a point to a planar polygon meets the polygon's plane only at
+its end); a light mesh that is not planar must be convex and is given to
+the reference as one more convex occluder, so its faces shadow each other
+there as they do in the bake.
+
+``SCENES``: the suite built while the repairs were designed. ``HELD_OUT``:
+scenes built afterwards, outside the paper's occluder class and not tuned
+against (louvres at several spacings and angles, a grid of many small
+boxes, objects in contact with the receiver, a thin sheet nearly edge-on to
+the light, one mesh instanced several times), each lit by a glowing mesh
+at Blender's defaults (two-sided emission, casting shadows).
 """
 from __future__ import annotations
 
@@ -34,10 +51,72 @@ class Scene:
     convex: list | None  # convex occluder vertex arrays for the exact reference (None: stratified)
     note: str = ""
 
+    def __post_init__(self):
+        # The light's own faces join the occluders (module docstring).
+        self.vertices, self.triangles = merge([(self.vertices, self.triangles), light_mesh(self.light)])
+        if self.convex is not None and not light_is_planar(self.light):
+            self.convex = list(self.convex) + [self.light.vertices]
+
     def reference(self, visibility):
         if self.convex is not None:
-            return exact_shadow_factor(self.points, self.normals, self.light, self.convex)
+            return culled_exact_shadow_factor(self.points, self.normals, self.light, self.convex)
         return stratified_estimate(self.points, self.normals, self.light, visibility, REF_SAMPLES, seed=12345)[1]
+
+
+CULL_TILES = 8  # tiles per side of the receiver's extent for the culled exact reference
+CULL_MIN = 32  # fewer occluders than this: one uncut call is quicker
+
+
+def culled_exact_shadow_factor(points, normals, light, convex):
+    """``exact_shadow_factor`` with each tile of receiver points given only
+    the occluders that can meet one of its points' light frusta (144 boxes
+    cost minutes otherwise). The cull is conservative and independent of
+    the code under test: for a planar light, an occluder lying strictly
+    between a point's side and the light's plane meets the frustum only if
+    the box around its vertices projected from the point onto that plane
+    meets the box around the light (central projection keeps convex sets
+    convex, and the shadow of the occluder on the plane is the hull of the
+    projected vertices); any other occluder is kept."""
+    if not light_is_planar(light) or len(convex) < CULL_MIN:
+        return exact_shadow_factor(points, normals, light, convex)
+    n0 = light.normals[0]
+    d0 = float(light.vertices[0] @ n0)
+    lo, hi = light.vertices.min(axis=0), light.vertices.max(axis=0)
+    pad = 1e-6 * max(np.ptp(light.vertices, axis=0).max(), 1.0)
+    sp = points @ n0 - d0  # (N,)
+    keep = np.ones((len(points), len(convex)), bool)
+    for j, v in enumerate(convex):
+        sv = np.asarray(v, float) @ n0 - d0  # (M,)
+        ratio = sv[None, :] / np.where(sp == 0, np.inf, sp)[:, None]  # (N, M): 1 at the point's plane, 0 on the light's
+        between = np.all((ratio > 1e-9) & (ratio < 1 - 1e-9), axis=1)
+        t = sp[:, None] / np.where(between[:, None], sp[:, None] - sv[None, :], 1.0)  # ray parameter at the plane
+        q = points[:, None, :] + (np.asarray(v, float)[None] - points[:, None, :]) * t[..., None]
+        misses = np.any((q.max(axis=1) < lo - pad) | (q.min(axis=1) > hi + pad), axis=1)
+        keep[:, j] = ~(between & misses)
+    span = np.ptp(points, axis=0)
+    cell = np.floor((points - points.min(axis=0)) / np.where(span > 0, span, 1.0) * (CULL_TILES - 1e-9))
+    _, tile = np.unique(cell.astype(np.int64), axis=0, return_inverse=True)
+    tile = tile.reshape(-1)
+    out = np.ones(len(points))
+    for k in np.unique(tile):
+        rows = np.flatnonzero(tile == k)
+        occ = [convex[j] for j in np.flatnonzero(keep[rows].any(axis=0))]
+        out[rows] = exact_shadow_factor(points[rows], normals[rows], light, occ) if occ else 1.0
+    return out
+
+
+def light_mesh(light):
+    """The light's faces as triangles (fans): what the bake's occluder set
+    holds of a glowing mesh."""
+    tris = [[f[0], f[i], f[i + 1]] for f in light.faces for i in range(1, len(f) - 1)]
+    return np.asarray(light.vertices, float), np.array(tris, dtype=np.int64)
+
+
+def light_is_planar(light):
+    n0 = light.normals[0]
+    off = light.vertices @ n0
+    scale = np.ptp(light.vertices, axis=0).max()
+    return bool(np.all(np.abs(light.normals @ n0) > 1 - 1e-12) and np.ptp(off) <= 1e-9 * scale)
 
 
 def _rows(points, normals, keep, row):
@@ -190,3 +269,144 @@ def horizon(n=28):
 
 
 SCENES = (multi_convex, torus, table, suzanne, fence, blind_spot, room_corner, horizon)
+
+
+# --- Held-out scenes (module docstring): glowing meshes at Blender's defaults.
+
+def emissive_plane(cx, cy, z, sx, sy, tilt_x=0.0, radiance=10.0):
+    """Blender's Add > Mesh > Plane with an emission material: one quad,
+    two-sided emission, half-sizes sx, sy, tilted by ``tilt_x`` radians
+    about the x axis through its centre."""
+    c = np.array([[-sx, -sy, 0.0], [sx, -sy, 0.0], [sx, sy, 0.0], [-sx, sy, 0.0]])
+    c = c @ _rot_x(tilt_x).T + [cx, cy, z]
+    return PolygonLight("emissive plane", c, ([0, 1, 2, 3],), np.full(3, radiance), one_sided=False)
+
+
+def emissive_cube(center, half, radiance=10.0):
+    """Blender's default cube with an emission material: six quads, all
+    emitting from both sides; its faces shadow one another."""
+    v, _ = box(center, (2 * half,) * 3)
+    # box()'s quads, counter-clockwise seen from outside.
+    quads = ([0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5])
+    return PolygonLight("emissive cube", v, quads, np.full(3, radiance), one_sided=False)
+
+
+def _rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_z(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotated_box(center, size, rot):
+    """box() of ``size`` turned by the rotation matrix ``rot`` about its centre."""
+    v, t = box((0.0, 0.0, 0.0), size)
+    return v @ np.asarray(rot).T + np.asarray(center, float), t
+
+
+def _louvre(spacing, angle_deg, n=24):
+    # A louvre (a Venetian blind hung flat): slats 0.1 wide and 4 mm thick
+    # along x, their centres `spacing` apart along y, each turned about its
+    # long axis; a glowing plane above, the floor below.
+    k = int(np.floor(1.2 / spacing))
+    ys = (np.arange(k) - (k - 1) / 2) * spacing
+    slats = [rotated_box((0.0, y, 0.9), (1.4, 0.1, 0.004), _rot_x(np.radians(angle_deg))) for y in ys]
+    v, t = merge(slats)
+    light = emissive_plane(0.1, 0.2, 1.9, 0.35, 0.3)
+    return Scene(f"louvre, slats {spacing:g} apart at {angle_deg:g} deg", light, v, t, *_floor(n, 0.9),
+                 convex=[s[0] for s in slats], note="held out: thin periodic occluders")
+
+
+def louvre_close_flat(n=24):
+    return _louvre(0.12, 15.0, n)
+
+
+def louvre_open_tilted(n=24):
+    return _louvre(0.2, 50.0, n)
+
+
+def louvre_dense_steep(n=24):
+    return _louvre(0.08, 75.0, n)
+
+
+def box_grid(n=28):
+    # 12 x 12 = 144 small boxes at pseudo-random heights, sizes and turns
+    # (fixed seed): many small convex pieces, several in each frustum.
+    rs = np.random.default_rng(7)
+    parts = []
+    for i in range(12):
+        for j in range(12):
+            c = (-0.55 + 0.1 * i, -0.55 + 0.1 * j, rs.uniform(0.3, 0.9))
+            parts.append(box(c, rs.uniform(0.03, 0.07, 3), rs.uniform(0, np.pi)))
+    v, t = merge(parts)
+    light = emissive_plane(0.0, 0.0, 1.8, 0.4, 0.4)
+    return Scene("grid of 144 small boxes", light, v, t, *_floor(n, 1.0), convex=[p[0] for p in parts],
+                 note="held out: many small convex pieces")
+
+
+def _outside(parts):
+    """keep_fn: receiver points outside every part's footprint (inside a
+    solid resting on the floor there is no surface to bake)."""
+    from penumbra.dev.analytic_visibility import _hull_planes
+
+    planes = [_hull_planes(p[0]) for p in parts]
+
+    def keep(p):
+        ok = np.ones(len(p), bool)
+        for nrm, off in planes:
+            ok &= ~np.all(p @ nrm.T <= off[None] + 1e-9, axis=1)
+        return ok
+
+    return keep
+
+
+def contact(n=28):
+    # Objects resting on the receiver with no gap: a cube on its face, a
+    # slab leaning on its long edge (its lowest edge at z = 0 exactly) and a
+    # thin plank lying flat; the light is Blender's default cube, glowing.
+    cube = box((-0.35, -0.2, 0.2), (0.4, 0.4, 0.4), 0.35)
+    a = np.radians(35.0)
+    slab_size = np.array([0.7, 0.3, 0.06])
+    # Lowest point of the turned slab: its half-extent along z after the turn.
+    low = 0.5 * (abs(np.sin(a)) * slab_size[1] + abs(np.cos(a)) * slab_size[2])
+    slab = rotated_box((0.3, 0.25, low), slab_size, _rot_z(0.4) @ _rot_x(a))
+    plank = box((0.25, -0.45, 0.01), (0.6, 0.12, 0.02), -0.2)
+    parts = [cube, slab, plank]
+    v, t = merge(parts)
+    light = emissive_cube((0.1, 0.2, 1.5), 0.25)
+    return Scene("contact: objects resting on the floor", light, v, t, *_floor(n, 1.0, keep_fn=_outside(parts)),
+                 convex=[p[0] for p in parts], note="held out: zero gap to the receiver; light a glowing cube")
+
+
+def thin_sheet(n=28):
+    # A 1 mm sheet standing almost edge-on to the light: its plane (normal
+    # along x, turned 4 deg) passes 2 cm from the light's centre, so from
+    # the floor it is a sliver in front of the light across the whole
+    # penumbra; a second sheet 20 deg off edge-on beside it.
+    s1 = rotated_box((0.02, 0.0, 0.9), (0.001, 0.9, 0.8), _rot_z(np.radians(4.0)))
+    s2 = rotated_box((-0.5, 0.2, 0.7), (0.001, 0.5, 0.5), _rot_z(np.radians(20.0)))
+    v, t = merge([s1, s2])
+    light = emissive_plane(0.0, 0.0, 1.9, 0.3, 0.3)
+    return Scene("thin sheets nearly edge-on to the light", light, v, t, *_floor(n, 1.0),
+                 convex=[s1[0], s2[0]], note="held out: near-degenerate silhouettes")
+
+
+def instances(n=28):
+    # One mesh (a coarse UV sphere, convex) placed five times, scaled and
+    # turned as linked duplicates are; a tilted glowing plane.
+    from penumbra.dev.procedural_scenes import uv_sphere
+
+    base_v, base_t = uv_sphere((0.0, 0.0, 0.0), 1.0, 10, 6)
+    placements = [((-0.4, -0.3, 0.6), 0.18, 0.0), ((0.3, -0.35, 0.8), 0.12, 0.5), ((0.0, 0.3, 0.5), 0.22, 1.0),
+                  ((0.45, 0.35, 1.0), 0.1, 1.5), ((-0.45, 0.4, 1.1), 0.15, 2.0)]
+    parts = [(base_v * s @ _rot_z(a).T @ _rot_x(0.3 * a).T + c, base_t) for c, s, a in placements]
+    v, t = merge(parts)
+    light = emissive_plane(0.1, 0.1, 1.8, 0.35, 0.25, tilt_x=np.radians(25.0))
+    return Scene("one mesh instanced five times", light, v, t, *_floor(n, 1.1), convex=[p[0] for p in parts],
+                 note="held out: instances of one mesh")
+
+
+HELD_OUT = (louvre_close_flat, louvre_open_tilted, louvre_dense_steep, box_grid, contact, thin_sheet, instances)

@@ -42,13 +42,25 @@ Triggers (per (point, face), from its (point, triangle) pairs):
       (more than two along an edge, a hole, thin or periodic occluders
       aliased by VS's regular probes: the shift breaks the aliasing). The
       1-D finders report at most two changes per edge, so these tests are
-      how extra changes are detected. k is sized by what a miss can cost:
-      ``VALIDATION_SCALE`` x the triangle's share of the point's whole
-      light, clipped to [``VALIDATION_MIN``, ``VALIDATION_POINTS``]; a
-      fully occluded C000 triangle gets at most ``VALIDATION_OCCLUDED``;
-      children of a face that already failed validation at this point
-      ("suspect": out-of-class occluders are known to be there) get
-      ``VALIDATION_POINTS`` whatever their share;
+      how extra changes are detected. k is sized by what a miss can cost
+      (``detection_count``): a prediction whose error exceeds
+      ``VALIDATION_GUARD`` is wrong on at least guard / share of a triangle
+      holding ``share`` of the point's light, and k points all miss that
+      fraction with probability (1 - guard/share)^k <= ``VALIDATION_MISS``;
+      clipped to [``VALIDATION_MIN``, ``VALIDATION_POINTS``]. A fully
+      occluded C000 triangle (every vertex and edge probe blocked) gets at
+      most ``VALIDATION_OCCLUDED``; children of a face that already failed
+      validation at this point ("suspect": out-of-class occluders are known
+      to be there) get ``VALIDATION_POINTS`` whatever their share;
+    - neighbour evidence (``NEIGHBOUR_EVIDENCE``): a face that failed
+      validation at the previous or next point of the sweep row counts as
+      failed here too. Out-of-class clutter is a property of the occluders,
+      which neighbouring texels share, while a point's own k tests miss a
+      thin gap with a probability no affordable k makes small for every
+      texel of a bake (the close louvre: a texel seen fully occluded where
+      0.157 of the light is visible). Only the neighbours' own failures
+      count, so nothing propagates along a row and the answer does not
+      depend on how the rows are chunked;
     - the C000 blind spot: a C000 triangle seen fully lit whose frustum
       meets an occluder triangle (``occluder_bounds``, an exact test) hides
       an occluder wholly inside it: it is subdivided (children whose frusta
@@ -87,9 +99,11 @@ FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
 CLUTTER_MIN = 2  # a face is cluttered when at least this many validation tests disagree ...
 CLUTTER_FRACTION = 0.15  # ... and at least this fraction of them
 VALIDATION_POINTS = 21  # most validation points on one triangle (R2 set, module docstring)
-VALIDATION_SCALE = 40.0  # validation points per unit share of the point's whole light
+VALIDATION_GUARD = 0.03  # a wrong prediction costing more than this texel error ...
+VALIDATION_MISS = 0.05  # ... escapes validation with at most this probability (detection_count)
 VALIDATION_MIN = 4  # at least this many on a triangle that is validated at all
 VALIDATION_OCCLUDED = 3  # at most this many on a fully occluded C000 triangle
+NEIGHBOUR_EVIDENCE = True  # a face failed at a row neighbour counts as failed here (shade_faces)
 VALIDATION_MARGIN = 0.03  # skip points this close (x triangle size) to a minority polygon's edge
 
 
@@ -171,6 +185,22 @@ def _lattice(k: int) -> np.ndarray:
     return (0.5 + i * np.array([1.0 / g, 1.0 / (g * g)])) % 1.0
 
 
+def detection_count(share, guard=None, miss=None):
+    """Validation points that find a wrong prediction costing more than
+    ``guard`` (texel error, shadow-factor units) with probability at least
+    1 - ``miss``, on a triangle holding ``share`` of the point's light: such
+    a prediction is wrong on at least a fraction f = guard / share of the
+    triangle, and k well-spread points all miss that fraction with
+    probability about (1 - f)^k. A triangle whose whole share is below
+    ``guard`` cannot cost that much: 0 points (the caller's minimum)."""
+    guard = VALIDATION_GUARD if guard is None else guard
+    miss = VALIDATION_MISS if miss is None else miss
+    f = np.clip(guard / np.maximum(np.asarray(share, float), 1e-300), 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        k = np.where(f < 1.0, np.ceil(np.log(miss) / np.log1p(-np.minimum(f, 1.0 - 1e-16))), 0.0)
+    return k
+
+
 def _validation_counts(ld, points, normals, total, suspect, lit_check):
     """Validation points per pair: VALIDATION_POINTS scaled by the triangle's
     share of the point's whole light (a miss costs at most that share),
@@ -179,7 +209,7 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
     pp = ld.pair_point
     f_tri = np.abs(form_factor(points[pp], normals[pp], dom.triangles, np.full(len(pp), 3)))
     share = f_tri / np.where(total[pp] > 0, total[pp], 1.0)
-    k = np.clip(np.ceil(VALIDATION_SCALE * share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
+    k = np.clip(detection_count(share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
     if suspect is not None:
         k = np.where(suspect[pp], VALIDATION_POINTS, k)
     base = dom.config & CONFIG_MASK
@@ -189,10 +219,12 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
     return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
 
 
-def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect=None, lit_check=None):
+def _validate_pairs(ld, points, normals, visibility, query, seed, kp, first=None):
     """Section 3's prediction checked at well-spread points of each triangle:
-    (wrong (P,) int: tests that disagree, tests (P,)). ``suspect`` (N,): points whose parent face
-    failed validation; ``lit_check`` (P,): C000-lit pairs to validate too.
+    (wrong (P,) int: tests that disagree, tests (P,)). ``kp`` (P,): points
+    per pair (``_validation_counts``); ``first`` (P,): where in the point
+    sequence each pair starts (default 0): a second round continues the
+    same low-discrepancy sequence instead of repeating its first points.
 
     A randomly shifted R2 point set (Cranley-Patterson rotation keyed by
     (seed, query, triangle slot)) folded into the triangle; each point's
@@ -206,11 +238,11 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
     p = len(ld.pair_point)
     wrong = np.zeros(p, np.int64)
     tests = np.zeros(p, np.int64)
-    kp = _validation_counts(ld, points, normals, total, suspect, lit_check)
+    first = np.zeros(p, np.int64) if first is None else np.asarray(first, np.int64)
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
         return wrong, tests
-    L = VALIDATION_POINTS
+    L = int((first + kp)[rows].max())
     lat = _lattice(L)
     pp = ld.pair_point[rows]
     q = query[pp][:, None]
@@ -233,7 +265,8 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
     bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
     xu = s * bu[:, None] + t * cu[:, None]
     xv = s * bv[:, None] + t * cv[:, None]
-    use = np.arange(L)[None, :] < kp[rows][:, None]
+    j = np.arange(L)[None, :]
+    use = (j >= first[rows][:, None]) & (j < (first + kp)[rows][:, None])
     weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
     margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
@@ -267,6 +300,16 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, total, suspect
         np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
         np.add.at(tests, rows[rr], 1)
     return wrong, tests
+
+
+def _neighbour_any(prev, flag):
+    """(N, F): ``flag`` of the point before or after each point in its row
+    (``prev`` links the sweep order; -1 starts a row)."""
+    out = np.zeros_like(flag)
+    has = np.flatnonzero(prev >= 0)
+    out[has] |= flag[prev[has]]
+    out[prev[has]] |= flag[has]
+    return out
 
 
 def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FALLBACK_GRID):
@@ -375,8 +418,8 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         if lit.size:
             blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
     last = depth >= settings.max_depth
-    wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, total, suspect,
-                                     blind if last else None)
+    kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None)
+    wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, kp)
     np.add.at(tests, ld.pair_point, v_tests)
     key = (ld.pair_point, ld.pair_face)
     f_wrong = np.zeros((n, n_faces), np.int64)
@@ -388,10 +431,22 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     np.logical_or.at(f_disc, key, disc)
     np.logical_or.at(f_blind, key, blind)
     f_bad = (f_wrong > 0) & run
+    if NEIGHBOUR_EVIDENCE:
+        # A face that failed at the point before or after this one in the
+        # sweep is out of class here too, whatever this point's own tests
+        # happened to hit (they miss a thin gap with a probability no count
+        # makes small for every texel): it is refined or falls back as if
+        # it had failed here. Only the first round's own failures count, so
+        # nothing propagates along a row.
+        nb = _neighbour_any(prev, f_wrong > 0)
+        f_bad_own = f_bad
+        f_bad = f_bad | (nb & run & (f_checked > 0))
+    else:
+        f_bad_own = f_bad
     # Cluttered: many validation tests disagree (slats, foliage): children
     # would fail too, so sample the face now at the density the depth limit
     # would reach, without paying for the levels in between.
-    clutter = f_bad & (f_wrong >= CLUTTER_MIN) & (f_wrong >= CLUTTER_FRACTION * f_checked) & (not last)
+    clutter = f_bad_own & (f_wrong >= CLUTTER_MIN) & (f_wrong >= CLUTTER_FRACTION * f_checked) & (not last)
     refine = (f_bad & ~clutter) | f_blind
     if settings.subdivision_tolerance > 0.0:
         share = un / np.where(total > 0, total, 1.0)[:, None]
