@@ -1,11 +1,15 @@
-"""Issue 7's robustness suite: per scene, penumbra RMSE, max error, tests per
-texel, and the jittered sample count that reaches the same RMSE.
+"""The robustness suite: per scene, penumbra RMSE, max texel error, tests per
+texel, and the jittered sample counts that reach the same RMSE and the same
+max error.
 
-    .venv/bin/python bench/robustness.py [--quality high] [--backend embree]
+    .venv/bin/python bench/robustness.py [--quality high] [--backend embree] [--held-out-only]
 
-Writes the Markdown table to docs/robustness.md. Scenes: tests/robustness_scenes.py.
+Writes the Markdown tables to docs/robustness.md (with the commit the
+figures come from). Scenes: tests/robustness_scenes.py (``SCENES``, then the
+held-out ``HELD_OUT``); the light is in the occluder set in every scene.
 """
 import argparse
+import subprocess
 import sys
 
 import numpy as np
@@ -13,7 +17,7 @@ import numpy as np
 from _common import ROOT, penumbra_rmse, timed
 
 sys.path.insert(0, str(ROOT / "tests"))
-from robustness_scenes import SCENES  # noqa: E402
+from robustness_scenes import HELD_OUT, SCENES  # noqa: E402
 
 from penumbra.core.visibility.occluder_bounds import OccluderBounds  # noqa: E402
 from penumbra.dev.reference import stratified_estimate  # noqa: E402
@@ -21,50 +25,93 @@ from penumbra.core.settings import QUALITY_PRESETS, Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.visibility.backends import make_visibility  # noqa: E402
 
+JITTER_COUNTS = tuple(2 ** k for k in range(13))  # 1 .. 4096 jittered samples per texel
+
 
 def _shadow_factor(r):
     u = r.unshadowed.sum(1)
     return np.where(u > 0, r.shadowed.sum(1) / np.where(u > 0, u, 1.0), 1.0)
 
 
+def jittered_match(sc, vis, ref, rmse, emax):
+    """Smallest n in JITTER_COUNTS whose jittered estimate (seed 1, not the
+    reference's) has penumbra RMSE <= ``rmse``, and the smallest whose max
+    texel error <= ``emax`` ('>4096' when none)."""
+    n_rmse = n_max = None
+    for n in JITTER_COUNTS:
+        j = stratified_estimate(sc.points, sc.normals, sc.light, vis, n, seed=1)[1]
+        if n_rmse is None and penumbra_rmse(j, ref)[0] <= rmse:
+            n_rmse = n
+        if n_max is None and np.abs(j - ref).max() <= emax:
+            n_max = n
+        if n_rmse is not None and n_max is not None:
+            break
+    fmt = lambda n: str(n) if n is not None else f">{JITTER_COUNTS[-1]}"  # noqa: E731
+    return fmt(n_rmse), fmt(n_max)
+
+
+def _commit():
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "core", "tests/robustness_scenes.py"],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        return out.stdout.strip() + (" (with uncommitted changes)" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quality", default="high", choices=QUALITY_PRESETS)
     ap.add_argument("--backend", default="embree", choices=("bvh", "embree"))
+    ap.add_argument("--held-out-only", action="store_true")
     args = ap.parse_args()
-    rows = []
-    for make in SCENES:
-        sc = make()
-        vis, _ = make_visibility(sc.vertices, sc.triangles, args.backend)
-        ob = OccluderBounds(sc.vertices, sc.triangles)
-        ref = sc.reference(vis)
-        line = [sc.name, len(sc.points), "exact" if sc.convex is not None else "stratified 4096"]
-        for quality in ("standard", args.quality):
-            s = Settings.preset(quality)
-            r, sec = timed(lambda: shade_light(sc.points, sc.normals, sc.light, vis, s, sc.query_ids, sc.prev,
-                                               occluder_bounds=ob))
-            rmse, emax, n_pen = penumbra_rmse(_shadow_factor(r), ref)
-            # Jittered samples reaching the same penumbra RMSE (doubling search, seed != reference's).
-            match = ">1024"
-            for n in (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024):
-                j = stratified_estimate(sc.points, sc.normals, sc.light, vis, n, seed=1)[1]
-                if penumbra_rmse(j, ref)[0] <= rmse:
-                    match = str(n)
-                    break
-            line += [f"{rmse:.4f}", f"{np.abs(_shadow_factor(r) - ref).max():.3f}", f"{r.tests.mean():.1f}", match]
-        rows.append(line)
-        print(" | ".join(str(x) for x in line), flush=True)
-    head = ("| scene | texels | reference | standard RMSE | standard max | standard tests | jittered n (same RMSE) "
-            f"| {args.quality} RMSE | {args.quality} max | {args.quality} tests | jittered n (same RMSE) |")
-    md = ["# Robustness suite (issue 7)", "",
-          f"`bench/robustness.py --quality {args.quality} --backend {args.backend}`; scenes in "
-          "`tests/robustness_scenes.py`. RMSE over the penumbra (0.01 < reference < 0.99), max error over all "
-          "texels, shadow-factor units; tests = mean visibility tests per texel; occluder bounds on. "
-          "Jittered n: smallest power of two of jittered stratified samples per texel whose penumbra RMSE "
-          "is at most ours.", "", head, "|" + "---|" * 11]
-    md += ["| " + " | ".join(str(x) for x in line) + " |" for line in rows]
+    tables = {}
+    groups = (("held out", HELD_OUT),) if args.held_out_only else (("suite", SCENES), ("held out", HELD_OUT))
+    for group, makers in groups:
+        rows = []
+        for make in makers:
+            sc = make()
+            vis, _ = make_visibility(sc.vertices, sc.triangles, args.backend)
+            ob = OccluderBounds(sc.vertices, sc.triangles)
+            ref = sc.reference(vis)
+            line = [sc.name, len(sc.points), "exact" if sc.convex is not None else "stratified 4096"]
+            for quality in ("standard", args.quality):
+                s = Settings.preset(quality)
+                r, sec = timed(lambda: shade_light(sc.points, sc.normals, sc.light, vis, s, sc.query_ids, sc.prev,
+                                                   occluder_bounds=ob))
+                sf = _shadow_factor(r)
+                rmse = penumbra_rmse(sf, ref)[0]
+                emax = float(np.abs(sf - ref).max())
+                n_rmse, n_max = jittered_match(sc, vis, ref, rmse, emax)
+                line += [f"{rmse:.4f}", f"{emax:.3f}", f"{r.tests.mean():.1f}", n_rmse, n_max]
+            rows.append(line)
+            print(group, "|", " | ".join(str(x) for x in line), flush=True)
+        tables[group] = rows
+    q = args.quality
+    head = ("| scene | texels | reference | standard RMSE | standard max | standard tests | jittered n, same RMSE "
+            f"| jittered n, same max | {q} RMSE | {q} max | {q} tests | jittered n, same RMSE | jittered n, same max |")
+    md = ["# Robustness suite", "",
+          f"`.venv/bin/python bench/robustness.py --quality {q} --backend {args.backend}`, measured at commit "
+          f"{_commit()}; scenes in `tests/robustness_scenes.py`. Every scene's light is in the occluder set (a "
+          "glowing mesh casts shadows at Blender's defaults). RMSE over the penumbra (0.01 < reference < 0.99), "
+          "max error over all texels, shadow-factor units; tests = mean visibility tests per texel; occluder "
+          "bounds on. Jittered n: the smallest power of two of jittered stratified samples per texel (seed 1, "
+          "not the reference's) whose penumbra RMSE, or max texel error, is at most ours: the tests per texel "
+          "jittered sampling needs for the same error.", ""]
+    titles = {"suite": "## The suite (scenes built while the repairs were designed)",
+              "held out": "## Held-out scenes (built afterwards; glowing meshes at Blender's defaults)"}
+    for group, rows in tables.items():
+        md += [titles[group], "", head, "|" + "---|" * 13]
+        md += ["| " + " | ".join(str(x) for x in line) + " |" for line in rows]
+        md.append("")
     (ROOT / "docs").mkdir(exist_ok=True)
-    (ROOT / "docs" / "robustness.md").write_text("\n".join(md) + "\n")
+    out = ROOT / "docs" / "robustness.md"
+    notes = ""
+    if out.exists() and "<!-- notes -->" in out.read_text():
+        text = out.read_text()
+        notes = text[text.index("<!-- notes -->"):]
+    out.write_text("\n".join(md) + ("\n" + notes if notes else ""))
     print("wrote docs/robustness.md")
 
 
