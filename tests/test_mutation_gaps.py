@@ -1,0 +1,129 @@
+"""Tests written where mutation testing (bench/mutation.py, docs/mutation.md)
+showed a change to core/ that no test noticed. Each asserts against an
+independent reference: a direct definition, an exact answer, or a bound.
+"""
+import numpy as np
+import pytest
+
+from penumbra.core.finders.edge_sweep import sweep_edges
+from penumbra.core.finders.rsb import rsb
+from penumbra.core.finders.tdf import NO_STATE, tdf
+
+from test_finders import IntervalsOnX, make_probe
+
+
+def sequential_sweep(lo, hi, prev, eps, nu, seed=0):
+    """The paper's sweep, one segment after another in row order: RSB where
+    the ends differ, TDF from the previous pixel's final state where they
+    agree (Section 2.2). The definition sweep_edges's speculate-and-repair
+    rounds must reproduce exactly."""
+    m = lo.size
+    vis = IntervalsOnX(lo[:, None], hi[:, None])
+    probe = make_probe(vis, m, seed=seed)
+    v0 = ~((0.0 >= lo) & (0.0 <= hi))
+    v1 = ~((1.0 >= lo) & (1.0 <= hi))
+    count = np.full(m, NO_STATE, dtype=np.int64)
+    p = np.full((m, 2), np.nan)
+    for i in range(m):
+        idx = np.array([i])
+        if v0[i] != v1[i]:
+            count[i] = 1
+            p[i, 0] = rsb(probe, idx, np.zeros(1), np.ones(1), v0[idx], eps)[0]
+        else:
+            j = prev[i]
+            pc = np.array([count[j] if j >= 0 else NO_STATE])
+            pp = p[j][None] if j >= 0 else np.full((1, 2), np.nan)
+            pv = np.array([v0[j] if j >= 0 else False])
+            c, q = tdf(probe, idx, v0[idx], pc, pp, pv, nu, eps)
+            count[i], p[i] = c[0], q[0]
+    return count, p, probe.tests.copy()
+
+
+def _rows_with_everything(rows, cols, seed):
+    """Rows of an occluded interval that drifts across the segment, enters
+    and leaves through either end, vanishes and comes back: every TDF
+    coherence case (P = 0, 1, 2) and RSB segments inside TDF chains."""
+    rs = np.random.default_rng(seed)
+    t = np.linspace(-1.2, 1.2, cols)[None, :]
+    centre = 0.5 + rs.uniform(0.5, 1.0, rows)[:, None] * t * rs.choice([-1, 1], rows)[:, None]
+    half = rs.uniform(0.04, 0.3, rows)[:, None] * (1 + 0.5 * np.sin(7 * t + rs.uniform(0, 6, rows)[:, None]))
+    gone = rs.random((rows, cols)) < 0.08
+    lo = np.where(gone, 5.0, centre - half).ravel()
+    hi = np.where(gone, 5.5, centre + half).ravel()
+    prev = np.arange(rows * cols) - 1
+    prev[::cols] = -1
+    return lo, hi, prev
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_batched_sweep_is_the_sequential_sweep(seed):
+    lo, hi, prev = _rows_with_everything(24, 40, seed)
+    vis = IntervalsOnX(lo[:, None], hi[:, None])
+    probe = make_probe(vis, lo.size, seed=seed)
+    v0 = ~((0.0 >= lo) & (0.0 <= hi))
+    v1 = ~((1.0 >= lo) & (1.0 <= hi))
+    count, p = sweep_edges(probe, v0, v1, prev, 0.05, 0.25)
+    count_s, p_s, tests_s = sequential_sweep(lo, hi, prev, 0.05, 0.25, seed=seed)
+    assert np.array_equal(count, count_s)
+    assert np.array_equal(p, p_s, equal_nan=True)
+    assert np.array_equal(probe.tests, tests_s)
+    # Speculate and repair wastes only what speculation got wrong: round one
+    # assumes a TDF predecessor found nothing, so exactly the TDF segments
+    # whose TDF predecessor found two discontinuities are recomputed, each
+    # once, re-spending the tests of their P = 0 run.
+    double = v0 == v1
+    parent_double = (prev >= 0) & double & double[np.maximum(prev, 0)]
+    wrong_guess = np.flatnonzero(parent_double & (count_s[np.maximum(prev, 0)] == 2))
+    probe0 = make_probe(vis, lo.size, seed=seed)
+    k = wrong_guess.size
+    tdf(probe0, wrong_guess, v0[wrong_guess], np.full(k, NO_STATE), np.full((k, 2), np.nan), np.zeros(k, bool),
+        0.25, 0.05)
+    assert k > 20
+    assert probe.redone == int(probe0.tests[wrong_guess].sum())
+    # The scenario reaches every coherence case.
+    pc = np.where(prev >= 0, count_s[np.maximum(prev, 0)], NO_STATE)
+    tdf_seg = v0 == v1
+    for case in (0, 1, 2):
+        assert np.any(tdf_seg & (pc == case))
+
+
+@pytest.mark.parametrize("width_eps", [2.5, 3.5, 5.0, 9.0])
+def test_rsb_worst_case_steps_are_reached(width_eps):
+    # max_rsb_steps is RSB's worst case (the random first probe, then
+    # halving until the bracket is below 2 eps): over many random first
+    # probes and discontinuity positions the most tests spent equals it.
+    from penumbra.core.finders.rsb import max_rsb_steps
+
+    eps = 0.01
+    w = width_eps * eps
+    m = 4000
+    d = np.random.default_rng(1).uniform(0.0, w, m)
+    vis = IntervalsOnX(d[:, None], np.full((m, 1), 2.0))  # occluded from d on
+    probe = make_probe(vis, m)
+    rsb(probe, np.arange(m), np.zeros(m), np.full(m, w), np.ones(m, bool), eps)
+    assert probe.tests.max() == max_rsb_steps(w, eps)
+    assert max_rsb_steps(1.9 * eps, eps) == 0
+
+
+def test_cubature_refuses_a_degenerate_emitter():
+    from penumbra.core.integrate.cubature import form_factor_cubature
+
+    p = np.array([[0.0, 0.0, 0.0]])
+    n = np.array([[0.0, 0.0, 1.0]])
+    collinear = np.array([[[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]]])
+    with pytest.raises(ValueError, match="degenerate"):
+        form_factor_cubature(p, n, collinear, 3)
+    good = np.array([[[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]])
+    with pytest.raises(ValueError, match="non-zero"):
+        form_factor_cubature(p, n, good, 3, emitter_normals=np.zeros(3))
+
+
+def test_lambert_refuses_negative_vertex_counts():
+    from penumbra.core.integrate.lambert import form_factor
+
+    p = np.zeros((2, 3))
+    n = np.tile([0.0, 0.0, 1.0], (2, 1))
+    poly = np.tile(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]]), (2, 1, 1))
+    for bad in ([3, -1], [3, 4]):
+        with pytest.raises(ValueError, match="counts must lie in"):
+            form_factor(p, n, poly, np.array(bad))
