@@ -127,3 +127,16 @@ def test_lambert_refuses_negative_vertex_counts():
     for bad in ([3, -1], [3, 4]):
         with pytest.raises(ValueError, match="counts must lie in"):
             form_factor(p, n, poly, np.array(bad))
+
+
+def test_light_degeneracy_is_judged_relative_to_the_face_size():
+    # A zero-area face is refused by its area against its own size squared,
+    # so a 0.1 micron light is a light and a 10 km x 0.1 nm sliver is not.
+    from penumbra.core.light import PolygonLight
+
+    tiny = np.array([[0.0, 0.0, 0.0], [1e-7, 0.0, 0.0], [0.0, 1e-7, 0.0]])
+    light = PolygonLight("tiny", tiny, ([0, 1, 2],), np.ones(3))
+    assert light.areas[0] == pytest.approx(0.5e-14, rel=1e-9)
+    sliver = np.array([[0.0, 0.0, 0.0], [1e4, 0.0, 0.0], [0.0, 1e-10, 0.0]])
+    with pytest.raises(ValueError, match="degenerate"):
+        PolygonLight("sliver", sliver, ([0, 1, 2],), np.ones(3))
