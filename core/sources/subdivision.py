@@ -202,9 +202,11 @@ def detection_count(share, guard=None, miss=None):
 
 
 def _validation_counts(ld, points, normals, total, suspect, lit_check):
-    """Validation points per pair: VALIDATION_POINTS scaled by the triangle's
+    """Validation points per pair: ``detection_count`` of the triangle's
     share of the point's whole light (a miss costs at most that share),
-    at least VALIDATION_MIN; VALIDATION_OCCLUDED for fully occluded C000."""
+    clipped to [VALIDATION_MIN, VALIDATION_POINTS]; VALIDATION_POINTS for
+    suspect points; at most VALIDATION_OCCLUDED for fully occluded C000;
+    none for a C000-lit triangle unless ``lit_check`` asks for it."""
     dom = ld.domains
     pp = ld.pair_point
     f_tri = np.abs(form_factor(points[pp], normals[pp], dom.triangles, np.full(len(pp), 3)))
@@ -219,12 +221,10 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
     return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
 
 
-def _validate_pairs(ld, points, normals, visibility, query, seed, kp, first=None):
+def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     """Section 3's prediction checked at well-spread points of each triangle:
     (wrong (P,) int: tests that disagree, tests (P,)). ``kp`` (P,): points
-    per pair (``_validation_counts``); ``first`` (P,): where in the point
-    sequence each pair starts (default 0): a second round continues the
-    same low-discrepancy sequence instead of repeating its first points.
+    per pair (``_validation_counts``).
 
     A randomly shifted R2 point set (Cranley-Patterson rotation keyed by
     (seed, query, triangle slot)) folded into the triangle; each point's
@@ -238,11 +238,10 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp, first=None
     p = len(ld.pair_point)
     wrong = np.zeros(p, np.int64)
     tests = np.zeros(p, np.int64)
-    first = np.zeros(p, np.int64) if first is None else np.asarray(first, np.int64)
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
         return wrong, tests
-    L = int((first + kp)[rows].max())
+    L = int(kp[rows].max())
     lat = _lattice(L)
     pp = ld.pair_point[rows]
     q = query[pp][:, None]
@@ -265,8 +264,7 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp, first=None
     bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
     xu = s * bu[:, None] + t * cu[:, None]
     xv = s * bv[:, None] + t * cv[:, None]
-    j = np.arange(L)[None, :]
-    use = (j >= first[rows][:, None]) & (j < (first + kp)[rows][:, None])
+    use = np.arange(L)[None, :] < kp[rows][:, None]
     weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
     margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
@@ -307,8 +305,8 @@ def _neighbour_any(prev, flag):
     (``prev`` links the sweep order; -1 starts a row)."""
     out = np.zeros_like(flag)
     has = np.flatnonzero(prev >= 0)
-    out[has] |= flag[prev[has]]
-    out[prev[has]] |= flag[has]
+    np.logical_or.at(out, has, flag[prev[has]])
+    np.logical_or.at(out, prev[has], flag[has])
     return out
 
 
