@@ -34,20 +34,25 @@ def _shadow_factor(r):
 
 
 def jittered_match(sc, vis, ref, rmse, emax):
-    """Smallest n in JITTER_COUNTS whose jittered estimate (seed 1, not the
-    reference's) has penumbra RMSE <= ``rmse``, and the smallest whose max
-    texel error <= ``emax`` ('>4096' when none)."""
-    n_rmse = n_max = None
+    """The mean tests per texel of the first jittered estimate (requests
+    JITTER_COUNTS in turn; seed 1, not the reference's) whose penumbra RMSE
+    is <= ``rmse``, and of the first whose max texel error is <= ``emax``
+    ('>N' with N the most tests tried when none). Tests, not requests: the
+    estimator draws a g x g grid per fan triangle and tests no sample below
+    the horizon."""
+    t_rmse = t_max = None
+    tried = 0.0
     for n in JITTER_COUNTS:
-        j = stratified_estimate(sc.points, sc.normals, sc.light, vis, n, seed=1)[1]
-        if n_rmse is None and penumbra_rmse(j, ref)[0] <= rmse:
-            n_rmse = n
-        if n_max is None and np.abs(j - ref).max() <= emax:
-            n_max = n
-        if n_rmse is not None and n_max is not None:
+        _, j, t = stratified_estimate(sc.points, sc.normals, sc.light, vis, n, seed=1)
+        tried = float(t.mean())
+        if t_rmse is None and penumbra_rmse(j, ref)[0] <= rmse:
+            t_rmse = tried
+        if t_max is None and np.abs(j - ref).max() <= emax:
+            t_max = tried
+        if t_rmse is not None and t_max is not None:
             break
-    fmt = lambda n: str(n) if n is not None else f">{JITTER_COUNTS[-1]}"  # noqa: E731
-    return fmt(n_rmse), fmt(n_max)
+    fmt = lambda t: f"{t:.0f}" if t is not None else f">{tried:.0f}"  # noqa: E731
+    return fmt(t_rmse), fmt(t_max)
 
 
 def _commit():
@@ -89,16 +94,18 @@ def main():
             print(group, "|", " | ".join(str(x) for x in line), flush=True)
         tables[group] = rows
     q = args.quality
-    head = ("| scene | texels | reference | standard RMSE | standard max | standard tests | jittered n, same RMSE "
-            f"| jittered n, same max | {q} RMSE | {q} max | {q} tests | jittered n, same RMSE | jittered n, same max |")
+    head = ("| scene | texels | reference | standard RMSE | standard max | standard tests | jittered tests, same RMSE "
+            f"| jittered tests, same max | {q} RMSE | {q} max | {q} tests | jittered tests, same RMSE "
+            "| jittered tests, same max |")
     md = ["# Robustness suite", "",
           f"`.venv/bin/python bench/robustness.py --quality {q} --backend {args.backend}`, measured at commit "
           f"{_commit()}; scenes in `tests/robustness_scenes.py`. Every scene's light is in the occluder set (a "
           "glowing mesh casts shadows at Blender's defaults). RMSE over the penumbra (0.01 < reference < 0.99), "
           "max error over all texels, shadow-factor units; tests = mean visibility tests per texel; occluder "
-          "bounds on. Jittered n: the smallest power of two of jittered stratified samples per texel (seed 1, "
-          "not the reference's) whose penumbra RMSE, or max texel error, is at most ours: the tests per texel "
-          "jittered sampling needs for the same error.", ""]
+          "bounds on. Jittered tests: the mean visibility tests per texel of the first jittered stratified "
+          "estimate (1, 2, 4, ... 4096 samples requested; seed 1, not the reference's) whose penumbra RMSE, or "
+          "max texel error, is at most ours: what jittered sampling pays for the same error. Where the reference "
+          "is itself stratified (4096 samples), errors near its own noise cannot be matched.", ""]
     titles = {"suite": "## The suite (scenes built while the repairs were designed)",
               "held out": "## Held-out scenes (built afterwards; glowing meshes at Blender's defaults)"}
     for group, rows in tables.items():
