@@ -72,10 +72,14 @@ def main():
     ours = res.shadow_factor()
     ours_tests = float(res.tests.mean())
     matched = int(round(ours_tests))
-    methods = [("(a) paper preset", ours, ours_tests)]
-    for label, samples, jitter in ((f"(b) regular grid, {PAPER_SUPERSAMPLES}", PAPER_SUPERSAMPLES, False),
-                                   (f"regular grid, {matched}", matched, False),
-                                   (f"jittered, {matched}", matched, True)):
+    std, std_sec = timed(lambda: bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis,
+                                             Settings.preset("standard"), occluder_bounds=OccluderBounds(verts, tris)))
+    methods = [("(a) paper preset", ours, ours_tests),
+               ("standard preset (default)", std.shadow_factor(), float(std.tests.mean()))]
+    short = ["(a) paper", "standard", f"(b) grid {PAPER_SUPERSAMPLES}", f"grid {matched}", f"jittered {matched}"]
+    for label, samples, jitter in ((f"(b) regular grid, {PAPER_SUPERSAMPLES} requested", PAPER_SUPERSAMPLES, False),
+                                   (f"regular grid, {matched} requested", matched, False),
+                                   (f"jittered, {matched} requested", matched, True)):
         _, sf, t = stratified_estimate(pts, nrm, scene.light, vis, samples, seed=1, jitter=jitter)
         methods.append((label, sf, float(t.mean())))
     ref_img = exact.reshape(n, n)
@@ -87,12 +91,13 @@ def main():
         print(f"{label:28s} tests {t:6.1f}  RMSE {s['rmse']:.5f}  max {s['max_error']:.4f}  "
               f"Laplacian RMSE {s['laplacian_rmse']:.5f}", flush=True)
     rs, cs = _crop(ref_img)
-    scale = max(1, int(round(300 / max(rs.stop - rs.start, cs.stop - cs.start))))
+    width = max(plots.text_size(t, 2)[0] for t in short) + 16
+    scale = max(1, int(np.ceil(width / (cs.stop - cs.start))))
     top = [plots.gray_panel(sf.reshape(n, n)[rs, cs], scale) for _, sf, _ in methods]
     top.append(plots.gray_panel(ref_img[rs, cs], scale))
     err = [plots.diverging_panel((sf.reshape(n, n) - ref_img)[rs, cs], ERROR_LIMIT, scale) for _, sf, _ in methods]
     err.append(None)
-    titles = [f"{label} ({t:.1f} tests)" for label, _, t in methods] + ["exact"]
+    titles = short + ["exact"]
     img = plots.panel_grid([top, err], titles, ["shadow", f"error +/-{ERROR_LIMIT}"],
                            f"Fig. 7 again: triangle light, floor {n}x{n}, penumbra crop")
     out_png = ROOT / "docs" / "fig7_beside_paper.png"
@@ -106,16 +111,27 @@ def main():
           f"with {PAPER_TESTS} visibility tests*; *(b) Super sampling with {PAPER_SUPERSAMPLES} samples* -- \"slight "
           "banding is noticeable in the penumbra of all objects, especially in the shadow cast by the sphere and by "
           "the tip of the cone\". Our copy of the paper is its text only, so its images cannot be shown; the picture "
-          "puts our bakes in the figure's layout: (a) is the `paper` preset (the paper's algorithm, no repairs), (b) "
-          "regular-grid super-sampling with 28 samples (cell centres, the paper's baseline), then regular grid and "
-          "jittered sampling at (a)'s own tests per texel, and the exact answer. Bottom row: error against the "
+          "puts our bakes in the figure's layout: (a) is the `paper` preset (the paper's algorithm, no repairs), then "
+          "the `standard` preset (the default: the paper's tolerances plus the repairs), (b) regular-grid "
+          "super-sampling with 28 samples requested (cell centres, the paper's baseline; the fan triangle takes a "
+          "g x g grid, so 5 x 5 = 25 are drawn), then regular grid and jittered sampling at (a)'s own tests per "
+          "texel, and the exact answer. Bottom row: error against the "
           f"exact reference, blue below, red above, saturating at ±{ERROR_LIMIT}.", "",
           "![Fig. 7 again](fig7_beside_paper.png)", "",
           "| method | tests / texel | penumbra RMSE | max error | Laplacian RMSE (smoothness) |", "|---|---|---|---|---|",
           *rows_md, "",
           f"Penumbra: {LO} < exact < {HI}. Laplacian RMSE: RMSE of the 5-point Laplacian of the error image over "
           "the penumbra (noise and banding raise it, a smooth bias does not). `paper` preset bake: "
-          f"{sec:.1f} s wall on a shared 2-core machine.", ""]
+          f"{sec:.1f} s wall, `standard` {std_sec:.1f} s, on a shared 2-core machine (embree backend, exact frustum "
+          "culling on: a point whose frusta meet no occluder costs only its light-vertex rays, which is why (a) spends "
+          f"fewer tests than the paper's {PAPER_TESTS}).", "",
+          "What the picture shows: (a)'s red is light the paper's algorithm lets through: where an occluder "
+          "crosses a light edge over less than ν of it, Voronoi Search may step over the gap (Section 2.2; the "
+          "speckles in the sphere's outer penumbra), and where a sharp silhouette corner reaches into the light "
+          "between two edge crossings (the cone's tip and the box's corners, C011: one light vertex hidden), the "
+          "chords and a single Minimum Finding point (µ = 0.333) cut the corner off (the solid red wedges). The "
+          "standard preset's outline refinement, validation and subdivision remove most of it. The regular grid bands (the concentric rings the paper describes in its (b)), "
+          "jittered sampling is noisy at equal tests; the Laplacian RMSE ranks that noise and banding.", ""]
     (ROOT / "docs" / "fig7.md").write_text("\n".join(md))
     print("wrote", out_png, "and docs/fig7.md")
 
