@@ -140,3 +140,41 @@ def test_light_degeneracy_is_judged_relative_to_the_face_size():
     sliver = np.array([[0.0, 0.0, 0.0], [1e4, 0.0, 0.0], [0.0, 1e-10, 0.0]])
     with pytest.raises(ValueError, match="degenerate"):
         PolygonLight("sliver", sliver, ([0, 1, 2],), np.ones(3))
+
+
+@pytest.mark.parametrize("name, value", [("epsilon", 0.0), ("nu", 1.0), ("mu", -0.1), ("mf_inner_ratio", float("nan")),
+                                         ("epsilon", "0.05")])
+def test_settings_refuse_tolerances_outside_0_1(name, value):
+    from penumbra.core.settings import Settings
+
+    with pytest.raises(ValueError, match=f"{name} must be a number in \\(0, 1\\)"):
+        Settings(**{name: value})
+
+
+@pytest.mark.parametrize("value", [1.0, 1.5, -0.01])
+def test_settings_refuse_a_light_threshold_outside_0_1(value):
+    from penumbra.core.settings import Settings
+
+    with pytest.raises(ValueError, match="light_threshold must be in"):
+        Settings(light_threshold=value)
+
+
+def test_high_preset_follows_one_knob():
+    # The high preset's subdivision tolerance drives its depth limit and
+    # RSB's tolerance (settings.py): a quarter of the default tolerance
+    # (0.1 -> 0.025) is two more levels (each level splits a face in four)
+    # and half the RSB tolerance (eps ~ sqrt(tolerance)); the limits clip.
+    from penumbra.core.settings import Settings
+
+    base = Settings.preset("high")
+    quarter = Settings.preset("high", subdivision_tolerance=0.025)
+    assert (base.max_depth, base.epsilon) == (3, 0.02)
+    assert quarter.max_depth == base.max_depth + 2
+    assert quarter.epsilon == pytest.approx(base.epsilon / 2)
+    tiny = Settings.preset("high", subdivision_tolerance=1e-9)
+    assert (tiny.max_depth, tiny.epsilon) == (6, 0.004)
+    coarse = Settings.preset("high", subdivision_tolerance=0.4)
+    assert (coarse.max_depth, coarse.epsilon) == (3, 0.02)
+    # Only the high preset has the knob: elsewhere the override is just a field.
+    std = Settings.preset("standard", subdivision_tolerance=0.025)
+    assert (std.max_depth, std.epsilon, std.subdivision_tolerance) == (2, 0.05, 0.025)
