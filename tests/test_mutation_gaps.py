@@ -178,3 +178,14 @@ def test_high_preset_follows_one_knob():
     # Only the high preset has the knob: elsewhere the override is just a field.
     std = Settings.preset("standard", subdivision_tolerance=0.025)
     assert (std.max_depth, std.epsilon, std.subdivision_tolerance) == (2, 0.05, 0.025)
+
+
+@pytest.mark.parametrize("res", [(65537, 4), (4, 65537), (0, 4), (4.5, 4)])
+def test_raster_resolution_limits(res):
+    # Lightmap sides lie in [1, 65536] (the raster's stated limit); the
+    # check is shared by rasterize and uv_overlap_fraction.
+    from penumbra.core.points.raster import uv_overlap_fraction
+
+    uv = np.array([[[0.1, 0.1], [0.9, 0.1], [0.1, 0.9]]])
+    with pytest.raises(ValueError, match=r"in \[1, 65536\]"):
+        uv_overlap_fraction(uv, res)
