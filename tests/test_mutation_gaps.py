@@ -189,3 +189,27 @@ def test_raster_resolution_limits(res):
     uv = np.array([[[0.1, 0.1], [0.9, 0.1], [0.1, 0.9]]])
     with pytest.raises(ValueError, match=r"in \[1, 65536\]"):
         uv_overlap_fraction(uv, res)
+
+
+def test_mf_count_counts_minimum_finding_only():
+    # config_counts["MF"] counts the (point, triangle) pairs where Minimum
+    # Finding inserted a point: none when it is switched off (the paper's
+    # Fig. 2 comparison), however many pairs carry discontinuities.
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from robustness_scenes import multi_convex
+    from penumbra.core.settings import Settings
+    from penumbra.core.shade import shade_light
+    from penumbra.core.visibility.backends import make_visibility
+
+    sc = multi_convex(12)
+    vis, _ = make_visibility(sc.vertices, sc.triangles, "embree")
+    paper = Settings.preset("paper")
+    off = shade_light(sc.points, sc.normals, sc.light, vis, paper, sc.query_ids, sc.prev, minimum_finding=False)
+    on = shade_light(sc.points, sc.normals, sc.light, vis, paper, sc.query_ids, sc.prev)
+    with_disc = sum(off.config_counts[k] for k in ("C002", "C022", "C222", "C011", "C112"))
+    assert with_disc > 20
+    assert off.config_counts["MF"] == 0
+    assert 0 < on.config_counts["MF"] < sum(on.config_counts[k] for k in ("C002", "C022", "C222", "C011", "C112"))
