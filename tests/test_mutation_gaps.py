@@ -213,3 +213,51 @@ def test_mf_count_counts_minimum_finding_only():
     assert with_disc > 20
     assert off.config_counts["MF"] == 0
     assert 0 < on.config_counts["MF"] < sum(on.config_counts[k] for k in ("C002", "C022", "C222", "C011", "C112"))
+
+
+@pytest.mark.parametrize("band", ["empty_e01", "empty_e12", "empty_e20"])
+def test_c022_with_each_edge_empty(band):
+    # C022's rotation puts its empty edge in place; the paper-algorithm
+    # tests' C022 outlines all leave e12 empty. A straight band across the
+    # two other edges, for each choice of the empty edge, against shapely.
+    from shapely.geometry import Polygon
+
+    from test_paper_algorithm import (PAPER, TRI, LightPlaneOccluder, _pair_polygons_match, _points,
+                                      exact_visible, plane_light, rsb_area_bound, visible_area_per_point)
+    from penumbra.core.sources.configurations import Config
+
+    polys = {"empty_e01": [(-1, 0.8), (3, 0.8), (3, 1.4), (-1, 1.4)],  # crosses e12 and e20 (gaps wider than nu)
+             "empty_e12": [(-3, 3.5), (3.5, -3), (4, -3), (-3, 4)],  # crosses e01 and e20
+             "empty_e20": [(0.8, -1), (1.4, -1), (1.4, 3), (0.8, 3)]}  # crosses e01 and e12
+    occ = LightPlaneOccluder(polygons=[polys[band]])
+    pts, nrm = _points()
+    area, res = visible_area_per_point(plane_light(TRI), occ, PAPER, pts, nrm)
+    assert np.all((res.config & 7) == Config.C022)
+    visible = exact_visible(TRI, occ)
+    bound = rsb_area_bound(TRI, Polygon(TRI).difference(visible), PAPER.epsilon) + 1e-12
+    assert np.abs(area - visible.area).max() <= bound
+    _pair_polygons_match(res.pieces, occ, PAPER.epsilon)
+
+
+@pytest.mark.parametrize("rot", [0, 1, 2])
+def test_c022_curved_outline_under_each_vertex_labelling(rot):
+    # The disc of test_c022_curved_outline_disc near the corner (0, 0), with
+    # the triangle's vertices relabelled so that corner is v0, v1 or v2 (the
+    # empty edge e12, e20 or e01): Minimum Finding must run on the right
+    # edges whatever the labelling. Measured over 128 points: MF is used at
+    # about 96 % of them and cuts the chord polygon's mean area error
+    # (about 0.36) to about 0.145, for every labelling alike.
+    from test_paper_algorithm import (MF_USED, PAPER, TRI, LightPlaneOccluder, _points, exact_visible, plane_light,
+                                      visible_area_per_point)
+    from penumbra.core.sources.configurations import Config
+
+    tri = TRI[-rot:] + TRI[:-rot] if rot else TRI
+    occ = LightPlaneOccluder(discs=[(0.35, 0.35, 0.45)])
+    pts, nrm = _points(128, seed=3)
+    area, res = visible_area_per_point(plane_light(tri), occ, PAPER, pts, nrm)
+    area_no, _ = visible_area_per_point(plane_light(tri), occ, PAPER, pts, nrm, minimum_finding=False)
+    exact = exact_visible(tri, occ).area
+    assert np.all((res.config & 7) == Config.C022)
+    assert np.mean((res.config & MF_USED) != 0) > 0.9
+    err, err_no = np.abs(area - exact).mean(), np.abs(area_no - exact).mean()
+    assert err_no > 0.3 and err < 0.5 * err_no
