@@ -261,3 +261,59 @@ def test_c022_curved_outline_under_each_vertex_labelling(rot):
     assert np.mean((res.config & MF_USED) != 0) > 0.9
     err, err_no = np.abs(area - exact).mean(), np.abs(area_no - exact).mean()
     assert err_no > 0.3 and err < 0.5 * err_no
+
+
+def _fallback_scene(n=48):
+    from penumbra.core.light import PolygonLight
+    from penumbra.core.visibility.backends import make_visibility
+    from penumbra.dev.procedural_scenes import box
+
+    # A 1 x 1 quad light 0.6 above the floor, points off to one side (the
+    # geometry term varies several-fold across the light), a box hiding the
+    # light's near half from most of them.
+    c = np.array([[0.0, 0.0, 0.6], [0.0, 1.0, 0.6], [1.0, 1.0, 0.6], [1.0, 0.0, 0.6]])  # normal -z
+    light = PolygonLight("quad", c, ([0, 1, 2, 3],), np.ones(3), one_sided=True)
+    occ = box((-0.15, 0.5, 0.35), (0.3, 1.6, 0.05))
+    vis, _ = make_visibility(*occ, "embree")
+    x = np.linspace(-0.9, -0.3, n)
+    pts = np.stack([x, np.full(n, 0.5), np.zeros(n)], axis=1)
+    nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+    return light, occ, vis, pts, nrm
+
+
+def test_fallback_estimates_the_exact_visible_fraction():
+    # The depth limit's fallback is a ratio estimator (jittered samples
+    # weighted by the geometry term over its exact sum) of the face's
+    # visible fraction of light: against the exact reference.
+    from penumbra.core.sources.subdivision import _fallback
+    from penumbra.dev.reference import exact_form_factor
+
+    light, occ, vis, pts, nrm = _fallback_scene()
+    n = len(pts)
+    ratio, tests = _fallback(pts, nrm, light, np.zeros(n, np.int64), vis, np.arange(n), 7, grid=16)
+    un, sh = exact_form_factor(pts, nrm, light, [occ[0]])
+    exact = sh / un
+    assert 0.1 < exact.min() and exact.max() < 0.9  # a real penumbra
+    err = np.abs(ratio - exact)
+    assert err.mean() < 0.01 and err.max() < 0.04
+    assert np.all(tests == 2 * 16 * 16)  # every sample above the horizon is tested
+
+
+def test_fallback_is_the_same_however_its_points_are_batched(monkeypatch):
+    import penumbra.core.sources.subdivision as subdivision
+
+    light, occ, vis, pts, nrm = _fallback_scene(40)
+    n = len(pts)
+    args = (pts, nrm, light, np.zeros(n, np.int64), vis, np.arange(n) * 3 + 1, 11)
+    whole = subdivision._fallback(*args, grid=4)
+    monkeypatch.setattr(subdivision, "FALLBACK_BLOCK", 16 * 7)  # 7 points per batch at grid 4
+    batched = subdivision._fallback(*args, grid=4)
+    assert np.array_equal(whole[0], batched[0]) and np.array_equal(whole[1], batched[1])
+
+
+def test_fallback_of_a_face_below_the_horizon_is_fully_lit_with_no_tests():
+    from penumbra.core.sources.subdivision import _fallback
+
+    light, occ, vis, pts, nrm = _fallback_scene(5)
+    ratio, tests = _fallback(pts, -nrm, light, np.zeros(5, np.int64), vis, np.arange(5), 0, grid=4)
+    assert np.all(ratio == 1.0) and np.all(tests == 0)
