@@ -1,4 +1,4 @@
-"""Adaptive source subdivision and out-of-class repair (issues 6 and 7; beyond the paper's Sections 3-4).
+"""Adaptive source subdivision and out-of-class repair (beyond the paper's Sections 3-4).
 
 ``shade_faces`` runs the paper's per-light algorithm (``polygon_source``,
 Sections 3-4) on every (point, face) pair of a light, then flags the pairs
