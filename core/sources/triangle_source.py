@@ -40,12 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .configurations import (FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config,
-                             assemble_minority, classify)
 from ..finders.minimum_finding import minimum_finding
-from .outline_refinement import refine_outline
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
+from .configurations import FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config, assemble_minority, classify
+from .outline_refinement import refine_outline
 
 KEY_SPLIT = 1 << 40
 KEY_MF = 1 << 41
@@ -194,7 +193,8 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
     # --- Minimum Finding on C011 / C022 units (empty edge v1v2).
     mf_point = np.full((n_units, 3), np.nan)
     mf_valid = np.zeros(n_units, dtype=bool)
-    ill = np.flatnonzero((u_config == Config.C011) | (u_config == Config.C022)) if use_minimum_finding else np.zeros(0, int)
+    ill = (np.flatnonzero((u_config == Config.C011) | (u_config == Config.C022)) if use_minimum_finding
+           else np.zeros(0, int))
     if ill.size:
         last01 = u_counts[ill, 0] - 1
         d1 = u_pts[ill, 0][np.arange(ill.size), last01]
