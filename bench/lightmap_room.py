@@ -19,11 +19,9 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
-from _common import ROOT, penumbra  # noqa: F401
-
 import bpy  # noqa: E402
+import numpy as np
+from _common import ROOT, penumbra  # noqa: F401
 
 from penumbra.dev import lightmap_room  # noqa: E402
 from penumbra.pipeline import material_hookup, outputs  # noqa: E402

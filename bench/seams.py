@@ -14,11 +14,9 @@ between adjacent covered texels more than 2 texels from any seam.
 import argparse
 import time
 
-import numpy as np
-
-from _common import penumbra  # noqa: F401  (loads the package)
-
 import bpy  # noqa: E402
+import numpy as np
+from _common import penumbra  # noqa: F401  (loads the package)
 
 from penumbra.core.points import seams  # noqa: E402
 from penumbra.pipeline.lightmap_job import BakeJob  # noqa: E402
@@ -98,8 +96,9 @@ def main():
               f"| {'texels max':>10} {'p99':>7} {'p90':>7} | {'blend s':>7}")
         for kind in ("sphere", "cube", "suzanne"):
             m = measure(kind, args.resolution, mode)
-            print(f"{m['kind']:8} {m['seam_edges']:6d} {m['samples']:8d} | {m['before_max']:10.4f} {m['before_p99']:7.4f} | "
-                  f"{m['after_max']:10.4f} {m['after_p99']:7.4f} | {m['away_max']:10.4f} {m['away_p99']:7.4f} "
+            print(f"{m['kind']:8} {m['seam_edges']:6d} {m['samples']:8d} | "
+                  f"{m['before_max']:10.4f} {m['before_p99']:7.4f} | {m['after_max']:10.4f} {m['after_p99']:7.4f} | "
+                  f"{m['away_max']:10.4f} {m['away_p99']:7.4f} "
                   f"{m['away_p90']:7.4f} | {m['seconds']:7.3f}")
 
 

@@ -103,7 +103,8 @@ def build_room():
     table = _box("Table", (1.2, 0.8, 0.05), (0.0, 0.0, 0.75))
     table.data.materials.append(wood)
     chair = _chair_mesh()
-    for name, (x, y, rz) in zip(CHAIRS, [(0.0, 0.75, 0.0), (0.0, -0.75, 180.0), (0.85, 0.0, 90.0), (-0.85, 0.0, -90.0)]):
+    places = [(0.0, 0.75, 0.0), (0.0, -0.75, 180.0), (0.85, 0.0, 90.0), (-0.85, 0.0, -90.0)]
+    for name, (x, y, rz) in zip(CHAIRS, places):
         o = bpy.data.objects.new(name, chair)
         o.location, o.rotation_euler = (x, y, 0.0), (0.0, 0.0, math.radians(rz))
         scene.collection.objects.link(o)

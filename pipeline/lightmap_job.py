@@ -100,7 +100,8 @@ class LightmapJob(Job):
             cache = {}
             folder = validation.resolve_output_dir(self.request.output_dir)
             if self.request.changed_only and folder and not folder.startswith("//"):
-                cache = scene_lightmaps.read_uv_cache(os.path.join(folder, scene_lightmaps.uv_cache_name(self.scene.name)))
+                cache = scene_lightmaps.read_uv_cache(
+                    os.path.join(folder, scene_lightmaps.uv_cache_name(self.scene.name)))
             try:
                 self._unwrapped, self._uv_layouts = scene_lightmaps.unwrap(self.view_layer, self._objects,
                                                                            self.request, cache)

@@ -80,7 +80,8 @@ def meshes_to_unwrap(objects) -> dict:
         if len(mesh.polygons) == 0:
             raise UnwrapError(f"cannot unwrap {obj.name!r}: its mesh {mesh.name!r} has no faces")
         if mesh.library is not None or not getattr(mesh, "is_editable", True):
-            raise UnwrapError(f"cannot unwrap {obj.name!r}: its mesh {mesh.name!r} is linked from a library; make it local first")
+            raise UnwrapError(f"cannot unwrap {obj.name!r}: its mesh {mesh.name!r} is linked from a library; "
+                              "make it local first")
         out.setdefault(mesh, []).append(obj)
     return out
 
@@ -159,7 +160,8 @@ def add_lightmap_uvs(mesh, uv) -> None:
     state = _uv_state(mesh)
     layer = mesh.uv_layers.new(name=LIGHTMAP_UV_NAME, do_init=False)
     if layer is None:
-        raise UnwrapError(f"cannot add a {LIGHTMAP_UV_NAME!r} UV map to {mesh.name!r}: it has the most UV maps Blender allows")
+        raise UnwrapError(f"cannot add a {LIGHTMAP_UV_NAME!r} UV map to {mesh.name!r}: "
+                          "it has the most UV maps Blender allows")
     layer.uv.foreach_set("vector", np.ascontiguousarray(uv, dtype=np.float32).ravel())
     _restore_uv_state(mesh, state)
     mesh.update()
@@ -240,7 +242,8 @@ def _unwrap_one(context, view_layer, obj, margin: float) -> None:
     hidden = obj.hide_get(view_layer=view_layer)
     layer = mesh.uv_layers.new(name=LIGHTMAP_UV_NAME, do_init=False)
     if layer is None:  # Blender's limit of 8 UV maps
-        raise UnwrapError(f"cannot add a {LIGHTMAP_UV_NAME!r} UV map to {mesh.name!r}: it has the most UV maps Blender allows")
+        raise UnwrapError(f"cannot add a {LIGHTMAP_UV_NAME!r} UV map to {mesh.name!r}: "
+                          "it has the most UV maps Blender allows")
     ok = False
     try:
         mesh.uv_layers.active = layer

@@ -292,9 +292,10 @@ def lightmap_image(paths_by_tile: dict, name: str):
     """A tiled (UDIM) Image datablock reading the bake's files, one tile per
     page or receiver: ``paths_by_tile`` {tile number: file path}, the files
     named ``<stem>.<tile>.<ext>`` in one folder."""
-    import bpy
     import os
     import re
+
+    import bpy
 
     if not paths_by_tile:
         raise HookupError("no lightmap files to wire in")

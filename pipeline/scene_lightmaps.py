@@ -484,7 +484,7 @@ def stats(job, channel_outputs_of) -> dict:
         files = []
         if job.output_dir:
             for page in pages:
-                for key, chans, stem in channel_outputs(
+                for _key, _chans, stem in channel_outputs(
                         Target(atlas.page_name(page), "atlas", None, 0, [], tile=atlas.tile_of(page), page=page),
                         channel_outputs_of(job.request, "atlas", job.light_names), job.scene.name):
                     files.append(f"{stem}.{job.request.file_format}")
