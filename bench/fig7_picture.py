@@ -24,9 +24,8 @@ bench/core_fig7.py).
 import argparse
 
 import numpy as np
-
-from _common import ROOT, timed
 import plots
+from _common import ROOT, timed
 from cycles_compare import HI, LO, score
 
 from penumbra.core.parallel.point_baker import PointSet, bake_points
@@ -46,7 +45,8 @@ def _crop(ref, margin=6):
     m = (ref > LO) & (ref < HI)
     r, c = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
     n = ref.shape[0]
-    return slice(max(r[0] - margin, 0), min(r[-1] + margin + 1, n)), slice(max(c[0] - margin, 0), min(c[-1] + margin + 1, n))
+    return (slice(max(r[0] - margin, 0), min(r[-1] + margin + 1, n)),
+            slice(max(c[0] - margin, 0), min(c[-1] + margin + 1, n)))
 
 
 def main():
@@ -118,7 +118,8 @@ def main():
           "texel, and the exact answer. Bottom row: error against the "
           f"exact reference, blue below, red above, saturating at ±{ERROR_LIMIT}.", "",
           "![Fig. 7 again](fig7_beside_paper.png)", "",
-          "| method | tests / texel | penumbra RMSE | max error | Laplacian RMSE (smoothness) |", "|---|---|---|---|---|",
+          "| method | tests / texel | penumbra RMSE | max error | Laplacian RMSE (smoothness) |",
+          "|---|---|---|---|---|",
           *rows_md, "",
           f"Penumbra: {LO} < exact < {HI}. Laplacian RMSE: RMSE of the 5-point Laplacian of the error image over "
           "the penumbra (noise and banding raise it, a smooth bias does not). `paper` preset bake: "
@@ -130,7 +131,8 @@ def main():
           "speckles in the sphere's outer penumbra), and where a sharp silhouette corner reaches into the light "
           "between two edge crossings (the cone's tip and the box's corners, C011: one light vertex hidden), the "
           "chords and a single Minimum Finding point (µ = 0.333) cut the corner off (the solid red wedges). The "
-          "standard preset's outline refinement, validation and subdivision remove most of it. The regular grid bands (the concentric rings the paper describes in its (b)), "
+          "standard preset's outline refinement, validation and subdivision remove most of it. "
+          "The regular grid bands (the concentric rings the paper describes in its (b)), "
           "jittered sampling is noisy at equal tests; the Laplacian RMSE ranks that noise and banding.", ""]
     (ROOT / "docs" / "fig7.md").write_text("\n".join(md))
     print("wrote", out_png, "and docs/fig7.md")

@@ -183,14 +183,16 @@ def write_report(out, summaries, seconds):
              "| file | mutants run (of all) | killed | survived | score |", "|---|---|---|---|---|"]
     for s in summaries:
         of = f" (of {s['made']}, sampled)" if s.get("made") else ""
-        lines.append(f"| `{s['file']}` | {s['mutants']}{of} | {s['killed']} | {len(s['survived'])} | {s['score']:.3f} |")
+        lines.append(f"| `{s['file']}` | {s['mutants']}{of} | {s['killed']} | {len(s['survived'])} "
+                     f"| {s['score']:.3f} |")
     lines += ["", f"Run time {seconds / 60:.1f} min.", ""]
     for s in summaries:
         if not s["survived"]:
             continue
         lines += [f"## Survivors in `{s['file']}`", ""]
         for line, op, diff in sorted(s["survived"]):
-            body = "\n".join(l for l in diff.splitlines() if l.startswith(("+", "-")) and not l.startswith(("+++", "---")))
+            body = "\n".join(l for l in diff.splitlines()
+                              if l.startswith(("+", "-")) and not l.startswith(("+++", "---")))
             lines += [f"- line {line}, `{op}`", "", "  ```diff", *("  " + l for l in body.splitlines()), "  ```", ""]
     text = "\n".join(lines) + "\n"
     if notes:
@@ -213,7 +215,8 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(ROOT, "docs", "mutation.md"))
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy (printed)")
     ap.add_argument("--sample", nargs="*", default=[], metavar="FILE=FRACTION",
-                    help="run only a fixed random fraction of a file's mutants, e.g. core/finders/minimum_finding.py=0.3")
+                    help="run only a fixed random fraction of a file's mutants, "
+                         "e.g. core/finders/minimum_finding.py=0.3")
     args = ap.parse_args(argv)
     python = os.path.join(ROOT, ".venv", "bin", "python")
     env = dict(os.environ, PYTHONPATH=os.path.abspath(args.mutlib))

@@ -13,17 +13,16 @@ import subprocess
 import sys
 
 import numpy as np
-
 from _common import ROOT, penumbra_rmse, timed
 
 sys.path.insert(0, str(ROOT / "tests"))
 from robustness_scenes import HELD_OUT, SCENES  # noqa: E402
 
-from penumbra.core.visibility.occluder_bounds import OccluderBounds  # noqa: E402
-from penumbra.dev.reference import stratified_estimate  # noqa: E402
 from penumbra.core.settings import QUALITY_PRESETS, Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.visibility.backends import make_visibility  # noqa: E402
+from penumbra.core.visibility.occluder_bounds import OccluderBounds  # noqa: E402
+from penumbra.dev.reference import stratified_estimate  # noqa: E402
 
 JITTER_COUNTS = tuple(2 ** k for k in range(13))  # 1 .. 4096 jittered samples per texel
 
@@ -83,8 +82,8 @@ def main():
             line = [sc.name, len(sc.points), "exact" if sc.convex is not None else "stratified 4096"]
             for quality in ("standard", args.quality):
                 s = Settings.preset(quality)
-                r, sec = timed(lambda: shade_light(sc.points, sc.normals, sc.light, vis, s, sc.query_ids, sc.prev,
-                                                   occluder_bounds=ob))
+                r, sec = timed(lambda sc=sc, vis=vis, s=s, ob=ob: shade_light(
+                    sc.points, sc.normals, sc.light, vis, s, sc.query_ids, sc.prev, occluder_bounds=ob))
                 sf = _shadow_factor(r)
                 rmse = penumbra_rmse(sf, ref)[0]
                 emax = float(np.abs(sf - ref).max())

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from penumbra.dev.analytic_visibility import torus_mesh
 from penumbra.core.light import PolygonLight
+from penumbra.dev.analytic_visibility import torus_mesh
 from penumbra.dev.procedural_scenes import box, merge
 from penumbra.dev.reference import exact_shadow_factor, stratified_estimate
 
@@ -195,8 +195,8 @@ def table(n=28):
 def suzanne_mesh():
     """Blender's built-in monkey (``bmesh.ops.create_monkey``, what Add >
     Mesh > Monkey makes), triangulated: (vertices (V, 3), triangles (T, 3))."""
-    import bpy  # noqa: F401  (bmesh comes with the bpy module)
     import bmesh
+    import bpy  # noqa: F401  (bmesh comes with the bpy module)
 
     bm = bmesh.new()
     try:

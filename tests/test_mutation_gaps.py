@@ -4,12 +4,11 @@ independent reference: a direct definition, an exact answer, or a bound.
 """
 import numpy as np
 import pytest
+from test_finders import IntervalsOnX, make_probe
 
 from penumbra.core.finders.edge_sweep import sweep_edges
 from penumbra.core.finders.rsb import rsb
 from penumbra.core.finders.tdf import NO_STATE, tdf
-
-from test_finders import IntervalsOnX, make_probe
 
 
 def sequential_sweep(lo, hi, prev, eps, nu, seed=0):
@@ -200,6 +199,7 @@ def test_mf_count_counts_minimum_finding_only():
 
     sys.path.insert(0, str(Path(__file__).parent))
     from robustness_scenes import multi_convex
+
     from penumbra.core.settings import Settings
     from penumbra.core.shade import shade_light
     from penumbra.core.visibility.backends import make_visibility
@@ -221,9 +221,18 @@ def test_c022_with_each_edge_empty(band):
     # tests' C022 outlines all leave e12 empty. A straight band across the
     # two other edges, for each choice of the empty edge, against shapely.
     from shapely.geometry import Polygon
+    from test_paper_algorithm import (
+        PAPER,
+        TRI,
+        LightPlaneOccluder,
+        _pair_polygons_match,
+        _points,
+        exact_visible,
+        plane_light,
+        rsb_area_bound,
+        visible_area_per_point,
+    )
 
-    from test_paper_algorithm import (PAPER, TRI, LightPlaneOccluder, _pair_polygons_match, _points,
-                                      exact_visible, plane_light, rsb_area_bound, visible_area_per_point)
     from penumbra.core.sources.configurations import Config
 
     polys = {"empty_e01": [(-1, 0.8), (3, 0.8), (3, 1.4), (-1, 1.4)],  # crosses e12 and e20 (gaps wider than nu)
@@ -247,8 +256,17 @@ def test_c022_curved_outline_under_each_vertex_labelling(rot):
     # edges whatever the labelling. Measured over 128 points: MF is used at
     # about 96 % of them and cuts the chord polygon's mean area error
     # (about 0.36) to about 0.145, for every labelling alike.
-    from test_paper_algorithm import (MF_USED, PAPER, TRI, LightPlaneOccluder, _points, exact_visible, plane_light,
-                                      visible_area_per_point)
+    from test_paper_algorithm import (
+        MF_USED,
+        PAPER,
+        TRI,
+        LightPlaneOccluder,
+        _points,
+        exact_visible,
+        plane_light,
+        visible_area_per_point,
+    )
+
     from penumbra.core.sources.configurations import Config
 
     tri = TRI[-rot:] + TRI[:-rot] if rot else TRI

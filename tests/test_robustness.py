@@ -7,13 +7,24 @@ set as Blender's default leaves it. Both must stay below 0.1 texel error at
 the default preset."""
 import numpy as np
 import pytest
+from robustness_scenes import (
+    HELD_OUT,
+    SCENES,
+    blind_spot,
+    box_grid,
+    culled_exact_shadow_factor,
+    fence,
+    instances,
+    light_mesh,
+    louvre_close_flat,
+    louvre_open_tilted,
+    thin_sheet,
+)
 
-from robustness_scenes import (HELD_OUT, SCENES, blind_spot, box_grid, culled_exact_shadow_factor, fence,
-                               instances, light_mesh, louvre_close_flat, louvre_open_tilted, thin_sheet)
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.dev.reference import exact_shadow_factor
 
 DEFAULT = Settings.preset("standard")  # the product default: subdivision and the out-of-class repairs on

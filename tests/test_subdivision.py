@@ -2,17 +2,17 @@
 import numpy as np
 import pytest
 
-from penumbra.core.parallel.point_baker import PointSet, bake_points
-from penumbra.core.sources.configurations import SUBDIVIDED
 from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
+from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.settings import Settings
+from penumbra.core.shade import shade_light
+from penumbra.core.sources.configurations import SUBDIVIDED
+from penumbra.core.sources.subdivision import child_light, split_face
+from penumbra.core.visibility.backends import make_visibility
 from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.dev.procedural_scenes import fig7_scene, merge
 from penumbra.dev.reference import exact_shadow_factor
-from penumbra.core.settings import Settings
-from penumbra.core.shade import shade_light
-from penumbra.core.sources.subdivision import child_light, split_face
-from penumbra.core.visibility.backends import make_visibility
 
 
 @pytest.mark.parametrize("k", [3, 4, 6])

@@ -89,9 +89,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import rng
-from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from ..integrate.lambert import form_factor
 from ..light import PolygonLight
+from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
@@ -339,7 +339,8 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FA
         jv = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None] + 1)
         su = np.sqrt((ci[None] + ju) / g)
         v = (cj[None] + jv) / g
-        x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None] + (su * v)[..., None] * c[:, None])
+        x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None]
+             + (su * v)[..., None] * c[:, None])
         r = x - points[:, None]
         r2 = np.einsum("mbj,mbj->mb", r, r)
         cos_r = np.maximum(np.einsum("mbj,mj->mb", r, normals), 0.0)
