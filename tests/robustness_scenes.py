@@ -195,8 +195,9 @@ def table(n=28):
 def suzanne_mesh():
     """Blender's built-in monkey (``bmesh.ops.create_monkey``, what Add >
     Mesh > Monkey makes), triangulated: (vertices (V, 3), triangles (T, 3))."""
-    import bmesh
     import bpy  # noqa: F401  (bmesh comes with the bpy module)
+
+    import bmesh
 
     bm = bmesh.new()
     try:
