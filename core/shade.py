@@ -32,6 +32,7 @@ import numpy as np
 
 from .sources.configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
 from .sources.polygon_source import LightDomains, light_layout
+from .soft_lights import SOFT_LIGHT_TYPES, shade_soft_light, unshadowed_soft
 from .sources.subdivision import face_geometry, shade_faces
 from .visibility.interface import as_points
 
@@ -89,6 +90,8 @@ def unshadowed_light(points, normals, light) -> np.ndarray:
     if len(points) == 0:
         return np.zeros((0, 3))
     normals = normals / np.linalg.norm(normals, axis=1)[:, None]
+    if isinstance(light, SOFT_LIGHT_TYPES):
+        return unshadowed_soft(points, normals, light).value
     _, _, un = face_geometry(points, normals, light)
     return un @ light.radiance
 
@@ -114,6 +117,14 @@ def shade_light(points, normals, light, visibility, settings, query_ids, prev, *
     n = len(points)
     if n == 0:
         return _empty_result()
+    if isinstance(light, SOFT_LIGHT_TYPES):
+        # Point, spot and sun lamps: a polygonal light per point (soft_lights).
+        soft = shade_soft_light(points, normals, light, visibility, settings, query_ids, prev,
+                                occluder_bounds=occluder_bounds, minimum_finding=minimum_finding)
+        counts = {k: 0 for k in CONFIG_COUNT_KEYS}
+        counts.update(soft.counts)
+        return LightResult(soft.unshadowed, soft.shadowed, soft.tests, soft.config, counts,
+                           soft.ld if keep_pieces else None)
     layout = light_layout(light)
     fs = shade_faces(points, normals, light, visibility, settings, query_ids, prev,
                      bounds=occluder_bounds, minimum_finding=minimum_finding)

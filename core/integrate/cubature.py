@@ -151,3 +151,102 @@ def form_factor_cubature(points, normals, triangles, degree: int, emitter_normal
         return g.reshape(g.shape + (1,) * (e.ndim - 2)) * e
 
     return integrate_over_triangles(integrand, triangles, degree)
+
+
+def _fan(polygons, counts):
+    """Fan triangles (P, K-2, 3, 3) of padded polygons (P, K, 3) from their
+    first vertex, and the mask of the real ones. The oriented fan of ANY
+    closed polygon (non-convex, or traversed clockwise) sums to its winding
+    number function, so signed integrals over the fan are the polygon's."""
+    k = polygons.shape[1]
+    j = np.arange(1, max(k - 1, 1))
+    tri = np.stack([np.broadcast_to(polygons[:, :1], (len(polygons), j.size, 3)),
+                    polygons[:, j], polygons[:, np.minimum(j + 1, k - 1)]], axis=2)
+    return tri, (j[None, :] + 1) < counts[:, None]
+
+
+def _signed_geometry(points, normals, triangles, degree):
+    """Per triangle and rule point: world points x (M, Q, 3) and the signed
+    form-factor weights (M, Q) whose sum is the triangle's form factor by
+    the rule, cos_r+ cos_e / (pi r^2) dA with the emitter cosine taken
+    against the triangle's own orientation (so a triangle counter-clockwise
+    seen from its point counts positive, as in ``lambert.form_factor``).
+    The vector area replaces area x normal, so degenerate (padding)
+    triangles weigh exactly zero instead of failing."""
+    bary, w = triangle_rule(degree)
+    x = np.einsum("qk,mkj->mqj", bary, triangles)
+    area_vec = 0.5 * np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    r = points[:, None, :] - x  # light point -> receiver
+    r2 = np.maximum(np.einsum("mqj,mqj->mq", r, r), 1e-300)
+    cos_r = np.maximum(-np.einsum("mqj,mj->mq", r, normals), 0.0)
+    cos_e = np.einsum("mqj,mj->mq", r, area_vec)
+    return x, w[None, :] * cos_r * cos_e / (np.pi * r2 * r2)
+
+
+def _split4(tri, rows):
+    """Each triangle (M, 3, 3) into its 4 midpoint children (same orientation)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+    kids = np.stack([np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))], axis=1)
+    return kids.reshape(-1, 3, 3), np.repeat(rows, 4)
+
+
+def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, levels: int = 0) -> np.ndarray:
+    """Form-factor-weighted mean emission over signed polygonal domains (paper
+    Section 4's cubature path, for emitters whose radiance varies over the
+    surface): (N, C) = sum_pieces sign * int E g / sum_pieces sign * int g,
+    with g the point-to-area form-factor kernel, each piece integrated with
+    the degree-``degree`` rule on its fan triangles.
+
+    ``points``, ``normals`` (N, 3) (normals unit length); ``pieces`` a list of
+    (owner (M,) point index, polygons (M, K, 3), counts (M,), sign (M,));
+    ``emission(owner (R,), x (R, Q, 3)) -> (R, Q, C)``; ``levels`` midpoint
+    splits of every fan triangle first (for emission with kinks, e.g. a
+    spot's cone edge, where a single rule on a sliver is coarse). Rows whose weights sum
+    to zero (nothing visible) get NaN: the caller multiplies by a zero form
+    factor there. Used as a RATIO against Lambert's exact form factor of the
+    same domain, so the rule's error in the geometry term cancels to first
+    order and a uniform emitter gets its radiance back exactly."""
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    n = len(points)
+    num, den = None, np.zeros(n)
+    for owner, polys, counts, sign in pieces:
+        owner = np.asarray(owner, dtype=np.int64)
+        if not owner.size:
+            continue
+        tri, real = _fan(np.asarray(polys, dtype=np.float64), np.asarray(counts, dtype=np.int64))
+        m, t = real.shape
+        rows = np.repeat(np.arange(m), t)[real.ravel()]
+        tri = tri.reshape(-1, 3, 3)[real.ravel()]
+        for _ in range(levels):
+            tri, rows = _split4(tri, rows)
+        pt = owner[rows]
+        x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
+        g = g * np.asarray(sign, dtype=np.float64)[rows][:, None]
+        e = np.asarray(emission(pt, x), dtype=np.float64)
+        if e.ndim == 2:
+            e = e[:, :, None]
+        if num is None:
+            num = np.zeros((n, e.shape[2]))
+        np.add.at(num, pt, np.einsum("rq,rqc->rc", g, e))
+        np.add.at(den, pt, g.sum(axis=1))
+    if num is None:
+        return np.full((n, 1), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den[:, None] != 0.0, num / np.where(den != 0.0, den, 1.0)[:, None], np.nan)
+
+
+def visible_domain_pieces(domains, owner):
+    """The signed pieces of ``triangle_source.TriangleDomains`` (base
+    triangles counted +1 where ``base_visible``; minority polygons with
+    +1 / -1 by ``minority_visible``) in ``domain_emission_mean``'s format;
+    ``owner`` (P,) the point of each pair."""
+    owner = np.asarray(owner, dtype=np.int64)
+    b = np.flatnonzero(domains.base_visible)
+    pieces = [(owner[b], domains.triangles[b], np.full(b.size, 3), np.ones(b.size))]
+    sign = np.where(domains.minority_visible, 1.0, -1.0)
+    for slot in range(domains.minority_counts.shape[1]):
+        r = np.flatnonzero(domains.minority_counts[:, slot] >= 3)
+        pieces.append((owner[r], domains.minority[r, slot], domains.minority_counts[r, slot], sign[r]))
+    return pieces

@@ -77,7 +77,7 @@ class LightLayout:
 
 
 def light_layout(light) -> LightLayout:
-    n_v = len(light.vertices)
+    n_v = np.shape(light.vertices)[-2]
     quads, quad_face, quad_local, tris, tri_face, tri_key = [], [], [], [], [], []
     fixed = {}
     per_face = []
@@ -152,18 +152,29 @@ def _quad_crossing(x):
     return x[:, 0] + s[:, None] * d0, s, u
 
 
+def vertex_positions(X, point_ids, vertex_ids):
+    """World positions of light vertices ``vertex_ids`` as seen from the
+    points ``point_ids`` (broadcast together). ``X`` is (V, 3) for a light
+    whose vertices every point shares, or (N, V, 3) for a light whose
+    polygon depends on the point (a sphere's outline, ``soft_lights``):
+    the topology (faces, edges, vertex ids) is the same at every point, so
+    everything keyed by vertex ids -- edge slots, TDF coherence along a
+    row, random-number keys -- works unchanged."""
+    return X[vertex_ids] if X.ndim == 2 else X[point_ids, vertex_ids]
+
+
 def vertex_visibility(light, visibility, points, face_active):
     """Phase 1: visibility at every unique light vertex an active face uses
     (the edges and faces share these results, Section 3.1): (visible (N, V)
     bool, tests (N,) int64)."""
-    n, n_v = len(points), len(light.vertices)
+    n, n_v = len(points), np.shape(light.vertices)[-2]
     incidence = np.zeros((len(light.faces), n_v), dtype=bool)
     for fi, f in enumerate(light.faces):
         incidence[fi, f] = True
     need_v = (face_active.astype(np.int64) @ incidence.astype(np.int64)) > 0
     vp, vv = np.nonzero(need_v)
     vis = np.zeros((n, n_v), dtype=bool)
-    vis[vp, vv] = ~visibility.occluded(points[vp], light.vertices[vv])
+    vis[vp, vv] = ~visibility.occluded(points[vp], vertex_positions(np.asarray(light.vertices), vp, vv))
     return vis, np.bincount(vp, minlength=n).astype(np.int64)
 
 
@@ -173,7 +184,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     ``vertex_vis``: Phase 1's answer when the caller has traced it already
     (at least for every vertex of an active face; its tests are the
     caller's), else it is traced here."""
-    X = light.vertices
+    X = np.asarray(light.vertices)
     n = len(points)
     n_v = layout.n_vertices
     tests = np.zeros(n, dtype=np.int64)
@@ -188,7 +199,18 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     n_q = len(layout.quads)
     quad_case = np.full((n, n_q), -1, dtype=np.int8)
     quad_choice = np.zeros((n, n_q), dtype=np.int8)
-    cross_pt, cross_s, cross_u = _quad_crossing(X[layout.quads]) if n_q else (np.zeros((0, 3)),) * 3
+    per_point = X.ndim == 3
+    if not n_q:
+        cross_pt, cross_s, cross_u = (np.zeros((0, 3)),) * 3
+    elif per_point:
+        # Each point's own quads: (N, Q) crossings, read back at [point, quad].
+        c_pt, c_s, c_u = _quad_crossing(X[:, layout.quads].reshape(-1, 4, 3))
+        cross_pt, cross_s, cross_u = c_pt.reshape(n, n_q, 3), c_s.reshape(n, n_q), c_u.reshape(n, n_q)
+    else:
+        cross_pt, cross_s, cross_u = _quad_crossing(X[layout.quads])
+
+    def at_quad(a, pts, quads):
+        return a[pts, quads] if per_point else a[quads]
     quad_active = face_active[:, layout.quad_face] if n_q else np.zeros((n, 0), bool)
     r_diag = (rng.uniform(settings.seed, 0, layout.quad_face, layout.quad_local,
                           int(rng.Stream.QUAD_DIAGONAL), 0) < 0.5).astype(np.int8)
@@ -202,7 +224,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     quad_case[~quad_active] = -1
     quad_choice[:] = np.where(case_b, odd_corner % 2, r_diag[None, :])
     dp, dq = np.nonzero(case_d & quad_active)
-    v_cross = ~visibility.occluded(points[dp], cross_pt[dq])
+    v_cross = ~visibility.occluded(points[dp], at_quad(cross_pt, dp, dq))
     np.add.at(tests, dp, 1)
     # Diagonal 0 joins q0, q2 (visibility qv[..., 0]); take the one whose ends differ from V(i).
     quad_choice[dp, dq] = np.where(v_cross != qv[dp, dq, 0], 0, 1)
@@ -222,7 +244,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     n_full = sp.size
     seg_index[sp, se] = np.arange(n_full)
     ea, eb = layout.edges[se, 0], layout.edges[se, 1]
-    seg_a, seg_b = [X[ea]], [X[eb]]
+    seg_a, seg_b = [vertex_positions(X, sp, ea)], [vertex_positions(X, sp, eb)]
     seg_v0, seg_v1 = [vis[sp, ea]], [vis[sp, eb]]
     seg_point, seg_face, seg_key = [sp], [np.full(n_full, LIGHT_LEVEL_FACE)], [ea * n_v + eb]
     prev_pt = prev[sp]
@@ -232,12 +254,12 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     d_slot = layout.quad_diagonals[dq, dc]
     da, db = layout.edges[d_slot, 0], layout.edges[d_slot, 1]
     first = layout.quads[dq, dc]  # q0 for diagonal 0, q1 for diagonal 1
-    s_along = np.where(dc == 0, cross_s[dq], cross_u[dq]) if dq.size else np.zeros(0)
+    s_along = np.where(dc == 0, at_quad(cross_s, dp, dq), at_quad(cross_u, dp, dq)) if dq.size else np.zeros(0)
     t_cross = np.where(da == first, s_along, 1.0 - s_along)  # i on the a -> b axis
-    ci = cross_pt[dq]
+    ci = at_quad(cross_pt, dp, dq)
     for h in range(2):
-        seg_a.append(X[da] if h == 0 else ci)
-        seg_b.append(ci if h == 0 else X[db])
+        seg_a.append(vertex_positions(X, dp, da) if h == 0 else ci)
+        seg_b.append(ci if h == 0 else vertex_positions(X, dp, db))
         seg_v0.append(vis[dp, da] if h == 0 else v_cross)
         seg_v1.append(v_cross if h == 0 else vis[dp, db])
         seg_point.append(dp)
@@ -307,8 +329,9 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
         # Reversing puts NaN pads first on a one-discontinuity edge: re-sort them last.
         t = np.where(np.isnan(t[:, :1]) & ~np.isnan(t[:, 1:]), t[:, ::-1], t)
         e_counts[:, k] = cnt
-        e_points[:, k] = X[u][:, None, :] + t[:, :, None] * (X[w] - X[u])[:, None, :]
-    domains = triangle_domains(visibility, points[pair_point], X[ids], tri_vis, e_counts, e_points,
+        xu, xw = vertex_positions(X, pair_point, u), vertex_positions(X, pair_point, w)
+        e_points[:, k] = xu[:, None, :] + t[:, :, None] * (xw - xu)[:, None, :]
+    domains = triangle_domains(visibility, points[pair_point], vertex_positions(X, pair_point[:, None], ids), tri_vis, e_counts, e_points,
                                query[pair_point], pair_face, pair_key, settings, use_minimum_finding)
     np.add.at(tests, pair_point, domains.tests)
     return LightDomains(domains, pair_point, pair_face, pair_slot, tests, quad_case, quad_choice)
