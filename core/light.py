@@ -27,9 +27,18 @@ class PolygonLight:
     faces: tuple
     radiance: np.ndarray
     one_sided: bool = False
-    # Filled in by __post_init__: per-face unit normals (F, 3) and areas (F,).
+    # Emission that varies over a face (a texture, a gradient): per face the
+    # gradient (F, 3 channels, 3 world axes) of an affine radiance field
+    # L(x) = radiance[f] + gradient[f] @ (x - centroid[f]); ``radiance`` is
+    # then the face's mean (its value at the area centroid). None (or all
+    # zero): uniform faces, integrated with Lambert's exact formula alone.
+    # Non-zero: Section 4's cubature weights the visible domain (``shade``).
+    radiance_gradient: np.ndarray | None = None
+    # Filled in by __post_init__: per-face unit normals (F, 3), areas (F,)
+    # and area centroids (F, 3).
     normals: np.ndarray = field(init=False, repr=False)
     areas: np.ndarray = field(init=False, repr=False)
+    centroids: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         verts = np.asarray(self.vertices, dtype=np.float64)
@@ -45,7 +54,7 @@ class PolygonLight:
             rad = np.broadcast_to(rad, (len(faces), 3)).copy()
         if rad.shape != (len(faces), 3) or not np.all(np.isfinite(rad)) or np.any(rad < 0):
             raise ValueError(f"light {self.name!r}: radiance must be finite, non-negative, shape (F, 3)")
-        normals, areas = [], []
+        normals, areas, centroids = [], [], []
         for i, f in enumerate(faces):
             if len(f) < 3 or f.min() < 0 or f.max() >= len(verts) or len(set(f.tolist())) != len(f):
                 raise ValueError(f"light {self.name!r}: face {i} has invalid vertex indices {f.tolist()}")
@@ -75,6 +84,23 @@ class PolygonLight:
                 raise ValueError(f"light {self.name!r}: face {i} is self-intersecting (not a convex polygon)")
             normals.append(n)
             areas.append(area)
+            # Area centroid: the fan triangles' centroids weighted by their areas.
+            w = np.cross(p[1:-1] - p[0], p[2:] - p[0]) @ n
+            centroids.append(((p[0] + p[1:-1] + p[2:]) / 3.0 * w[:, None]).sum(axis=0) / w.sum())
+        grad = self.radiance_gradient
+        if grad is not None:
+            grad = np.asarray(grad, dtype=np.float64)
+            if grad.shape != (len(faces), 3, 3) or not np.all(np.isfinite(grad)):
+                raise ValueError(f"light {self.name!r}: radiance_gradient must be finite, shape (F, 3, 3)")
+            for i, f in enumerate(faces):
+                at_corners = rad[i][None, :] + (verts[f] - centroids[i]) @ grad[i].T
+                if at_corners.min() < -1e-9 * max(rad[i].max(), 1e-300):
+                    raise ValueError(f"light {self.name!r}: face {i}'s emission gradient makes its radiance "
+                                     f"negative at a corner")
+            if not np.any(grad):
+                grad = None
+        object.__setattr__(self, "radiance_gradient", grad)
+        object.__setattr__(self, "centroids", np.array(centroids))
         object.__setattr__(self, "vertices", verts)
         object.__setattr__(self, "faces", faces)
         object.__setattr__(self, "radiance", rad)
@@ -84,6 +110,20 @@ class PolygonLight:
     @property
     def area(self) -> float:
         return float(self.areas.sum())
+
+    @property
+    def textured(self) -> bool:
+        """Whether some face's radiance varies over it (the cubature path)."""
+        return self.radiance_gradient is not None
+
+    def radiance_at(self, face, x) -> np.ndarray:
+        """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same leading shape)."""
+        face = np.asarray(face)
+        r = self.radiance[face]
+        if self.radiance_gradient is None:
+            return r
+        dx = np.asarray(x) - self.centroids[face]
+        return np.maximum(r + np.einsum("...cj,...j->...c", self.radiance_gradient[face], dx), 0.0)
 
     @property
     def power_weight(self) -> np.ndarray:

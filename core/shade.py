@@ -32,9 +32,13 @@ import numpy as np
 
 from .sources.configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
 from .sources.polygon_source import LightDomains, light_layout
+from .integrate.cubature import domain_emission_mean, visible_domain_pieces
 from .soft_lights import SOFT_LIGHT_TYPES, shade_soft_light, unshadowed_soft
 from .sources.subdivision import face_geometry, shade_faces
 from .visibility.interface import as_points
+
+TEXTURE_DEGREE = 5  # cubature rule of textured faces (Dunavant's 7 points) ...
+TEXTURE_LEVELS = 1  # ... on each fan triangle split once at its midpoints
 
 CONFIG_COUNT_KEYS = ("C000", "C002", "C022", "C222", "C011", "C112", "MF", "occluded",
                      "subdivided", "fallback", "bounds_lit")
@@ -82,6 +86,61 @@ def _validate(points, normals, query_ids, prev):
     return points, normals / np.where(length > 0, length, 1.0)[:, None], query_ids.astype(np.int64), prev
 
 
+def _face_means(points, normals, light, pair_point, pair_face, pieces):
+    """Cubature mean radiance (M, 3) per (point, face) pair ``pair_point``,
+    ``pair_face`` (M,) over ``pieces`` owned by pair indices (NaN where
+    nothing counts)."""
+    def emission(owner, x):
+        return light.radiance_at(np.broadcast_to(pair_face[owner][:, None], x.shape[:2]), x)
+
+    return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
+                                TEXTURE_DEGREE, TEXTURE_LEVELS)
+
+
+def _whole_faces(light, pair_point, pair_face):
+    """The pairs' whole faces as signed pieces (owners = pair indices)."""
+    pieces = []
+    for fi, f in enumerate(light.faces):
+        r = np.flatnonzero(pair_face == fi)
+        pieces.append((r, np.broadcast_to(light.vertices[f], (r.size, len(f), 3)), np.full(r.size, len(f)),
+                       np.ones(r.size)))
+    return pieces
+
+
+def _textured_means(points, normals, light, un):
+    """(N, F, 3) cubature mean radiance over each whole face that lights a point."""
+    n, n_faces = un.shape
+    mean = np.broadcast_to(light.radiance[None], (n, n_faces, 3)).copy()
+    pp, pf = np.nonzero(un > 0)
+    if pp.size:
+        m = _face_means(points, normals, light, pp, pf, _whole_faces(light, pp, pf))
+        mean[pp, pf] = np.where(np.isfinite(m), m, light.radiance[pf])
+    return mean
+
+
+def _textured(points, normals, light, fs):
+    """Section 4's cubature path for a light whose radiance varies over its
+    faces: per (point, face), Lambert's exact form factor of the visible
+    domain times the form-factor-weighted mean radiance over that domain
+    by the cubature rule (a ratio, so a uniform face gets its radiance back
+    exactly and the rule's error in the geometry term cancels to first
+    order). Subdivided pairs are weighted over their top-level domain."""
+    mean_un = _textured_means(points, normals, light, fs.unshadowed)
+    mean_sh = mean_un.copy()
+    ld = fs.ld
+    if ld is not None:
+        # Every (point, face) pair with a domain, and each (point, triangle) pair's pieces owned by it.
+        n_faces = len(light.faces)
+        key = ld.pair_point * n_faces + ld.pair_face
+        keys, owner = np.unique(key, return_inverse=True)
+        kp, kf = keys // n_faces, keys % n_faces
+        m = _face_means(points, normals, light, kp, kf, visible_domain_pieces(ld.domains, owner.reshape(-1)))
+        mean_sh[kp, kf] = np.where(np.isfinite(m), m, mean_un[kp, kf])
+    unshadowed = np.einsum("nf,nfc->nc", fs.unshadowed, mean_un)
+    shadowed = np.minimum(np.einsum("nf,nfc->nc", fs.shadowed, mean_sh), unshadowed)
+    return unshadowed, shadowed
+
+
 def unshadowed_light(points, normals, light) -> np.ndarray:
     """(N, 3) unshadowed light of ``light`` (Phase 0 only, no visibility
     test): for deciding which lights matter at a point (``bake``)."""
@@ -93,6 +152,8 @@ def unshadowed_light(points, normals, light) -> np.ndarray:
     if isinstance(light, SOFT_LIGHT_TYPES):
         return unshadowed_soft(points, normals, light).value
     _, _, un = face_geometry(points, normals, light)
+    if light.textured:
+        return np.einsum("nf,nfc->nc", un, _textured_means(points, normals, light, un))
     return un @ light.radiance
 
 
@@ -140,9 +201,13 @@ def shade_light(points, normals, light, visibility, settings, query_ids, prev, *
         counts.update({c.name: int(np.count_nonzero(base == c.value)) for c in Config})
         counts["MF"] = int(np.count_nonzero(dom.config & MF_USED))
         counts["occluded"] = int(np.count_nonzero(dom.config & FULLY_OCCLUDED))
+    if light.textured:
+        unshadowed, shadowed = _textured(points, normals, light, fs)
+    else:
+        unshadowed, shadowed = fs.unshadowed @ light.radiance, fs.shadowed @ light.radiance
     return LightResult(
-        unshadowed=fs.unshadowed @ light.radiance,
-        shadowed=fs.shadowed @ light.radiance,
+        unshadowed=unshadowed,
+        shadowed=shadowed,
         tests=fs.tests,
         config=dominant_config(table),
         config_counts=counts,

@@ -267,3 +267,15 @@ def test_polygon_sides_follow_the_rsb_tolerance():
 def test_bad_lamps_are_refused_with_a_specific_message(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_lamps_travel_to_worker_processes_whole():
+    from penumbra.core.parallel.tasks import light_from_dict, light_to_dict
+
+    pts, nrm, q, prev = _row(12)
+    for light in _lights():
+        back = light_from_dict(light_to_dict(light))
+        assert type(back) is type(light)
+        a = shade_light(pts, nrm, light, OCCLUDER, Settings(), q, prev)
+        b = shade_light(pts, nrm, back, OCCLUDER, Settings(), q, prev)
+        np.testing.assert_array_equal(a.shadowed, b.shadowed)

@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 SUPPORTED_DEGREES = (1, 2, 3, 4, 5)
+CUBATURE_BLOCK = 1 << 16  # fan triangles per block in domain_emission_mean
 
 
 def _orbit3(a: float) -> np.ndarray:
@@ -213,24 +214,30 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
     num, den = None, np.zeros(n)
     for owner, polys, counts, sign in pieces:
         owner = np.asarray(owner, dtype=np.int64)
-        if not owner.size:
-            continue
-        tri, real = _fan(np.asarray(polys, dtype=np.float64), np.asarray(counts, dtype=np.int64))
-        m, t = real.shape
-        rows = np.repeat(np.arange(m), t)[real.ravel()]
-        tri = tri.reshape(-1, 3, 3)[real.ravel()]
-        for _ in range(levels):
-            tri, rows = _split4(tri, rows)
-        pt = owner[rows]
-        x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
-        g = g * np.asarray(sign, dtype=np.float64)[rows][:, None]
-        e = np.asarray(emission(pt, x), dtype=np.float64)
-        if e.ndim == 2:
-            e = e[:, :, None]
-        if num is None:
-            num = np.zeros((n, e.shape[2]))
-        np.add.at(num, pt, np.einsum("rq,rqc->rc", g, e))
-        np.add.at(den, pt, g.sum(axis=1))
+        polys = np.asarray(polys, dtype=np.float64)
+        counts = np.asarray(counts, dtype=np.int64)
+        sign = np.broadcast_to(np.asarray(sign, dtype=np.float64), owner.shape)
+        # Blocks of pieces bound the rule-point arrays' memory.
+        per_piece = max(polys.shape[1] - 2, 1) * 4 ** levels
+        block = max(1, CUBATURE_BLOCK // per_piece)
+        for b0 in range(0, owner.size, block):
+            sl = slice(b0, b0 + block)
+            tri, real = _fan(polys[sl], counts[sl])
+            m, t = real.shape
+            rows = np.repeat(np.arange(m), t)[real.ravel()]
+            tri = tri.reshape(-1, 3, 3)[real.ravel()]
+            for _ in range(levels):
+                tri, rows = _split4(tri, rows)
+            pt = owner[sl][rows]
+            x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
+            g = g * sign[sl][rows][:, None]
+            e = np.asarray(emission(pt, x), dtype=np.float64)
+            if e.ndim == 2:
+                e = e[:, :, None]
+            if num is None:
+                num = np.zeros((n, e.shape[2]))
+            np.add.at(num, pt, np.einsum("rq,rqc->rc", g, e))
+            np.add.at(den, pt, g.sum(axis=1))
     if num is None:
         return np.full((n, 1), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):

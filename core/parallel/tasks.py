@@ -34,6 +34,7 @@ import numpy as np
 
 from ..sources.configurations import dominant_config
 from ..light import PolygonLight
+from ..soft_lights import SphereLight, SpotCone, SunLight
 from ..settings import Settings
 from ..shade import shade_light, unshadowed_light
 
@@ -41,14 +42,23 @@ from ..shade import shade_light, unshadowed_light
 PROCESS_BACKENDS = ("embree",)
 
 
-def light_to_dict(light: PolygonLight) -> dict:
+def light_to_dict(light) -> dict:
     """A light as its constructor's arguments (numpy arrays, a tuple of
-    them, str, bool): every field, so a field added later travels too."""
-    return {f.name: getattr(light, f.name) for f in dataclasses.fields(light) if f.init}
+    them, str, bool, a nested dataclass as a dict) plus its kind: every
+    field, so a field added later travels too."""
+    d = {f.name: getattr(light, f.name) for f in dataclasses.fields(light) if f.init}
+    if getattr(light, "spot", None) is not None:
+        d["spot"] = dataclasses.asdict(light.spot)
+    d["kind"] = type(light).__name__
+    return d
 
 
-def light_from_dict(d: dict) -> PolygonLight:
-    return PolygonLight(**d)
+def light_from_dict(d: dict):
+    d = dict(d)
+    kind = {c.__name__: c for c in (PolygonLight, SphereLight, SunLight)}[d.pop("kind", "PolygonLight")]
+    if d.get("spot") is not None:
+        d["spot"] = SpotCone(**d["spot"])
+    return kind(**d)
 
 
 def settings_to_dict(settings: Settings) -> dict:
