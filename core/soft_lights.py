@@ -79,7 +79,9 @@ def _vec3(name, owner, v, unit=False):
         n = float(np.linalg.norm(a))
         if not n > 0.0:
             raise ValueError(f"light {owner!r}: {name} must be a non-zero vector")
-        a = a / n
+        # Idempotent: a unit vector stays bit for bit (a lamp sent to a worker process shades the same).
+        if abs(n - 1.0) > 4e-16:
+            a = a / n
     return a
 
 
