@@ -1,6 +1,7 @@
 """Gather Blender scene data into the plain arrays the core works on.
 
-The ONLY module that reads ``bpy`` scene data for the core, in the style of
+The ONLY module (with ``lamps.py``, its part for point, spot and sun lamps)
+that reads ``bpy`` scene data for the core, in the style of
 glTF-Blender-IO's gather functions: an evaluated depsgraph in, numpy arrays
 and dataclasses out (``core/light.PolygonLight``, occluder triangles, a
 ``ReceiverMesh``). Everything is in world space, read from the EVALUATED
@@ -34,7 +35,7 @@ import math
 import numpy as np
 
 from ..core.light import PolygonLight
-from . import blender_compat
+from . import blender_compat, lamps
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
 MESH_LIKE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
@@ -318,9 +319,19 @@ def _has_emitter(mat) -> bool:
     return False
 
 
+def _world_corners(depsgraph) -> np.ndarray:
+    """World bounding-box corners (M, 3) of every render-visible mesh-like
+    instance: every occluder and receiver lies inside their box."""
+    corners = [_transform_points(mat, np.array(obj.bound_box, dtype=np.float64))
+               for obj, mat, _n, _p in _instances(depsgraph) if obj.type in MESH_LIKE]
+    return np.concatenate(corners) if corners else np.zeros((0, 3))
+
+
 def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) -> list:
     """Every light Penumbra can bake, as ``PolygonLight`` in world space.
 
+    POINT, SPOT and SUN lamps become the core's soft lights
+    (``lamps.lamp_light``: per-point polygons, hard shadows at radius 0).
     Blender AREA lights become one one-sided polygon (square/rectangle: a
     quad; disk/ellipse: a ``disk_sides``-gon of the ellipse's area) facing
     local -Z. Mesh-like objects whose materials emit become one two-sided
@@ -335,14 +346,20 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
     warnings = [] if warnings is None else warnings
     names = None if include is None else set(include)
     lights = []
+    bounds = None  # the scene's box, for suns' far ends (computed once, when a sun needs it)
     for obj, mat, name, parent in _instances(depsgraph):
         if names is not None and obj.name not in names and parent not in names:
             continue
         if obj.type == "LIGHT":
-            if obj.data.type != "AREA":
+            if obj.data.type in lamps.LAMP_TYPES:
+                if bounds is None:
+                    bounds = lamps.scene_bounds(_world_corners(depsgraph))
+                pl = lamps.lamp_light(obj, mat, name, bounds, warnings)
+            elif obj.data.type != "AREA":
                 warnings.append(f"light {name!r}: {obj.data.type.lower()} lights are not supported; ignored")
                 continue
-            pl = _area_light(obj, mat, name, disk_sides, warnings)
+            else:
+                pl = _area_light(obj, mat, name, disk_sides, warnings)
         elif obj.type in MESH_LIKE:
             pl = _mesh_light(obj, mat, name, warnings)
         else:
