@@ -25,7 +25,7 @@ from ..core.visibility.occluder_bounds import OccluderBounds
 from ..core.sources.configurations import CONFIG_NAMES
 from ..core.settings import Settings
 from ..core.visibility.backends import make_visibility
-from . import blender_compat, gather, outputs
+from . import blender_compat, gather, lamps, outputs
 from .request import BACKENDS, FORMATS, MAX_RESOLUTION, MODES, BakeRequest
 
 PENUMBRA_VERSION = "0.1.0"
@@ -732,6 +732,10 @@ def _light_problems(obj, label, memo):
 
     if obj.type == "LIGHT":
         light = obj.data
+        if light.type in lamps.LAMP_TYPES:  # point, spot, sun: soft lights (pipeline/lamps.py)
+            if not np.any(blender_compat.light_colour(light) * float(light.energy) > 0.0):
+                return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
+            return True, []
         if light.type != "AREA":
             return False, [("WARNING", f"light {label!r}: {light.type.lower()} lights are not supported; ignored")]
         a = float(light.size)

@@ -1,0 +1,208 @@
+"""The room with all six kinds of light, each against Cycles: rectangle, disk, emissive screen, point, spot, sun.
+
+    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256]
+
+Scene: ``bench/room_scene.build_room`` plus three lamps as a user adds them
+(``add_lamps``): ``PointLamp`` (radius 0.2 m, Soft Falloff on, Blender's
+default), ``SpotLamp`` (radius 0.15 m, 70 degree cone, blend 0.3) and
+``Sun`` (4 degrees, 2 W/m^2). Each light is baked alone: Penumbra through
+``api.bake_lightmaps`` (irradiance, the default preset, ``lights=[name]``);
+Cycles' DIFFUSE direct bake (colour off, no denoising, adaptive sampling
+off) with every other light switched off (lamps' power 0, the screen's
+emission 0: it still casts its shadow), at ``--samples`` and at
+``--ref-samples`` for the reference (cached under out/bench/cache/, keyed
+by a hash of this file and room_scene.py). Scored texels as in
+``bench/room.py`` (``scored_masks``). Per light: Penumbra's mean / the
+reference's, and the relative RMSE of Penumbra and of Cycles at
+``--samples`` against the reference, both corrected for the reference's own
+noise (sigma^2 / S, sigma^2 from the ``--samples`` run).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import time
+
+import numpy as np
+
+from _common import ROOT
+
+import room
+import room_scene
+
+LAMPS = ("PointLamp", "SpotLamp", "Sun")
+ALL_LIGHTS = room_scene.LIGHTS + LAMPS
+
+
+def add_lamps():
+    import bpy
+
+    scene = bpy.context.scene
+    point = bpy.data.lights.new("PointLamp", "POINT")
+    point.energy = 150.0
+    point.shadow_soft_size = 0.2
+    ob = bpy.data.objects.new("PointLamp", point)
+    ob.location = (1.6, -0.8, 1.9)
+    scene.collection.objects.link(ob)
+
+    spot = bpy.data.lights.new("SpotLamp", "SPOT")
+    spot.energy = 300.0
+    spot.shadow_soft_size = 0.15
+    spot.spot_size = math.radians(70.0)
+    spot.spot_blend = 0.3
+    ob = bpy.data.objects.new("SpotLamp", spot)
+    ob.location = (0.3, 0.2, 2.4)
+    ob.rotation_euler = (math.radians(-20.0), math.radians(10.0), 0.0)
+    scene.collection.objects.link(ob)
+
+    sun = bpy.data.lights.new("Sun", "SUN")
+    sun.energy = 2.0
+    sun.angle = math.radians(4.0)
+    ob = bpy.data.objects.new("Sun", sun)
+    ob.rotation_euler = (math.radians(35.0), math.radians(-15.0), 0.0)
+    scene.collection.objects.link(ob)
+    bpy.context.view_layer.update()
+
+
+def only(name):
+    """Switch every light but ``name`` off for Cycles (the screen keeps casting shadows)."""
+    import bpy
+
+    for n in ALL_LIGHTS:
+        ob = bpy.data.objects[n]
+        on = n == name
+        if ob.type == "LIGHT":
+            ob.data.energy = ob.data["penumbra_energy"] if on else 0.0
+        else:
+            node = ob.data.materials[0].node_tree.nodes["Emission"]
+            node.inputs["Strength"].default_value = ob.data["penumbra_strength"] if on else 0.0
+
+
+def cycles_setup(res):
+    import bpy
+
+    sc = bpy.context.scene
+    sc.render.engine = "CYCLES"
+    for k, v in room.CYCLES_SETTINGS.items():
+        setattr(sc.cycles, k, v)
+    sc.render.bake.margin = 0
+    images = {}
+    for name in room_scene.RECEIVERS:
+        ob = bpy.data.objects[name]
+        img = bpy.data.images.new(f"Bake_{name}", res, res, float_buffer=True)
+        mat = ob.data.materials[0]
+        tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+        tex.image = img
+        mat.node_tree.nodes.active = tex
+        images[name] = img
+    for n in ALL_LIGHTS:
+        ob = bpy.data.objects[n]
+        if ob.type == "LIGHT":
+            ob.data["penumbra_energy"] = ob.data.energy
+        else:
+            ob.data["penumbra_strength"] = ob.data.materials[0].node_tree.nodes["Emission"].inputs["Strength"].default_value
+    return images
+
+
+def cycles_bake(images, res, samples, seed):
+    import bpy
+
+    sc = bpy.context.scene
+    sc.cycles.samples = samples
+    sc.cycles.seed = seed
+    bpy.ops.object.select_all(action="DESELECT")
+    for name in room_scene.RECEIVERS:
+        bpy.data.objects[name].select_set(True)
+    bpy.context.view_layer.objects.active = bpy.data.objects[room_scene.RECEIVERS[0]]
+    t0 = time.perf_counter()
+    bpy.ops.object.bake(**room.BAKE)
+    sec = time.perf_counter() - t0
+    return {n: np.array(img.pixels[:], dtype=np.float64).reshape(res, res, 4)[..., :3].mean(axis=2)
+            for n, img in images.items()}, sec
+
+
+def cache_path(light, res, samples, seed):
+    import bpy
+
+    h = hashlib.sha256((ROOT / "bench" / "room_scene.py").read_bytes())
+    h.update((ROOT / "bench" / "room_six_lights.py").read_bytes())
+    h.update(json.dumps(dict(light=light, res=res, samples=samples, seed=seed, bpy=bpy.app.version_string),
+                        sort_keys=True).encode())
+    return room.CACHE / f"room6_{light}_{res}_{samples}_{h.hexdigest()[:12]}.npz"
+
+
+def reference(images, light, res, samples, seed=1):
+    path = cache_path(light, res, samples, seed)
+    if path.exists():
+        return dict(np.load(path)), path
+    room.log(f"   reference: Cycles {samples} samples for {light} (not cached) ...")
+    only(light)
+    ref, sec = cycles_bake(images, res, samples, seed)
+    room.CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **ref)
+    room.log(f"   {sec:.0f} s, cached as {path.name}")
+    return ref, path
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--res", type=int, default=64)
+    ap.add_argument("--ref-samples", type=int, default=4096)
+    ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--contact", type=float, default=2.0)
+    ap.add_argument("--lights", nargs="*", default=list(ALL_LIGHTS))
+    args = ap.parse_args()
+    import bpy  # noqa: F401
+
+    from penumbra import api
+
+    names = room_scene.build_room()
+    add_lamps()
+    res = args.res
+    pen = {}
+    for light in args.lights:
+        t0 = time.perf_counter()
+        out = api.bake_lightmaps(names, lights=[light], settings=api.BakeSettings(mode="irradiance", resolution=res))
+        pen[light] = ({n: out.arrays[f"{n}/irradiance"][..., :3].mean(axis=2) for n in names},
+                      time.perf_counter() - t0, out.stats["tests_per_texel_mean"])
+        room.log(f"Penumbra {light}: {pen[light][1]:.1f} s, {pen[light][2]:.1f} tests/texel")
+    images = cycles_setup(res)
+    masks = room.scored_masks(res, args.contact)
+    rows = {}
+    for light in args.lights:
+        ref, _ = reference(images, light, res, args.ref_samples)
+        only(light)
+        cyc, sec = cycles_bake(images, res, args.samples, seed=7)
+        S, s = args.ref_samples, args.samples
+        row = {}
+        for who, est in (("penumbra", pen[light][0]), (f"cycles_{s}", cyc)):
+            num = den = d2 = var = 0.0
+            for n in names:
+                m = masks[n]["mask"]
+                num += est[n][m].sum()
+                den += ref[n][m].sum()
+                d2 += ((est[n][m] - ref[n][m]) ** 2).sum()
+                sig2 = ((cyc[n][m] - ref[n][m]) ** 2).sum() / (1 / s + 1 / S)  # one-sample variance, summed
+                var += sig2 / S
+            count = sum(int(masks[n]["mask"].sum()) for n in names)
+            mean = den / count
+            row[who] = dict(mean_ratio=num / den, rel_rmse=math.sqrt(d2 / count) / mean,
+                            rel_rmse_corrected=math.sqrt(max(d2 - var, 0.0) / count) / mean)
+        row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
+        row[f"cycles_{s}"]["seconds"] = sec
+        rows[light] = row
+        p, c = row["penumbra"], row[f"cycles_{s}"]
+        print(f"{light:10s} mean ratio {p['mean_ratio']:.4f}  rel RMSE Penumbra {p['rel_rmse_corrected']:.4f} "
+              f"Cycles {s} {c['rel_rmse_corrected']:.4f}  ({p['tests_per_texel']:.0f} tests/texel, "
+              f"{p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
+    room.RESULTS.mkdir(parents=True, exist_ok=True)
+    path = room.RESULTS / f"room_six_lights_{res}.json"
+    path.write_text(json.dumps(dict(res=res, ref_samples=args.ref_samples, samples=args.samples, lights=rows),
+                               indent=1))
+    print(f"saved {path.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
