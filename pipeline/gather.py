@@ -164,6 +164,67 @@ def _linked_node(sock):
     return node
 
 
+def _surface_node(mat):
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
+        return None
+    outputs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
+    active = [n for n in outputs if n.is_active_output and n.target in ("ALL", "CYCLES")]
+    out = (active or [n for n in outputs if n.target in ("ALL", "CYCLES")] or [None])[0]
+    return None if out is None else _linked_node(out.inputs["Surface"])
+
+
+def emission_colour_attribute(mat):
+    """(attribute name, strength) when the material's surface is an Emission
+    (or Principled emission) shader whose colour comes straight from a
+    Color Attribute node (name "" = the mesh's active render colour
+    attribute) and whose strength is a plain number; else None. Cycles
+    interpolates such colours linearly over each triangle, so each triangle
+    is an exactly affine emitter (``PolygonLight.radiance_gradient``)."""
+    node = _surface_node(mat)
+    if node is None or node.mute:
+        return None
+    if node.type == "EMISSION":
+        colour, strength = node.inputs["Color"], node.inputs["Strength"]
+    elif node.type == "BSDF_PRINCIPLED":
+        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
+    else:
+        return None
+    src = _linked_node(colour)
+    if src is None or src.type != "VERTEX_COLOR" or strength.is_linked:
+        return None
+    return src.layer_name, float(strength.default_value)
+
+
+def _corner_colours(mesh, name):
+    """(L, 3) linear RGB of colour attribute ``name`` ("" = active render) per loop, or None."""
+    attrs = mesh.color_attributes
+    attr = attrs.get(name) if name else (attrs[attrs.render_color_index] if len(attrs) and
+                                         attrs.render_color_index >= 0 else None)
+    if attr is None:
+        return None
+    vals = np.empty(len(attr.data) * 4, dtype=np.float64)
+    attr.data.foreach_get("color", vals)
+    vals = vals.reshape(-1, 4)[:, :3]
+    if attr.domain == "CORNER":
+        return vals
+    if attr.domain == "POINT":
+        lv = np.empty(len(mesh.loops), dtype=np.int64)
+        mesh.loops.foreach_get("vertex_index", lv)
+        return vals[lv]
+    return None
+
+
+def _triangle_gradients(p, c):
+    """Gradients (T, 3, 3) and centroid values (T, 3) of the affine fields
+    taking values c (T, 3 corners, 3 channels) at triangle corners p (T, 3, 3)."""
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    n = np.cross(e1, e2)
+    m = np.stack([e1, e2, n], axis=2)  # columns
+    dc = np.stack([c[:, 1] - c[:, 0], c[:, 2] - c[:, 0], np.zeros_like(c[:, 0])], axis=2)  # (T, ch, 3)
+    return dc @ np.linalg.inv(m), c.mean(axis=1)
+
+
 def material_emission(mat, warnings=None) -> np.ndarray:
     """RGB emitted radiance of a material's surface (Cycles' active output):
     Emission colour x strength, Principled emission colour x strength, through
@@ -252,7 +313,9 @@ def _mesh_light(obj, mat, name, warnings):
     None if it emits nothing."""
     if obj.type not in MESH_LIKE or not obj.material_slots:
         return None
-    slot_emission = [material_emission(s.material, warnings) for s in obj.material_slots]
+    slot_attr = [emission_colour_attribute(s.material) for s in obj.material_slots]
+    slot_emission = [material_emission(s.material, warnings if a is None else []) if a is None
+                     else np.full(3, a[1]) for s, a in zip(obj.material_slots, slot_attr)]
     if not any(np.any(e > 0.0) for e in slot_emission):
         if any(_has_emitter(s.material) for s in obj.material_slots):
             warnings.append(f"light {name!r}: emissive material with zero strength; skipped")
@@ -260,7 +323,7 @@ def _mesh_light(obj, mat, name, warnings):
     mesh = obj.to_mesh()
     try:
         co, tri_v, _tri_l, tri_p = _mesh_arrays(mesh)
-        npoly = len(mesh.polygons)
+        npoly = len(mesh.polygons)  # (_tri_l: loop triangles' corners, for colour attributes)
         start = np.empty(npoly, dtype=np.int64)
         count = np.empty(npoly, dtype=np.int64)
         mat_idx = np.empty(npoly, dtype=np.int64)
@@ -269,8 +332,12 @@ def _mesh_light(obj, mat, name, warnings):
         mesh.polygons.foreach_get("material_index", mat_idx)
         loop_vert = np.empty(len(mesh.loops), dtype=np.int64)
         mesh.loops.foreach_get("vertex_index", loop_vert)
+        corner = {a[0]: _corner_colours(mesh, a[0]) for a in slot_attr if a is not None}
     finally:
         obj.to_mesh_clear()
+    for a, c in corner.items():
+        if c is None:
+            warnings.append(f"light {name!r}: colour attribute {a or '(active)'!r} not found; using white")
     if npoly == 0:
         return None
     table = np.array(slot_emission)
@@ -278,16 +345,34 @@ def _mesh_light(obj, mat, name, warnings):
     emits = np.any(emission > 0.0, axis=1)
     co_w = _transform_points(mat, co)
     good = _planar_convex(co_w, loop_vert, start, count)
+    # Faces whose colour comes from a colour attribute: their loop triangles,
+    # each an affine emitter (the cubature path).
+    slot_of = np.clip(mat_idx, 0, len(table) - 1)
+    varying = np.array([slot_attr[k] is not None and corner.get(slot_attr[k][0]) is not None for k in slot_of],
+                       dtype=bool) & emits
+    good &= ~varying
     faces, rad = [], []
     # Planar convex polygons stay whole; others are split into their triangles.
     for i in np.flatnonzero(emits & good):
         faces.append(loop_vert[start[i] : start[i] + count[i]])
         rad.append(emission[i])
-    bad = emits & ~good
+    bad = emits & ~good & ~varying
     if np.any(bad):
         sel = bad[tri_p]
         faces.extend(tri_v[sel])
         rad.extend(emission[tri_p[sel]])
+    n_flat = len(faces)
+    grads = []
+    if np.any(varying):
+        sel = np.flatnonzero(varying[tri_p])
+        cols = np.stack([corner[slot_attr[slot_of[tri_p[t]]][0]][_tri_l[t]] for t in sel])  # (T, 3, 3)
+        strength = np.array([slot_attr[slot_of[tri_p[t]]][1] for t in sel])
+        g, mean = _triangle_gradients(co_w[tri_v[sel]], np.maximum(cols, 0.0) * strength[:, None, None])
+        faces.extend(tri_v[sel])
+        rad.extend(mean)
+        grads = list(g)
+        warnings.append(f"light {name!r}: emission varies over its faces (colour attribute); "
+                        f"integrated by cubature over the visible domain")
     # Drop zero-area faces (PolygonLight rejects them) and report them.
     p = [co_w[f] for f in faces]
     areas = np.array([np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) * 0.5 for q in p])
@@ -295,6 +380,7 @@ def _mesh_light(obj, mat, name, warnings):
     keep = areas > 1e-12 * scale * scale
     if not np.all(keep):
         warnings.append(f"light {name!r}: {int((~keep).sum())} emissive face(s) of zero area ignored")
+    grad = np.concatenate([np.zeros((n_flat, 3, 3)), np.array(grads).reshape(-1, 3, 3)])[keep]
     faces = [f for f, k in zip(faces, keep) if k]
     rad = [r for r, k in zip(rad, keep) if k]
     if not faces:
@@ -304,7 +390,8 @@ def _mesh_light(obj, mat, name, warnings):
     splits = np.cumsum([len(f) for f in faces])[:-1]
     # Faces share (compacted) vertex indices, as the core expects.
     faces = tuple(np.split(inverse, splits))
-    return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False)
+    return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False,
+                        radiance_gradient=grad if np.any(grad) else None)
 
 
 def _has_emitter(mat) -> bool:
