@@ -8,6 +8,7 @@ edge, is computed once (paper Section 3.1: "the edges share these vertices").
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
 
@@ -34,6 +35,12 @@ class PolygonLight:
     # zero): uniform faces, integrated with Lambert's exact formula alone.
     # Non-zero: Section 4's cubature weights the visible domain (``shade``).
     radiance_gradient: np.ndarray | None = None
+    # Blender area lights' Spread (radians, (0, pi]): below pi, Cycles' soft-box
+    # grid attenuates each light sample by max((tan(spread/2) - tan a) k, 0),
+    # a the angle between the sample's direction to the receiver and the
+    # face normal (``kernel/light/area.h``, k from ``scene/light.cpp``); this
+    # too goes through the cubature path.
+    spread: float = math.pi
     # Filled in by __post_init__: per-face unit normals (F, 3), areas (F,)
     # and area centroids (F, 3).
     normals: np.ndarray = field(init=False, repr=False)
@@ -100,6 +107,9 @@ class PolygonLight:
             if not np.any(grad):
                 grad = None
         object.__setattr__(self, "radiance_gradient", grad)
+        if not (isinstance(self.spread, (int, float)) and 0.0 < self.spread <= math.pi + 1e-9):
+            raise ValueError(f"light {self.name!r}: spread must be an angle in (0, 180] degrees, got {self.spread!r}")
+        object.__setattr__(self, "spread", min(float(self.spread), math.pi))
         object.__setattr__(self, "centroids", np.array(centroids))
         object.__setattr__(self, "vertices", verts)
         object.__setattr__(self, "faces", faces)
@@ -113,8 +123,25 @@ class PolygonLight:
 
     @property
     def textured(self) -> bool:
-        """Whether some face's radiance varies over it (the cubature path)."""
-        return self.radiance_gradient is not None
+        """Whether the emission varies over the light (a radiance field over
+        some face, or a spread below 180 degrees): the cubature path."""
+        return self.radiance_gradient is not None or self.spread < math.pi
+
+    def spread_factor(self, face, points, x) -> np.ndarray:
+        """Cycles' spread attenuation (...,) of light samples x (..., 3) of
+        faces ``face`` (...) seen from ``points`` (..., 3) (1 at 180 degrees)."""
+        if self.spread >= math.pi:
+            return np.ones(np.shape(x)[:-1])
+        half = 0.5 * self.spread
+        tan_h = math.tan(half)
+        k = 1.0 / (tan_h - half) if half > 0.05 else 3.0 / half ** 3  # Cycles' normalize_spread
+        d = np.asarray(points) - np.asarray(x)
+        n = self.normals[np.asarray(face)]
+        cos_a = np.einsum("...j,...j->...", d, n) / np.maximum(np.linalg.norm(d, axis=-1), 1e-300)
+        if not self.one_sided:
+            cos_a = np.abs(cos_a)
+        tan_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 0.0)) / np.maximum(cos_a, 1e-300)
+        return np.where(cos_a > 0.0, np.maximum((tan_h - tan_a) * k, 0.0), 0.0)
 
     def radiance_at(self, face, x) -> np.ndarray:
         """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same leading shape)."""

@@ -91,7 +91,11 @@ def _face_means(points, normals, light, pair_point, pair_face, pieces):
     ``pair_face`` (M,) over ``pieces`` owned by pair indices (NaN where
     nothing counts)."""
     def emission(owner, x):
-        return light.radiance_at(np.broadcast_to(pair_face[owner][:, None], x.shape[:2]), x)
+        face = np.broadcast_to(pair_face[owner][:, None], x.shape[:2])
+        e = light.radiance_at(face, x)
+        if light.spread < np.pi:
+            e = e * light.spread_factor(face, points[pair_point[owner]][:, None, :], x)[..., None]
+        return e
 
     return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
                                 TEXTURE_DEGREE, TEXTURE_LEVELS)

@@ -278,9 +278,11 @@ def _area_light(obj, mat, name, disk_sides, warnings):
     if not np.any(radiance > 0.0):
         warnings.append(f"light {name!r}: zero emission (power or colour is 0); skipped")
         return None
-    if float(light.spread) < math.pi - 1e-6:
-        warnings.append(f"light {name!r}: spread below 180 degrees is not modelled; treated as 180")
-    return PolygonLight(name, verts, (np.arange(len(verts)),), radiance, one_sided=True)
+    spread = min(float(light.spread), math.pi)
+    if not spread > 0.0:
+        warnings.append(f"light {name!r}: spread 0 (a parallel beam) is not modelled; skipped")
+        return None
+    return PolygonLight(name, verts, (np.arange(len(verts)),), radiance, one_sided=True, spread=spread)
 
 
 def _planar_convex(co, loop_vert, start, count):

@@ -82,3 +82,31 @@ def test_colour_attribute_emitter_matches_cycles_unoccluded_and_shadowed():
     rms = np.sqrt(((got[lit] - want[lit]) ** 2).mean(axis=0)) / want[lit].mean(axis=0)
     print("shadowed: mean ratio", ratio, "rms", rms)
     assert np.all(np.abs(ratio - 1) < 0.01) and np.all(rms < 0.05)
+
+
+@pytest.mark.parametrize("spread_deg", [60.0, 150.0])
+def test_area_light_spread_matches_cycles(spread_deg):
+    """Spread below 180 degrees: Cycles' soft-box attenuation per light sample
+    (``kernel/light/area.h``), integrated by cubature."""
+    scene, floor, img = _floor()
+    ld = bpy.data.lights.new("Area", "AREA")
+    ld.shape = "RECTANGLE"
+    ld.size, ld.size_y = 0.8, 0.5
+    ld.energy = 40.0
+    ld.spread = np.radians(spread_deg)
+    ob = bpy.data.objects.new("AreaLight", ld)
+    ob.location = (0.1, 0.0, 0.6)
+    ob.rotation_euler = (0.3, 0.0, 0.0)
+    scene.collection.objects.link(ob)
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.textured and not warnings
+    want = _penumbra_texels(light)
+    got = _bake(floor, img)
+    lit = want[..., 0] > 0.05 * want[..., 0].max()
+    ratio = got[lit].mean(axis=0) / want[lit].mean(axis=0)
+    rms = np.sqrt(((got[lit] - want[lit]) ** 2).mean()) / want[lit].mean()
+    print(spread_deg, "mean ratio", ratio, "rms", rms)
+    assert np.all(np.abs(ratio - 1) < 0.01) and rms < 0.03
+    if spread_deg < 90:
+        assert np.all(got[want[..., 0] == 0] < 0.01 * want.max())  # outside the spread Cycles is dark too
