@@ -118,13 +118,15 @@ def test_disk_light_and_units_options():
 def test_skipped_lights_are_reported():
     area_light("Zero", "SQUARE", 0.0)
     area_light("Dark", "SQUARE", 1.0, energy=0.0)
-    link(bpy.data.objects.new("Pt", bpy.data.lights.new("Pt", "POINT")))
+    pt = bpy.data.lights.new("Pt", "POINT")
+    pt.energy = 0.0  # point lamps are lights (pipeline/lamps.py); a dark one is skipped like a dark area light
+    link(bpy.data.objects.new("Pt", pt))
     mesh_object("DimMesh", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)], [emission_material(0.0)])
     warnings = []
     assert gather.gather_lights(dg(), warnings=warnings) == []
     text = "\n".join(warnings)
     assert "'Zero': zero area" in text and "'Dark': zero emission" in text
-    assert "'Pt'" in text and "'DimMesh'" in text
+    assert "'Pt': zero emission" in text and "'DimMesh'" in text
     with pytest.raises(ValueError, match="disk_sides"):
         gather.gather_lights(dg(), disk_sides=2)
 
