@@ -65,6 +65,9 @@ def lamp_light(obj, mat, name, bounds, warnings):
             irradiance = power
         else:
             irradiance = power * math.pi * math.sin(0.5 * angle) ** 2
+        if axis[2] > 0.0:
+            warnings.append(f"light {name!r}: the sun is below the horizon (it shines upwards); "
+                            f"it lights only surfaces facing down")
         return SunLight(name, axis, angle, irradiance, bounds)
     r = float(lamp.shadow_soft_size)
     if normalize:

@@ -733,6 +733,8 @@ def _light_problems(obj, label, memo):
     if obj.type == "LIGHT":
         light = obj.data
         if light.type in lamps.LAMP_TYPES:  # point, spot, sun: soft lights (pipeline/lamps.py)
+            if not np.all(np.isfinite(np.array(obj.matrix_world, dtype=np.float64))):
+                return False, [("ERROR", f"light {label!r}: its transform has NaN or infinite values")]
             if not np.any(blender_compat.light_colour(light) * float(light.energy) > 0.0):
                 return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
             return True, []

@@ -193,9 +193,10 @@ def test_good_scene_passes_precheck_and_bakes(out):
 def test_no_lights(out):
     receiver()
     point = bpy.data.lights.new("Bulb", "POINT")
-    link(bpy.data.objects.new("Bulb", point))  # not an area light: ignored
+    point.energy = 0.0  # a point lamp is a light, but a dark one is skipped
+    link(bpy.data.objects.new("Bulb", point))
     checks, _ = refused(request(out), ["no lights found", "area light"], ["no lights"])
-    assert any(sev == "WARNING" and has(m, "'Bulb'", "point", "not supported") for sev, m in checks), checks
+    assert any(sev == "WARNING" and has(m, "'Bulb'", "zero emission") for sev, m in checks), checks
 
 
 def test_hidden_light_is_no_light(out):
@@ -541,3 +542,56 @@ def test_light_faces_must_be_convex():
     sq = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0]], float)
     assert PolygonLight("sq", sq, (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)
     assert PolygonLight("sq", sq[::-1], (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)
+
+
+# -- point, spot and sun lamps ---------------------------------------------
+
+def lamp(kind, name="Bulb", energy=100.0, location=(0, 0, 2), rotation=(0, 0, 0), **props):
+    ld = bpy.data.lights.new(name, kind)
+    ld.energy = energy
+    for k, v in props.items():
+        setattr(ld, k, v)
+    ob = link(bpy.data.objects.new(name, ld))
+    ob.location = location
+    ob.rotation_euler = rotation
+    return ob
+
+
+@pytest.mark.parametrize("kind", ["POINT", "SPOT", "SUN"])
+def test_dark_lamp_is_skipped_with_a_message(out, kind):
+    receiver()
+    lamp(kind, energy=0.0)
+    checks, message = refused(request(out), ["no lights found", "'Bulb'", "zero emission"], ["no lights"])
+    assert any(sev == "WARNING" and has(m, "'Bulb'", "zero emission") for sev, m in checks), checks
+
+
+@pytest.mark.parametrize("kind", ["POINT", "SPOT", "SUN"])
+def test_lamp_with_a_nan_transform_is_refused(out, kind):
+    receiver()
+    ob = lamp(kind)
+    ob.location = (float("nan"), 0.0, 2.0)
+    refused(request(out), ["'Bulb'", "NaN"], ["'Bulb'", "NaN"])
+
+
+@pytest.mark.parametrize("kind, props", [("POINT", dict(shadow_soft_size=0.0)),
+                                         ("SPOT", dict(shadow_soft_size=0.0, spot_size=0.0)),
+                                         ("SUN", dict(angle=0.0))])
+def test_hard_lamps_and_the_smallest_spot_bake(out, kind, props):
+    """Radius 0 (or a sun angle of 0) is a hard shadow, not an error; a spot of
+    size 0 is clamped by Blender to its 1 degree minimum."""
+    receiver()
+    ob = lamp(kind, **props)
+    if kind == "SPOT":
+        assert ob.data.spot_size > 0.0
+    req = request(out)
+    assert errors(precheck(bpy.context.scene, req)) == []
+    outcome = BakeJob(bpy.context, req).run()
+    assert outcome.warnings == [] and "Floor_shadow.exr" in os.listdir(out)
+
+
+def test_sun_below_the_horizon_bakes_with_a_warning(out):
+    receiver()
+    area_light()
+    lamp("SUN", rotation=(math.pi, 0.0, 0.0))  # shines upwards
+    outcome = BakeJob(bpy.context, request(out)).run()
+    assert any(has(w, "'Bulb'", "below the horizon") for w in outcome.warnings), outcome.warnings
