@@ -39,6 +39,20 @@ def scene_bounds(points) -> tuple:
     return (lo - pad, hi + pad)
 
 
+def light_kind(light) -> str:
+    """How the core treats ``light``, for the stats: e.g. "spot, soft falloff,
+    radius 0.15 m", "sun, 4 deg", "polygon, cubature (varying emission)"."""
+    if isinstance(light, SunLight):
+        return f"sun, {math.degrees(light.angle):g} deg" + (" (hard)" if light.angle == 0 else "")
+    if isinstance(light, SphereLight):
+        kind = "spot" if light.spot is not None else "point"
+        if light.radius == 0:
+            return f"{kind}, hard"
+        return f"{kind}, {'soft falloff' if light.soft_falloff else 'sphere'}, radius {light.radius:g} m"
+    base = f"polygon, {len(light.faces)} face{'s' if len(light.faces) != 1 else ''}"
+    return base + (", cubature (varying emission)" if light.textured else ", Lambert (uniform emission)")
+
+
 def lamp_light(obj, mat, name, bounds, warnings):
     """The core light of a POINT, SPOT or SUN lamp ``obj`` with world matrix
     ``mat`` (4, 4), or None (reported in ``warnings``) when it emits nothing.

@@ -629,6 +629,8 @@ class BakeJob(SteppedJob):
             },
             "seed": s.seed,
             "lights": list(self.light_names),
+            # How each light is integrated (an emitter whose radiance varies is named "cubature").
+            "light_kinds": {l.name: lamps.light_kind(l) for l in self.lights},
             "receivers": [
                 {
                     "name": r.name,

@@ -595,3 +595,13 @@ def test_sun_below_the_horizon_bakes_with_a_warning(out):
     lamp("SUN", rotation=(math.pi, 0.0, 0.0))  # shines upwards
     outcome = BakeJob(bpy.context, request(out)).run()
     assert any(has(w, "'Bulb'", "below the horizon") for w in outcome.warnings), outcome.warnings
+
+
+def test_stats_say_how_each_light_is_integrated(out):
+    receiver()
+    area_light()
+    lamp("SPOT", name="Spot", shadow_soft_size=0.1)
+    outcome = BakeJob(bpy.context, request(out)).run()
+    kinds = outcome.stats["light_kinds"]
+    assert kinds["Key"].endswith("Lambert (uniform emission)")
+    assert kinds["Spot"] == "spot, soft falloff, radius 0.1 m"
