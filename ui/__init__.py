@@ -1,12 +1,7 @@
-"""Penumbra's user interface: scene settings, add-on preferences, panels, the
-Bake operator (``penumbra.bake``) and the headless command
-(``blender --command penumbra``).
-
-``register`` attaches the settings group as ``bpy.types.Scene.penumbra``.
-"""
+"""Every bpy.types class and entry point: scene settings, preferences, panels, the Bake operator and the headless command; ``register`` attaches the settings as ``Scene.penumbra``."""
 import bpy
 
-from . import bake_operator, cli, panels, preferences, properties
+from . import bake_operator, cli, panels, precheck_cache, preferences, properties
 
 classes = (
     *properties.classes,
@@ -21,12 +16,12 @@ _register_classes, _unregister_classes = bpy.utils.register_classes_factory(clas
 def register():
     _register_classes()
     properties.attach()
-    panels.add_handlers()
+    precheck_cache.add_handlers()
     cli.register()
 
 
 def unregister():
     cli.unregister()
-    panels.remove_handlers()
+    precheck_cache.remove_handlers()
     properties.detach()
     _unregister_classes()
