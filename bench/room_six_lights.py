@@ -1,6 +1,6 @@
 """The room with all six kinds of light, each against Cycles: rectangle, disk, emissive screen, point, spot, sun.
 
-    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256]
+    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256] [--supersample 4]
 
 Scene: ``bench/room_scene.build_room`` plus three lamps as a user adds them
 (``add_lamps``): ``PointLamp`` (radius 0.2 m, Soft Falloff on, Blender's
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import inspect
 import json
 import math
 import time
@@ -127,7 +128,7 @@ def cache_path(light, res, samples, seed):
     import bpy
 
     h = hashlib.sha256((ROOT / "bench" / "room_scene.py").read_bytes())
-    h.update((ROOT / "bench" / "room_six_lights.py").read_bytes())
+    h.update(inspect.getsource(add_lamps).encode())  # the scene, not how it is scored
     h.update(json.dumps(dict(light=light, res=res, samples=samples, seed=seed, bpy=bpy.app.version_string),
                         sort_keys=True).encode())
     return room.CACHE / f"room6_{light}_{res}_{samples}_{h.hexdigest()[:12]}.npz"
@@ -153,6 +154,10 @@ def main():
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--contact", type=float, default=2.0)
     ap.add_argument("--lights", nargs="*", default=list(ALL_LIGHTS))
+    ap.add_argument("--supersample", type=int, default=1,
+                    help="also bake Penumbra at this many times the resolution and score the mean of each "
+                         "texel's central-half sub-texels (what Cycles' jittered bake averages), so sharp "
+                         "shadow edges are compared like for like (even factors: 2 x 2 of every 4 x 4 ...)")
     args = ap.parse_args()
     import bpy  # noqa: F401
 
@@ -162,11 +167,19 @@ def main():
     add_lamps()
     res = args.res
     pen = {}
+    ss = args.supersample
     for light in args.lights:
         t0 = time.perf_counter()
-        out = api.bake_lightmaps(names, lights=[light], settings=api.BakeSettings(mode="irradiance", resolution=res))
-        pen[light] = ({n: out.arrays[f"{n}/irradiance"][..., :3].mean(axis=2) for n in names},
-                      time.perf_counter() - t0, out.stats["tests_per_texel_mean"])
+        out = api.bake_lightmaps(names, lights=[light], settings=api.BakeSettings(mode="irradiance",
+                                                                                  resolution=res * ss))
+        arrays = {n: out.arrays[f"{n}/irradiance"][..., :3].mean(axis=2) for n in names}
+        if ss > 1:
+            # Sub-texels whose centres lie in the central half of their texel, averaged.
+            c = (np.arange(ss) + 0.5) / ss
+            keep = np.flatnonzero((c > 0.25) & (c < 0.75))
+            arrays = {n: a.reshape(res, ss, res, ss)[:, keep][:, :, :, keep].mean(axis=(1, 3))
+                      for n, a in arrays.items()}
+        pen[light] = (arrays, time.perf_counter() - t0, out.stats["tests_per_texel_mean"])
         room.log(f"Penumbra {light}: {pen[light][1]:.1f} s, {pen[light][2]:.1f} tests/texel")
     images = cycles_setup(res)
     masks = room.scored_masks(res, args.contact)
@@ -198,8 +211,9 @@ def main():
               f"Cycles {s} {c['rel_rmse_corrected']:.4f}  ({p['tests_per_texel']:.0f} tests/texel, "
               f"{p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
     room.RESULTS.mkdir(parents=True, exist_ok=True)
-    path = room.RESULTS / f"room_six_lights_{res}.json"
-    path.write_text(json.dumps(dict(res=res, ref_samples=args.ref_samples, samples=args.samples, lights=rows),
+    path = room.RESULTS / f"room_six_lights_{res}{f'_ss{ss}' if ss > 1 else ''}.json"
+    path.write_text(json.dumps(dict(res=res, supersample=ss, ref_samples=args.ref_samples, samples=args.samples,
+                                    lights=rows),
                                indent=1))
     print(f"saved {path.relative_to(ROOT)}")
 

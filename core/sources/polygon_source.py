@@ -181,6 +181,8 @@ def vertex_visibility(light, visibility, points, face_active):
 def light_domains(light, layout: LightLayout, visibility, points, face_active, query, prev, settings,
                   use_minimum_finding: bool = True, vertex_vis=None) -> LightDomains:
     """Phases 1-4 of shading one light for N points (``face_active`` (N, F)).
+    ``light.vertices`` is (V, 3), or (N, V, 3) for a polygon per point with
+    the same topology at every point (``soft_lights``; ``vertex_positions``).
     ``vertex_vis``: Phase 1's answer when the caller has traced it already
     (at least for every vertex of an active face; its tests are the
     caller's), else it is traced here."""
