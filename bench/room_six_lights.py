@@ -190,6 +190,16 @@ def main():
         cyc, sec = cycles_bake(images, res, args.samples, seed=7)
         S, s = args.ref_samples, args.samples
         row = {}
+        # Texels where the reference is smooth (its 3 x 3 neighbourhood within 10 % of the receiver's
+        # mean): there a texel's centre and Cycles' central-half average agree, so this score sees the
+        # shading, not how a sharp shadow edge is sampled inside a texel.
+        smooth = {}
+        for n in names:
+            r = ref[n]
+            pad = np.pad(r, 1, mode="edge")
+            win = np.stack([pad[1 + dy:1 + dy + res, 1 + dx:1 + dx + res] for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+            m = masks[n]["mask"]
+            smooth[n] = m & (win.max(axis=0) - win.min(axis=0) < 0.1 * max(r[m].mean(), 1e-30))
         for who, est in (("penumbra", pen[light][0]), (f"cycles_{s}", cyc)):
             num = den = d2 = var = 0.0
             for n in names:
@@ -203,13 +213,18 @@ def main():
             mean = den / count
             row[who] = dict(mean_ratio=num / den, rel_rmse=math.sqrt(d2 / count) / mean,
                             rel_rmse_corrected=math.sqrt(max(d2 - var, 0.0) / count) / mean)
+            sd2 = sum(((est[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() for n in names)
+            sc = sum(int(smooth[n].sum()) for n in names)
+            svar = sum((((cyc[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() / (1 / s + 1 / S)) / S for n in names)
+            row[who].update(smooth_texels=sc, smooth_rel_rmse_corrected=math.sqrt(max(sd2 - svar, 0.0) / max(sc, 1)) / mean)
         row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
         row[f"cycles_{s}"]["seconds"] = sec
         rows[light] = row
         p, c = row["penumbra"], row[f"cycles_{s}"]
         print(f"{light:10s} mean ratio {p['mean_ratio']:.4f}  rel RMSE Penumbra {p['rel_rmse_corrected']:.4f} "
-              f"Cycles {s} {c['rel_rmse_corrected']:.4f}  ({p['tests_per_texel']:.0f} tests/texel, "
-              f"{p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
+              f"Cycles {s} {c['rel_rmse_corrected']:.4f}; smooth texels ({p['smooth_texels']}) Penumbra "
+              f"{p['smooth_rel_rmse_corrected']:.4f} Cycles {c['smooth_rel_rmse_corrected']:.4f}  "
+              f"({p['tests_per_texel']:.0f} tests/texel, {p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
     room.RESULTS.mkdir(parents=True, exist_ok=True)
     path = room.RESULTS / f"room_six_lights_{res}{f'_ss{ss}' if ss > 1 else ''}.json"
     path.write_text(json.dumps(dict(res=res, supersample=ss, ref_samples=args.ref_samples, samples=args.samples,
