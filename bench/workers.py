@@ -19,16 +19,15 @@ import sys
 import time
 
 import numpy as np
-
 from _common import penumbra  # noqa: F401  (loads the package)
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.core.parallel.process_pool import ProcessPool
-from penumbra.dev.procedural_scenes import fig7_scene
-from penumbra.core.settings import Settings
 from penumbra.core.parallel.tasks import make_task
+from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import fig7_scene
 
 
 def _wall(fn):
@@ -73,7 +72,7 @@ def _job(args):
         for k in times:
             req = BakeRequest(objects=["Floor"], resolution=args.n, quality=args.quality, write_images=False,
                               workers=k, backend="embree")
-            out[k], sec = _wall(lambda: BakeJob(bpy.context, req).run())
+            out[k], sec = _wall(lambda req=req: BakeJob(bpy.context, req).run())
             times[k].append(sec)
     t1, tw = min(times[1]), min(times[args.workers])
     same = np.array_equal(out[1].arrays["Floor/shadow"], out[args.workers].arrays["Floor/shadow"])
@@ -106,7 +105,7 @@ def main():
         ceilings.append(_ceiling(w))
         for k in (1, w):  # the pool's start-up is in W's time: a bake pays it too
             c0 = _cpu()
-            results[k], sec = _wall(lambda: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
+            results[k], sec = _wall(lambda k=k: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
             c1 = _cpu()
             times[k].append(sec)
             cpu[k].append((c1[0] - c0[0], c1[1] - c0[1]))

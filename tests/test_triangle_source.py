@@ -9,12 +9,24 @@ shapely's exact "light minus occluder", n_d = number of discontinuities.
 """
 import numpy as np
 import pytest
+from lightplane import (
+    LightPlaneOccluder,
+    above_points,
+    exact_visible,
+    plane_light,
+    rsb_area_bound,
+    visible_area_per_point,
+)
 
-from lightplane import (LightPlaneOccluder, above_points, exact_visible, plane_light, rsb_area_bound,
-                        visible_area_per_point)
-from penumbra.core.sources.configurations import (FULLY_OCCLUDED, MF_USED, Config, assemble_minority, classify,
-                                          dominant_config)
 from penumbra.core.settings import Settings
+from penumbra.core.sources.configurations import (
+    FULLY_OCCLUDED,
+    MF_USED,
+    Config,
+    assemble_minority,
+    classify,
+    dominant_config,
+)
 
 TRI = [[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]
 L_MAX = DIAM = np.sqrt(8.0)
@@ -134,7 +146,8 @@ def test_classify_and_dominant():
     cfg, shift = classify(vis, counts)
     assert cfg.tolist() == [Config.C000, Config.C011, Config.C112, Config.C022, Config.C222, Config.C002]
     assert shift[1] == 0 and shift[2] == 0 and shift[3] == 0 and shift[5] == 1
-    codes = np.array([[Config.C000, Config.C011 | MF_USED], [Config.C222, Config.C112], [Config.C002, Config.C000 | FULLY_OCCLUDED]])
+    codes = np.array([[Config.C000, Config.C011 | MF_USED], [Config.C222, Config.C112],
+                      [Config.C002, Config.C000 | FULLY_OCCLUDED]])
     assert dominant_config(codes).tolist() == [Config.C011 | MF_USED, Config.C222, Config.C002 | FULLY_OCCLUDED]
 
 

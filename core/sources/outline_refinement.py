@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .configurations import MINORITY_CAPACITY
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-
+from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
 
@@ -80,7 +79,8 @@ def _compact(polys, keep, capacity):
     order = np.argsort(~keep, axis=1, kind="stable")
     last = np.maximum(counts - 1, 0)
     slots = np.arange(capacity)[None, :]
-    order = order[:, :capacity] if order.shape[1] >= capacity else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge")
+    order = (order[:, :capacity] if order.shape[1] >= capacity
+             else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge"))
     order = np.where(slots < counts[:, None], order, np.take_along_axis(order, last[:, None], axis=1))
     return np.take_along_axis(polys, order[:, :, None], axis=1), counts
 
