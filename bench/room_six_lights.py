@@ -27,11 +27,9 @@ import math
 import time
 
 import numpy as np
-
-from _common import ROOT
-
 import room
 import room_scene
+from _common import ROOT
 
 LAMPS = ("PointLamp", "SpotLamp", "Sun")
 ALL_LIGHTS = room_scene.LIGHTS + LAMPS
@@ -103,7 +101,8 @@ def cycles_setup(res):
         if ob.type == "LIGHT":
             ob.data["penumbra_energy"] = ob.data.energy
         else:
-            ob.data["penumbra_strength"] = ob.data.materials[0].node_tree.nodes["Emission"].inputs["Strength"].default_value
+            strength = ob.data.materials[0].node_tree.nodes["Emission"].inputs["Strength"]
+            ob.data["penumbra_strength"] = strength.default_value
     return images
 
 
@@ -216,7 +215,8 @@ def main():
             sd2 = sum(((est[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() for n in names)
             sc = sum(int(smooth[n].sum()) for n in names)
             svar = sum((((cyc[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() / (1 / s + 1 / S)) / S for n in names)
-            row[who].update(smooth_texels=sc, smooth_rel_rmse_corrected=math.sqrt(max(sd2 - svar, 0.0) / max(sc, 1)) / mean)
+            row[who].update(smooth_texels=sc,
+                            smooth_rel_rmse_corrected=math.sqrt(max(sd2 - svar, 0.0) / max(sc, 1)) / mean)
         row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
         row[f"cycles_{s}"]["seconds"] = sec
         rows[light] = row

@@ -7,8 +7,8 @@ edge, is computed once (paper Section 3.1: "the edges share these vertices").
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .sources.configurations import FULLY_OCCLUDED, MF_USED, CONFIG_MASK, Config, dominant_config
-from .sources.polygon_source import LightDomains, light_layout
 from .integrate.cubature import domain_emission_mean, visible_domain_pieces
 from .soft_lights import SOFT_LIGHT_TYPES, shade_soft_light, unshadowed_soft
+from .sources.configurations import CONFIG_MASK, FULLY_OCCLUDED, MF_USED, Config, dominant_config
+from .sources.polygon_source import LightDomains, light_layout
 from .sources.subdivision import face_geometry, shade_faces
 from .visibility.interface import as_points
 

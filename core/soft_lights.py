@@ -47,8 +47,8 @@ incidence is irradiance / pi).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -224,7 +224,6 @@ def _minimal_rotation_frame(reference, target):
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(helper, a)
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
     v = np.cross(a, target)
     c = target @ a
     k = 1.0 / np.maximum(1.0 + c, 1e-12)

@@ -94,5 +94,5 @@ def lamp_light(obj, mat, name, bounds, warnings):
         if np.ptp(scale) > 1e-6 * scale.max():
             warnings.append(f"light {name!r}: non-uniform scale (Cycles stretches the cone); the cone is taken round")
         spot = SpotCone(axis, float(lamp.spot_size), float(lamp.spot_blend))
-    return SphereLight(name, mat[:3, 3].copy(), r, intensity, soft_falloff=bool(getattr(lamp, "use_soft_falloff", True)),
-                       spot=spot, axis=axis)
+    soft = bool(getattr(lamp, "use_soft_falloff", True))
+    return SphereLight(name, mat[:3, 3].copy(), r, intensity, soft_falloff=soft, spot=spot, axis=axis)

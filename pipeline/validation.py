@@ -152,11 +152,13 @@ def light_problems(lights: list, requested, skipped: list, mode: str, matched=No
         missing = [n for n in requested if n not in named]
         if missing:
             return [("ERROR", f"no usable light named {', '.join(map(repr, missing))} "
-                              "(an area light, a point, spot or sun light, or an emissive mesh with non-zero area and emission)")]
+                              "(an area light, a point, spot or sun light, or an emissive mesh with non-zero "
+                              "area and emission)")]
     if not lights:
         which = f" among {', '.join(map(repr, requested))}" if requested else ""
         why = f" ({'; '.join(skipped)})" if skipped else ""
-        return [("ERROR", f"no lights found{which}: add an area light, a point, spot or sun light, or a mesh with an emissive material"
+        return [("ERROR", f"no lights found{which}: add an area light, a point, spot or sun light, "
+                          "or a mesh with an emissive material"
                           f" (zero-strength and zero-area lights are skipped){why}")]
     if mode == "shadowmask" and len(lights) > SHADOWMASK_LIGHTS:
         return [("ERROR", f"a shadowmask holds at most {SHADOWMASK_LIGHTS} lights (one per RGBA channel); "

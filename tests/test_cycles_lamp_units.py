@@ -79,7 +79,8 @@ def _lamp(scene, kind, **props):
 
 
 CASES = {
-    "point, soft falloff (default)": ("POINT", SphereLight, dict(energy=50.0, shadow_soft_size=0.3, location=(0.1, 0, 0.6))),
+    "point, soft falloff (default)": ("POINT", SphereLight, dict(energy=50.0, shadow_soft_size=0.3,
+                                                                 location=(0.1, 0, 0.6))),
     "point, sphere": ("POINT", SphereLight, dict(energy=50.0, shadow_soft_size=0.3, use_soft_falloff=False,
                                                  location=(0.1, 0, 0.6))),
     "point, radius 0": ("POINT", SphereLight, dict(energy=50.0, shadow_soft_size=0.0, location=(0.1, 0, 0.6))),

@@ -16,13 +16,20 @@ import pytest
 
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light, unshadowed_light
-from penumbra.core.soft_lights import (SphereLight, SpotCone, SunLight, _minimal_rotation_frame, _regular_polygon,
-                                       cap_form_factor, polygon_sides)
+from penumbra.core.soft_lights import (
+    SphereLight,
+    SpotCone,
+    SunLight,
+    _minimal_rotation_frame,
+    _regular_polygon,
+    cap_form_factor,
+    polygon_sides,
+)
 from penumbra.core.visibility.interface import Unoccluded
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.dev.analytic_visibility import SphereOccluders, TriangleSoup
 from penumbra.dev.procedural_scenes import fig7_scene
 from penumbra.dev.soft_light_reference import cone_reference
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
 
 
 def _row(n=48, half=1.2, y=0.1, tilt=(0.0, 0.3, 1.0)):
@@ -46,12 +53,12 @@ def _lights():
 # --- Uniform area and mesh lights: the same pixels and test counts as before.
 
 # sha256 (first 16 hex digits) of shadowed, unshadowed, tests and config bytes, and the total test
-# count, of the Fig. 7 floor at 20^2 computed with the code before point, spot and sun lamps existed
-# (commit 19c0529).
+# count, of the Fig. 7 floor at 20^2 computed with main's code before point, spot and sun lamps existed
+# (commit 6a989f0; the paper preset's also at 19c0529, before main's change of the subdivision rule).
 FIG7_PINNED = {
-    ("triangle", "standard", True): ("a2ad867ecadc3709", 6663),
+    ("triangle", "standard", True): ("85940f455a6f82f9", 6838),
     ("square", "paper", False): ("0f68523ba24d2c7a", 11960),
-    ("square", "standard", True): ("d581a1e0649380b3", 14033),
+    ("square", "standard", True): ("6292a4f59cb6737d", 14689),
 }
 
 

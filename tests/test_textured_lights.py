@@ -1,4 +1,5 @@
-"""Emitters whose radiance varies over the surface: Section 4's cubature path (core/shade.py, core/integrate/cubature.py).
+"""Emitters whose radiance varies over the surface: Section 4's cubature path
+(core/shade.py, core/integrate/cubature.py).
 
 The reference is an independent high-resolution midpoint integral over the
 emitter of L(x) cos cos / (pi r^2) with the visibility of every sample's

@@ -112,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "settings, if any, else every mesh object with a UV map named \"Lightmap\" "
                         "(or the --uv-map name)")
     g.add_argument("--lights", nargs="+", metavar="NAME",
-                   help="light objects (area, point, spot or sun lights, or emissive meshes). Default: the ticked lights "
+                   help="light objects (area, point, spot or sun lights, or emissive meshes). "
+                        "Default: the ticked lights "
                         "of the scene's Penumbra light list, else every light and emissive mesh")
     g.add_argument("--mode", type=_choice(MODES), metavar="|".join(MODES),
                    help="shadow: fraction of light reaching each texel (default); irradiance: direct "

@@ -32,11 +32,11 @@ import uuid
 
 import numpy as np
 
-from ..sources.configurations import dominant_config
 from ..light import PolygonLight
-from ..soft_lights import SphereLight, SpotCone, SunLight
 from ..settings import Settings
 from ..shade import shade_light, unshadowed_light
+from ..soft_lights import SphereLight, SpotCone, SunLight
+from ..sources.configurations import dominant_config
 
 # Backends a bpy-free process can build (mathutils' BVHTree needs Blender).
 PROCESS_BACKENDS = ("embree",)
@@ -144,8 +144,8 @@ def prepare(scene_payload: dict):
     on first use and cached in this process (a worker bakes many chunks)."""
     key = scene_payload["key"]
     if key not in _scenes:
-        from ..visibility.occluder_bounds import OccluderBounds
         from ..visibility.backends import make_visibility
+        from ..visibility.occluder_bounds import OccluderBounds
 
         p = scene_payload
         vis, _ = make_visibility(p["vertices"], p["triangles"], backend=p["backend"],

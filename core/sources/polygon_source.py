@@ -333,7 +333,8 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
         e_counts[:, k] = cnt
         xu, xw = vertex_positions(X, pair_point, u), vertex_positions(X, pair_point, w)
         e_points[:, k] = xu[:, None, :] + t[:, :, None] * (xw - xu)[:, None, :]
-    domains = triangle_domains(visibility, points[pair_point], vertex_positions(X, pair_point[:, None], ids), tri_vis, e_counts, e_points,
+    tri_verts = vertex_positions(X, pair_point[:, None], ids)
+    domains = triangle_domains(visibility, points[pair_point], tri_verts, tri_vis, e_counts, e_points,
                                query[pair_point], pair_face, pair_key, settings, use_minimum_finding)
     np.add.at(tests, pair_point, domains.tests)
     return LightDomains(domains, pair_point, pair_face, pair_slot, tests, quad_case, quad_choice)
