@@ -1,6 +1,7 @@
 """Gather Blender scene data into the plain arrays the core works on.
 
-The ONLY module that reads ``bpy`` scene data for the core, in the style of
+The ONLY module (with ``lamps.py``, its part for point, spot and sun lamps)
+that reads ``bpy`` scene data for the core, in the style of
 glTF-Blender-IO's gather functions: an evaluated depsgraph in, numpy arrays
 and dataclasses out (``core/light.PolygonLight``, occluder triangles, a
 ``ReceiverMesh``). Everything is in world space, read from the EVALUATED
@@ -34,7 +35,7 @@ import math
 import numpy as np
 
 from ..core.light import PolygonLight
-from . import blender_compat, validation
+from . import blender_compat, lamps, validation
 from .request import DEFAULT_UV_MAP
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
@@ -163,6 +164,67 @@ def _linked_node(sock):
     return node
 
 
+def _surface_node(mat):
+    tree = blender_compat.material_node_tree(mat)
+    if tree is None:
+        return None
+    outputs = [n for n in tree.nodes if n.type == "OUTPUT_MATERIAL"]
+    active = [n for n in outputs if n.is_active_output and n.target in ("ALL", "CYCLES")]
+    out = (active or [n for n in outputs if n.target in ("ALL", "CYCLES")] or [None])[0]
+    return None if out is None else _linked_node(out.inputs["Surface"])
+
+
+def emission_colour_attribute(mat):
+    """(attribute name, strength) when the material's surface is an Emission
+    (or Principled emission) shader whose colour comes straight from a
+    Color Attribute node (name "" = the mesh's active render colour
+    attribute) and whose strength is a plain number; else None. Cycles
+    interpolates such colours linearly over each triangle, so each triangle
+    is an exactly affine emitter (``PolygonLight.radiance_gradient``)."""
+    node = _surface_node(mat)
+    if node is None or node.mute:
+        return None
+    if node.type == "EMISSION":
+        colour, strength = node.inputs["Color"], node.inputs["Strength"]
+    elif node.type == "BSDF_PRINCIPLED":
+        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
+    else:
+        return None
+    src = _linked_node(colour)
+    if src is None or src.type != "VERTEX_COLOR" or strength.is_linked:
+        return None
+    return src.layer_name, float(strength.default_value)
+
+
+def _corner_colours(mesh, name):
+    """(L, 3) linear RGB of colour attribute ``name`` ("" = active render) per loop, or None."""
+    attrs = mesh.color_attributes
+    attr = attrs.get(name) if name else (attrs[attrs.render_color_index] if len(attrs) and
+                                         attrs.render_color_index >= 0 else None)
+    if attr is None:
+        return None
+    vals = np.empty(len(attr.data) * 4, dtype=np.float64)
+    attr.data.foreach_get("color", vals)
+    vals = vals.reshape(-1, 4)[:, :3]
+    if attr.domain == "CORNER":
+        return vals
+    if attr.domain == "POINT":
+        lv = np.empty(len(mesh.loops), dtype=np.int64)
+        mesh.loops.foreach_get("vertex_index", lv)
+        return vals[lv]
+    return None
+
+
+def _triangle_gradients(p, c):
+    """Gradients (T, 3, 3) and centroid values (T, 3) of the affine fields
+    taking values c (T, 3 corners, 3 channels) at triangle corners p (T, 3, 3)."""
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    n = np.cross(e1, e2)
+    m = np.stack([e1, e2, n], axis=2)  # columns
+    dc = np.stack([c[:, 1] - c[:, 0], c[:, 2] - c[:, 0], np.zeros_like(c[:, 0])], axis=2)  # (T, ch, 3)
+    return dc @ np.linalg.inv(m), c.mean(axis=1)
+
+
 def material_emission(mat, warnings=None) -> np.ndarray:
     """RGB emitted radiance of a material's surface (Cycles' active output):
     Emission colour x strength, Principled emission colour x strength, through
@@ -216,9 +278,11 @@ def _area_light(obj, mat, name, disk_sides, warnings):
     if not np.any(radiance > 0.0):
         warnings.append(f"light {name!r}: zero emission (power or colour is 0); skipped")
         return None
-    if float(light.spread) < math.pi - 1e-6:
-        warnings.append(f"light {name!r}: spread below 180 degrees is not modelled; treated as 180")
-    return PolygonLight(name, verts, (np.arange(len(verts)),), radiance, one_sided=True)
+    spread = min(float(light.spread), math.pi)
+    if not spread > 0.0:
+        warnings.append(f"light {name!r}: spread 0 (a parallel beam) is not modelled; skipped")
+        return None
+    return PolygonLight(name, verts, (np.arange(len(verts)),), radiance, one_sided=True, spread=spread)
 
 
 def _planar_convex(co, loop_vert, start, count):
@@ -249,7 +313,9 @@ def _planar_convex(co, loop_vert, start, count):
 def _mesh_light(obj, mat, name, warnings):
     """One PolygonLight of the emissive faces of an evaluated mesh object, or
     None if it emits nothing."""
-    slot_emission = [material_emission(s.material, warnings) for s in obj.material_slots]
+    slot_attr = [emission_colour_attribute(s.material) for s in obj.material_slots]
+    slot_emission = [material_emission(s.material, warnings) if a is None else np.full(3, a[1])
+                     for s, a in zip(obj.material_slots, slot_attr)]
     memo = {material_key(s.material): e for s, e in zip(obj.material_slots, slot_emission)}
     if light_kind(obj, memo) != "emissive":
         if any(has_emitter(s.material) for s in obj.material_slots):
@@ -258,7 +324,7 @@ def _mesh_light(obj, mat, name, warnings):
     mesh = obj.to_mesh()
     try:
         co, tri_v, _tri_l, tri_p = _mesh_arrays(mesh)
-        npoly = len(mesh.polygons)
+        npoly = len(mesh.polygons)  # (_tri_l: loop triangles' corners, for colour attributes)
         start = np.empty(npoly, dtype=np.int64)
         count = np.empty(npoly, dtype=np.int64)
         mat_idx = np.empty(npoly, dtype=np.int64)
@@ -267,8 +333,12 @@ def _mesh_light(obj, mat, name, warnings):
         mesh.polygons.foreach_get("material_index", mat_idx)
         loop_vert = np.empty(len(mesh.loops), dtype=np.int64)
         mesh.loops.foreach_get("vertex_index", loop_vert)
+        corner = {a[0]: _corner_colours(mesh, a[0]) for a in slot_attr if a is not None}
     finally:
         obj.to_mesh_clear()
+    for a, c in corner.items():
+        if c is None:
+            warnings.append(f"light {name!r}: colour attribute {a or '(active)'!r} not found; using white")
     if npoly == 0:
         return None
     table = np.array(slot_emission)
@@ -276,16 +346,34 @@ def _mesh_light(obj, mat, name, warnings):
     emits = np.any(emission > 0.0, axis=1)
     co_w = _transform_points(mat, co)
     good = _planar_convex(co_w, loop_vert, start, count)
+    # Faces whose colour comes from a colour attribute: their loop triangles,
+    # each an affine emitter (the cubature path).
+    slot_of = np.clip(mat_idx, 0, len(table) - 1)
+    varying = np.array([slot_attr[k] is not None and corner.get(slot_attr[k][0]) is not None for k in slot_of],
+                       dtype=bool) & emits
+    good &= ~varying
     faces, rad = [], []
     # Planar convex polygons stay whole; others are split into their triangles.
     for i in np.flatnonzero(emits & good):
         faces.append(loop_vert[start[i] : start[i] + count[i]])
         rad.append(emission[i])
-    bad = emits & ~good
+    bad = emits & ~good & ~varying
     if np.any(bad):
         sel = bad[tri_p]
         faces.extend(tri_v[sel])
         rad.extend(emission[tri_p[sel]])
+    n_flat = len(faces)
+    grads = []
+    if np.any(varying):
+        sel = np.flatnonzero(varying[tri_p])
+        cols = np.stack([corner[slot_attr[slot_of[tri_p[t]]][0]][_tri_l[t]] for t in sel])  # (T, 3, 3)
+        strength = np.array([slot_attr[slot_of[tri_p[t]]][1] for t in sel])
+        g, mean = _triangle_gradients(co_w[tri_v[sel]], np.maximum(cols, 0.0) * strength[:, None, None])
+        faces.extend(tri_v[sel])
+        rad.extend(mean)
+        grads = list(g)
+        warnings.append(f"light {name!r}: emission varies over its faces (colour attribute); "
+                        f"integrated by cubature over the visible domain")
     # Drop zero-area faces (PolygonLight rejects them) and report them.
     p = [co_w[f] for f in faces]
     areas = np.array([np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) * 0.5 for q in p])
@@ -293,6 +381,7 @@ def _mesh_light(obj, mat, name, warnings):
     keep = areas > 1e-12 * scale * scale
     if not np.all(keep):
         warnings.append(f"light {name!r}: {int((~keep).sum())} emissive face(s) of zero area ignored")
+    grad = np.concatenate([np.zeros((n_flat, 3, 3)), np.array(grads).reshape(-1, 3, 3)])[keep]
     faces = [f for f, k in zip(faces, keep) if k]
     rad = [r for r, k in zip(rad, keep) if k]
     if not faces:
@@ -302,7 +391,8 @@ def _mesh_light(obj, mat, name, warnings):
     splits = np.cumsum([len(f) for f in faces])[:-1]
     # Faces share (compacted) vertex indices, as the core expects.
     faces = tuple(np.split(inverse, splits))
-    return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False)
+    return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False,
+                        radiance_gradient=grad if np.any(grad) else None)
 
 
 def has_emitter(mat) -> bool:
@@ -320,6 +410,14 @@ def has_emitter(mat) -> bool:
     return False
 
 
+def _world_corners(depsgraph) -> np.ndarray:
+    """World bounding-box corners (M, 3) of every render-visible mesh-like
+    instance: every occluder and receiver lies inside their box."""
+    corners = [_transform_points(mat, np.array(obj.bound_box, dtype=np.float64))
+               for obj, mat, _n, _p in _instances(depsgraph) if obj.type in MESH_LIKE]
+    return np.concatenate(corners) if corners else np.zeros((0, 3))
+
+
 def material_key(mat):
     """The key of a material in a ``light_kind`` memo."""
     return mat.name_full if mat is not None else None
@@ -328,13 +426,18 @@ def material_key(mat):
 def light_kind(obj, memo=None) -> str | None:
     """What Penumbra bakes as a light, decided in this one place (the bake,
     the panel's light list and the pre-bake checks ask it): "area" for an
-    Area light, "emissive" for a mesh-like object with a material that
-    emits (``material_emission`` > 0), None for anything else. ``memo``
+    Area light, "point" / "spot" / "sun" for those lamps (``lamps.py``),
+    "emissive" for a mesh-like object with a material that emits
+    (``material_emission`` > 0), None for anything else. ``memo``
     ({material_key: RGB emission}) spares re-reading shared materials."""
     if obj is None:
         return None
     if obj.type == "LIGHT":
-        return "area" if obj.data is not None and obj.data.type == "AREA" else None
+        if obj.data is None:
+            return None
+        if obj.data.type in lamps.LAMP_TYPES:
+            return obj.data.type.lower()
+        return "area" if obj.data.type == "AREA" else None
     if obj.type not in MESH_LIKE or not obj.material_slots:
         return None
     memo = {} if memo is None else memo
@@ -350,6 +453,8 @@ def light_kind(obj, memo=None) -> str | None:
 def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) -> list:
     """Every light Penumbra can bake, as ``PolygonLight`` in world space.
 
+    POINT, SPOT and SUN lamps become the core's soft lights
+    (``lamps.lamp_light``: per-point polygons, hard shadows at radius 0).
     Blender AREA lights become one one-sided polygon (square/rectangle: a
     quad; disk/ellipse: a ``disk_sides``-gon of the ellipse's area) facing
     local -Z. Mesh-like objects whose materials emit become one two-sided
@@ -364,14 +469,21 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
     warnings = [] if warnings is None else warnings
     names = None if include is None else set(include)
     lights = []
+    bounds = None  # the scene's box, for suns' far ends (computed once, when a sun needs it)
     for obj, mat, name, parent in _instances(depsgraph):
         if names is not None and obj.name not in names and parent not in names:
             continue
         if obj.type == "LIGHT":
-            if light_kind(obj) != "area":
+            kind = light_kind(obj)
+            if kind in ("point", "spot", "sun"):
+                if bounds is None:
+                    bounds = lamps.scene_bounds(_world_corners(depsgraph))
+                pl = lamps.lamp_light(obj, mat, name, bounds, warnings)
+            elif kind != "area":
                 warnings.append(f"light {name!r}: {obj.data.type.lower()} lights are not supported; ignored")
                 continue
-            pl = _area_light(obj, mat, name, disk_sides, warnings)
+            else:
+                pl = _area_light(obj, mat, name, disk_sides, warnings)
         elif obj.type in MESH_LIKE:
             pl = _mesh_light(obj, mat, name, warnings)
         else:

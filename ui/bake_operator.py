@@ -52,7 +52,7 @@ OVERRIDES = (
 
 
 class PENUMBRA_OT_bake(bpy.types.Operator):
-    """Bake soft shadows from the area lights and glowing meshes into lightmaps"""
+    """Bake soft shadows from the scene's lights (area, point, spot, sun) and glowing meshes into lightmaps"""
 
     bl_idname = "penumbra.bake"
     bl_label = "Bake Penumbra"

@@ -18,7 +18,7 @@ from .precheck_cache import cached_precheck
 # --------------------------------------------------------------------------
 
 class PENUMBRA_UL_lights(bpy.types.UIList):
-    """The scene's area lights and glowing meshes, each with an include tick."""
+    """The scene's lights (area, point, spot, sun) and glowing meshes, each with an include tick."""
 
     def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
         obj = item.object
@@ -67,7 +67,7 @@ def draw_lights(layout, context):
     row.template_list("PENUMBRA_UL_lights", "", settings, "lights", settings, "lights_index", rows=3)
     row.operator("penumbra.refresh_lights", text="", icon="FILE_REFRESH")
     if len(settings.lights) == 0:
-        layout.label(text="Empty list: every area light and glowing mesh is used", icon="INFO")
+        layout.label(text="Empty list: every light and glowing mesh is used", icon="INFO")
     layout.prop(settings, "per_light")
 
 
