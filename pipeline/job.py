@@ -34,7 +34,7 @@ from ..core.parallel.point_baker import PointBaker
 from ..core.sources.configurations import CONFIG_MASK, CONFIG_NAMES
 from ..core.visibility.backends import make_visibility
 from ..core.visibility.occluder_bounds import OccluderBounds
-from . import gather, outputs, validation
+from . import gather, lamps, outputs, validation
 from .request import BakeRequest, complete
 from .validation import BakeError
 
@@ -456,6 +456,8 @@ class Job:
             },
             "seed": s.seed,
             "lights": list(self.light_names),
+            # How each light is integrated (an emitter whose radiance varies is named "cubature").
+            "light_kinds": {light.name: lamps.light_kind(light) for light in self.lights},
             "receivers": [],
         }
         stats.update(self._stats_extra())

@@ -71,6 +71,12 @@ def _light_problems(obj, label, memo):
         if obj.type in gather.MESH_LIKE and any(gather.has_emitter(s.material) for s in obj.material_slots):
             return False, [("WARNING", f"light {label!r}: emissive material with zero strength; it is skipped")]
         return False, []
+    if kind in ("point", "spot", "sun"):  # soft lights (pipeline/lamps.py)
+        if not np.all(np.isfinite(np.array(obj.matrix_world, dtype=np.float64))):
+            return False, [("ERROR", f"light {label!r}: its transform has NaN or infinite values")]
+        if not np.any(blender_compat.light_colour(obj.data) * float(obj.data.energy) > 0.0):
+            return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
+        return True, []
     if kind == "area":
         light = obj.data
         a = float(light.size)

@@ -98,7 +98,7 @@ def _choice(options):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog=f"{PROG} bake",
-        description="Bake soft shadows from area lights and emissive meshes into lightmap files.",
+        description="Bake soft shadows from area, point, spot and sun lights and emissive meshes into lightmap files.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -112,8 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "settings, if any, else every mesh object with a UV map named \"Lightmap\" "
                         "(or the --uv-map name)")
     g.add_argument("--lights", nargs="+", metavar="NAME",
-                   help="light objects (area lights or emissive meshes). Default: the ticked lights "
-                        "of the scene's Penumbra light list, else every area light and emissive mesh")
+                   help="light objects (area, point, spot or sun lights, or emissive meshes). "
+                        "Default: the ticked lights "
+                        "of the scene's Penumbra light list, else every light and emissive mesh")
     g.add_argument("--mode", type=_choice(MODES), metavar="|".join(MODES),
                    help="shadow: fraction of light reaching each texel (default); irradiance: direct "
                         "light in colour, as Cycles' direct diffuse bake; shadowmask: one light per channel")

@@ -35,7 +35,7 @@ from ..pipeline.validation import resolve_output_dir
 # --------------------------------------------------------------------------
 
 def is_penumbra_light(obj) -> bool:
-    """Area lamps and emissive meshes are the lights Penumbra bakes
+    """Area, point, spot and sun lamps and emissive meshes are the lights Penumbra bakes
     (``pipeline.gather.light_kind`` decides, for the bake too)."""
     return light_kind(obj) is not None
 
@@ -51,7 +51,7 @@ class PenumbraLightItem(bpy.types.PropertyGroup):
     object: PointerProperty(
         name="Light",
         type=bpy.types.Object,
-        description="The area light or glowing mesh this row stands for",
+        description="The lamp (area, point, spot or sun) or glowing mesh this row stands for",
     )
     include: BoolProperty(
         name="Include",
