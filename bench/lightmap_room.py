@@ -20,6 +20,7 @@ import tempfile
 import time
 
 import bpy  # noqa: E402
+
 import numpy as np
 from _common import ROOT, penumbra  # noqa: F401
 

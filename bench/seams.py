@@ -15,6 +15,7 @@ import argparse
 import time
 
 import bpy  # noqa: E402
+
 import numpy as np
 from _common import penumbra  # noqa: F401  (loads the package)
 

@@ -32,8 +32,9 @@ def _material(name, colour):
 
 def _box(name, size, location, mesh=None):
     """A box object (a new cube mesh, or ``mesh`` shared), without UV maps."""
-    import bmesh
     import bpy
+
+    import bmesh
 
     if mesh is None:
         mesh = bpy.data.meshes.new(name)
@@ -49,8 +50,9 @@ def _box(name, size, location, mesh=None):
 
 
 def _plane(name, size, location, rotation=(0.0, 0.0, 0.0)):
-    import bmesh
     import bpy
+
+    import bmesh
 
     mesh = bpy.data.meshes.new(name)
     bm = bmesh.new()
@@ -66,8 +68,9 @@ def _plane(name, size, location, rotation=(0.0, 0.0, 0.0)):
 
 def _chair_mesh():
     """A seat and a back as one mesh (two boxes), no material slot."""
-    import bmesh
     import bpy
+
+    import bmesh
 
     mesh = bpy.data.meshes.new("Chair")
     bm = bmesh.new()
@@ -89,8 +92,9 @@ def _chair_mesh():
 
 def build_room():
     """Build the room in the current (empty) file; returns the scene."""
-    import bmesh
     import bpy
+
+    import bmesh
 
     scene = bpy.context.scene
     grey = _material("Plaster", (0.8, 0.8, 0.78))
