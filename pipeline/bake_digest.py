@@ -55,16 +55,36 @@ def settings_digest(request, version: str, resolution=None) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _update_value(h, v) -> None:
+    """Any light's field: arrays by their bytes, dataclasses field by field."""
+    import dataclasses
+
+    if isinstance(v, np.ndarray):
+        _update(h, v)
+    elif dataclasses.is_dataclass(v) and not isinstance(v, type):
+        h.update(type(v).__name__.encode())
+        for f in dataclasses.fields(v):
+            _update_value(h, getattr(v, f.name))
+    elif isinstance(v, (tuple, list)):
+        h.update(b"[")
+        for x in v:
+            _update_value(h, x)
+        h.update(b"]")
+    else:
+        h.update(repr(v).encode())
+
+
 def lights_digest(lights) -> str:
+    """Every light, whatever its kind (polygons, spheres, suns), field by field."""
     h = hashlib.sha256()
     for light in lights:
-        h.update(light.name.encode())
-        _update(h, np.asarray(light.vertices, dtype=np.float64))
-        for f in light.faces:
-            _update(h, np.asarray(f, dtype=np.int64))
-        _update(h, np.asarray(light.radiance, dtype=np.float64))
-        h.update(b"1" if light.one_sided else b"2")
+        _update_value(h, light)
     return h.hexdigest()
+
+
+def is_polygonal(light) -> bool:
+    """A light with fixed world-space polygons (``core.light.PolygonLight``)."""
+    return hasattr(light, "vertices") and hasattr(light, "faces")
 
 
 _D = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1],
@@ -85,8 +105,15 @@ def occluders_in_reach(receiver_positions, lights, vertices, triangles) -> np.nd
     rec = np.asarray(receiver_positions, dtype=np.float64).reshape(-1, 3) @ d.T
     near = np.zeros(len(tlo), dtype=bool)
     for light in lights:
-        pts = np.concatenate([rec, np.asarray(light.vertices, dtype=np.float64).reshape(-1, 3) @ d.T])
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if is_polygonal(light):
+            pts = np.asarray(light.vertices, dtype=np.float64).reshape(-1, 3) @ d.T
+            l_lo, l_hi = pts.min(axis=0), pts.max(axis=0)
+        elif hasattr(light, "center") and hasattr(light, "radius"):  # a sphere: its extent along each direction
+            c = np.asarray(light.center, dtype=np.float64) @ d.T
+            l_lo, l_hi = c - float(light.radius), c + float(light.radius)
+        else:  # a sun (its segments run to the scene's bounds) or a kind not known here: all in reach
+            return np.ones(len(tlo), dtype=bool)
+        lo, hi = np.minimum(rec.min(axis=0), l_lo), np.maximum(rec.max(axis=0), l_hi)
         pad = 1e-6 * max(float((hi - lo).max()), 1e-12)
         near |= np.all(thi >= lo - pad, axis=1) & np.all(tlo <= hi + pad, axis=1)
     return near

@@ -216,7 +216,8 @@ def plan_targets(job, request, objs, meshes, verts, tris, resolution_for) -> Pla
     plan.changed_occluders = None
     if old_rows is not None:
         plan.changed_occluders = bake_digest.changed_triangles(old_rows, plan.occluder_rows)
-    can_filter = plan.changed_occluders is not None
+    # Texels are re-baked by their frusta to fixed light polygons; other lamps re-bake whole receivers.
+    can_filter = plan.changed_occluders is not None and all(bake_digest.is_polygonal(l) for l in job.lights)
     # The points' offset off the surface follows the scene's size: in the digest.
     scale = {"scene_scale": float(job.scale)}
 
