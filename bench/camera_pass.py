@@ -18,6 +18,7 @@ import resource
 import time
 
 import bpy  # noqa: E402
+
 from _common import ROOT, penumbra  # noqa: F401  (loads the package)
 
 from penumbra.core.settings import QUALITY_PRESETS  # noqa: E402

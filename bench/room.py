@@ -213,6 +213,7 @@ def scored_masks(res, contact_texels):
     """{receiver: dict(mask (res, res) bool, inside, contact, border counts)} for the room
     built in this process."""
     import bpy
+
     from mathutils.bvhtree import BVHTree
 
     from penumbra.core.points import raster

@@ -13,6 +13,7 @@ import argparse
 import time
 
 import bpy
+
 import room_scene
 from _common import penumbra  # noqa: F401  (loads the package and bpy)
 

@@ -97,8 +97,9 @@ def _cube(name, location, half, material):
 
 def _stool_mesh(material):
     """One mesh: a 0.4 m seat 0.45 m up on four legs standing at z = 0."""
-    import bmesh
     import bpy
+
+    import bmesh
 
     bm = bmesh.new()
     parts = [((0.0, 0.0, 0.43), (0.2, 0.2, 0.02))]

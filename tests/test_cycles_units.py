@@ -14,8 +14,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.pipeline import gather# noqa: E402
-from penumbra.pipeline import blender_compat# noqa: E402
+from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 RES = 16
 SAMPLES = 8192

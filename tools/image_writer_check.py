@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     import bpy  # noqa: F401
+
     from package_loader import load_package
 
     load_package()

@@ -116,7 +116,8 @@ def compare(a: pathlib.Path, b: pathlib.Path) -> tuple[list, bool]:
         left, right = np.load(npz), np.load(b / npz.name)
         keys_same = sorted(left.files) == sorted(right.files)
         arrays_same = keys_same and all(
-            left[k].dtype == right[k].dtype and left[k].shape == right[k].shape and left[k].tobytes() == right[k].tobytes()
+            left[k].dtype == right[k].dtype and left[k].shape == right[k].shape
+            and left[k].tobytes() == right[k].tobytes()
             for k in left.files)
         files = sorted(p.name for p in (a / case).iterdir() if not p.name.endswith(".json"))
         other = sorted(p.name for p in (b / case).iterdir() if not p.name.endswith(".json"))
@@ -141,10 +142,12 @@ def main(argv=None) -> int:
         tmp = pathlib.Path(tmp)
         old = tmp / "tree"
         old.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.commit], check=True, capture_output=True).stdout
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.commit],
+                                 check=True, capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", str(old)], input=archive, check=True)
         for side, tree in (("old", old), ("new", ROOT)):
-            print(f"baking with {args.commit if side == 'old' else 'the working tree'} ...", file=sys.stderr, flush=True)
+            label = args.commit if side == "old" else "the working tree"
+            print(f"baking with {label} ...", file=sys.stderr, flush=True)
             _run_side(tree, tmp / side, args)
         lines, same = compare(tmp / "old", tmp / "new")
     print(f"same pixels: {args.commit} vs the working tree "

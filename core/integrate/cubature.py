@@ -124,7 +124,8 @@ def form_factor_cubature(points, normals, triangles, degree: int, emitter_normal
     points = np.asarray(points, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
     if points.shape != (n_tri, 3) or normals.shape != (n_tri, 3):
-        raise ValueError(f"points and normals must be ({n_tri}, 3) like triangles, got {points.shape} and {normals.shape}")
+        raise ValueError(f"points and normals must be ({n_tri}, 3) like triangles, "
+                         f"got {points.shape} and {normals.shape}")
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
         raise ValueError("points or normals contain NaN or infinite values")
     if emitter_normals is None:
