@@ -1,0 +1,323 @@
+"""Chunk tasks baked on a Dask cluster: the ``process_pool`` interface over
+``distributed``.
+
+A ``DaskPool`` has what ``point_baker.PointBaker`` uses of a pool --
+``workers``, ``submit(task)``, ``poll(timeout)`` (finished results, any
+order; the baker re-orders them by ``index``), ``close()`` -- so a bake on a
+cluster runs the same ``tasks.run_task`` on the same plain data as one on
+local cores, and gives the same bytes (given the same numpy and embreex
+builds on the workers, which ``connect`` checks).
+
+How the core reaches a worker: the client zips its own ``core/`` folder as a
+package named after a digest of its files (``_penumbra_core_<digest>``) and
+sends it with ``Client.upload_file``: the scheduler keeps it as a plugin, so
+every worker -- also one that joins or restarts later -- gets it on its
+path. Tasks then refer to ``_penumbra_core_<digest>.parallel.tasks.run_task``
+by name. Workers therefore need only ``pip install distributed numpy
+embreex`` (no Blender, no add-on), and two clients with different versions
+of the add-on can share a cluster: their cores have different names.
+
+The scene payload (occluder triangles, lights, settings) is scattered once
+to every worker (``broadcast=True``); each task carries only its points.
+A worker that is lost has its tasks rescheduled by Dask on the others (the
+payload is on every worker already); the bake fails only when Dask gives a
+task up (``distributed.scheduler.allowed-failures``). ``local:N`` starts a
+``LocalCluster`` of N single-threaded worker processes on this machine.
+
+``distributed`` is imported only here, only when a pool is made: the add-on
+and the core run without it.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import queue
+import sys
+import tempfile
+import threading
+import zipfile
+
+from .process_pool import WorkerError
+
+CONNECT_TIMEOUT = 10.0  # seconds to reach the scheduler before giving up
+WORKER_WAIT = 30.0  # seconds to wait for the first worker of a cluster that has none yet
+INSTALL_HINT = ("install distributed into the Python that runs Penumbra "
+                "(Blender: <blender>/<version>/python/bin/python -m pip install distributed)")
+LOCAL_HINT = "bake locally by leaving out --dask"
+
+
+class DaskUnavailable(WorkerError):
+    """No Dask cluster to bake on: no ``distributed``, a bad address, an
+    unreachable scheduler, no workers or mismatched workers. Raised while
+    connecting, before any task runs (so before anything is written)."""
+
+
+def parse_address(address: str):
+    """("local", N) for ``local:N``, else ("remote", address); ValueError
+    with the accepted forms for anything else."""
+    text = str(address or "").strip()
+    if text.lower().startswith("local:"):
+        n = text.split(":", 1)[1]
+        if not n.isdigit() or not 1 <= int(n) <= 64:
+            raise ValueError(f"'local:N' needs a worker count N in 1..64, got {address!r}")
+        return "local", int(n)
+    if "://" not in text:
+        text = f"tcp://{text}"
+    scheme, rest = text.split("://", 1)
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("tcp", "tls", "ws", "wss", "inproc") or not host or not port.isdigit():
+        raise ValueError(f"a Dask address is tcp://HOST:PORT (for example tcp://10.0.0.5:8786) "
+                         f"or local:N, got {address!r}")
+    return "remote", text
+
+
+def _import_distributed():
+    try:
+        import distributed
+    except ImportError as exc:
+        raise DaskUnavailable(f"baking on Dask needs the 'distributed' package ({exc}); {INSTALL_HINT}, "
+                              f"or {LOCAL_HINT}") from None
+    return distributed
+
+
+# -- the core as a package a worker can import --------------------------------
+
+def core_dir() -> str:
+    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _core_files(root: str) -> list:
+    out = []
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        out += [os.path.join(folder, f) for f in sorted(files) if f.endswith(".py")]
+    return out
+
+
+def core_package_name(root: str | None = None) -> str:
+    """``_penumbra_core_<digest>``: the name the core travels under, a digest
+    of its sources so different versions never collide on a worker."""
+    root = root or core_dir()
+    h = hashlib.sha256()
+    for path in _core_files(root):
+        h.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
+        with open(path, "rb") as f:
+            h.update(f.read())
+    return f"_penumbra_core_{h.hexdigest()[:16]}"
+
+
+def write_core_zip(folder: str, root: str | None = None) -> tuple:
+    """(zip path, package name): ``core/`` zipped as that package (sources
+    only, so it imports on any platform and Python the core supports)."""
+    root = root or core_dir()
+    name = core_package_name(root)
+    path = os.path.join(folder, f"{name}.zip")
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in _core_files(root):
+            z.write(f, f"{name}/{os.path.relpath(f, root).replace(os.sep, '/')}")
+    return path, name
+
+
+def load_core_as(name: str, root: str | None = None):
+    """Import ``core/`` in this process under ``name`` (the client refers to
+    its functions by that name, so they pickle as references a worker
+    resolves from the uploaded zip)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    root = root or core_dir()
+    spec = importlib.util.spec_from_file_location(name, os.path.join(root, "__init__.py"),
+                                                  submodule_search_locations=[root])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
+
+
+def environment() -> dict:
+    """The versions that decide a bake's bits, on whichever machine runs it
+    (``connect`` compares the workers' to the client's)."""
+    import platform
+
+    import numpy
+
+    try:
+        import embreex
+        embree = getattr(embreex, "__version__", None)
+        if embree is None:
+            from importlib.metadata import version
+            embree = version("embreex")
+    except Exception as exc:  # noqa: BLE001 - reported, not raised: the worker says what it lacks
+        embree = f"missing ({type(exc).__name__})"
+    return {"numpy": numpy.__version__, "embreex": embree, "machine": platform.machine()}
+
+
+# -- the pool -----------------------------------------------------------------
+
+class DaskPool:
+    """Tasks of one scene payload on a Dask cluster (the module docstring)."""
+
+    def __init__(self, address: str, scene_payload: dict, connect_timeout: float = CONNECT_TIMEOUT):
+        try:
+            self.kind, target = parse_address(address)
+        except ValueError as exc:
+            raise DaskUnavailable(str(exc)) from None
+        self.address = address
+        self.cluster = None
+        self.client = None
+        self._closing = False
+        self._lock = threading.Lock()
+        self._pending = {}  # key -> future not yet returned by poll
+        self._finished: queue.Queue = queue.Queue()  # futures done, in the order they finished
+        self._count = 0
+        distributed = _import_distributed()
+        self._distributed = distributed
+        try:
+            self._connect(distributed, target, connect_timeout)
+            self._upload_core()
+            self._check_workers()
+            # In a list: a dict would be scattered value by value.
+            self._payload = self.client.scatter([scene_payload], broadcast=True, hash=False)[0]
+            self._tag = str(scene_payload.get("key", "scene"))[:12]
+        except BaseException:
+            self.close()
+            raise
+
+    def _connect(self, distributed, target, timeout) -> None:
+        if self.kind == "local":
+            try:
+                self.cluster = distributed.LocalCluster(
+                    n_workers=target, threads_per_worker=1, processes=True, dashboard_address=None,
+                    scheduler_port=0, silence_logs=40)
+            except Exception as exc:
+                raise DaskUnavailable(f"cannot start a local Dask cluster of {target} workers: "
+                                      f"{type(exc).__name__}: {exc}; {LOCAL_HINT}") from None
+            self.client = distributed.Client(self.cluster, set_as_default=False)
+            return
+        try:
+            self.client = distributed.Client(target, timeout=timeout, set_as_default=False)
+        except Exception as exc:  # OSError / TimeoutError, worded by distributed
+            raise DaskUnavailable(f"cannot reach the Dask scheduler at {self.address}: "
+                                  f"{type(exc).__name__}: {exc}; {LOCAL_HINT}") from None
+        try:
+            self.client.wait_for_workers(1, timeout=WORKER_WAIT)
+        except Exception:
+            raise DaskUnavailable(f"the Dask scheduler at {self.address} has no workers after {WORKER_WAIT:g} s "
+                                  f"(start some with: dask worker {self.address} --nthreads 1); "
+                                  f"{LOCAL_HINT}") from None
+
+    def _upload_core(self) -> None:
+        with tempfile.TemporaryDirectory(prefix="penumbra-dask-") as tmp:
+            path, name = write_core_zip(tmp)
+            self._core = load_core_as(name)
+            try:
+                self.client.upload_file(path, load=True)
+            except Exception as exc:
+                raise DaskUnavailable(f"cannot send Penumbra's core to the Dask workers at {self.address}: "
+                                      f"{type(exc).__name__}: {exc}") from None
+        self._run_task = importlib.import_module(f"{name}.parallel.tasks").run_task
+
+    def _check_workers(self) -> None:
+        """Refuse workers whose numpy or embreex differ from this process's:
+        their floating-point results (hence the bytes) could differ."""
+        here = environment()
+        remote_env = importlib.import_module(f"{self._core.__name__}.parallel.dask_pool").environment
+        try:
+            theirs = self.client.run(remote_env)
+        except Exception as exc:
+            raise DaskUnavailable(f"the Dask workers at {self.address} cannot load Penumbra's core "
+                                  f"({type(exc).__name__}: {exc}); each needs: pip install distributed "
+                                  f"numpy=={here['numpy']} embreex=={here['embreex']}") from None
+        for worker, env in sorted(theirs.items()):
+            diff = [f"{k} {env.get(k)} (here {v})" for k, v in here.items() if env.get(k) != v]
+            if diff:
+                raise DaskUnavailable(f"Dask worker {worker} has {', '.join(diff)}: its results could differ "
+                                      f"from a local bake; install numpy=={here['numpy']} "
+                                      f"embreex=={here['embreex']} on it, or {LOCAL_HINT}")
+        self.workers = max(1, sum(self.client.nthreads().values()))
+
+    def submit(self, task: dict) -> None:
+        """Queue a task on the cluster (never blocks)."""
+        if self._closing:
+            raise WorkerError("the Dask pool was closed")
+        with self._lock:
+            self._count += 1
+            key = f"penumbra-{self._tag}-{self._count}-chunk-{task['index']}"
+        future = self.client.submit(self._run_task, self._payload, task, key=key, pure=False)
+        with self._lock:
+            self._pending[future.key] = future
+        # Called from the client's thread when the task is done (or failed):
+        # poll only reads this queue, so the caller never blocks on Dask.
+        future.add_done_callback(self._finished.put)
+
+    def poll(self, timeout: float = 0.05) -> list:
+        """The results that finished (any order), waiting up to ``timeout``
+        seconds for the first; WorkerError when Dask gave a task up."""
+        done = []
+        try:
+            done.append(self._finished.get(timeout=timeout))
+            while True:
+                done.append(self._finished.get_nowait())
+        except queue.Empty:
+            pass
+        if not done or self._closing:
+            return []
+        failed = [f for f in done if f.status != "finished"]
+        if failed:
+            f = failed[0]
+            try:
+                exc = f.exception(timeout=5)
+            except BaseException as e:  # noqa: BLE001 - a cancelled future raises here
+                exc = e
+            self.close()
+            raise WorkerError(f"a Dask task ({f.key}) failed: {type(exc).__name__}: {exc}; the bake was stopped")
+        results = self.client.gather(done)
+        with self._lock:
+            for f in done:
+                self._pending.pop(f.key, None)
+        return list(results)
+
+    def alive(self) -> list:
+        """The workers the scheduler knows now (addresses)."""
+        if self.client is None or self._closing:
+            return []
+        return sorted(self.client.scheduler_info().get("workers", {}))
+
+    def close(self) -> None:
+        """Cancel every queued task and disconnect (a local cluster is shut
+        down); idempotent."""
+        self._closing = True
+        client, cluster = self.client, self.cluster
+        self.client = self.cluster = None
+        with self._lock:
+            pending, self._pending = list(self._pending.values()), {}
+        if client is not None:
+            try:
+                if pending:
+                    client.cancel(pending, force=True)
+            except Exception:  # noqa: BLE001 - the scheduler may be gone already
+                pass
+            try:
+                client.close(timeout=5)
+            except Exception:  # noqa: BLE001
+                pass
+        if cluster is not None:
+            try:
+                cluster.close(timeout=10)
+            except Exception:  # noqa: BLE001
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        if not getattr(self, "_closing", True):
+            self.close()

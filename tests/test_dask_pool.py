@@ -1,0 +1,188 @@
+"""Chunks baked on a real Dask cluster (``core/parallel/dask_pool.py``).
+
+A ``dask scheduler`` and two ``dask worker`` processes are started on
+localhost for this module (bounded in time, killed at the end). The answer
+must be the bytes of a local bake, also when a worker is killed half-way;
+a scheduler that cannot be reached is a clear error raised while
+connecting; the workers never load bpy or the add-on.
+"""
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("embreex")
+distributed = pytest.importorskip("distributed")
+
+from penumbra.core.parallel import dask_pool  # noqa: E402
+from penumbra.core.parallel.dask_pool import DaskPool, DaskUnavailable, parse_address  # noqa: E402
+from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for  # noqa: E402
+from penumbra.core.parallel.process_pool import WorkerError  # noqa: E402
+from penumbra.core.settings import Settings  # noqa: E402
+from penumbra.core.visibility.backends import make_visibility  # noqa: E402
+from penumbra.core.visibility.occluder_bounds import OccluderBounds  # noqa: E402
+from penumbra.dev.procedural_scenes import fig7_scene  # noqa: E402
+
+START_TIMEOUT = 90.0  # seconds for the scheduler and workers to come up on a loaded machine
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env():
+    # The workers run this Python with this process's path (where distributed
+    # is), as a cluster node would with `pip install distributed numpy embreex`.
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    return env
+
+
+def start_worker(address, name):
+    """A ``dask worker`` process without a nanny: killing it loses the worker
+    for good (a nanny would restart it)."""
+    return subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--no-nanny",
+                             "--no-dashboard", "--name", name, "--death-timeout", "60"],
+                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def wait_for_workers(address, n, timeout=START_TIMEOUT):
+    with distributed.Client(address, timeout=timeout, set_as_default=False) as client:
+        client.wait_for_workers(n, timeout=timeout)
+
+
+def stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+    for p in procs:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            pass
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """tcp address of a scheduler with two single-threaded workers."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard", "--idle-timeout", "900"],
+                              env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs += [start_worker(address, f"w{i}") for i in range(2)]
+        wait_for_workers(address, 2)
+        yield address, procs
+    finally:
+        stop(procs)
+
+
+def _fig7(n):
+    sc = fig7_scene("triangle")
+    verts, tris = sc.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    return sc, vis, OccluderBounds(verts, tris), PointSet(*sc.floor_grid(n))
+
+
+def _same(a, b):
+    assert np.array_equal(a.unshadowed, b.unshadowed) and np.array_equal(a.shadowed, b.shadowed)
+    assert np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)
+    assert list(a.config_counts.items()) == list(b.config_counts.items())
+
+
+def test_addresses_are_checked():
+    assert parse_address("local:3") == ("local", 3)
+    assert parse_address("10.0.0.5:8786") == ("remote", "tcp://10.0.0.5:8786")
+    assert parse_address("tls://farm:8786") == ("remote", "tls://farm:8786")
+    for bad in ("local:0", "local:x", "tcp://nohost", "http://a:1", ""):
+        with pytest.raises(ValueError, match="tcp://HOST:PORT|local:N"):
+            parse_address(bad)
+
+
+def test_the_core_travels_as_a_versioned_package(tmp_path):
+    import zipfile
+
+    path, name = dask_pool.write_core_zip(str(tmp_path))
+    assert name == dask_pool.core_package_name() and name.startswith("_penumbra_core_")
+    names = zipfile.ZipFile(path).namelist()
+    assert f"{name}/parallel/tasks.py" in names and f"{name}/__init__.py" in names
+    assert all(n.startswith(f"{name}/") and n.endswith(".py") for n in names)
+    # A changed core is another package: two add-on versions share a cluster.
+    other = tmp_path / "core"
+    import shutil
+
+    shutil.copytree(dask_pool.core_dir(), other, ignore=shutil.ignore_patterns("__pycache__"))
+    (other / "light.py").write_text((other / "light.py").read_text() + "\n# changed\n")
+    assert dask_pool.core_package_name(str(other)) != name
+
+
+def test_dask_bake_gives_the_bytes_of_a_local_bake(cluster):
+    address, _ = cluster
+    sc, vis, bounds, ps = _fig7(64)
+    s = Settings.preset("standard")
+    local = bake_points(ps, [sc.light], vis, s, chunk_points=512, occluder_bounds=bounds)
+    with DaskPool(address, scene_payload_for(vis, [sc.light], s, bounds)) as pool:
+        assert pool.workers == 2
+        remote = PointBaker(ps, [sc.light], vis, s, 512, bounds, pool).run()
+        # The workers ran the core from the uploaded zip: never bpy, mathutils or the add-on.
+        loaded = pool.client.run(lambda: sorted(m for m in __import__("sys").modules
+                                                if m.split(".")[0] in ("bpy", "mathutils", "penumbra")))
+        assert set(map(tuple, loaded.values())) == {()}
+    _same(local, remote)
+
+
+def test_a_killed_worker_is_retried_by_dask(cluster):
+    address, _ = cluster
+    extra = start_worker(address, "doomed")
+    try:
+        wait_for_workers(address, 3)
+        sc, vis, bounds, ps = _fig7(64)
+        s = Settings.preset("standard")
+        local = bake_points(ps, [sc.light], vis, s, chunk_points=512, occluder_bounds=bounds)
+        with DaskPool(address, scene_payload_for(vis, [sc.light], s, bounds)) as pool:
+            baker = PointBaker(ps, [sc.light], vis, s, 512, bounds, pool)
+            while baker.next_chunk == 0:  # every task handed out, none merged yet
+                baker.step()
+            assert not baker.done
+            extra.kill()
+            extra.wait(timeout=10)
+            remote = baker.run()
+        _same(local, remote)
+    finally:
+        stop([extra])
+
+
+def test_an_unreachable_scheduler_is_a_clear_error():
+    sc, vis, bounds, ps = _fig7(4)
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    t0 = time.perf_counter()
+    with pytest.raises(DaskUnavailable, match=rf"cannot reach the Dask scheduler at {address}: .*"
+                                              r"bake locally by leaving out --dask"):
+        DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds), connect_timeout=2.0)
+    assert time.perf_counter() - t0 < 30.0
+
+
+def test_workers_with_another_numpy_are_refused(cluster, monkeypatch):
+    address, _ = cluster
+    sc, vis, bounds, ps = _fig7(4)
+    here = dask_pool.environment()
+    monkeypatch.setattr(dask_pool, "environment", lambda: {**here, "numpy": "0.0.1"})
+    with pytest.raises(DaskUnavailable, match=r"has numpy \S+ \(here 0\.0\.1\): its results could differ"):
+        DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds))
+
+
+def test_a_failing_task_is_a_clear_error(cluster):
+    address, _ = cluster
+    sc, vis, bounds, ps = _fig7(4)
+    with DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds)) as pool:
+        pool.submit({"index": 0, "points": "not points", "normals": None, "query_ids": None, "prev": None})
+        with pytest.raises(WorkerError, match=r"a Dask task \(.*chunk-0\) failed: "):
+            for _ in range(400):
+                pool.poll(0.05)
