@@ -186,3 +186,18 @@ def test_a_failing_task_is_a_clear_error(cluster):
         with pytest.raises(WorkerError, match=r"a Dask task \(.*chunk-0\) failed: "):
             for _ in range(400):
                 pool.poll(0.05)
+
+
+def test_local_n_starts_and_stops_its_own_cluster():
+    sc, vis, bounds, ps = _fig7(16)
+    s = Settings.preset("draft")
+    local = bake_points(ps, [sc.light], vis, s, chunk_points=64, occluder_bounds=bounds)
+    pool = DaskPool("local:2", scene_payload_for(vis, [sc.light], s, bounds))
+    try:
+        procs = list(pool.cluster.processes)
+        assert pool.workers == 2 and len(procs) == 3  # a scheduler and two workers
+        remote = PointBaker(ps, [sc.light], vis, s, 64, bounds, pool).run()
+    finally:
+        pool.close()
+    _same(local, remote)
+    assert all(p.poll() is not None for p in procs)  # none left running

@@ -22,7 +22,8 @@ to every worker (``broadcast=True``); each task carries only its points.
 A worker that is lost has its tasks rescheduled by Dask on the others (the
 payload is on every worker already); the bake fails only when Dask gives a
 task up (``distributed.scheduler.allowed-failures``). ``local:N`` starts a
-``LocalCluster`` of N single-threaded worker processes on this machine.
+scheduler and N single-threaded ``dask worker`` processes on this machine
+(``LocalProcesses``), and stops them with the pool.
 
 ``distributed`` is imported only here, only when a pool is made: the add-on
 and the core run without it.
@@ -43,6 +44,7 @@ from .process_pool import WorkerError
 
 CONNECT_TIMEOUT = 10.0  # seconds to reach the scheduler before giving up
 WORKER_WAIT = 30.0  # seconds to wait for the first worker of a cluster that has none yet
+START_TIMEOUT = 120.0  # seconds for a local scheduler and its workers to come up on a loaded machine
 INSTALL_HINT = ("install distributed into the Python that runs Penumbra "
                 "(Blender: <blender>/<version>/python/bin/python -m pip install distributed)")
 LOCAL_HINT = "bake locally by leaving out --dask"
@@ -157,6 +159,91 @@ def environment() -> dict:
     return {"numpy": numpy.__version__, "embreex": embree, "machine": platform.machine()}
 
 
+# -- local:N ------------------------------------------------------------------
+
+class LocalProcesses:
+    """A scheduler and ``n`` single-threaded workers on 127.0.0.1, each a
+    ``python -m distributed.cli.dask_*`` child of this process (the
+    interpreter ``process_pool`` starts: Blender's bundled Python inside
+    Blender), with this process's ``sys.path``. Not ``LocalCluster``: its
+    worker processes are started by multiprocessing's "spawn", which
+    re-imports the caller's ``__main__`` (a script, Blender's) in every
+    worker. Logs go to a file in a private folder, removed on ``close``."""
+
+    def __init__(self, n: int):
+        import json
+        import subprocess
+        import time
+
+        from .process_pool import python_executable
+
+        self.n = n
+        self.processes = []
+        self.folder = tempfile.mkdtemp(prefix="penumbra-dask-local-")
+        self._log = open(os.path.join(self.folder, "cluster.log"), "wb")
+        try:
+            exe = python_executable()
+        except OSError as exc:
+            self.close()
+            raise DaskUnavailable(f"cannot start a local Dask cluster: {exc}; {LOCAL_HINT}") from None
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)
+        info = os.path.join(self.folder, "scheduler.json")
+
+        def start(*args):
+            self.processes.append(subprocess.Popen([exe, "-m", *args], env=env, stdin=subprocess.DEVNULL,
+                                                   stdout=self._log, stderr=self._log, creationflags=flags))
+
+        try:
+            start("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                  "--scheduler-file", info)
+            deadline = time.monotonic() + START_TIMEOUT
+            while not os.path.exists(info):
+                if self.processes[0].poll() is not None or time.monotonic() > deadline:
+                    raise DaskUnavailable(f"cannot start a local Dask scheduler{self.log_tail()}; {LOCAL_HINT}")
+                time.sleep(0.05)
+            time.sleep(0.05)  # the file is written in one go; let it close
+            with open(info) as f:
+                self.address = json.load(f)["address"]
+            for i in range(n):
+                start("distributed.cli.dask_worker", self.address, "--nthreads", "1", "--no-nanny",
+                      "--no-dashboard", "--name", f"penumbra-local-{i}", "--death-timeout", "30",
+                      "--local-directory", self.folder)
+        except BaseException:
+            self.close()
+            raise
+
+    def log_tail(self) -> str:
+        try:
+            self._log.flush()
+            with open(self._log.name, "rb") as f:
+                lines = f.read().decode("utf-8", "replace").strip().splitlines()
+        except (OSError, ValueError):
+            return ""
+        errors = [l for l in lines if "Error" in l or "error" in l] or lines
+        return f" ({errors[-1].strip()})" if errors else ""
+
+    def close(self) -> None:
+        import shutil
+        import subprocess
+
+        for p in self.processes:
+            if p.poll() is None:
+                p.kill()
+        for p in self.processes:
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:  # pragma: no cover - a kill is not refused
+                pass
+        self.processes = []
+        try:
+            self._log.close()
+        except (OSError, AttributeError):
+            pass
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
 # -- the pool -----------------------------------------------------------------
 
 class DaskPool:
@@ -190,24 +277,22 @@ class DaskPool:
 
     def _connect(self, distributed, target, timeout) -> None:
         if self.kind == "local":
-            try:
-                self.cluster = distributed.LocalCluster(
-                    n_workers=target, threads_per_worker=1, processes=True, dashboard_address=None,
-                    scheduler_port=0, silence_logs=40)
-            except Exception as exc:
-                raise DaskUnavailable(f"cannot start a local Dask cluster of {target} workers: "
-                                      f"{type(exc).__name__}: {exc}; {LOCAL_HINT}") from None
-            self.client = distributed.Client(self.cluster, set_as_default=False)
-            return
+            self.cluster = LocalProcesses(target)
+            target = self.cluster.address
         try:
             self.client = distributed.Client(target, timeout=timeout, set_as_default=False)
         except Exception as exc:  # OSError / TimeoutError, worded by distributed
             raise DaskUnavailable(f"cannot reach the Dask scheduler at {self.address}: "
                                   f"{type(exc).__name__}: {exc}; {LOCAL_HINT}") from None
+        wanted = self.cluster.n if self.cluster is not None else 1
+        wait = START_TIMEOUT if self.cluster is not None else WORKER_WAIT
         try:
-            self.client.wait_for_workers(1, timeout=WORKER_WAIT)
+            self.client.wait_for_workers(wanted, timeout=wait)
         except Exception:
-            raise DaskUnavailable(f"the Dask scheduler at {self.address} has no workers after {WORKER_WAIT:g} s "
+            if self.cluster is not None:
+                raise DaskUnavailable(f"the local Dask workers did not start within {wait:g} s"
+                                      f"{self.cluster.log_tail()}; {LOCAL_HINT}") from None
+            raise DaskUnavailable(f"the Dask scheduler at {self.address} has no workers after {wait:g} s "
                                   f"(start some with: dask worker {self.address} --nthreads 1); "
                                   f"{LOCAL_HINT}") from None
 
@@ -307,10 +392,7 @@ class DaskPool:
             except Exception:  # noqa: BLE001
                 pass
         if cluster is not None:
-            try:
-                cluster.close(timeout=10)
-            except Exception:  # noqa: BLE001
-                pass
+            cluster.close()
 
     def __enter__(self):
         return self
