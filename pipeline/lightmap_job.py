@@ -123,12 +123,17 @@ class LightmapJob(Job):
                                margin=self.request.margin, islands=r.islands, rows=band)
         self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + time.perf_counter() - t0
         if r.mask is None:
-            r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
-            fill = 0.0 if self.request.mode == "irradiance" else 1.0
-            for key, chans, _, _ in r.outputs:
-                r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
+            self._allocate(r)
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         return PointSet(pts, tex.normals, tex.query_ids, tex.prev), tex
+
+    def _allocate(self, r: _Receiver) -> None:
+        """The receiver's empty images and coverage mask (texels no band
+        covers keep the fill value until the margin is dilated)."""
+        r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
+        fill = 0.0 if self.request.mode == "irradiance" else 1.0
+        for key, chans, _, _ in r.outputs:
+            r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
 
     def _scatter(self, target, band, tex, res) -> None:
         r = self._by_name[target]

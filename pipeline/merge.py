@@ -1,13 +1,13 @@
 """Assemble the partial results of tile bakes (``tiles.py``) into the files
 of a whole bake.
 
-``MergeJob`` opens the same scene, builds the same ``BakeJob`` from the
-request the tiles were baked with (so every output path, overwrite and
-folder check of a one-machine bake runs, before anything is written), fills
-each receiver's rows from the partials in tile order -- texels, masks,
-histograms and counters, exactly what the job would hold after baking every
-band itself -- and then calls that job's own ``finish``: the same margin
-dilation, the same writers of ``outputs.py``, the same stats. So a merged
+``MergeJob`` is the ``LightmapJob`` of the request the tiles were baked
+with, on the same scene (so every output path, overwrite and folder check
+of a one-machine bake runs before anything is written); its steps fill
+each receiver's rows from the partials in tile order -- texels, masks and
+tallies, exactly what the job would hold after baking every band itself --
+and its ``finish`` is the job's own: the same margin dilation, the same
+writers of ``outputs.py``, the same stats. So a merged
 bake's files are byte-identical to a one-machine bake's (the stats differ
 only in the timings).
 
@@ -24,8 +24,10 @@ import os
 
 import numpy as np
 
-from .lightmap_job import BakeError, BakeJob, BakeOutcome
+from .job import BakeOutcome, Tally
+from .lightmap_job import LightmapJob
 from .request import BakeRequest
+from .validation import BakeError
 from .tiles import (pixel_request, read_arrays, read_manifest, scene_digest, settings_digest, tile_rows,
                     partial_name)
 
@@ -73,131 +75,81 @@ def check_partials(manifests: list) -> None:
         raise BakeError(f"{len(missing)} of {n} tiles missing ({shown}); bake them before merging")
 
 
-class MergeJob:
+class MergeJob(LightmapJob):
     """Partials -> the maps, stats and images of a whole bake (the module
-    docstring); the job interface (``step`` reads one partial)."""
+    docstring); each step reads one partial."""
 
     def __init__(self, context_or_scene, paths, output_dir: str | None = None, overwrite: bool | None = None,
                  stats_path: str | None = None):
         manifests = [(p, read_manifest(p)) for p in paths]
         check_partials(manifests)
         manifests.sort(key=lambda pm: pm[1]["tile"][0])
-        self.paths = [p for p, _ in manifests]
+        self.partials = [p for p, _ in manifests]
         self.manifests = [m for _, m in manifests]
         m0 = self.manifests[0]
         fields = {f.name for f in dataclasses.fields(BakeRequest)}
         req = {k: v for k, v in m0["request"].items() if k in fields}
-        if isinstance(req.get("tile"), list):
-            req["tile"] = None
         changes = {"output_dir": output_dir, "overwrite": overwrite, "stats_path": stats_path}
         req.update({k: v for k, v in changes.items() if v is not None})
-        if "tile" in fields:
-            req["tile"] = None
-        self.request = BakeRequest(**req)
-        self.job = BakeJob(context_or_scene, self.request)  # every check of a whole bake, nothing written yet
-        job = self.job
-        if settings_digest(job) != m0["settings_digest"]:
-            raise BakeError(f"the partials were baked with other settings than this merge resolves "
-                            f"(a preset or default changed between versions?); re-bake the tiles")
-        if scene_digest(job) != m0["scene_digest"]:
-            raise BakeError(f"the scene in this file differs from the one the tiles were baked from "
-                            f"(occluders, lights or receivers changed); re-bake the tiles")
-        self.finished = False
-        self.cancelled = False
-        self.next = 0
-
-    @property
-    def total_steps(self):
-        return len(self.paths)
-
-    @property
-    def progress(self) -> float:
-        return self.next / len(self.paths)
-
-    @property
-    def eta_seconds(self):
-        return None
+        req.update(tile="", dask="")  # the merge bakes nothing
+        super().__init__(context_or_scene, BakeRequest(**req))  # every check of a whole bake, nothing written
+        if settings_digest(self) != m0["settings_digest"]:
+            raise BakeError("the partials were baked with other settings than this merge resolves "
+                            "(a preset or default changed between versions?); re-bake the tiles")
+        if scene_digest(self) != m0["scene_digest"]:
+            raise BakeError("the scene in this file differs from the one the tiles were baked from "
+                            "(occluders, lights or receivers changed); re-bake the tiles")
+        self.total_steps = len(self.partials)
 
     @property
     def current_object(self) -> str:
-        return f"merging tile {min(self.next + 1, len(self.paths))}/{len(self.paths)}"
+        return f"tile {min(self.done_steps + 1, self.total_steps)}/{self.total_steps}"
 
     @property
     def message(self) -> str:
-        return f"{self.current_object} {self.progress:.0%}"
-
-    @property
-    def warnings(self):
-        return self.job.warnings
+        return f"merging {self.current_object} {self.progress:.0%}"
 
     def step(self) -> bool:
-        """Read the next partial into the receivers' rows."""
+        """Read the next partial into the receivers' rows and tallies."""
         if self.cancelled:
             raise BakeError("the merge was cancelled")
-        if self.next >= len(self.paths):
+        if self.done_steps >= self.total_steps:
             return True
-        path, m = self.paths[self.next], self.manifests[self.next]
+        path, m = self.partials[self.done_steps], self.manifests[self.done_steps]
         try:
             arrays = read_arrays(path)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, KeyError) as exc:
             raise BakeError(f"cannot read {path}: {exc}") from None
-        fill = 0.0 if self.request.mode == "irradiance" else 1.0
         tile, count = m["tile"]
-        for i, (r, rec) in enumerate(zip(self.job.receivers, m["receivers"])):
+        for i, (r, rec) in enumerate(zip(self.receivers, m["receivers"])):
             a, b = tile_rows(r.resolution, tile, count)
             keys = [key for key, _, _, _ in r.outputs]
             if rec["name"] != r.name or rec["resolution"] != r.resolution or rec["rows"] != [a, b] \
                     or rec["outputs"] != keys:
                 raise BakeError(f"{path} holds receiver {rec['name']!r} at {rec['resolution']}² rows {rec['rows']}, "
                                 f"the scene {r.name!r} at {r.resolution}² rows {[a, b]}; re-bake the tiles")
-            if r.mask is None:  # as BakeJob's first band: untouched texels keep the fill value
-                r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
-                r.tests_hist = np.zeros_like(arrays[f"hist_{i}"])
-                r.dominant = np.zeros(8, dtype=np.int64)
-                for key, chans, _, _ in r.outputs:
-                    r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
+            if r.mask is None:
+                self._allocate(r)
             r.mask[a:b] = arrays[f"mask_{i}"]
             for j, key in enumerate(keys):
                 r.images[key][a:b] = arrays[f"image_{i}_{j}"]
-            r.texels += int(rec["texels"])
-            r.tests_sum += int(rec["tests_sum"])
-            r.tests_hist += arrays[f"hist_{i}"]
-            r.dominant += arrays[f"dominant_{i}"]
-            for k, v in rec["config_counts"].items():
-                r.config_counts[k] = r.config_counts.get(k, 0) + v
-            r.shade_seconds += float(rec["shade_seconds"])
-        self.next += 1
-        return self.next >= len(self.paths)
-
-    def cancel(self) -> None:
-        self.cancelled = True
-        self.job.cancel()
-
-    def run(self, report=None) -> BakeOutcome:
-        try:
-            while not self.step():
-                if report:
-                    report(self)
-            return self.finish()
-        except BaseException:
-            if not self.finished:
-                self.cancel()
-            raise
+            if rec["points"]:  # as a whole bake: a tally once a band had points
+                t = self.tallies.setdefault(r.name, Tally())
+                t.points += int(rec["points"])
+                t.tests_sum += int(rec["tests_sum"])
+                t.tests_hist += arrays[f"hist_{i}"]
+                t.dominant += arrays[f"dominant_{i}"]
+                for k, v in rec["config_counts"].items():
+                    t.config_counts[k] = t.config_counts.get(k, 0) + v
+        self.seconds["shade"] = self.seconds.get("shade", 0.0) + float(m.get("shade_seconds", 0.0))
+        self.done_steps += 1
+        return self.done_steps >= self.total_steps
 
     def finish(self) -> BakeOutcome:
         """The whole bake's ``finish``: dilation, files, images, stats."""
-        if self.cancelled:
-            raise BakeError("the merge was cancelled")
-        if self.next < len(self.paths):
-            raise BakeError("the merge is not done yet")
-        job = self.job
-        for r in job.receivers:
-            r.next_band, r.baker = len(r.bands), None
-        job.done_steps = job.total_steps
-        # What baked the tiles, not this merge (which bakes nothing).
-        job.workers = max(int(m.get("workers", 1)) for m in self.manifests)
-        for m in self.manifests:
-            job.warnings.extend(w for w in m.get("warnings", []) if w not in job.warnings)
-        outcome = job.finish()
-        self.finished = True
-        return outcome
+        if self.done_steps >= self.total_steps:
+            # What baked the tiles, not this merge (which bakes nothing).
+            self.workers = max(int(m.get("workers", 1)) for m in self.manifests)
+            for m in self.manifests:
+                self.warnings.extend(w for w in m.get("warnings", []) if w not in self.warnings)
+        return super().finish()

@@ -64,6 +64,12 @@ class BakeRequest:
     camera: bool = False  # bake the camera pass instead of lightmaps
     chunk_points: int | None = None  # work unit; never changes the result; None = the preference
     workers: int | None = None  # worker processes baking chunks (Embree only); 0 = all cores, 1 = in this process alone
+    # Bake the chunks on a Dask cluster: "tcp://HOST:PORT", or "local:N" for N
+    # worker processes here; "" = this machine's cores; None = the preference.
+    dask: str | None = None
+    # "I/N": bake only tile I of N (rows of every receiver) into a partial
+    # result for ``penumbra merge``; "" = the whole bake.
+    tile: str = ""
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,7 @@ class Preferences:
     chunk_points: int = DEFAULT_CHUNK_POINTS
     workers: int = 0
     default_resolution: int = DEFAULT_RESOLUTION
+    dask: str = ""  # Dask scheduler address; "" = bake on this machine
 
 
 def complete(request: BakeRequest, preferences=None, write_images: bool = True) -> BakeRequest:
@@ -87,6 +94,7 @@ def complete(request: BakeRequest, preferences=None, write_images: bool = True) 
         "backend": p.backend,
         "chunk_points": int(p.chunk_points),
         "workers": int(getattr(p, "workers", 0)),
+        "dask": str(getattr(p, "dask", "") or ""),
         "write_images": write_images,
     }
     changes = {k: v for k, v in fill.items() if getattr(request, k) is None}

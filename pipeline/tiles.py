@@ -3,8 +3,8 @@ a partial result that ``merge.py`` assembles into the files of a whole bake.
 
 Tile I of N (1-based, as farms number tasks) owns rows
 ``floor((I-1)·h/N) <= y < floor(I·h/N)`` of each receiver of height h. The
-rows are baked by the very ``BakeJob`` of a whole bake with its bands cut at
-the tile's edges: rasterising a band of whole rows gives exactly the full
+rows are baked by the very ``LightmapJob`` of a whole bake with its bands
+cut at the tile's edges: rasterising a band of whole rows gives exactly the full
 raster's texels for those rows (``raster.rasterize``), and chunks depend on
 nothing but their own points (``core/parallel/tasks.py``), so a tile's
 values are bit-identical to those rows of a whole bake. What is left for
@@ -14,9 +14,10 @@ A partial is one ``.npz`` (numpy arrays only; readable without pickle):
 
 - ``manifest``: a JSON string (``FORMAT``, ``tile`` [I, N], the
   ``request`` as a dict, ``scene_digest``, ``settings_digest``, the job's
-  ``warnings``, ``workers``, ``backend`` and per receiver its ``name``,
-  ``resolution``, ``rows`` [r0, r1], ``outputs`` (array keys), ``texels``,
-  ``tests_sum``, ``config_counts`` and ``shade_seconds``);
+  ``warnings``, ``workers``, ``backend``, ``shade_seconds`` and per
+  receiver its ``name``, ``resolution``, ``rows`` [r0, r1], ``outputs``
+  (array keys) and its tally's ``points``, ``tests_sum`` and
+  ``config_counts``);
 - per receiver ``i``: ``mask_<i>`` (r1−r0, w) bool, ``hist_<i>`` and
   ``dominant_<i>`` (summable histograms), and per output ``j``
   ``image_<i>_<j>`` (r1−r0, w, C) float32 of those rows, before dilation.
@@ -38,8 +39,10 @@ import re
 import numpy as np
 
 from . import outputs
-from .lightmap_job import BakeError, BakeJob, BakeOutcome, check_output_folder, resolve_output_dir
+from .job import BakeOutcome, Tally
+from .lightmap_job import LightmapJob
 from .request import BakeRequest
+from .validation import BakeError
 
 FORMAT = "penumbra-partial-1"
 MAX_TILES = 4096
@@ -84,7 +87,7 @@ def _hash_arrays(h, *arrays) -> None:
         h.update(a.tobytes())
 
 
-def scene_digest(job: BakeJob) -> str:
+def scene_digest(job: LightmapJob) -> str:
     """Hash of the gathered scene: occluders, lights and receivers."""
     h = hashlib.sha256()
     verts, tris = job._occluders
@@ -103,9 +106,8 @@ def pixel_request(request: BakeRequest) -> dict:
     return {k: v for k, v in dataclasses.asdict(request).items() if k not in NOT_IN_DIGEST}
 
 
-def settings_digest(job: BakeJob) -> str:
-    doc = {"settings": dataclasses.asdict(job.settings), "request": pixel_request(job.request),
-           "margin": job.request.margin}
+def settings_digest(job: LightmapJob) -> str:
+    doc = {"settings": dataclasses.asdict(job.settings), "request": pixel_request(job.request)}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
 
 
@@ -116,121 +118,77 @@ def request_to_dict(request: BakeRequest) -> dict:
 
 # -- the tile job -------------------------------------------------------------
 
-class TileJob:
-    """A ``BakeJob`` restricted to one tile's rows, finishing with a partial
-    file instead of maps (same interface: ``step``, ``finish``, ``cancel``,
-    ``progress``, ``message``, ``run``). ``request.output_dir`` is the
-    folder the partial goes to; every check runs before any work."""
+class TileJob(LightmapJob):
+    """A lightmap job restricted to one tile's rows (``request.tile``),
+    finishing with a partial file in ``request.output_dir`` instead of maps;
+    every check, the partial's path included, runs before any work."""
 
-    def __init__(self, context_or_scene, request: BakeRequest, tile):
+    def __init__(self, context_or_scene, request: BakeRequest):
         try:
-            self.tile, self.count = parse_tile(tile)
+            self.tile, self.count = parse_tile(request.tile)
         except ValueError as exc:
             raise BakeError(str(exc)) from None
         if request.camera:
             raise BakeError("--tile splits lightmap bakes; the camera pass bakes on one machine (leave out --tile)")
         if not request.output_dir:
             raise BakeError("a tile bake needs an output folder for its partial result")
-        self.request = request
-        output_dir = resolve_output_dir(request.output_dir)
-        check_output_folder(output_dir, create=request.create_output_dir)
-        # The inner job plans no file of its own: the maps are the merge's.
-        inner = dataclasses.replace(request, output_dir="", stats_path="", write_images=False)
-        if hasattr(inner, "tile"):
-            inner = dataclasses.replace(inner, tile=None)
-        self.job = BakeJob(context_or_scene, inner)
-        self.path = os.path.join(output_dir, partial_name(self.job.scene.name, self.tile, self.count))
-        if not request.overwrite and os.path.lexists(self.path):
-            raise BakeError(f"{self.path} already exists; turn on overwrite to replace it")
-        self.output_dir = output_dir
-        self.rows = []
-        for r in self.job.receivers:
-            a, b = tile_rows(r.resolution, self.tile, self.count)
-            self.rows.append((a, b))
-            r.bands = [(max(r0, a), min(r1, b)) for r0, r1 in r.bands if r0 < b and r1 > a]
-        self.job.total_steps = sum(len(r.bands) for r in self.job.receivers)
-        self.finished = False
+        super().__init__(context_or_scene, request)
 
-    # the job's interface, delegated
-    @property
-    def cancelled(self):
-        return self.job.cancelled
+    def _plan_bands(self) -> list:
+        """The whole bake's bands, cut to this tile's rows of each receiver."""
+        bands = super()._plan_bands()
+        self.rows = {r.name: tile_rows(r.resolution, self.tile, self.count) for r in self.receivers}
+        cut = []
+        for name, (r0, r1) in bands:
+            a, b = self.rows[name]
+            if r0 < b and r1 > a:
+                cut.append((name, (max(r0, a), min(r1, b))))
+        return cut
 
-    @property
-    def progress(self):
-        return self.job.progress
-
-    @property
-    def eta_seconds(self):
-        return self.job.eta_seconds
-
-    @property
-    def current_object(self):
-        return self.job.current_object
-
-    @property
-    def message(self):
-        return f"tile {self.tile}/{self.count}: {self.job.message}"
-
-    @property
-    def warnings(self):
-        return self.job.warnings
-
-    def step(self) -> bool:
-        return self.job.step()
-
-    def cancel(self) -> None:
-        self.job.cancel()
-
-    def run(self, report=None) -> BakeOutcome:
+    def _plan_writes(self) -> None:
+        """The partial result is the only file (no maps, stats or images)."""
+        req = self.request
+        self.image_names, self.stats_path = [], None
         try:
-            while not self.step():
-                if report:
-                    report(self)
-            return self.finish()
-        except BaseException:
-            if not self.finished:
-                self.cancel()
-            raise
+            plan = outputs.plan_outputs(self.output_dir, {"partial": partial_name(self.scene.name, self.tile, self.count)},
+                                        overwrite=req.overwrite, create=req.create_output_dir)
+        except (OSError, ValueError) as exc:
+            raise BakeError(str(exc)) from None
+        self.paths = {}
+        self.partial_path = str(plan["partial"])
+
+    @property
+    def message(self) -> str:
+        return f"tile {self.tile}/{self.count}: {super().message}"
 
     def finish(self) -> BakeOutcome:
-        job = self.job
-        job._stop_pool()
-        if job.cancelled:
+        self._stop_pool()
+        if self.cancelled:
             raise BakeError("the bake was cancelled")
-        if job.done_steps < job.total_steps:
+        if self.done_steps < self.total_steps:
             raise BakeError("the bake is not done yet")
         arrays, receivers = {}, []
-        fill = 0.0 if self.request.mode == "irradiance" else 1.0
-        for i, (r, (a, b)) in enumerate(zip(job.receivers, self.rows)):
-            w = r.resolution
-            mask = r.mask[a:b] if r.mask is not None else np.zeros((b - a, w), dtype=bool)
-            arrays[f"mask_{i}"] = np.ascontiguousarray(mask)
-            arrays[f"hist_{i}"] = (r.tests_hist if r.tests_hist is not None
-                                   else np.zeros(len(_hist_edges()) - 1, dtype=np.int64))
-            arrays[f"dominant_{i}"] = r.dominant if r.dominant is not None else np.zeros(8, dtype=np.int64)
-            for j, (key, chans, _, _) in enumerate(r.outputs):
-                img = (r.images[key][a:b] if key in r.images
-                       else np.full((b - a, w, len(chans)), fill, dtype=np.float32))
-                arrays[f"image_{i}_{j}"] = np.ascontiguousarray(img, dtype=np.float32)
+        for i, r in enumerate(self.receivers):
+            a, b = self.rows[r.name]
+            if r.mask is None:  # no band of this tile touched it
+                self._allocate(r)
+            tally = self.tallies.get(r.name, Tally())
+            arrays[f"mask_{i}"] = np.ascontiguousarray(r.mask[a:b])
+            arrays[f"hist_{i}"] = tally.tests_hist
+            arrays[f"dominant_{i}"] = tally.dominant
+            for j, (key, _, _, _) in enumerate(r.outputs):
+                arrays[f"image_{i}_{j}"] = np.ascontiguousarray(r.images[key][a:b], dtype=np.float32)
             receivers.append({"name": r.name, "resolution": r.resolution, "rows": [a, b],
-                              "outputs": [key for key, _, _, _ in r.outputs], "texels": r.texels,
-                              "tests_sum": r.tests_sum, "config_counts": r.config_counts,
-                              "shade_seconds": r.shade_seconds})
+                              "outputs": [key for key, _, _, _ in r.outputs], "points": tally.points,
+                              "tests_sum": tally.tests_sum, "config_counts": tally.config_counts})
         manifest = {"format": FORMAT, "tile": [self.tile, self.count], "request": request_to_dict(self.request),
-                    "scene": job.scene.name, "scene_digest": scene_digest(job), "settings_digest": settings_digest(job),
-                    "warnings": list(job.warnings), "workers": job.workers, "backend": job.backend_name,
-                    "receivers": receivers}
-        write_partial(self.path, manifest, arrays, overwrite=self.request.overwrite)
+                    "scene": self.scene.name, "scene_digest": scene_digest(self),
+                    "settings_digest": settings_digest(self), "warnings": list(self.warnings),
+                    "workers": self.workers, "backend": self.backend_name,
+                    "shade_seconds": self.seconds.get("shade", 0.0), "receivers": receivers}
+        write_partial(self.partial_path, manifest, arrays, overwrite=self.request.overwrite)
         self.finished = True
-        job.finished = True
-        return BakeOutcome(stats=manifest, files=[self.path], warnings=list(job.warnings))
-
-
-def _hist_edges():
-    from .lightmap_job import TESTS_HISTOGRAM_EDGES
-
-    return TESTS_HISTOGRAM_EDGES
+        return BakeOutcome(stats=manifest, files=[self.partial_path], warnings=list(self.warnings))
 
 
 # -- the partial file ---------------------------------------------------------

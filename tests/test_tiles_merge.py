@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy")
 
 from penumbra.dev import demo  # noqa: E402
 from penumbra.pipeline import tiles  # noqa: E402
-from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, LightmapJob as BakeJob  # noqa: E402
 from penumbra.pipeline.merge import MergeJob, find_partials  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
@@ -50,7 +50,7 @@ def _stats_without_timings(path):
 def _bake_tiles(out, n, **kw):
     paths = []
     for i in range(1, n + 1):
-        job = tiles.TileJob(bpy.context, _request(out, **kw), (i, n))
+        job = tiles.TileJob(bpy.context, _request(out, tile=f"{i}/{n}", **kw))
         paths += job.run().files
     return paths
 
@@ -80,7 +80,7 @@ def test_a_tile_holds_exactly_its_rows_of_the_whole_bake(whole, tmp_path):
     while not job.step():
         pass
     undilated = job.receivers[0].images["Floor/shadow"]
-    (path,) = tiles.TileJob(bpy.context, _request(tmp_path), "2/3").run().files
+    (path,) = tiles.TileJob(bpy.context, _request(tmp_path, tile="2/3")).run().files
     arrays = tiles.read_arrays(path)
     a, b = tiles.tile_rows(RES, 2, 3)
     assert (a, b) == (21, 42)
@@ -147,8 +147,8 @@ def test_a_merge_refuses_existing_files_before_reading_tiles(whole, tmp_path):
 
 def test_a_tile_refuses_to_replace_its_partial(tmp_path):
     demo.build_fig7_scene("triangle")
-    tiles.TileJob(bpy.context, _request(tmp_path), "1/2").run()
-    with pytest.raises(BakeError, match=r"Scene_tile_1_of_2.npz already exists; turn on overwrite"):
-        tiles.TileJob(bpy.context, _request(tmp_path), "1/2")
+    tiles.TileJob(bpy.context, _request(tmp_path, tile="1/2")).run()
+    with pytest.raises(BakeError, match=r"Scene_tile_1_of_2.npz already exists"):
+        tiles.TileJob(bpy.context, _request(tmp_path, tile="1/2"))
     with pytest.raises(BakeError, match="camera pass bakes on one machine"):
-        tiles.TileJob(bpy.context, _request(tmp_path, camera=True), "1/2")
+        tiles.TileJob(bpy.context, _request(tmp_path, camera=True, tile="1/2"))
