@@ -30,6 +30,9 @@ Example (``blender --background scene.blend --python bake.py``)::
     # write EXR files and Blender images as well:
     api.bake_lightmaps(["Floor"], write=True, output_dir="/tmp/lightmaps",
                        settings=api.BakeSettings(write_images=True))
+
+    # the chunks baked on a Dask cluster (farm/README.md), the same pixels:
+    api.bake_lightmaps(["Floor"], settings=api.BakeSettings(dask="tcp://10.0.0.5:8786"))
 """
 from __future__ import annotations
 
@@ -42,8 +45,8 @@ __all__ = ["BakeSettings", "bake_lightmaps", "bake_camera_pass", "request_for"]
 
 # The settings of an API bake are a BakeRequest (``pipeline/request.py``):
 # one type for the API, the panel and the command line. Left unsaid (None),
-# ``resolution``, ``backend``, ``chunk_points`` and ``workers`` come from the
-# add-on preferences ("Default Resolution": 512 unless changed), and
+# ``resolution``, ``backend``, ``chunk_points``, ``workers`` and ``dask`` come
+# from the add-on preferences ("Default Resolution": 512 unless changed), and
 # ``write_images`` is off: by default an API bake writes nothing. The
 # receivers, lights and camera flag are the call's arguments.
 BakeSettings = BakeRequest

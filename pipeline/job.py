@@ -176,8 +176,12 @@ class Job:
         if self.output_dir:
             validation.check_output_folder(self.output_dir, create=request.create_output_dir)
         self._plan_workers(self._point_count(), verts, tris)
-        self.bands = self._plan_bands()  # [(target name, band)]
-        self._plan_writes()
+        try:
+            self.bands = self._plan_bands()  # [(target name, band)]
+            self._plan_writes()
+        except BaseException:
+            self._stop_pool()  # a Dask cluster connected while planning the workers
+            raise
         self.tallies: dict = {}
         self.total_steps = len(self.bands)
         self.done_steps = 0
@@ -238,6 +242,11 @@ class Job:
         self.workers = worker_count(self.request, self.visibility)
         self._occluders = (vertices, triangles)
         self._use_pool = self.workers > 1 and points >= self.PROCESS_MIN_POINTS
+        if self.request.dask:  # connected now: an unreachable cluster fails before any work
+            from .dask_bake import connect
+
+            self._pool = connect(self, vertices, triangles)
+            self.workers, self._use_pool = self._pool.workers, True
         if not self._use_pool:
             self.workers = 1  # what the stats report: the processes that bake
         # Points per band: a chunk each in this process; with workers, several

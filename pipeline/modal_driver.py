@@ -18,7 +18,12 @@ from .request import BakeRequest
 
 def create_job(context_or_scene, request: BakeRequest):
     """The job for ``request``: the camera pass when ``request.camera`` is
-    set, else lightmaps. Both have the same interface (``job.Job``)."""
+    set, one tile's partial result when ``request.tile`` is (``tiles.py``),
+    else lightmaps. All have the same interface (``job.Job``)."""
+    if request.tile:
+        from .tiles import TileJob
+
+        return TileJob(context_or_scene, request)
     return (CameraJob if request.camera else LightmapJob)(context_or_scene, request)
 
 

@@ -35,6 +35,7 @@ import hashlib
 import json
 import os
 import re
+import time
 
 import numpy as np
 
@@ -188,7 +189,9 @@ class TileJob(LightmapJob):
                     "shade_seconds": self.seconds.get("shade", 0.0), "receivers": receivers}
         write_partial(self.partial_path, manifest, arrays, overwrite=self.request.overwrite)
         self.finished = True
-        return BakeOutcome(stats=manifest, files=[self.partial_path], warnings=list(self.warnings))
+        summary = {**manifest, "texels": sum(r["points"] for r in receivers),
+                   "seconds_total": time.perf_counter() - self._t_start + self._t_init}
+        return BakeOutcome(stats=summary, files=[self.partial_path], warnings=list(self.warnings))
 
 
 # -- the partial file ---------------------------------------------------------

@@ -3,19 +3,21 @@
 Runs with the project's virtual environment (bpy as a module, no Blender
 executable): loads the repo root as the package ``penumbra``, imports bpy,
 registers the extension as Blender would, then hands the remaining
-arguments to ``penumbra.dev.demo.main`` or ``penumbra.ui.cli.main``
+arguments to ``penumbra.dev.demo.main`` or ``penumbra.ui.cli.main`` (bake, merge)
 and exits with the code they return.
 
     python tools/launch.py demo [args]
     python tools/launch.py bake [args]
+    python tools/launch.py merge [args]
 """
 import pathlib
 import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-COMMANDS = {"demo": "dev.demo", "bake": "ui.cli"}  # command -> module of the package
-USAGE = "usage: launch.py {demo|bake} [arguments]"
+COMMANDS = {"demo": "dev.demo", "bake": "ui.cli", "merge": "ui.cli"}  # command -> module of the package
+KEEP_COMMAND = {"merge"}  # ui.cli's main tells merge from bake by its first argument
+USAGE = "usage: launch.py {demo|bake|merge} [arguments]"
 
 
 def _fail(message: str) -> int:
@@ -45,7 +47,7 @@ def main(argv=None) -> int:
     except Exception as e:  # one line, not a traceback: the user ran a command
         return _fail(f"cannot load the {command!r} command: {type(e).__name__}: {e}")
     try:
-        code = entry(args)
+        code = entry([command, *args] if command in KEEP_COMMAND else args)
     finally:
         # Blender 4.2's bpy module crashes at interpreter exit while the
         # add-on's classes are still registered: unregister first, as

@@ -2,6 +2,7 @@
 
     blender --background --command penumbra bake scene.blend --output DIR [...]
     ./penumbra bake scene.blend --output DIR [...]        (repo launcher)
+    blender --background --command penumbra merge scene.blend --output DIR   (tiles -> maps)
 
 Both call ``main(argv)`` with argv starting at the subcommand ("bake"); it
 opens the file, builds a ``BakeRequest`` from the scene's Penumbra settings
@@ -95,6 +96,26 @@ def _choice(options):
     return parse
 
 
+def _dask_address(text):
+    from ..core.parallel.dask_pool import parse_address
+
+    try:
+        parse_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text.strip()
+
+
+def _tile(text):
+    from ..pipeline.tiles import parse_tile
+
+    try:
+        i, n = parse_tile(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return f"{i}/{n}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog=f"{PROG} bake",
@@ -152,6 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=_int_range(0, MAX_WORKERS, "workers"), metavar="N",
                    help="worker processes baking at once with Embree (default 0: one per core, up to 8; "
                         "1: this process alone); the pixels are the same")
+    g = p.add_argument_group("many machines (farm/README.md)")
+    g.add_argument("--dask", type=_dask_address, metavar="ADDRESS",
+                   help="bake the chunks on a Dask cluster: tcp://HOST:PORT of its scheduler, or local:N for N "
+                        "worker processes here (needs the distributed package); the files are written here "
+                        "and the pixels are the same")
+    g.add_argument("--tile", type=_tile, metavar="I/N",
+                   help="bake only tile I of N (rows of every receiver) into <output>/<scene>_tile_I_of_N.npz; "
+                        "'penumbra merge' turns the N tiles into the files of a whole bake")
     g = p.add_argument_group("files")
     g.add_argument("--format", dest="file_format", type=_choice(FORMATS), metavar="|".join(FORMATS),
                    help="file type: exr (float, default) or png (16-bit, clamped to 0..1)")
@@ -170,6 +199,40 @@ def parse_args(argv) -> argparse.Namespace:
     if args.half and args.file_format == "png":
         raise UsageError("--half applies to EXR files only, not --format png")
     return args
+
+
+MERGE_EPILOG = """\
+examples:
+  penumbra bake level.blend --output /shared/out --tile 1/4     (and 2/4, 3/4, 4/4, anywhere)
+  penumbra merge level.blend --output /shared/out --tiles 4
+
+The bake's settings come from the tiles (all must agree, and match the
+scene in the file); the merge writes the maps and stats a one-machine bake
+would, and nothing at all when a tile is missing or does not belong.
+"""
+
+
+def build_merge_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog=f"{PROG} merge",
+        description="Assemble the partial results of 'penumbra bake --tile I/N' into the lightmap files.",
+        epilog=MERGE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("blend", metavar="scene.blend", help="the .blend file the tiles were baked from (not modified)")
+    p.add_argument("partials", nargs="*", metavar="PARTIAL.npz",
+                   help="the tiles' partial results (default: <output>/<scene>_tile_*_of_N.npz)")
+    p.add_argument("--output", "-o", metavar="DIR", required=True,
+                   help="folder the lightmap files are written to (and where the partials are looked for)")
+    p.add_argument("--scene", metavar="NAME", help="scene (default: the file's active scene)")
+    p.add_argument("--tiles", type=_int_range(1, None, "tiles"), metavar="N",
+                   help="merge the tiles of the split into N (default: the only split found)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing files (default: stop before writing anything if one exists)")
+    p.add_argument("--stats", metavar="FILE",
+                   help="write bake statistics as JSON to FILE (default: <output>/<scene>_stats.json)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress lines on stderr")
+    return p
 
 
 # ---- scene defaults ---------------------------------------------------------
@@ -196,6 +259,8 @@ def request_from_args(args, scene) -> BakeRequest:
         "output_dir": os.path.abspath(args.output),
         "write_images": False,
         "stats_path": os.path.abspath(args.stats) if args.stats else "",
+        "dask": args.dask or "",  # the command line's own choice, never the add-on preference
+        "tile": args.tile or "",
     }
     if args.quality is not None:
         ch.update(quality=args.quality, epsilon=None, nu=None, mu=None)
@@ -254,16 +319,10 @@ def _err(msg):
 
 
 def run_bake(args) -> int:
-    import bpy
-
     from ..pipeline.modal_driver import ModalBakeDriver, outcome_summary, progress_text
     from ..pipeline.validation import BakeError
 
-    _ensure_registered()
-    open_blend(args.blend)
-    scene = bpy.data.scenes.get(args.scene) if args.scene else bpy.context.scene
-    if scene is None:
-        raise CliError(f"no scene named {args.scene!r} in {args.blend}")
+    scene = _open_scene(args)
     # The job checks the folder and makes it (and only) when the bake ends.
     request = dataclasses.replace(request_from_args(args, scene), create_output_dir=True)
     driver = None
@@ -297,38 +356,76 @@ def run_bake(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    """``main(["bake", "scene.blend", "--output", "DIR", ...])`` -> exit status.
+def _open_scene(args):
+    import bpy
 
-    The leading "bake" may be left out (``tools/launch.py`` strips it):
-    ``main(["scene.blend", "--output", "DIR"])`` is the same call."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "bake":
-        argv = argv[1:]
-        if not argv:
-            _err(f"bake: error: the .blend file and --output DIR are required (see '{PROG} bake --help')")
-            return 2
-    elif argv and argv[0] == "help":
-        if len(argv) > 1 and argv[1] != "bake":
-            _err(f"error: unknown command {argv[1]!r} (the only command is 'bake')")
-            return 2
-        argv = ["--help"]
-    elif argv and not argv[0].startswith("-") and not argv[0].lower().endswith(".blend"):
-        _err(f"error: unknown command {argv[0]!r} (the only command is 'bake'; see '{PROG} --help')")
-        return 2
-    if not argv:
-        _err(f"usage: {PROG} bake scene.blend --output DIR [options]  (see '{PROG} bake --help')")
-        return 2
-    rest = argv
+    _ensure_registered()
+    open_blend(args.blend)
+    scene = bpy.data.scenes.get(args.scene) if args.scene else bpy.context.scene
+    if scene is None:
+        raise CliError(f"no scene named {args.scene!r} in {args.blend}")
+    return scene
+
+
+def run_merge(args) -> int:
+    from ..pipeline.merge import MergeJob, find_partials
+    from ..pipeline.modal_driver import outcome_summary, progress_text
+    from ..pipeline.validation import BakeError
+
+    scene = _open_scene(args)
+    output = os.path.abspath(args.output)
+    paths = [os.path.abspath(p) for p in args.partials] or find_partials(output, scene.name)
+    if args.tiles and not args.partials:
+        paths = [p for p in paths if p.endswith(f"_of_{args.tiles}.npz")]
+        if not paths:
+            raise CliError(f"no partial results of {args.tiles} tiles in {output} "
+                           f"(bake them with --tile I/{args.tiles} --output {output})")
+    job = None
     try:
-        args = parse_args(rest)
+        job = MergeJob(scene, paths, output_dir=output, overwrite=True if args.overwrite else None,
+                       stats_path=os.path.abspath(args.stats) if args.stats else None)
+        last = [None]
+
+        def progress(j):
+            line = progress_text(j.current_object, j.progress, None)
+            if not args.quiet and line != last[0]:
+                last[0] = line
+                _err(f"merging {line}")
+
+        outcome = job.run(report=progress)
+    except BakeError as exc:
+        _err(f"error: {exc}")
+        return 1
+    except KeyboardInterrupt:
+        if job is not None:
+            job.cancel()
+        _err("cancelled: nothing was written")
+        return 130
+    for w in outcome.warnings:
+        _err(f"warning: {w}")
+    print(f"{PROG}: merged {len(paths)} tiles: {outcome_summary(outcome)}")
+    for f in outcome.files:
+        print(f"wrote {f}")
+    sys.stdout.flush()
+    return 0
+
+
+def merge_main(argv) -> int:
+    """``merge scene.blend --output DIR [...]`` (argv after "merge") -> exit status."""
+    try:
+        args = build_merge_parser().parse_args(list(argv))
     except UsageError as exc:
-        _err(f"bake: error: {exc} (see '{PROG} bake --help')")
+        _err(f"merge: error: {exc} (see '{PROG} merge --help')")
         return 2
     except SystemExit as exc:  # --help
         return int(exc.code or 0)
+    return _guarded(run_merge, args)
+
+
+def _guarded(run, args) -> int:
+    """``run(args)`` with the command's exit statuses for what it raises."""
     try:
-        return run_bake(args)
+        return run(args)
     except CliError as exc:
         _err(f"error: {exc}")
         return 1
@@ -343,6 +440,43 @@ def main(argv=None) -> int:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         _err(f"error: unexpected {type(exc).__name__}{': ' + msg if msg else ''} {DEBUG_HINT}")
         return 1
+
+
+def main(argv=None) -> int:
+    """``main(["bake", "scene.blend", "--output", "DIR", ...])`` -> exit status.
+
+    The leading "bake" may be left out (``tools/launch.py`` strips it):
+    ``main(["scene.blend", "--output", "DIR"])`` is the same call."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "merge":
+        return merge_main(argv[1:])
+    if argv and argv[0] == "bake":
+        argv = argv[1:]
+        if not argv:
+            _err(f"bake: error: the .blend file and --output DIR are required (see '{PROG} bake --help')")
+            return 2
+    elif argv and argv[0] == "help":
+        if len(argv) > 1 and argv[1] == "merge":
+            return merge_main(["--help"])
+        if len(argv) > 1 and argv[1] != "bake":
+            _err(f"error: unknown command {argv[1]!r} (the commands are 'bake' and 'merge')")
+            return 2
+        argv = ["--help"]
+    elif argv and not argv[0].startswith("-") and not argv[0].lower().endswith(".blend"):
+        _err(f"error: unknown command {argv[0]!r} (the commands are 'bake' and 'merge'; see '{PROG} --help')")
+        return 2
+    if not argv:
+        _err(f"usage: {PROG} bake scene.blend --output DIR [options]  (see '{PROG} bake --help')")
+        return 2
+    rest = argv
+    try:
+        args = parse_args(rest)
+    except UsageError as exc:
+        _err(f"bake: error: {exc} (see '{PROG} bake --help')")
+        return 2
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    return _guarded(run_bake, args)
 
 
 def cli_handler(argv) -> int:

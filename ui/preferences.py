@@ -3,12 +3,12 @@
 The visibility backend (Embree when its wheel is present, else the mathutils
 BVH), the work-unit size of a bake step and the number of worker processes
 (neither changes the result), and the resolution the Python API uses when
-none is given.
+none is given; and the Dask cluster to bake on, if any.
 """
 from __future__ import annotations
 
 import bpy
-from bpy.props import EnumProperty, IntProperty
+from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..pipeline import enums
 from ..pipeline.request import MAX_RESOLUTION, MAX_WORKERS, MIN_CHUNK_POINTS, Preferences
@@ -58,6 +58,16 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
         description="Lightmap size used by scripts (the Python API) when they do not give one",
     )
 
+    dask: StringProperty(
+        name="Dask Scheduler",
+        default=_DEFAULTS.dask,
+        description=(
+            "Bake on a Dask cluster: its scheduler's address (tcp://HOST:8786), or local:N for N worker "
+            "processes on this computer; empty bakes here. Needs the distributed package in Blender's "
+            "Python (see farm/README.md); the result is the same"
+        ),
+    )
+
     def draw(self, context):
         layout = self.layout
         layout.use_property_split = True
@@ -65,6 +75,16 @@ class PenumbraPreferences(bpy.types.AddonPreferences):
         layout.prop(self, "chunk_points")
         layout.prop(self, "workers")
         layout.prop(self, "default_resolution")
+        layout.prop(self, "dask")
+        if self.dask.strip() and not _has_distributed():
+            layout.label(text="Install distributed in Blender's Python to bake on Dask (farm/README.md)",
+                         icon="ERROR")
+
+
+def _has_distributed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("distributed") is not None
 
 
 def get_preferences(context=None):

@@ -368,8 +368,8 @@ def request_from_scene(scene, context=None) -> BakeRequest:
     Receivers come from the selection (``context.selected_objects`` when a
     context for this scene is given, else the first view layer's selection)
     or from the chosen collection. Lights come from the light list (None =
-    every light when it is empty). Visibility backend, chunk size and
-    worker processes come from the add-on preferences."""
+    every light when it is empty). Visibility backend, chunk size, worker
+    processes and the Dask cluster come from the add-on preferences."""
     from .preferences import get_preferences
 
     settings = scene.penumbra
@@ -403,6 +403,7 @@ def request_from_scene(scene, context=None) -> BakeRequest:
         camera=bool(settings.camera),
         chunk_points=int(prefs.chunk_points),
         workers=int(prefs.workers),
+        dask=str(getattr(prefs, "dask", "") or ""),
     )
 
 
