@@ -6,7 +6,10 @@ must be the bytes of a local bake, also when a worker is killed half-way;
 a scheduler that cannot be reached is a clear error raised while
 connecting; the workers never load bpy or the add-on.
 """
+import dataclasses
+import json
 import os
+import pathlib
 import socket
 import subprocess
 import sys
@@ -138,27 +141,6 @@ def test_dask_bake_gives_the_bytes_of_a_local_bake(cluster):
     _same(local, remote)
 
 
-def test_a_killed_worker_is_retried_by_dask(cluster):
-    address, _ = cluster
-    extra = start_worker(address, "doomed")
-    try:
-        wait_for_workers(address, 3)
-        sc, vis, bounds, ps = _fig7(64)
-        s = Settings.preset("standard")
-        local = bake_points(ps, [sc.light], vis, s, chunk_points=512, occluder_bounds=bounds)
-        with DaskPool(address, scene_payload_for(vis, [sc.light], s, bounds)) as pool:
-            baker = PointBaker(ps, [sc.light], vis, s, 512, bounds, pool)
-            while baker.next_chunk == 0:  # every task handed out, none merged yet
-                baker.step()
-            assert not baker.done
-            extra.kill()
-            extra.wait(timeout=10)
-            remote = baker.run()
-        _same(local, remote)
-    finally:
-        stop([extra])
-
-
 def test_an_unreachable_scheduler_is_a_clear_error():
     sc, vis, bounds, ps = _fig7(4)
     address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
@@ -201,3 +183,99 @@ def test_local_n_starts_and_stops_its_own_cluster():
         pool.close()
     _same(local, remote)
     assert all(p.poll() is not None for p in procs)  # none left running
+
+
+# -- through a real bake: the job, the command line ----------------------------
+
+LAUNCH = pathlib.Path(__file__).resolve().parents[1] / "tools" / "launch.py"
+
+
+def same_file(a, b) -> bool:
+    """The same bytes, but for the time OpenImageIO stamps into an EXR header
+    (``capDate``, to the second): the file of a bake written at another time."""
+    def blank(data):
+        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
+        at = data.find(tag)
+        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
+    return blank(pathlib.Path(a).read_bytes()) == blank(pathlib.Path(b).read_bytes())
+
+
+def _stats(path):
+    """The stats that must not depend on where the chunks were baked."""
+    st = json.loads(pathlib.Path(path).read_text())
+    for k in ("seconds", "seconds_total"):
+        st.pop(k)
+    st["settings"].pop("workers")
+    for r in st["receivers"]:
+        r["files"] = [os.path.basename(f) for f in r["files"]]
+    return st
+
+
+@pytest.fixture(scope="module")
+def fig7_blend(tmp_path_factory):
+    bpy = pytest.importorskip("bpy")
+    from penumbra.dev import demo
+
+    demo.build_fig7_scene("triangle")
+    path = tmp_path_factory.mktemp("blend") / "fig7.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    return path
+
+
+def _bake(blend, out, *extra):
+    return subprocess.run([sys.executable, str(LAUNCH), "bake", str(blend), "--output", str(out), "--objects", "Floor",
+                           "--resolution", "256", "--seed", "4", "--quiet", *extra],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_the_command_line_on_dask_gives_the_bytes_of_a_local_bake(cluster, fig7_blend, tmp_path):
+    """The Fig. 7 floor at 256² through --dask tcp://127.0.0.1:PORT."""
+    address, _ = cluster
+    local = _bake(fig7_blend, tmp_path / "local", "--workers", "1")
+    assert local.returncode == 0, local.stderr
+    remote = _bake(fig7_blend, tmp_path / "dask", "--dask", address)
+    assert remote.returncode == 0, remote.stderr
+    assert same_file(tmp_path / "local" / "Floor_shadow.exr", tmp_path / "dask" / "Floor_shadow.exr")
+    assert _stats(tmp_path / "local" / "Scene_stats.json") == _stats(tmp_path / "dask" / "Scene_stats.json")
+    assert json.loads((tmp_path / "dask" / "Scene_stats.json").read_text())["settings"]["workers"] == 2
+
+
+def test_a_closed_port_is_a_clear_error_with_nothing_written(fig7_blend, tmp_path):
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    out = tmp_path / "out"
+    p = _bake(fig7_blend, out, "--dask", address)
+    assert p.returncode == 1
+    assert f"cannot reach the Dask scheduler at {address}: " in p.stderr
+    assert "bake locally by leaving out --dask" in p.stderr
+    assert not out.exists()  # not even the output folder
+
+
+def test_a_worker_killed_half_way_gives_the_same_maps(cluster):
+    """A third worker joins, takes tasks and is killed with work left:
+    Dask reruns its tasks on the other two; the maps are the local bake's."""
+    bpy = pytest.importorskip("bpy")
+    from penumbra.dev import demo
+    from penumbra.pipeline.lightmap_job import LightmapJob
+    from penumbra.pipeline.request import BakeRequest
+
+    address, _ = cluster
+    demo.build_fig7_scene("triangle")
+    # 192²: nine tasks of 4096 texels (the pool's smallest) for three workers.
+    req = BakeRequest(objects=["Floor"], resolution=192, write_images=False, seed=2, chunk_points=4096)
+    local = LightmapJob(bpy.context, dataclasses.replace(req, workers=1)).run()
+    extra = start_worker(address, "doomed")
+    try:
+        wait_for_workers(address, 3)
+        job = LightmapJob(bpy.context, dataclasses.replace(req, dask=address))
+        assert job.workers == 3
+        client = job._pool.client
+        (doomed,) = [w for w, info in client.scheduler_info()["workers"].items() if info["name"] == "doomed"]
+        # Half-way: some chunks merged, and the doomed worker holds tasks.
+        while job._baker is None or job._baker.next_chunk == 0 or not client.processing([doomed])[doomed]:
+            assert not job.step(), "the bake ended before the worker could be killed"
+        extra.kill()
+        extra.wait(timeout=10)
+        remote = job.run()
+    finally:
+        stop([extra])
+    assert np.array_equal(local.arrays["Floor/shadow"], remote.arrays["Floor/shadow"])

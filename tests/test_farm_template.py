@@ -19,10 +19,10 @@ FLAMENCO = ROOT / "farm" / "flamenco" / "penumbra_bake.js"
 
 def _openjd(*args, timeout=120):
     pytest.importorskip("openjd.cli")
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    # This process's environment as it is: the tasks start Python with it,
+    # and bpy's module folder on PYTHONPATH would shadow the bpy package.
     return subprocess.run([sys.executable, "-m", "openjd", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=env)
+                          timeout=timeout)
 
 
 def test_the_template_passes_openjd_check():
@@ -84,3 +84,72 @@ def test_the_flamenco_job_type_compiles_to_tiles_and_a_merge(tmp_path):
     bad = subprocess.run([node, str(harness), str(FLAMENCO), json.dumps({**settings, "tiles": 0})],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode != 0 and "Tiles must be a whole number from 1 to 4096" in bad.stderr
+
+
+LAUNCH = ROOT / "tools" / "launch.py"
+
+
+def same_file(a, b) -> bool:
+    """The same bytes, but for the time OpenImageIO stamps into an EXR header
+    (``capDate``, to the second): the file of a bake written at another time."""
+    def blank(data):
+        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
+        at = data.find(tag)
+        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
+    return blank(pathlib.Path(a).read_bytes()) == blank(pathlib.Path(b).read_bytes())
+
+
+def _stats(path):
+    st = json.loads(pathlib.Path(path).read_text())
+    for k in ("seconds", "seconds_total"):
+        st.pop(k)
+    st["settings"].pop("workers")
+    for r in st["receivers"]:
+        r["files"] = [os.path.basename(f) for f in r["files"]]
+    return st
+
+
+def test_openjd_run_of_the_template_gives_the_bytes_of_a_local_bake(tmp_path):
+    """The demo scene, its bake settings saved in the .blend (as a studio
+    would), baked by ``openjd run`` (2 tile tasks, then the merge) and by one
+    ``penumbra bake``. The template's ``Blender`` is a stand-in that runs
+    ``blender --background --command penumbra ARGS`` as the repo launcher
+    (the same ``ui/cli.py`` main that Blender's command-line handler calls)."""
+    pytest.importorskip("openjd.cli")
+    bpy = pytest.importorskip("bpy")
+    from penumbra.dev import demo
+
+    import penumbra
+
+    fresh = not hasattr(bpy.types.Scene, "penumbra")
+    if fresh:
+        penumbra.register()  # the scene's Penumbra settings, saved with the file
+    try:
+        demo.build_fig7_scene("triangle")
+        settings = bpy.context.scene.penumbra
+        settings.resolution, settings.seed = 96, 6
+        blend = tmp_path / "level.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    finally:
+        if fresh:
+            penumbra.unregister()
+    blender = tmp_path / "blender"
+    blender.write_text(f"""#!/bin/sh
+[ "$1" = --background ] && [ "$2" = --command ] && [ "$3" = penumbra ] || {{ echo "not a penumbra command: $*" >&2; exit 64; }}
+shift 3
+exec "{sys.executable}" "{LAUNCH}" "$@"
+""")
+    blender.chmod(0o755)
+    farm = tmp_path / "farm"
+    p = _openjd("run", TEMPLATE, "--step", "Merge", "--run-dependencies", "-p", f"BlendFile={blend}",
+                "-p", f"OutputDir={farm}", "-p", "Tiles=2", "-p", f"Blender={blender}", timeout=600)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    assert sorted(os.listdir(farm)) == ["Floor_shadow.exr", "Scene_stats.json", "Scene_tile_1_of_2.npz",
+                                        "Scene_tile_2_of_2.npz"]
+    one = tmp_path / "one"
+    local = subprocess.run([sys.executable, str(LAUNCH), "bake", str(blend), "--output", str(one), "--quiet"],
+                           capture_output=True, text=True, timeout=600)
+    assert local.returncode == 0, local.stderr
+    assert same_file(farm / "Floor_shadow.exr", one / "Floor_shadow.exr")
+    assert _stats(farm / "Scene_stats.json") == _stats(one / "Scene_stats.json")
+    assert _stats(one / "Scene_stats.json")["receivers"][0]["resolution"] == [96, 96]  # the saved settings
