@@ -152,3 +152,22 @@ def test_a_tile_refuses_to_replace_its_partial(tmp_path):
         tiles.TileJob(bpy.context, _request(tmp_path, tile="1/2"))
     with pytest.raises(BakeError, match="camera pass bakes on one machine"):
         tiles.TileJob(bpy.context, _request(tmp_path, camera=True, tile="1/2"))
+
+
+def test_command_line_flags_for_tiles_dask_and_merge(capsys, tmp_path):
+    from penumbra.ui import cli
+
+    args = cli.parse_args(["x.blend", "--output", "/tmp/o", "--tile", " 2 / 8", "--dask", "tcp://10.0.0.5:8786"])
+    assert (args.tile, args.dask) == ("2/8", "tcp://10.0.0.5:8786")
+    for flags, needle in ((["--tile", "9/8"], "tile I/N needs 1 <= I <= N, got 9/8"),
+                          (["--tile", "x"], "a tile is I/N"),
+                          (["--dask", "http://a:1"], "a Dask address is tcp://HOST:PORT")):
+        assert cli.main(["bake", "x.blend", "--output", str(tmp_path), *flags]) == 2
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1
+    assert cli.main(["merge", "x.blend"]) == 2  # --output is required
+    assert "the following arguments are required: --output" in capsys.readouterr().err
+    assert cli.main(["merge", str(tmp_path / "missing.blend"), "--output", str(tmp_path)]) == 1
+    assert "cannot open" in capsys.readouterr().err
+    assert cli.main(["help", "merge"]) == 0
+    assert "--tiles N" in capsys.readouterr().out
