@@ -10,9 +10,9 @@ builds on the workers, which ``connect`` checks).
 
 How the core reaches a worker: the client zips its own ``core/`` folder as a
 package named after a digest of its files (``_penumbra_core_<digest>``) and
-sends it with ``Client.upload_file``: the scheduler keeps it as a plugin, so
-every worker -- also one that joins or restarts later -- gets it on its
-path. Tasks then refer to ``_penumbra_core_<digest>.parallel.tasks.run_task``
+sends it as ``Client.upload_file`` does (a scheduler and a worker plugin,
+registered once per core version): every worker -- also one that joins or
+restarts later -- gets it on its path. Tasks then refer to ``_penumbra_core_<digest>.parallel.tasks.run_task``
 by name. Workers therefore need only ``pip install distributed numpy
 embreex`` (no Blender, no add-on), and two clients with different versions
 of the add-on can share a cluster: their cores have different names.
@@ -301,7 +301,16 @@ class DaskPool:
             path, name = write_core_zip(tmp)
             self._core = load_core_as(name)
             try:
-                self.client.upload_file(path, load=True)
+                from distributed.diagnostics.plugin import SchedulerUploadFile, UploadFile
+
+                # What Client.upload_file does, under the package's own name and
+                # idempotent: a cluster keeps one copy per core version however
+                # many bakes it serves, and a worker that joins later gets it once
+                # (several copies would be unpacked at once, racing each other).
+                for kind in (SchedulerUploadFile, UploadFile):
+                    plugin = kind(path, load=True)
+                    plugin.idempotent = True
+                    self.client.register_plugin(plugin, name=name)
             except Exception as exc:
                 raise DaskUnavailable(f"cannot send Penumbra's core to the Dask workers at {self.address}: "
                                       f"{type(exc).__name__}: {exc}") from None
