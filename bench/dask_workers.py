@@ -21,7 +21,6 @@ import argparse
 import time
 
 import numpy as np
-
 from _common import penumbra  # noqa: F401  (loads the package)
 from workers import _ceiling  # the same yardstick as the process-pool benchmark
 
@@ -101,9 +100,11 @@ def main():
           f"2 workers {min(starts[2]):.2f} s")
     print(f"the machine's ceiling meanwhile (2 pure-Python spins against 1): x{min(ceilings):.2f} to "
           f"x{max(ceilings):.2f} (x2.00 when idle)")
+    mean_task = t1 / max(1, tasks[1])
     print(f"per-task overhead on a warm worker (round trip minus baking, median of {args.overhead_tasks}): "
-          f"{1e3 * per_task:.1f} ms for a {task_points}-point task (which bakes in {task_bake:.2f} s: "
-          f"{100 * per_task / max(task_bake, 1e-9):.1f} %), {1e3 * per_tiny:.1f} ms for a 1-point task")
+          f"{1e3 * per_task:.1f} ms for a {task_points}-point task (the tasks timed bake in {task_bake:.2f} s; "
+          f"the bake's mean task on 1 worker took {mean_task:.2f} s: overhead {100 * per_task / mean_task:.1f} %), "
+          f"{1e3 * per_tiny:.1f} ms for a 1-point task (the fixed part)")
 
 
 if __name__ == "__main__":

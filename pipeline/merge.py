@@ -22,14 +22,11 @@ import dataclasses
 import glob
 import os
 
-import numpy as np
-
 from .job import BakeOutcome, Tally
 from .lightmap_job import LightmapJob
 from .request import BakeRequest
+from .tiles import partial_name, pixel_request, read_arrays, read_manifest, scene_digest, settings_digest, tile_rows
 from .validation import BakeError
-from .tiles import (pixel_request, read_arrays, read_manifest, scene_digest, settings_digest, tile_rows,
-                    partial_name)
 
 
 def find_partials(folder: str, scene_name: str) -> list:

@@ -151,8 +151,9 @@ class TileJob(LightmapJob):
         req = self.request
         self.image_names, self.stats_path = [], None
         try:
-            plan = outputs.plan_outputs(self.output_dir, {"partial": partial_name(self.scene.name, self.tile, self.count)},
-                                        overwrite=req.overwrite, create=req.create_output_dir)
+            name = partial_name(self.scene.name, self.tile, self.count)
+            plan = outputs.plan_outputs(self.output_dir, {"partial": name}, overwrite=req.overwrite,
+                                        create=req.create_output_dir)
         except (OSError, ValueError) as exc:
             raise BakeError(str(exc)) from None
         self.paths = {}

@@ -117,9 +117,8 @@ def test_openjd_run_of_the_template_gives_the_bytes_of_a_local_bake(tmp_path):
     (the same ``ui/cli.py`` main that Blender's command-line handler calls)."""
     pytest.importorskip("openjd.cli")
     bpy = pytest.importorskip("bpy")
-    from penumbra.dev import demo
-
     import penumbra
+    from penumbra.dev import demo
 
     fresh = not hasattr(bpy.types.Scene, "penumbra")
     if fresh:
@@ -135,7 +134,8 @@ def test_openjd_run_of_the_template_gives_the_bytes_of_a_local_bake(tmp_path):
             penumbra.unregister()
     blender = tmp_path / "blender"
     blender.write_text(f"""#!/bin/sh
-[ "$1" = --background ] && [ "$2" = --command ] && [ "$3" = penumbra ] || {{ echo "not a penumbra command: $*" >&2; exit 64; }}
+[ "$1" = --background ] && [ "$2" = --command ] && [ "$3" = penumbra ] ||
+    {{ echo "not a penumbra command: $*" >&2; exit 64; }}
 shift 3
 exec "{sys.executable}" "{LAUNCH}" "$@"
 """)

@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy")
 
 from penumbra.dev import demo  # noqa: E402
 from penumbra.pipeline import tiles  # noqa: E402
-from penumbra.pipeline.lightmap_job import BakeError, LightmapJob as BakeJob  # noqa: E402
+from penumbra.pipeline.lightmap_job import BakeError, LightmapJob  # noqa: E402
 from penumbra.pipeline.merge import MergeJob, find_partials  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
 
@@ -59,7 +59,7 @@ def _bake_tiles(out, n, **kw):
 def whole(tmp_path_factory):
     demo.build_fig7_scene("triangle")
     out = tmp_path_factory.mktemp("whole")
-    BakeJob(bpy.context, _request(out)).run()
+    LightmapJob(bpy.context, _request(out)).run()
     return out
 
 
@@ -76,7 +76,7 @@ def test_tiles_merge_to_the_bytes_of_a_whole_bake(whole, tmp_path):
 
 def test_a_tile_holds_exactly_its_rows_of_the_whole_bake(whole, tmp_path):
     """Tile 2 of 3 (rows 21..42) against the undilated whole bake's rows."""
-    job = BakeJob(bpy.context, _request("", write_images=False, output_dir=""))
+    job = LightmapJob(bpy.context, _request("", write_images=False, output_dir=""))
     while not job.step():
         pass
     undilated = job.receivers[0].images["Floor/shadow"]
