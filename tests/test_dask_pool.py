@@ -279,3 +279,31 @@ def test_a_worker_killed_half_way_gives_the_same_maps(cluster):
     finally:
         stop([extra])
     assert np.array_equal(local.arrays["Floor/shadow"], remote.arrays["Floor/shadow"])
+
+
+def test_cancel_releases_every_task_on_the_cluster(cluster):
+    """Esc in Blender, Ctrl+C in a shell: the job's cancel cancels its
+    futures; the scheduler keeps none of its tasks."""
+    bpy = pytest.importorskip("bpy")
+    from penumbra.dev import demo
+    from penumbra.pipeline.lightmap_job import LightmapJob
+    from penumbra.pipeline.request import BakeRequest
+
+    address, _ = cluster
+    demo.build_fig7_scene("triangle")
+    job = LightmapJob(bpy.context, BakeRequest(objects=["Floor"], resolution=192, write_images=False,
+                                               chunk_points=4096, dask=address))
+    job.step()  # the band's tasks are on the cluster
+    t0 = time.perf_counter()
+    job.cancel()
+    assert time.perf_counter() - t0 < 10.0 and job._pool is None
+
+    def penumbra_tasks(dask_scheduler):
+        return sorted(k for k in dask_scheduler.tasks if str(k).startswith("penumbra-"))
+
+    with distributed.Client(address, timeout=30, set_as_default=False) as client:
+        for _ in range(100):  # the scheduler forgets a cancelled task within moments
+            if not client.run_on_scheduler(penumbra_tasks):
+                break
+            time.sleep(0.1)
+        assert client.run_on_scheduler(penumbra_tasks) == []
