@@ -25,6 +25,8 @@ def connect(job, vertices, triangles):
     payload = tasks.scene_payload(vertices, triangles, job.lights, job.settings, "embree",
                                   job.visibility.segment_epsilon, bounds)
     try:
-        return DaskPool(job.request.dask, payload)
+        pool = DaskPool(job.request.dask, payload)
     except DaskUnavailable as exc:
         raise BakeError(str(exc)) from None
+    job.warnings.extend(pool.warnings)
+    return pool

@@ -307,3 +307,13 @@ def test_cancel_releases_every_task_on_the_cluster(cluster):
                 break
             time.sleep(0.1)
         assert client.run_on_scheduler(penumbra_tasks) == []
+
+
+def test_workers_with_other_simd_code_paths_are_a_warning(cluster, monkeypatch):
+    address, _ = cluster
+    sc, vis, bounds, ps = _fig7(4)
+    monkeypatch.setattr(dask_pool, "simd_features", lambda: ["NOT_THIS_CPU"])
+    with DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds)) as pool:
+        (warning,) = pool.warnings
+    assert warning.startswith("2 Dask worker(s) (tcp://127.0.0.1:") and "differ in the last bit" in warning
+    assert dask_pool.simd_features() == sorted(dask_pool.simd_features())

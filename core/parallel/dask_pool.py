@@ -159,6 +159,21 @@ def environment() -> dict:
     return {"numpy": numpy.__version__, "embreex": embree, "machine": platform.machine()}
 
 
+def simd_features() -> list:
+    """The SIMD code paths numpy's dispatcher takes on this CPU (its compiled
+    targets the CPU supports): machines that differ here may round a few
+    functions (exp, sin, ...) differently in the last bit."""
+    try:
+        try:
+            from numpy._core import _multiarray_umath as m
+        except ImportError:  # numpy 1.x
+            from numpy.core import _multiarray_umath as m
+        features = m.__cpu_features__
+        return sorted(t for t in m.__cpu_dispatch__ if features.get(t))
+    except Exception:  # noqa: BLE001 - a numpy without the dispatcher's tables: nothing to compare
+        return []
+
+
 # -- local:N ------------------------------------------------------------------
 
 class LocalProcesses:
@@ -199,13 +214,15 @@ class LocalProcesses:
             start("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                   "--scheduler-file", info)
             deadline = time.monotonic() + START_TIMEOUT
-            while not os.path.exists(info):
+            self.address = None
+            while self.address is None:  # the scheduler writes its address once it listens
                 if self.processes[0].poll() is not None or time.monotonic() > deadline:
                     raise DaskUnavailable(f"cannot start a local Dask scheduler{self.log_tail()}; {LOCAL_HINT}")
-                time.sleep(0.05)
-            time.sleep(0.05)  # the file is written in one go; let it close
-            with open(info) as f:
-                self.address = json.load(f)["address"]
+                try:
+                    with open(info) as f:
+                        self.address = json.load(f)["address"]
+                except (OSError, ValueError, KeyError):  # not there yet, or half written
+                    time.sleep(0.05)
             for i in range(n):
                 start("distributed.cli.dask_worker", self.address, "--nthreads", "1", "--no-nanny",
                       "--no-dashboard", "--name", f"penumbra-local-{i}", "--death-timeout", "30",
@@ -255,6 +272,7 @@ class DaskPool:
         except ValueError as exc:
             raise DaskUnavailable(str(exc)) from None
         self.address = address
+        self.warnings = []  # for the bake's warnings
         self.cluster = None
         self.client = None
         self._closing = False
@@ -333,6 +351,13 @@ class DaskPool:
                 raise DaskUnavailable(f"Dask worker {worker} has {', '.join(diff)}: its results could differ "
                                       f"from a local bake; install numpy=={here['numpy']} "
                                       f"embreex=={here['embreex']} on it, or {LOCAL_HINT}")
+        simd = importlib.import_module(f"{self._core.__name__}.parallel.dask_pool").simd_features
+        ours = simd_features()
+        other = sorted(w for w, f in self.client.run(simd).items() if f != ours)
+        if other:  # a warning, not a refusal: mixed CPU generations are common in a cluster
+            shown = ", ".join(other[:3]) + (" ..." if len(other) > 3 else "")
+            self.warnings.append(f"{len(other)} Dask worker(s) ({shown}) run numpy's SIMD code for another CPU "
+                                 "than this machine: a few texels may differ in the last bit from a local bake")
         self.workers = max(1, sum(self.client.nthreads().values()))
 
     def submit(self, task: dict) -> None:
