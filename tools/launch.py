@@ -43,7 +43,7 @@ def main(argv=None) -> int:
         import importlib
 
         module = importlib.import_module(f"penumbra.{COMMANDS[command]}")
-        entry = getattr(module, "main")
+        entry = module.main
     except Exception as e:  # one line, not a traceback: the user ran a command
         return _fail(f"cannot load the {command!r} command: {type(e).__name__}: {e}")
     try:

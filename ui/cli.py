@@ -21,7 +21,13 @@ import sys
 from ..core.settings import DEFAULT_QUALITY, QUALITY_PRESETS
 from ..pipeline.enums import BACKENDS, FORMATS, MODES
 from ..pipeline.request import (
-    DEFAULT_MARGIN, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, DEFAULT_UV_MAP, MAX_MARGIN, MAX_RESOLUTION, MAX_WORKERS,
+    DEFAULT_MARGIN,
+    DEFAULT_RESOLUTION,
+    DEFAULT_TOLERANCES,
+    DEFAULT_UV_MAP,
+    MAX_MARGIN,
+    MAX_RESOLUTION,
+    MAX_WORKERS,
     BakeRequest,
 )
 
@@ -157,11 +163,14 @@ def build_parser() -> argparse.ArgumentParser:
                         f"repairs), standard adds outline refinement and subdivision ({DEFAULT_QUALITY} "
                         f"is the default), high is finest")
     g.add_argument("--epsilon", type=_open_unit, metavar="E",
-                   help=f"edge tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.epsilon:g})")
+                   help=f"edge tolerance in (0, 1), overrides the preset "
+                        f"(paper and standard: {DEFAULT_TOLERANCES.epsilon:g})")
     g.add_argument("--nu", type=_open_unit, metavar="V",
-                   help=f"gap tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.nu:g})")
+                   help=f"gap tolerance in (0, 1), overrides the preset "
+                        f"(paper and standard: {DEFAULT_TOLERANCES.nu:g})")
     g.add_argument("--mu", type=_open_unit, metavar="M",
-                   help=f"minimum-finding tolerance in (0, 1), overrides the preset (paper and standard: {DEFAULT_TOLERANCES.mu:g})")
+                   help=f"minimum-finding tolerance in (0, 1), overrides the preset "
+                        f"(paper and standard: {DEFAULT_TOLERANCES.mu:g})")
     g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",
