@@ -317,3 +317,13 @@ def test_workers_with_other_simd_code_paths_are_a_warning(cluster, monkeypatch):
         (warning,) = pool.warnings
     assert warning.startswith("2 Dask worker(s) (tcp://127.0.0.1:") and "differ in the last bit" in warning
     assert dask_pool.simd_features() == sorted(dask_pool.simd_features())
+
+
+def test_without_distributed_the_message_says_how_to_get_it(monkeypatch):
+    """The add-on does not bundle distributed: a --dask bake without it says
+    what to install, and how to bake without it."""
+    sc, vis, bounds, ps = _fig7(4)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # importing it now fails
+    with pytest.raises(DaskUnavailable, match=r"baking on Dask needs the 'distributed' package .*"
+                                              r"python -m pip install distributed.*leaving out --dask"):
+        DaskPool("local:1", scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds))
