@@ -7,6 +7,7 @@ edge, is computed once (paper Section 3.1: "the edges share these vertices").
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,9 +28,24 @@ class PolygonLight:
     faces: tuple
     radiance: np.ndarray
     one_sided: bool = False
-    # Filled in by __post_init__: per-face unit normals (F, 3) and areas (F,).
+    # Emission that varies over a face (a texture, a gradient): per face the
+    # gradient (F, 3 channels, 3 world axes) of an affine radiance field
+    # L(x) = radiance[f] + gradient[f] @ (x - centroid[f]); ``radiance`` is
+    # then the face's mean (its value at the area centroid). None (or all
+    # zero): uniform faces, integrated with Lambert's exact formula alone.
+    # Non-zero: Section 4's cubature weights the visible domain (``shade``).
+    radiance_gradient: np.ndarray | None = None
+    # Blender area lights' Spread (radians, (0, pi]): below pi, Cycles' soft-box
+    # grid attenuates each light sample by max((tan(spread/2) - tan a) k, 0),
+    # a the angle between the sample's direction to the receiver and the
+    # face normal (``kernel/light/area.h``, k from ``scene/light.cpp``); this
+    # too goes through the cubature path.
+    spread: float = math.pi
+    # Filled in by __post_init__: per-face unit normals (F, 3), areas (F,)
+    # and area centroids (F, 3).
     normals: np.ndarray = field(init=False, repr=False)
     areas: np.ndarray = field(init=False, repr=False)
+    centroids: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         verts = np.asarray(self.vertices, dtype=np.float64)
@@ -45,7 +61,7 @@ class PolygonLight:
             rad = np.broadcast_to(rad, (len(faces), 3)).copy()
         if rad.shape != (len(faces), 3) or not np.all(np.isfinite(rad)) or np.any(rad < 0):
             raise ValueError(f"light {self.name!r}: radiance must be finite, non-negative, shape (F, 3)")
-        normals, areas = [], []
+        normals, areas, centroids = [], [], []
         for i, f in enumerate(faces):
             if len(f) < 3 or f.min() < 0 or f.max() >= len(verts) or len(set(f.tolist())) != len(f):
                 raise ValueError(f"light {self.name!r}: face {i} has invalid vertex indices {f.tolist()}")
@@ -75,6 +91,26 @@ class PolygonLight:
                 raise ValueError(f"light {self.name!r}: face {i} is self-intersecting (not a convex polygon)")
             normals.append(n)
             areas.append(area)
+            # Area centroid: the fan triangles' centroids weighted by their areas.
+            w = np.cross(p[1:-1] - p[0], p[2:] - p[0]) @ n
+            centroids.append(((p[0] + p[1:-1] + p[2:]) / 3.0 * w[:, None]).sum(axis=0) / w.sum())
+        grad = self.radiance_gradient
+        if grad is not None:
+            grad = np.asarray(grad, dtype=np.float64)
+            if grad.shape != (len(faces), 3, 3) or not np.all(np.isfinite(grad)):
+                raise ValueError(f"light {self.name!r}: radiance_gradient must be finite, shape (F, 3, 3)")
+            for i, f in enumerate(faces):
+                at_corners = rad[i][None, :] + (verts[f] - centroids[i]) @ grad[i].T
+                if at_corners.min() < -1e-9 * max(rad[i].max(), 1e-300):
+                    raise ValueError(f"light {self.name!r}: face {i}'s emission gradient makes its radiance "
+                                     f"negative at a corner")
+            if not np.any(grad):
+                grad = None
+        object.__setattr__(self, "radiance_gradient", grad)
+        if not (isinstance(self.spread, (int, float)) and 0.0 < self.spread <= math.pi + 1e-9):
+            raise ValueError(f"light {self.name!r}: spread must be an angle in (0, 180] degrees, got {self.spread!r}")
+        object.__setattr__(self, "spread", min(float(self.spread), math.pi))
+        object.__setattr__(self, "centroids", np.array(centroids))
         object.__setattr__(self, "vertices", verts)
         object.__setattr__(self, "faces", faces)
         object.__setattr__(self, "radiance", rad)
@@ -84,6 +120,37 @@ class PolygonLight:
     @property
     def area(self) -> float:
         return float(self.areas.sum())
+
+    @property
+    def textured(self) -> bool:
+        """Whether the emission varies over the light (a radiance field over
+        some face, or a spread below 180 degrees): the cubature path."""
+        return self.radiance_gradient is not None or self.spread < math.pi
+
+    def spread_factor(self, face, points, x) -> np.ndarray:
+        """Cycles' spread attenuation (...,) of light samples x (..., 3) of
+        faces ``face`` (...) seen from ``points`` (..., 3) (1 at 180 degrees)."""
+        if self.spread >= math.pi:
+            return np.ones(np.shape(x)[:-1])
+        half = 0.5 * self.spread
+        tan_h = math.tan(half)
+        k = 1.0 / (tan_h - half) if half > 0.05 else 3.0 / half ** 3  # Cycles' normalize_spread
+        d = np.asarray(points) - np.asarray(x)
+        n = self.normals[np.asarray(face)]
+        cos_a = np.einsum("...j,...j->...", d, n) / np.maximum(np.linalg.norm(d, axis=-1), 1e-300)
+        if not self.one_sided:
+            cos_a = np.abs(cos_a)
+        tan_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 0.0)) / np.maximum(cos_a, 1e-300)
+        return np.where(cos_a > 0.0, np.maximum((tan_h - tan_a) * k, 0.0), 0.0)
+
+    def radiance_at(self, face, x) -> np.ndarray:
+        """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same leading shape)."""
+        face = np.asarray(face)
+        r = self.radiance[face]
+        if self.radiance_gradient is None:
+            return r
+        dx = np.asarray(x) - self.centroids[face]
+        return np.maximum(r + np.einsum("...cj,...j->...c", self.radiance_gradient[face], dx), 0.0)
 
     @property
     def power_weight(self) -> np.ndarray:

@@ -98,7 +98,7 @@ def test_request_from_scene_maps_settings(registered, tmp_path):
         bpy.data.collections.remove(coll)
 
 
-def test_refresh_lights_lists_area_lights_and_emissive_meshes(registered):
+def test_refresh_lights_lists_lamps_and_emissive_meshes(registered):
     scene = bpy.context.scene
     made = []
     lamp = bpy.data.lights.new("PLamp", "AREA")
@@ -117,7 +117,7 @@ def test_refresh_lights_lists_area_lights_and_emissive_meshes(registered):
     try:
         assert bpy.ops.penumbra.refresh_lights() == {"FINISHED"}
         names = [item.object.name for item in scene.penumbra.lights]
-        assert "PArea" in names and "PGlowObj" in names and "PPointObj" not in names
+        assert "PArea" in names and "PGlowObj" in names and "PPointObj" in names  # point lamps are lights
         scene.penumbra.lights[names.index("PArea")].include = False
         bpy.ops.penumbra.refresh_lights()  # keeps the ticks
         assert "PArea" not in properties.light_names(scene)
