@@ -26,7 +26,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PLATFORM = {("Linux", "x86_64"): "linux_x64", ("Windows", "AMD64"): "windows_x64",
             ("Darwin", "arm64"): "macos_arm64", ("Darwin", "x86_64"): "macos_x64"}.get(
     (platform.system(), platform.machine()))
-EXCLUDED_TOP = ("tests/", "dev/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/",
+EXCLUDED_TOP = ("tests/", "dev/", "farm/", "docs/", "bench/", "tools/", ".venv/", ".ci/", "out/", "dist/", ".git/",
                 "requirements/")
 EXCLUDED_FILES = ("penumbra", "requirements.txt")
 
