@@ -180,15 +180,7 @@ class LightmapJob(Job):
                                margin=self.request.margin, islands=r.islands, rows=band)
         self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + time.perf_counter() - t0
         if r.mask is None:
-            r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
-            fill = 0.0 if self.request.mode == "irradiance" else 1.0
-            base = None
-            if r.bake_members is not None:  # changed-only: the unchanged members' texels from the last bake
-                base = scene_lightmaps.previous_pixels(
-                    [(key, chans, self.paths[key]) for key, chans, _, _ in r.outputs], r.resolution)
-            for key, chans, _, _ in r.outputs:
-                r.images[key] = (base[key].astype(np.float32) if base is not None else
-                                 np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32))
+            self._allocate(r)
         if r.bake_members is not None:
             # Every covered texel counts for the margin; only the changed members' are baked,
             # and of the members only shadowed by what changed, the texels it may shadow.
@@ -205,6 +197,19 @@ class LightmapJob(Job):
             tex = scene_lightmaps.select_texels(tex, scene_lightmaps.whole_runs(tex.prev, keep))
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         return PointSet(pts, tex.normals, tex.query_ids, tex.prev), tex
+
+    def _allocate(self, r: _Receiver) -> None:
+        """The receiver's empty images and coverage mask (texels no band
+        covers keep the fill value until the margin is dilated)."""
+        r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
+        fill = 0.0 if self.request.mode == "irradiance" else 1.0
+        base = None
+        if r.bake_members is not None:  # changed-only: the unchanged members' texels from the last bake
+            base = scene_lightmaps.previous_pixels(
+                [(key, chans, self.paths[key]) for key, chans, _, _ in r.outputs], r.resolution)
+        for key, chans, _, _ in r.outputs:
+            r.images[key] = (base[key].astype(np.float32) if base is not None else
+                             np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32))
 
     def _scatter(self, target, band, tex, res) -> None:
         r = self._by_name[target]

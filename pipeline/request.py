@@ -72,6 +72,12 @@ class BakeRequest:
     save_blend: str = ""  # save the baked, hooked-up file here (never over the opened file)
     changed_only: bool = False  # skip receivers whose digest matches the previous bake's stats
     fix_seams: bool = True  # blend the texels on both sides of UV seams so no line shows
+    # Bake the chunks on a Dask cluster: "tcp://HOST:PORT", or "local:N" for N
+    # worker processes here; "" = this machine's cores; None = the preference.
+    dask: str | None = None
+    # "I/N": bake only tile I of N (rows of every receiver) into a partial
+    # result for ``penumbra merge``; "" = the whole bake.
+    tile: str = ""
 
 
 @dataclass(frozen=True)
@@ -83,6 +89,7 @@ class Preferences:
     chunk_points: int = DEFAULT_CHUNK_POINTS
     workers: int = 0
     default_resolution: int = DEFAULT_RESOLUTION
+    dask: str = ""  # Dask scheduler address; "" = bake on this machine
 
 
 def complete(request: BakeRequest, preferences=None, write_images: bool = True) -> BakeRequest:
@@ -95,6 +102,7 @@ def complete(request: BakeRequest, preferences=None, write_images: bool = True) 
         "backend": p.backend,
         "chunk_points": int(p.chunk_points),
         "workers": int(getattr(p, "workers", 0)),
+        "dask": str(getattr(p, "dask", "") or ""),
         "write_images": write_images,
     }
     changes = {k: v for k, v in fill.items() if getattr(request, k) is None}
