@@ -39,9 +39,9 @@ the 4.x ``scene.node_tree``).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import re
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -108,7 +108,8 @@ def gather_camera(scene) -> CameraModel:
         raise BakeError(f"the active camera {cam.name!r} is a {cam.type.lower()}, not a camera")
     data = cam.data
     if data.type not in ("PERSP", "ORTHO"):
-        raise BakeError(f"camera {cam.name!r} is {data.type.lower()}: only perspective and orthographic cameras are supported")
+        raise BakeError(f"camera {cam.name!r} is {data.type.lower()}: "
+                        "only perspective and orthographic cameras are supported")
     r = scene.render
     w = int(r.resolution_x) * int(r.resolution_percentage) // 100
     h = int(r.resolution_y) * int(r.resolution_percentage) // 100
@@ -199,7 +200,8 @@ class CameraJob(Job):
         self.camera = gather_camera(self.scene)
         self.camera_name = self.scene.camera.name
         if self.request.file_format != "exr":
-            self.warnings.append("the camera pass is always written as a multilayer EXR (plus a PNG of the configurations)")
+            self.warnings.append("the camera pass is always written as a multilayer EXR "
+                                 "(plus a PNG of the configurations)")
 
     def _check_scene(self, vertices, triangles) -> None:
         self.light_channels = [channel_safe(name) for name in self.light_names]
@@ -212,7 +214,8 @@ class CameraJob(Job):
         _, eye = self.camera.rotation_and_origin()
         if camera_inside(self.visibility, vertices, triangles, eye):
             raise BakeError(
-                f"camera {self.camera_name!r} is inside a closed mesh: every direction from it first meets a back face; "
+                f"camera {self.camera_name!r} is inside a closed mesh: "
+                "every direction from it first meets a back face; "
                 "move the camera out of the object"
             )
 
@@ -252,7 +255,8 @@ class CameraJob(Job):
                 "Irradiance.B", "Config.Y", "Tests.Y", "Depth.Z", "Normal.X", "Normal.Y", "Normal.Z", "A"]
 
     def pass_names(self) -> list:
-        return ["Shadow", *(f"Shadow {c}" for c in self.light_channels), "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"]
+        return ["Shadow", *(f"Shadow {c}" for c in self.light_channels),
+                "Irradiance", "Config", "Tests", "Depth", "Normal", "Alpha"]
 
     @property
     def exr_path(self):
@@ -341,9 +345,11 @@ class CameraJob(Job):
             "pixels": int(w * h),
             "hit_pixels": int(hits),
             "tests_per_pixel_mean": t.tests_sum / hits if hits else 0.0,
-            "tests_per_pixel_histogram": {"bin_edges": HISTOGRAM_EDGES[:-1],
-                                          "counts": (t.tests_hist if t else np.zeros(len(HISTOGRAM_EDGES) - 1, np.int64)).tolist()},
-            "dominant_configuration_pixels": {name: int(t.dominant[code]) if t else 0 for code, name in CONFIG_NAMES.items()},
+            "tests_per_pixel_histogram": {
+                "bin_edges": HISTOGRAM_EDGES[:-1],
+                "counts": (t.tests_hist if t else np.zeros(len(HISTOGRAM_EDGES) - 1, np.int64)).tolist()},
+            "dominant_configuration_pixels": {name: int(t.dominant[code]) if t else 0
+                                              for code, name in CONFIG_NAMES.items()},
             "config_palette": {k: list(v) for k, v in CONFIG_PALETTE.items()},
             "config_palette_mf_mix_to_white": MF_MIX,
             "camera": {

@@ -29,8 +29,8 @@ a segment ends on.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -405,7 +405,8 @@ def has_emitter(mat) -> bool:
     for n in tree.nodes:
         if n.type == "EMISSION":
             return True
-        if n.type == "BSDF_PRINCIPLED" and (n.inputs["Emission Strength"].is_linked or n.inputs["Emission Strength"].default_value != 0.0):
+        strength = n.inputs["Emission Strength"] if n.type == "BSDF_PRINCIPLED" else None
+        if strength is not None and (strength.is_linked or strength.default_value != 0.0):
             return True
     return False
 
@@ -596,7 +597,8 @@ def gather_receiver(depsgraph, obj, uv_map=None, drop_degenerate: bool = False) 
     try:
         name = obj.name
         if len(mesh.uv_layers) == 0:
-            raise ValueError(f"receiver {name!r} has no UV map; add one (ideally named {DEFAULT_UV_MAP!r}) and unwrap it")
+            raise ValueError(f"receiver {name!r} has no UV map; "
+                             f"add one (ideally named {DEFAULT_UV_MAP!r}) and unwrap it")
         if uv_map is None:
             uv_map = default_uv_map(mesh)
         elif uv_map not in mesh.uv_layers:

@@ -223,7 +223,8 @@ def write_image_file(path, pixels, fmt: str = "exr", channel_names=None, half: b
     if len(channel_names) != c:
         raise ValueError(f"{len(channel_names)} channel names given for {c} channels")
     if len(set(channel_names)) != c or any(not n or _BAD_CHARS.search(n) for n in channel_names):
-        raise ValueError(f"channel names must be unique, non-empty, without control characters or slashes: {channel_names}")
+        raise ValueError("channel names must be unique, non-empty, without control characters or slashes: "
+                         f"{channel_names}")
     if fmt == "png":
         if c > 4:
             raise ValueError(f"PNG holds at most 4 channels, got {c}; use EXR")
@@ -328,8 +329,8 @@ def _read_without_oiio(path):
     if suffix == ".exr":
         chans = OpenEXR.File(str(path), separate_channels=True).channels()
         names = tuple(chans)
-        kinds = tuple({"float16": "half", "float32": "float"}.get(str(chans[n].pixels.dtype), str(chans[n].pixels.dtype))
-                      for n in names)
+        dtypes = [str(chans[n].pixels.dtype) for n in names]
+        kinds = tuple({"float16": "half", "float32": "float"}.get(d, d) for d in dtypes)
         data = np.stack([np.asarray(chans[n].pixels, dtype=np.float32) for n in names], axis=-1)
         return data, names, kinds
     w, h, rows, info = png.Reader(filename=str(path)).read()

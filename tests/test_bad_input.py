@@ -20,12 +20,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from penumbra.pipeline import blender_compat  # noqa: E402
 from penumbra.pipeline import precheck as precheck_module  # noqa: E402
 from penumbra.pipeline.job import IMAGE_TAG  # noqa: E402
 from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
 from penumbra.pipeline.precheck import precheck  # noqa: E402
 from penumbra.pipeline.request import MAX_RESOLUTION, BakeRequest  # noqa: E402
-from penumbra.pipeline import blender_compat# noqa: E402
 
 SQUARE_UV = ((0, 0), (1, 0), (1, 1), (0, 1))
 GUARD_IMAGE = "Penumbra Floor shadow"  # the Image a bake of "Floor" would write

@@ -7,14 +7,19 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet  # noqa: E402
-from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
-from penumbra.pipeline import blender_compat, outputs# noqa: E402
-from penumbra.pipeline.validation import BakeError  # noqa: E402
-from penumbra.pipeline.request import BakeRequest  # noqa: E402
-from penumbra.pipeline.camera_job import (  # noqa: E402
-    CONFIG_PALETTE, CameraJob, add_compositor_shadow_multiply, camera_hits, config_colours, gather_camera,
-)
 from penumbra.dev.demo import build_fig7_scene, fig7_occluder_hulls  # noqa: E402
+from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
+from penumbra.pipeline import blender_compat, outputs  # noqa: E402
+from penumbra.pipeline.camera_job import (  # noqa: E402
+    CONFIG_PALETTE,
+    CameraJob,
+    add_compositor_shadow_multiply,
+    camera_hits,
+    config_colours,
+    gather_camera,
+)
+from penumbra.pipeline.request import BakeRequest  # noqa: E402
+from penumbra.pipeline.validation import BakeError  # noqa: E402
 
 W, H = 160, 90
 
@@ -76,7 +81,8 @@ def test_passes_and_outputs(baked):
     assert np.all(a["Depth"][hit] > job.camera.clip_start) and np.all(a["Depth"][~hit] == 1e10)
     # Files: multilayer EXR, config PNG, stats JSON.
     stem = "Scene" if sc.name == "Scene" else outputs.sanitize_name(sc.name)
-    assert sorted(os.listdir(out_dir)) == sorted([f"{stem}_camera.exr", f"{stem}_camera_config.png", f"{stem}_camera_stats.json"])
+    assert sorted(os.listdir(out_dir)) == sorted(
+        [f"{stem}_camera.exr", f"{stem}_camera_config.png", f"{stem}_camera_stats.json"])
     s = out.stats
     for k in ("tests_per_pixel_mean", "tests_per_texel_mean", "seconds_total", "configuration_counts",
               "dominant_configuration_texels", "settings", "seed", "lights", "config_palette"):

@@ -7,8 +7,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 from mathutils import Matrix  # noqa: E402
 
-from penumbra.pipeline import gather# noqa: E402
-from penumbra.pipeline import blender_compat# noqa: E402
+from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -269,8 +268,8 @@ def test_scene_scale():
 
 @pytest.mark.parametrize("light", ["triangle", "square"])
 def test_fig7_demo_scene(light):
-    from penumbra.dev.procedural_scenes import fig7_scene
     from penumbra.dev import demo
+    from penumbra.dev.procedural_scenes import fig7_scene
 
     demo.build_fig7_scene(light)
     warnings = []
@@ -304,8 +303,8 @@ def test_emissive_mesh_with_non_convex_quad_and_star_face():
     dart = [(0, 0, 0), (2, 1, 0), (0, 2, 0), (0.8, 1, 0)]  # reflex corner at (0.8, 1)
     star = [(np.cos(a) + 5, np.sin(a), 0) for a in np.pi / 2 + 4 * np.pi / 5 * np.arange(5)]
     square = [(10, 0, 0), (11, 0, 0), (11, 1, 0), (10, 1, 0)]
-    ob = mesh_object("Dart", dart + star + square, [(0, 1, 2, 3), tuple(range(4, 9)), (9, 10, 11, 12)],
-                     [emission_material(1.0)])
+    mesh_object("Dart", dart + star + square, [(0, 1, 2, 3), tuple(range(4, 9)), (9, 10, 11, 12)],
+                [emission_material(1.0)])
     (light,) = gather.gather_lights(dg())
     sizes = sorted(len(f) for f in light.faces)
     assert sizes.count(4) == 1 and all(s == 3 for s in sizes if s != 4)

@@ -11,12 +11,12 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from penumbra.core.points import raster# noqa: E402
 from penumbra.core.parallel.point_baker import PointSet, bake_points  # noqa: E402
+from penumbra.core.points import raster  # noqa: E402
 from penumbra.core.sources.configurations import CONFIG_NAMES  # noqa: E402
+from penumbra.dev import demo  # noqa: E402
 from penumbra.dev.reference import exact_shadow_factor  # noqa: E402
-from penumbra.pipeline import gather# noqa: E402
-from penumbra.dev import demo# noqa: E402
+from penumbra.pipeline import gather  # noqa: E402
 from penumbra.pipeline.job import TESTS_HISTOGRAM_EDGES  # noqa: E402
 from penumbra.pipeline.lightmap_job import BakeJob  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402

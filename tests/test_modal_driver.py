@@ -2,14 +2,15 @@
 end, cancel half-way (nothing written, no Image changed), the operator's
 script path and the API giving the same pixels."""
 import bpy
+
 import numpy as np
 import pytest
 
 import penumbra
 from penumbra import api
 from penumbra.pipeline import modal_driver  # noqa: F401  (an import error must fail, not skip)
-from penumbra.ui import bake_operator
 from penumbra.pipeline.request import BakeRequest
+from penumbra.ui import bake_operator
 
 NAMES = ("DrvFloor", "DrvBox", "DrvKey")
 

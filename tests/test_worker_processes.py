@@ -17,11 +17,11 @@ import pytest
 
 from penumbra.core.parallel import tasks
 from penumbra.core.parallel.point_baker import PointSet, bake_points
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
 from penumbra.core.parallel.process_pool import ProcessPool, WorkerError
-from penumbra.dev.procedural_scenes import fig7_scene
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
+from penumbra.core.visibility.occluder_bounds import OccluderBounds
+from penumbra.dev.procedural_scenes import fig7_scene
 
 pytest.importorskip("embreex")
 
@@ -72,7 +72,8 @@ spec.loader.exec_module(sys.modules["_bare_core"])
 tasks = importlib.import_module("_bare_core.parallel.tasks")
 payload, task = pickle.load(open({str(inp)!r}, "rb"))
 res = tasks.run_task(payload, task)
-loaded = sorted(m for m, mod in sys.modules.items() if mod is not None and m.split(".")[0] in ("bpy", "mathutils", "penumbra"))
+loaded = sorted(m for m, mod in sys.modules.items()
+                if mod is not None and m.split(".")[0] in ("bpy", "mathutils", "penumbra"))
 pickle.dump((res, loaded), open({str(out)!r}, "wb"))
 """
     subprocess.run([sys.executable, "-I", "-c", script], check=True, timeout=120)
@@ -105,13 +106,13 @@ def test_only_embree_is_rebuilt_in_a_worker():
 bpy = pytest.importorskip("bpy")
 
 from penumbra import api  # noqa: E402
+from penumbra.dev import demo  # noqa: E402
 from penumbra.pipeline import job as bake_job  # noqa: E402
-from penumbra.dev import demo# noqa: E402
+from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
 from penumbra.pipeline.job import Job as SteppedJob  # noqa: E402
 from penumbra.pipeline.lightmap_job import BakeError, BakeJob  # noqa: E402
 from penumbra.pipeline.modal_driver import ModalBakeDriver  # noqa: E402
 from penumbra.pipeline.request import BakeRequest  # noqa: E402
-from penumbra.pipeline.camera_job import CameraJob  # noqa: E402
 
 
 @pytest.fixture

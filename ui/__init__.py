@@ -1,4 +1,6 @@
-"""Every bpy.types class and entry point: scene settings, preferences, panels, the Bake operator and the headless command; ``register`` attaches the settings as ``Scene.penumbra``."""
+"""Every bpy.types class and entry point: scene settings, preferences, panels,
+the Bake operator and the headless command; ``register`` attaches the settings
+as ``Scene.penumbra``."""
 import bpy
 
 from . import bake_operator, cli, panels, precheck_cache, preferences, properties

@@ -23,7 +23,12 @@ from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatPrope
 from ..pipeline import enums, modal_driver
 from ..pipeline.modal_driver import ModalBakeDriver, outcome_summary
 from ..pipeline.request import (
-    DEFAULT_MARGIN, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, MAX_MARGIN, MAX_RESOLUTION, BakeRequest,
+    DEFAULT_MARGIN,
+    DEFAULT_RESOLUTION,
+    DEFAULT_TOLERANCES,
+    MAX_MARGIN,
+    MAX_RESOLUTION,
+    BakeRequest,
 )
 from ..pipeline.validation import BakeError, resolve_output_dir
 from .precheck_cache import cached_precheck
@@ -72,15 +77,17 @@ class PENUMBRA_OT_bake(bpy.types.Operator):
     texel_density: FloatProperty(name="Texels per Metre", default=0.0, min=0.0, options=_SKIP,
                                  description="Size lightmaps by surface area (0 = use Resolution)")
     uv_map: StringProperty(name="UV Map", options=_SKIP, description="UV map to bake into")
-    quality: EnumProperty(name="Quality", items=enums.QUALITY_ITEMS, default=enums.DEFAULT_QUALITY.upper(), options=_SKIP,
-                          description="Tolerance preset")
+    quality: EnumProperty(name="Quality", items=enums.QUALITY_ITEMS, default=enums.DEFAULT_QUALITY.upper(),
+                          options=_SKIP, description="Tolerance preset")
     epsilon: FloatProperty(name="\u03b5", default=DEFAULT_TOLERANCES.epsilon, min=0.001, max=0.999, options=_SKIP,
                            description="Edge tolerance")
-    nu: FloatProperty(name="\u03bd", default=DEFAULT_TOLERANCES.nu, min=0.001, max=0.999, options=_SKIP, description="Gap tolerance")
+    nu: FloatProperty(name="\u03bd", default=DEFAULT_TOLERANCES.nu, min=0.001, max=0.999, options=_SKIP,
+                      description="Gap tolerance")
     mu: FloatProperty(name="\u03bc", default=DEFAULT_TOLERANCES.mu, min=0.001, max=0.999, options=_SKIP,
                       description="Minimum tolerance")
     seed: IntProperty(name="Seed", default=0, min=0, options=_SKIP, description="Random seed")
-    margin: IntProperty(name="Margin", default=DEFAULT_MARGIN, min=0, max=MAX_MARGIN, options=_SKIP, description="Dilation margin in texels")
+    margin: IntProperty(name="Margin", default=DEFAULT_MARGIN, min=0, max=MAX_MARGIN, options=_SKIP,
+                        description="Dilation margin in texels")
     backend: EnumProperty(name="Ray Tracer", items=enums.BACKEND_ITEMS, default=enums.BACKENDS[0], options=_SKIP,
                           description="Visibility backend")
     output_dir: StringProperty(name="Output Folder", subtype="DIR_PATH", options=_SKIP,
