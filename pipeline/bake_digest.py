@@ -33,7 +33,7 @@ import numpy as np
 # Request fields that change no pixel: where things go, how the work is cut.
 NOT_IN_DIGEST = frozenset({
     "objects", "lights", "output_dir", "create_output_dir", "overwrite", "write_images", "stats_path",
-    "chunk_points", "workers", "changed_only", "apply", "save_blend", "unwrap", "resolutions",
+    "chunk_points", "workers", "dask", "tile", "changed_only", "apply", "save_blend", "unwrap", "resolutions",
 })
 
 
