@@ -12,6 +12,7 @@ along rows, so bands never change an answer).
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -19,8 +20,8 @@ import numpy as np
 
 from ..core.parallel.point_baker import PointSet
 from ..core.points import raster
-from . import gather, outputs, validation
-from .job import BakeOutcome, Job
+from . import bake_digest, gather, lightmap_uvs, outputs, scene_lightmaps, validation
+from .job import BakeOutcome, Job, scene_and_depsgraph
 from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
 
@@ -38,6 +39,11 @@ class _Receiver:
     outputs: list  # [(array key, channel names, file name, image name)]
     images: dict = field(default_factory=dict)  # key -> (h, w, C) float32, filled band by band
     mask: np.ndarray = None  # (h, w) texels covered
+    members: list = field(default_factory=list)  # object names baked into this image (an atlas page: several)
+    owner: np.ndarray = None  # (T,) index into members of each triangle
+    bake_members: np.ndarray = None  # changed-only: the members to bake; the others' texels come from the last bake
+    filter_members: np.ndarray = None  # changed-only: members baked only where a changed occluder may shadow them
+    tile: int = 0  # UDIM tile of an atlas page
 
 
 def _resolution_for(request: BakeRequest, rm: gather.ReceiverMesh) -> int:
@@ -72,11 +78,37 @@ def _channel_outputs(request: BakeRequest, obj_name: str, light_names: list):
 class LightmapJob(Job):
     """Lightmaps of the request's receivers."""
 
+    _unwrapped: list = []  # meshes given a Lightmap UV map by this job (taken back if it is refused)
+    _uv_layouts: dict = {}  # geometry key -> the UVs of the meshes it unwrapped (written for changed-only)
+    _changed_bounds = None  # changed-only: boxes over the occluder triangles that changed since the last bake
+    plan = None  # scene_lightmaps.Plan: the images to bake (receivers or atlas pages) and what changed-only skips
+
+    def __init__(self, context_or_scene, request: BakeRequest):
+        try:
+            super().__init__(context_or_scene, request)
+        except BaseException:
+            lightmap_uvs.remove_lightmaps(self._unwrapped)  # a refused bake leaves the file as it was
+            raise
+
     def _check_targets(self) -> None:
         self._objects, problems = validation.receiver_problems(self.scene, self.request, self.view_layer)
         validation.raise_errors(problems, self.warnings)
 
     def _gather_targets(self, depsgraph) -> None:
+        self._uv_layouts = {}
+        if self.request.unwrap:
+            cache = {}
+            folder = validation.resolve_output_dir(self.request.output_dir)
+            if self.request.changed_only and folder and not folder.startswith("//"):
+                cache = scene_lightmaps.read_uv_cache(
+                    os.path.join(folder, scene_lightmaps.uv_cache_name(self.scene.name)))
+            try:
+                self._unwrapped, self._uv_layouts = scene_lightmaps.unwrap(self.view_layer, self._objects,
+                                                                           self.request, cache)
+            except lightmap_uvs.UnwrapError as exc:
+                raise BakeError(str(exc)) from None
+            if self._unwrapped:  # the evaluated meshes must have the new map
+                depsgraph = scene_and_depsgraph(self.scene)[2]
         self._meshes = []
         for obj in self._objects:
             try:
@@ -84,34 +116,59 @@ class LightmapJob(Job):
             except ValueError as exc:
                 raise BakeError(str(exc)) from None
 
+    def _check_scene(self, vertices, triangles) -> None:
+        self._occluders_for_digest = (vertices, triangles)
+
+    def _targets(self) -> list:
+        """The images to bake (each receiver, or each atlas page), planned
+        once: the receivers' UVs checked, the atlas laid out, the digests
+        compared for changed-only (``scene_lightmaps.plan_targets``)."""
+        if self.plan is None:
+            for obj, rm in zip(self._objects, self._meshes):
+                validation.raise_errors(validation.uv_problems(obj.name, rm.uv_map, rm.uv))
+            try:
+                self.plan = scene_lightmaps.plan_targets(self, self.request, self._objects, self._meshes,
+                                                         *self._occluders_for_digest, _resolution_for)
+            except (ValueError, OSError) as exc:
+                raise BakeError(str(exc)) from None
+            if self.plan.previous_overwrite:  # changed-only replaces the files it re-bakes
+                self.request = scene_lightmaps.replace_overwrite(self.request)
+        return self.plan.targets
+
     def _point_count(self) -> int:
-        return sum(_resolution_for(self.request, rm) ** 2 for rm in self._meshes)
+        return sum(t.resolution ** 2 for t in self._targets())
 
     def _plan_bands(self) -> list:
         request = self.request
         self.receivers: list = []
         bands = []
-        for obj, rm in zip(self._objects, self._meshes):
-            res = _resolution_for(request, rm)
-            # An estimate is enough for the warning; capped so a 16k bake does
-            # not rasterise its whole map just to count overlaps.
-            problems = validation.uv_problems(obj.name, rm.uv_map, rm.uv)
-            if not problems:
+        for t in self._targets():
+            rm, res = t.mesh, t.resolution
+            if t.page < 0:
+                # An estimate is enough for the warning; capped so a 16k bake does
+                # not rasterise its whole map just to count overlaps.
                 grid = min(res, OVERLAP_GRID_MAX)
-                problems = validation.uv_problems(obj.name, rm.uv_map, rm.uv,
-                                                  raster.uv_overlap_fraction(rm.uv, (grid, grid)))
-            validation.raise_errors(problems, self.warnings)
+                validation.raise_errors(validation.uv_problems(t.name, rm.uv_map, rm.uv,
+                                                               raster.uv_overlap_fraction(rm.uv, (grid, grid))),
+                                        self.warnings)
             rows = max(1, self.band_points // res)
-            bands += [(obj.name, (r0, min(res, r0 + rows))) for r0 in range(0, res, rows)]
+            bands += [(t.name, (r0, min(res, r0 + rows))) for r0 in range(0, res, rows)]
             outs = [(key, chans, f"{stem}.{request.file_format}", f"Penumbra {key.replace('/', ' ')}")
-                    for key, chans, stem in _channel_outputs(request, obj.name, self.light_names)]
-            self.receivers.append(_Receiver(obj.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs))
+                    for key, chans, stem in scene_lightmaps.channel_outputs(
+                        t, _channel_outputs(request, t.base_name, self.light_names), self.scene.name)]
+            self.receivers.append(_Receiver(t.name, rm, res, raster.triangle_islands(rm.uv, rm.positions), outs,
+                                            members=t.members, owner=t.owner, bake_members=t.bake_members,
+                                            filter_members=t.filter_members, tile=t.tile))
         self._by_name = {r.name: r for r in self.receivers}
         self._meshes = None
         return bands
 
     def _outputs(self):
         files = {key: name for r in self.receivers for (key, _, name, _) in r.outputs}
+        if self._uv_layouts:  # the unwrap's layouts, reused by a changed-only bake
+            files["lightmap_uvs"] = scene_lightmaps.uv_cache_name(self.scene.name)
+        if scene_lightmaps.records_occluders(self.request):  # what moved, for the next changed-only bake
+            files["occluders"] = scene_lightmaps.occluders_name(self.scene.name)
         images = [image for r in self.receivers for (_, _, _, image) in r.outputs]
         return files, images
 
@@ -124,6 +181,20 @@ class LightmapJob(Job):
         self.seconds["rasterize"] = self.seconds.get("rasterize", 0.0) + time.perf_counter() - t0
         if r.mask is None:
             self._allocate(r)
+        if r.bake_members is not None:
+            # Every covered texel counts for the margin; only the changed members' are baked,
+            # and of the members only shadowed by what changed, the texels it may shadow.
+            r.mask[tex.xy[:, 1], tex.xy[:, 0]] = True
+            keep = np.isin(r.owner[tex.face], r.bake_members)
+            if r.filter_members is not None and len(r.filter_members):
+                cand = np.flatnonzero(np.isin(r.owner[tex.face], r.filter_members) & ~keep)
+                if len(cand):
+                    if self._changed_bounds is None:
+                        self._changed_bounds = scene_lightmaps.changed_occluder_bounds(
+                            self.plan, self.settings.segment_epsilon)
+                    pts = raster.offset_points(tex.points[cand], tex.normals[cand], self.scale)
+                    keep[cand[scene_lightmaps.frusta_meet(self._changed_bounds, pts, self.lights)]] = True
+            tex = scene_lightmaps.select_texels(tex, scene_lightmaps.whole_runs(tex.prev, keep))
         pts = raster.offset_points(tex.points, tex.normals, self.scale)
         return PointSet(pts, tex.normals, tex.query_ids, tex.prev), tex
 
@@ -132,8 +203,13 @@ class LightmapJob(Job):
         covers keep the fill value until the margin is dilated)."""
         r.mask = np.zeros((r.resolution, r.resolution), dtype=bool)
         fill = 0.0 if self.request.mode == "irradiance" else 1.0
+        base = None
+        if r.bake_members is not None:  # changed-only: the unchanged members' texels from the last bake
+            base = scene_lightmaps.previous_pixels(
+                [(key, chans, self.paths[key]) for key, chans, _, _ in r.outputs], r.resolution)
         for key, chans, _, _ in r.outputs:
-            r.images[key] = np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32)
+            r.images[key] = (base[key].astype(np.float32) if base is not None else
+                             np.full((r.resolution, r.resolution, len(chans)), fill, dtype=np.float32))
 
     def _scatter(self, target, band, tex, res) -> None:
         r = self._by_name[target]
@@ -165,7 +241,10 @@ class LightmapJob(Job):
             for key, _, _, _ in r.outputs:
                 # Dilate the margin so mip-maps and bilinear filtering do not bleed.
                 mask = r.mask if r.mask is not None else np.zeros((r.resolution, r.resolution), dtype=bool)
-                arrays[key] = np.ascontiguousarray(raster.dilate(r.images[key], mask, self.request.margin))
+                dilated = raster.dilate(r.images[key], mask, self.request.margin)
+                if self.request.fix_seams:
+                    dilated = scene_lightmaps.blend_seams(dilated, r.mesh, self.request.mode)
+                arrays[key] = np.ascontiguousarray(dilated)
             r.images = {}
         return arrays
 
@@ -185,6 +264,13 @@ class LightmapJob(Job):
                 outputs.write_image_file(path, outcome.arrays[key], req.file_format, channel_names=chans,
                                          half=req.half_float, bit_depth=req.png_bit_depth, overwrite=req.overwrite)
                 outcome.files.append(path)
+        if "occluders" in self.paths:
+            bake_digest.write_triangles(self.paths["occluders"], self.plan.occluder_rows)
+            outcome.files.append(self.paths["occluders"])
+        if "lightmap_uvs" in self.paths:
+            scene_lightmaps.write_uv_cache(self.paths["lightmap_uvs"], self._uv_layouts)
+            outcome.files.append(self.paths["lightmap_uvs"])
+        scene_lightmaps.after_bake(self, outcome)  # atlas placements, material hookup, --save-blend
 
     def _stats_extra(self) -> dict:
         receivers = []
@@ -198,7 +284,7 @@ class LightmapJob(Job):
                 "tests_per_texel_mean": t.tests_sum / texels if texels else 0.0,
                 "files": [self.paths[key] for (key, _, _, _) in r.outputs if key in self.paths],
             })
-        return {"receivers": receivers}
+        return {"receivers": receivers, **scene_lightmaps.stats(self, _channel_outputs)}
 
 
 BakeJob = LightmapJob  # the name scripts and benchmarks know it by

@@ -211,6 +211,8 @@ def precheck(scene, request: BakeRequest) -> list:
         if _has_active_modifiers(obj):
             continue  # its triangles are known only after evaluation; the bake checks them
         uv_layers = obj.data.uv_layers
+        if request.unwrap and gather.DEFAULT_UV_MAP not in uv_layers:
+            continue  # the bake unwraps it first; its UVs are checked then
         layer = uv_layers[request.uv_map] if request.uv_map else uv_layers.get(gather.default_uv_map(obj.data))
         problems.extend(_receiver_geometry_problems(obj, layer, request))
     return problems

@@ -28,6 +28,7 @@ MAX_WORKERS = 64
 DEFAULT_OUTPUT_DIR = "//lightmaps/"  # the panel's default: next to the .blend
 DEFAULT_TOLERANCES = Settings.preset(DEFAULT_QUALITY)  # the tolerances (epsilon, nu, mu) a new scene starts with
 DEFAULT_UV_MAP = "Lightmap"  # the UV map baked into when none is named and the mesh has it
+MIN_ATLAS_SIZE = 16  # texels a side of an atlas page
 
 
 @dataclass
@@ -64,6 +65,13 @@ class BakeRequest:
     camera: bool = False  # bake the camera pass instead of lightmaps
     chunk_points: int | None = None  # work unit; never changes the result; None = the preference
     workers: int | None = None  # worker processes baking chunks (Embree only); 0 = all cores, 1 = in this process alone
+    # Lightmapping around the bake (pipeline/lightmap_uvs, atlas, material_hookup, bake_digest):
+    unwrap: bool = False  # give receivers without a "Lightmap" UV map one (Smart UV Project)
+    atlas_size: int = 0  # > 0: pack every receiver into shared atlas pages of this many texels a side
+    apply: bool = False  # wire the lightmaps into the receivers' materials after the bake
+    save_blend: str = ""  # save the baked, hooked-up file here (never over the opened file)
+    changed_only: bool = False  # skip receivers whose digest matches the previous bake's stats
+    fix_seams: bool = True  # blend the texels on both sides of UV seams so no line shows
     # Bake the chunks on a Dask cluster: "tcp://HOST:PORT", or "local:N" for N
     # worker processes here; "" = this machine's cores; None = the preference.
     dask: str | None = None

@@ -17,7 +17,7 @@ from ..core.points import raster
 from ..core.settings import Settings
 from . import outputs
 from .enums import BACKENDS, FORMATS, MODES
-from .request import MAX_MARGIN, MAX_RESOLUTION, MAX_WORKERS, BakeRequest
+from .request import DEFAULT_UV_MAP, MAX_MARGIN, MAX_RESOLUTION, MAX_WORKERS, MIN_ATLAS_SIZE, BakeRequest
 
 UV_OVERLAP_WARN = 0.001  # warn when more than 0.1 % of a receiver's texels are claimed twice
 SHADOWMASK_LIGHTS = 4  # one light per RGBA channel
@@ -72,6 +72,15 @@ def validate_request(request: BakeRequest) -> None:
         raise BakeError(f"workers must be 0 (automatic) or a process count up to {MAX_WORKERS}, got {request.workers!r}")
     if not (isinstance(request.light_threshold, (int, float)) and 0.0 <= request.light_threshold < 1.0):
         raise BakeError(f"light threshold must be a fraction in [0, 1), got {request.light_threshold!r}")
+    if not isinstance(request.atlas_size, (int, np.integer)) or not (
+            request.atlas_size == 0 or MIN_ATLAS_SIZE <= request.atlas_size <= MAX_RESOLUTION):
+        raise BakeError(f"atlas size must be 0 (no atlas) or {MIN_ATLAS_SIZE}..{MAX_RESOLUTION} texels, "
+                        f"got {request.atlas_size!r}")
+    if request.unwrap and request.uv_map not in ("", DEFAULT_UV_MAP):
+        raise BakeError(f"unwrapping makes the {DEFAULT_UV_MAP!r} UV map and bakes into it; "
+                        f"leave the UV map ({request.uv_map!r}) empty")
+    if request.save_blend and not request.apply:
+        raise BakeError("saving a copy of the file is for the lightmaps wired in: turn on apply")
     settings_from_request(request)
 
 
@@ -187,6 +196,13 @@ def receiver_problems(scene, request: BakeRequest, view_layer) -> tuple[list, li
                                       "lightmaps need a mesh with a UV map"))
         elif scene.objects.get(obj.name) is None:
             problems.append(("ERROR", f"receiver {obj.name!r} is not in scene {scene.name!r}"))
+        elif request.unwrap and DEFAULT_UV_MAP not in obj.data.uv_layers and len(obj.data.polygons) == 0:
+            problems.append(("ERROR", f"cannot unwrap receiver {obj.name!r}: its mesh {obj.data.name!r} has no faces"))
+        elif request.unwrap and DEFAULT_UV_MAP not in obj.data.uv_layers:
+            # The bake gives it its Lightmap map (lightmap_uvs); nothing to check yet.
+            if not obj.visible_get(view_layer=view_layer):
+                problems.append(("WARNING", f"receiver {obj.name!r} is hidden; it will be baked anyway"))
+            objs.append(obj)
         elif len(obj.data.uv_layers) == 0:
             problems.append(("ERROR", f"receiver {obj.name!r} has no UV map; add one and unwrap it"))
         elif request.uv_map and request.uv_map not in obj.data.uv_layers:
