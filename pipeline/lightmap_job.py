@@ -221,7 +221,7 @@ class LightmapJob(Job):
     def _values(self, r: _Receiver, res) -> dict:
         """Per-texel values (N, C) of each output of ``r`` from a band's result."""
         out = {}
-        for key, chans, _, _ in r.outputs:
+        for key, _chans, _, _ in r.outputs:
             if self.request.mode == "irradiance":
                 values = res.irradiance()
             elif self.request.mode == "shadowmask":

@@ -32,7 +32,10 @@ def _mesh_world_triangles(obj, polygons: bool = True):
     nv = len(mesh.vertices)
     co = np.empty(nv * 3, dtype=np.float32)
     position = mesh.attributes.get("position")
-    (position.data if position is not None else mesh.vertices).foreach_get("vector" if position is not None else "co", co)
+    if position is not None:
+        position.data.foreach_get("vector", co)
+    else:
+        mesh.vertices.foreach_get("co", co)
     tris = mesh.loop_triangles
     if len(tris) == 0 and len(mesh.polygons):
         mesh.calc_loop_triangles()
@@ -84,7 +87,8 @@ def _light_problems(obj, label, memo):
         m = np.array(obj.matrix_world, dtype=np.float64).reshape(4, 4)
         area = a * b * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
         if not (area > 0.0 and _m.isfinite(area)):
-            return False, [("WARNING", f"light {label!r} has zero area (size {a:g} x {b:g} with its scale); it is skipped")]
+            return False, [("WARNING", f"light {label!r} has zero area (size {a:g} x {b:g} with its scale); "
+                                       "it is skipped")]
         colour = blender_compat.light_colour(light)
         if not np.any(colour * float(light.energy) > 0.0):
             return False, [("WARNING", f"light {label!r} has zero emission (power or colour is 0); it is skipped")]
@@ -187,7 +191,8 @@ def precheck(scene, request: BakeRequest) -> list:
         if msg:
             problems.append(("ERROR", msg))
 
-    view_layer = bpy.context.view_layer if bpy.context.scene == scene and bpy.context.view_layer else scene.view_layers[0]
+    current = bpy.context.scene == scene and bpy.context.view_layer
+    view_layer = bpy.context.view_layer if current else scene.view_layers[0]
     include = set(request.lights) if request.lights else None
     usable, matched, light_notes, memo = [], set(), [], {}
     for obj, parent in _light_candidates(scene, view_layer):

@@ -69,7 +69,8 @@ def validate_request(request: BakeRequest) -> None:
     if request.chunk_points < 1:
         raise BakeError("chunk_points must be at least 1")
     if not isinstance(request.workers, (int, np.integer)) or not 0 <= request.workers <= MAX_WORKERS:
-        raise BakeError(f"workers must be 0 (automatic) or a process count up to {MAX_WORKERS}, got {request.workers!r}")
+        raise BakeError(f"workers must be 0 (automatic) or a process count up to {MAX_WORKERS}, "
+                        f"got {request.workers!r}")
     if not (isinstance(request.light_threshold, (int, float)) and 0.0 <= request.light_threshold < 1.0):
         raise BakeError(f"light threshold must be a fraction in [0, 1), got {request.light_threshold!r}")
     if not isinstance(request.atlas_size, (int, np.integer)) or not (

@@ -96,6 +96,8 @@ CASES = {
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_lamp_matches_cycles(case):
     kind, cls, props = CASES[case]
+    if "normalize" in props and not blender_compat.has_light_exposure():
+        pytest.skip("this Blender's lights have no Normalize switch")
     scene, floor, img = _floor()
     _lamp(scene, kind, **props)
     warnings = []

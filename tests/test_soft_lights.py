@@ -54,16 +54,24 @@ def _lights():
 
 # sha256 (first 16 hex digits) of shadowed, unshadowed, tests and config bytes, and the total test
 # count, of the Fig. 7 floor at 20^2 computed with main's code before point, spot and sun lamps existed
-# (commit 6a989f0; the paper preset's also at 19c0529, before main's change of the subdivision rule).
+# (commit 6a989f0; the paper preset's also at 19c0529, before main's change of the subdivision rule),
+# per numpy version: numpy's vectorised maths differ in the last bit between releases (the old code
+# gives these same hashes under each).
 FIG7_PINNED = {
-    ("triangle", "standard", True): ("85940f455a6f82f9", 6838),
-    ("square", "paper", False): ("0f68523ba24d2c7a", 11960),
-    ("square", "standard", True): ("6292a4f59cb6737d", 14689),
+    "1.26": {("triangle", "standard", True): ("85940f455a6f82f9", 6838),
+             ("square", "paper", False): ("0f68523ba24d2c7a", 11960),
+             ("square", "standard", True): ("6292a4f59cb6737d", 14689)},
+    "2.5": {("triangle", "standard", True): ("6a341fd83e8b8f33", 6838),
+            ("square", "paper", False): ("2dfc92e24a7a03e6", 11960),
+            ("square", "standard", True): ("124c2a523f6b4c1f", 14689)},
 }
+NUMPY = ".".join(np.__version__.split(".")[:2])
 
 
-@pytest.mark.parametrize("key", sorted(FIG7_PINNED))
+@pytest.mark.parametrize("key", sorted(FIG7_PINNED["1.26"]))
 def test_uniform_polygon_lights_give_the_same_bytes_as_before(key):
+    if NUMPY not in FIG7_PINNED:
+        pytest.skip(f"no bytes pinned for numpy {NUMPY} (pinned: {', '.join(FIG7_PINNED)})")
     light, preset, with_bounds = key
     sc = fig7_scene(light)
     pts, nrm, q, prev = sc.floor_grid(20)
@@ -73,7 +81,7 @@ def test_uniform_polygon_lights_give_the_same_bytes_as_before(key):
                     occluder_bounds=OccluderBounds(verts, tris) if with_bounds else None)
     h = hashlib.sha256(r.shadowed.tobytes() + r.unshadowed.tobytes() + r.tests.tobytes()
                        + r.config.tobytes()).hexdigest()
-    assert (h[:16], int(r.tests.sum())) == FIG7_PINNED[key]
+    assert (h[:16], int(r.tests.sum())) == FIG7_PINNED[NUMPY][key]
 
 
 # --- Unoccluded: exact.

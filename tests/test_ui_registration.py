@@ -1,10 +1,11 @@
 """Registering Penumbra's UI: Scene.penumbra, presets, panels, preferences."""
 import bpy
+
 import pytest
 
 import penumbra
-from penumbra.ui import panels, precheck_cache, preferences, properties
 from penumbra.pipeline import blender_compat
+from penumbra.ui import panels, precheck_cache, preferences, properties
 
 PANEL_NAMES = [c.__name__ for c in panels.classes if issubclass(c, bpy.types.Panel)]
 
@@ -44,8 +45,8 @@ def test_quality_preset_sets_tolerances(registered):
     try:
         # The enum is derived from core.settings' one table of presets.
         assert [i[0] for i in properties.QUALITY_ITEMS] == ["DRAFT", "PAPER", "STANDARD", "HIGH", "CUSTOM"]
-        for name, expected in (("HIGH", (0.02, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)), ("PAPER", (0.05, 0.25, 0.333)),
-                               ("STANDARD", (0.05, 0.25, 0.333))):
+        for name, expected in (("HIGH", (0.02, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)),
+                               ("PAPER", (0.05, 0.25, 0.333)), ("STANDARD", (0.05, 0.25, 0.333))):
             s.quality = name
             assert (s.epsilon, s.nu, s.mu) == pytest.approx(expected, abs=1e-6)
             assert s.quality == name
@@ -187,7 +188,8 @@ class _Layout:
 
     def __getattr__(self, name):
         def call(*args, **kw):
-            self.log.append((name, args[1] if name == "prop" and len(args) > 1 else (args[0] if args else kw.get("text"))))
+            label = args[1] if name == "prop" and len(args) > 1 else (args[0] if args else kw.get("text"))
+            self.log.append((name, label))
             return self
         return call
 
@@ -201,7 +203,8 @@ def test_panel_draw_functions_run(registered, source, mode):
     s.receivers_source, s.resolution_mode = source, mode
     try:
         log = []
-        for fn in (panels.draw_main, panels.draw_lights, panels.draw_receivers, panels.draw_quality, panels.draw_output):
+        for fn in (panels.draw_main, panels.draw_lights, panels.draw_receivers, panels.draw_quality,
+                   panels.draw_output):
             fn(_Layout(log), bpy.context)
         names = {a for _, a in log}
         assert "penumbra.bake" in names and "penumbra.refresh_lights" in names

@@ -24,11 +24,15 @@ from ..core.settings import DEFAULT_QUALITY, Settings
 from ..pipeline import enums
 from ..pipeline.gather import light_kind
 from ..pipeline.request import (
-    DEFAULT_MARGIN, DEFAULT_OUTPUT_DIR, DEFAULT_RESOLUTION, DEFAULT_TOLERANCES, MAX_MARGIN,
-    MAX_RESOLUTION, BakeRequest,
+    DEFAULT_MARGIN,
+    DEFAULT_OUTPUT_DIR,
+    DEFAULT_RESOLUTION,
+    DEFAULT_TOLERANCES,
+    MAX_MARGIN,
+    MAX_RESOLUTION,
+    BakeRequest,
 )
 from ..pipeline.validation import resolve_output_dir
-
 
 # --------------------------------------------------------------------------
 # Lights: which scene objects cast light, as the panel's list shows them
@@ -249,7 +253,8 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
         max=MAX_MARGIN,
         soft_max=64,
         subtype="PIXEL",
-        description="How many texels the baked colours are spread past the edges of each UV island, so filtering does not bleed in black",
+        description="How many texels the baked colours are spread past the edges of each UV island, "
+                    "so filtering does not bleed in black",
     )
 
     # --- lights ---
@@ -280,7 +285,8 @@ class PenumbraSceneSettings(bpy.types.PropertyGroup):
     overwrite: BoolProperty(
         name="Overwrite",
         default=False,
-        description="Replace lightmap files that already exist. When off, the bake stops before writing anything if a file would be replaced",
+        description="Replace lightmap files that already exist. "
+                    "When off, the bake stops before writing anything if a file would be replaced",
     )
     # Lightmapping around the bake (pipeline/lightmap_uvs, atlas, material_hookup, bake_digest)
     unwrap: BoolProperty(
