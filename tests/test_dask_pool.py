@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import pytest
+from bake_files import same_file, stats_without_timings
 
 pytest.importorskip("embreex")
 distributed = pytest.importorskip("distributed")
@@ -190,27 +191,6 @@ def test_local_n_starts_and_stops_its_own_cluster():
 LAUNCH = pathlib.Path(__file__).resolve().parents[1] / "tools" / "launch.py"
 
 
-def same_file(a, b) -> bool:
-    """The same bytes, but for the time OpenImageIO stamps into an EXR header
-    (``capDate``, to the second): the file of a bake written at another time."""
-    def blank(data):
-        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
-        at = data.find(tag)
-        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
-    return blank(pathlib.Path(a).read_bytes()) == blank(pathlib.Path(b).read_bytes())
-
-
-def _stats(path):
-    """The stats that must not depend on where the chunks were baked."""
-    st = json.loads(pathlib.Path(path).read_text())
-    for k in ("seconds", "seconds_total"):
-        st.pop(k)
-    st["settings"].pop("workers")
-    for r in st["receivers"]:
-        r["files"] = [os.path.basename(f) for f in r["files"]]
-    return st
-
-
 @pytest.fixture(scope="module")
 def fig7_blend(tmp_path_factory):
     bpy = pytest.importorskip("bpy")
@@ -236,7 +216,8 @@ def test_the_command_line_on_dask_gives_the_bytes_of_a_local_bake(cluster, fig7_
     remote = _bake(fig7_blend, tmp_path / "dask", "--dask", address)
     assert remote.returncode == 0, remote.stderr
     assert same_file(tmp_path / "local" / "Floor_shadow.exr", tmp_path / "dask" / "Floor_shadow.exr")
-    assert _stats(tmp_path / "local" / "Scene_stats.json") == _stats(tmp_path / "dask" / "Scene_stats.json")
+    assert stats_without_timings(tmp_path / "local" / "Scene_stats.json") == (
+        stats_without_timings(tmp_path / "dask" / "Scene_stats.json"))
     assert json.loads((tmp_path / "dask" / "Scene_stats.json").read_text())["settings"]["workers"] == 2
 
 

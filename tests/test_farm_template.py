@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+from bake_files import same_file, stats_without_timings
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "farm" / "penumbra_bake.openjd.yaml"
@@ -89,26 +90,6 @@ def test_the_flamenco_job_type_compiles_to_tiles_and_a_merge(tmp_path):
 LAUNCH = ROOT / "tools" / "launch.py"
 
 
-def same_file(a, b) -> bool:
-    """The same bytes, but for the time OpenImageIO stamps into an EXR header
-    (``capDate``, to the second): the file of a bake written at another time."""
-    def blank(data):
-        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
-        at = data.find(tag)
-        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
-    return blank(pathlib.Path(a).read_bytes()) == blank(pathlib.Path(b).read_bytes())
-
-
-def _stats(path):
-    st = json.loads(pathlib.Path(path).read_text())
-    for k in ("seconds", "seconds_total"):
-        st.pop(k)
-    st["settings"].pop("workers")
-    for r in st["receivers"]:
-        r["files"] = [os.path.basename(f) for f in r["files"]]
-    return st
-
-
 def test_openjd_run_of_the_template_gives_the_bytes_of_a_local_bake(tmp_path):
     """The demo scene, its bake settings saved in the .blend (as a studio
     would), baked by ``openjd run`` (2 tile tasks, then the merge) and by one
@@ -151,5 +132,6 @@ exec "{sys.executable}" "{LAUNCH}" "$@"
                            capture_output=True, text=True, timeout=600)
     assert local.returncode == 0, local.stderr
     assert same_file(farm / "Floor_shadow.exr", one / "Floor_shadow.exr")
-    assert _stats(farm / "Scene_stats.json") == _stats(one / "Scene_stats.json")
-    assert _stats(one / "Scene_stats.json")["receivers"][0]["resolution"] == [96, 96]  # the saved settings
+    assert stats_without_timings(farm / "Scene_stats.json") == stats_without_timings(one / "Scene_stats.json")
+    # the saved settings
+    assert stats_without_timings(one / "Scene_stats.json")["receivers"][0]["resolution"] == [96, 96]

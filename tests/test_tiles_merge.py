@@ -5,11 +5,11 @@ seed: the merged files must be the same bytes, the stats the same numbers
 (all but the timings). Partials that do not belong together are refused,
 naming the file, and nothing is written.
 """
-import json
 import os
 
 import numpy as np
 import pytest
+from bake_files import same_file, stats_without_timings
 
 bpy = pytest.importorskip("bpy")
 
@@ -26,25 +26,6 @@ def _request(out, **kw):
     # chunk_points 1024 at 64²: bands of 16 rows, which the tiles of 3 cut.
     return BakeRequest(**{"objects": ["Floor"], "resolution": RES, "write_images": False, "seed": 3,
                           "chunk_points": 1024, "workers": 1, "output_dir": str(out), **kw})
-
-
-def same_file(a, b) -> bool:
-    """The same bytes, but for the time OpenImageIO stamps into an EXR header
-    (``capDate``, to the second): the file of a bake written at another time."""
-    def blank(data):
-        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
-        at = data.find(tag)
-        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
-    return blank(open(a, "rb").read()) == blank(open(b, "rb").read())
-
-
-def _stats_without_timings(path):
-    st = json.loads(open(path).read())
-    st.pop("seconds"), st.pop("seconds_total")
-    st["settings"].pop("workers")
-    for r in st["receivers"]:
-        r["files"] = [os.path.basename(f) for f in r["files"]]
-    return st
 
 
 def _bake_tiles(out, n, **kw):
@@ -71,7 +52,7 @@ def test_tiles_merge_to_the_bytes_of_a_whole_bake(whole, tmp_path):
     outcome = MergeJob(bpy.context, paths).run()
     assert sorted(os.path.basename(f) for f in outcome.files) == ["Floor_shadow.exr", "Scene_stats.json"]
     assert same_file(tmp_path / "Floor_shadow.exr", whole / "Floor_shadow.exr")
-    assert _stats_without_timings(tmp_path / "Scene_stats.json") == _stats_without_timings(whole / "Scene_stats.json")
+    assert stats_without_timings(tmp_path / "Scene_stats.json") == stats_without_timings(whole / "Scene_stats.json")
 
 
 def test_a_tile_holds_exactly_its_rows_of_the_whole_bake(whole, tmp_path):
