@@ -259,6 +259,10 @@ def write_image_file(path, pixels, fmt: str = "exr", channel_names=None, half: b
         spec = oiio.ImageSpec(w, h, c, oiio.HALF if half else oiio.FLOAT)
         spec.channelnames = channel_names
         spec.attribute("compression", "zip")
+        # OpenImageIO stamps the write time into every EXR (capDate) unless
+        # told a DateTime; an empty one keeps two bakes of the same scene,
+        # settings and seed byte-identical (the stats JSON says when it ran).
+        spec.attribute("DateTime", "")
         writer_name = "openexr"
     else:
         spec = oiio.ImageSpec(w, h, c, oiio.UINT8 if bit_depth == 8 else oiio.UINT16)

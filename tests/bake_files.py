@@ -1,19 +1,14 @@
 """Comparing the files of two bakes of the same scene, settings and seed
-(tiles and merge, Dask, the farm template): equal but for what records when
-and where a bake ran."""
+(tiles and merge, Dask, the farm template): the same image bytes, and stats
+equal but for what records how long and where a bake ran."""
 import json
 import os
 import pathlib
 
 
 def same_file(a, b) -> bool:
-    """The same bytes, but for the time OpenImageIO stamps into an EXR header
-    (``capDate``, to the second): the file of a bake written at another time."""
-    def blank(data):
-        tag = b"capDate\x00string\x00\x13\x00\x00\x00"
-        at = data.find(tag)
-        return data if at < 0 else data[:at + len(tag)] + b"?" * 19 + data[at + len(tag) + 19:]
-    return blank(pathlib.Path(a).read_bytes()) == blank(pathlib.Path(b).read_bytes())
+    """The same bytes (image files carry no write time)."""
+    return pathlib.Path(a).read_bytes() == pathlib.Path(b).read_bytes()
 
 
 def stats_without_timings(path) -> dict:

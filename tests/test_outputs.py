@@ -3,6 +3,7 @@ depths, channel names), atomic writes, overwrite refusal, name sanitising,
 output planning and Image datablocks."""
 import json
 import os
+import time
 
 import numpy as np
 import pytest
@@ -41,6 +42,22 @@ def test_exr_round_trip_orientation_and_channel_names(tmp_path):
     assert {str(c.pixels.dtype) for c in chans.values()} == {"float16"}
     assert outputs.read_image_file(half, with_formats=True)[2] == ("half",) * 3
     assert no_temp_files(tmp_path)
+
+
+@pytest.mark.parametrize("writer", outputs.IMAGE_WRITERS)
+@pytest.mark.parametrize("fmt", ["exr", "png"])
+def test_the_same_pixels_written_twice_are_the_same_bytes(tmp_path, fmt, writer):
+    # A second later, too: no write time in the file (OpenImageIO's EXR
+    # writer stamps one unless told otherwise).
+    pytest.importorskip("bpy")
+    if writer == "oiio" and outputs.image_writer() != "oiio":
+        pytest.skip("this Blender's Python has no OpenImageIO")
+    img = gradient(c=3)
+    a = outputs.write_image_file(tmp_path / f"a.{fmt}", img, fmt, writer=writer)
+    time.sleep(1.1)
+    b = outputs.write_image_file(tmp_path / f"b.{fmt}", img, fmt, writer=writer)
+    assert a.read_bytes() == b.read_bytes()
+    assert np.array_equal(outputs.read_image_file(a)[0], outputs.read_image_file(b)[0])
 
 
 @pytest.mark.parametrize("depth", [8, 16])
