@@ -296,7 +296,8 @@ def _visible_form_factor(points, normals, face_poly, shadows, o, u, w):
 
     visible = shapely.difference(face_poly, shadows)
     parts, owner = shapely.get_parts(visible, return_index=True)
-    is_poly = shapely.get_type_id(parts) == shapely.GeometryType.POLYGON
+    # A face hidden from a point leaves an empty polygon: no ring to integrate.
+    is_poly = (shapely.get_type_id(parts) == shapely.GeometryType.POLYGON) & ~shapely.is_empty(parts)
     parts, owner = parts[is_poly], owner[is_poly]
     rings = [shapely.get_exterior_ring(parts)]
     owners = [owner]

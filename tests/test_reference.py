@@ -181,3 +181,11 @@ def test_two_sided_light_random_points_and_clipped_occluders():
     est, _, _ = ref.stratified_estimate(pts, nrm, two, vis, 4096, seed=1)
     assert np.abs(est - sh).max() < 5e-4
     assert np.any(sh < 0.9 * un)  # some shadowing actually happens
+
+
+def test_a_light_hidden_from_every_point_is_zero_not_an_error():
+    # A slab wider than the light, between it and every point: nothing visible.
+    slab = np.array([[x, y, z] for x in (-3, 3) for y in (-3, 3) for z in (1.0, 1.5)], dtype=float)
+    pts, nrm = floor_points([0.0, 0.3])
+    un, sh = ref.exact_form_factor(pts, nrm, LIGHT, [slab])
+    assert np.all(un > 0.1) and np.array_equal(sh, np.zeros(2))
