@@ -33,21 +33,44 @@ class Stream(IntEnum):
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
-    x = x ^ (x >> _S30)
-    x = x * _M1
-    x = x ^ (x >> _S27)
-    x = x * _M2
-    return x ^ (x >> _S31)
+    x = x ^ (x >> _S30)  # a new array: the in-place steps below never touch the caller's
+    x *= _M1
+    x ^= x >> _S27
+    x *= _M2
+    x ^= x >> _S31
+    return x
+
+
+_MASK = (1 << 64) - 1
+_GOLDEN_INT = int(_GOLDEN)
+
+
+def _mix_int(x: int) -> int:
+    """``_mix`` on a Python int (exact modulo 2**64, like uint64 arithmetic)."""
+    x ^= x >> 30
+    x = (x * int(_M1)) & _MASK
+    x ^= x >> 27
+    x = (x * int(_M2)) & _MASK
+    return x ^ (x >> 31)
 
 
 def hash_keys(*keys) -> np.ndarray:
     """Hash broadcastable integer keys into uint64 (wrapping arithmetic)."""
-    h = np.zeros((), dtype=np.uint64)
+    # Scalar keys (seed, stream, step, ...) are mixed in Python integers:
+    # the same modulo-2**64 arithmetic, without numpy's per-operation cost.
+    h = 0
     with np.errstate(over="ignore"):
         for k in keys:
-            k = np.asarray(k).astype(np.int64).astype(np.uint64)
-            h = _mix(h + _GOLDEN + _mix(k + _GOLDEN))
-    return h
+            if np.ndim(k) == 0:
+                mk = (_GOLDEN_INT + _mix_int((int(np.int64(k)) + _GOLDEN_INT) & _MASK)) & _MASK
+                if isinstance(h, int):
+                    h = _mix_int((h + mk) & _MASK)
+                else:
+                    h = _mix(h + np.uint64(mk))
+            else:
+                k = np.asarray(k).astype(np.int64, copy=False).view(np.uint64)
+                h = _mix((np.uint64(h) if isinstance(h, int) else h) + _GOLDEN + _mix(k + _GOLDEN))
+    return np.uint64(h) if isinstance(h, int) else h
 
 
 def uniform(*keys) -> np.ndarray:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..vec3 import cross, dot, take_slots
+
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
 
@@ -49,7 +51,7 @@ def _check(points, normals, polygons, counts):
         raise ValueError("normals contain NaN or infinite components")
     # Only the real vertices have to be finite: padding may hold anything.
     real = np.arange(k)[None, :] < counts_arr[:, None]
-    if not np.all(np.isfinite(polygons[real])):
+    if not np.isfinite(polygons).all() and not np.all(np.isfinite(polygons[real])):
         raise ValueError("polygons contain NaN or infinite coordinates")
     return points, normals, polygons, counts_arr
 
@@ -66,7 +68,7 @@ def _pad_with_last(polygons: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Fill slots >= count with the last real vertex (zero-length edges)."""
     k = polygons.shape[1]
     src = np.minimum(np.arange(k)[None, :], np.maximum(counts - 1, 0)[:, None])
-    return np.take_along_axis(polygons, src[:, :, None], axis=1)
+    return take_slots(polygons, src)
 
 
 def clip_to_hemisphere(points, normals, polygons, counts):
@@ -83,29 +85,47 @@ def clip_to_hemisphere(points, normals, polygons, counts):
     points, normals, polygons, counts = _check(points, normals, polygons, counts)
     n_rows, k = polygons.shape[:2]
     nxt, real = _next_index(k, counts)
-    cur = polygons
-    nex = np.take_along_axis(polygons, nxt[:, :, None], axis=1)
-    d_cur = np.einsum("nkj,nj->nk", cur - points[:, None, :], normals)
-    d_nex = np.take_along_axis(d_cur, nxt, axis=1)
-    in_cur, in_nex = d_cur >= 0.0, d_nex >= 0.0
-    crossing = real & (in_cur != in_nex)
-    # Intersection with the plane; the denominator is non-zero wherever the
-    # edge actually crosses (the two signed distances differ in sign).
-    denom = np.where(crossing, d_cur - d_nex, 1.0)
-    t = np.where(crossing, d_cur / denom, 0.0)
-    hit = cur + t[:, :, None] * (nex - cur)
-    # Each edge emits its start vertex if inside, then the crossing point.
-    emitted = np.stack([cur, hit], axis=2).reshape(n_rows, 2 * k, 3)
-    mask = np.stack([real & in_cur, crossing], axis=2).reshape(n_rows, 2 * k)
-    new_counts = mask.sum(axis=1).astype(np.int64)
-    m = max(k + 1, int(new_counts.max()) if n_rows else 0)
+    d_cur = dot(polygons - points[:, None, :], normals[:, None, :])
+    in_cur = d_cur >= 0.0
+    # Rows wholly above the horizon (most of them) come out as they went in,
+    # padded with their last vertex: only the others are clipped.
+    whole = np.all(in_cur | ~real, axis=1) & (counts > 0)
+    cut = np.flatnonzero(~whole)
+    if cut.size:
+        c_pts, c_cur, c_real, c_d = points[cut], polygons[cut], real[cut], d_cur[cut]
+        c_nxt = nxt[cut]
+        nex = take_slots(c_cur, c_nxt)
+        d_nex = take_slots(c_d, c_nxt)
+        c_in = in_cur[cut]
+        crossing = c_real & (c_in != (d_nex >= 0.0))
+        # Intersection with the plane; the denominator is non-zero wherever the
+        # edge actually crosses (the two signed distances differ in sign).
+        denom = np.where(crossing, c_d - d_nex, 1.0)
+        t = np.where(crossing, c_d / denom, 0.0)
+        hit = c_cur + t[:, :, None] * (nex - c_cur)
+        # Each edge emits its start vertex if inside, then the crossing point.
+        emitted = np.stack([c_cur, hit], axis=2).reshape(cut.size, 2 * k, 3)
+        mask = np.stack([c_real & c_in, crossing], axis=2).reshape(cut.size, 2 * k)
+        cut_counts = mask.sum(axis=1).astype(np.int64)
+    else:
+        cut_counts = np.zeros(0, dtype=np.int64)
+    new_counts = counts.copy()
+    new_counts[cut] = cut_counts
+    m = max(k + 1, int(cut_counts.max()) if cut.size else 0)
     out = np.empty((n_rows, m, 3))
-    out[:] = points[:, None, :]
-    rows, cols = np.nonzero(mask)
-    pos = np.cumsum(mask, axis=1) - 1
-    out[rows, pos[rows, cols]] = emitted[rows, cols]
-    has = new_counts > 0
-    out[has] = _pad_with_last(out[has], new_counts[has])
+    w = np.flatnonzero(whole)
+    if w.size:
+        src = np.minimum(np.arange(m)[None, :], (counts[w] - 1)[:, None])
+        out[w] = take_slots(polygons[w], src)
+    if cut.size:
+        sub = np.empty((cut.size, m, 3))
+        sub[:] = c_pts[:, None, :]
+        rows, cols = np.nonzero(mask)
+        pos = np.cumsum(mask, axis=1) - 1
+        sub[rows, pos[rows, cols]] = emitted[rows, cols]
+        has = cut_counts > 0
+        sub[has] = _pad_with_last(sub[has], cut_counts[has])
+        out[cut] = sub
     return out, new_counts
 
 
@@ -114,15 +134,15 @@ def _lambert_sum(points, normals_unit, polygons, counts):
     k = polygons.shape[1]
     nxt, real = _next_index(k, counts)
     r0 = polygons - points[:, None, :]
-    r1 = np.take_along_axis(r0, nxt[:, :, None], axis=1)
+    r1 = take_slots(r0, nxt)
     # r_{i+1} x r_i (not r_i x r_{i+1}): makes a polygon that is
     # counter-clockwise seen from P (Newell normal towards P) positive.
-    c = np.cross(r1, r0)
+    c = cross(r1, r0)
     c_len = np.linalg.norm(c, axis=2)
     # atan2 of |cross| and dot stays accurate for tiny and near-pi angles.
-    theta = np.arctan2(c_len, np.einsum("nkj,nkj->nk", r0, r1))
+    theta = np.arctan2(c_len, dot(r0, r1))
     ok = real & (c_len > 0.0)
-    cos_u = np.einsum("nkj,nj->nk", c, normals_unit) / np.where(ok, c_len, 1.0)
+    cos_u = dot(c, normals_unit[:, None, :]) / np.where(ok, c_len, 1.0)
     f = np.where(ok, theta * cos_u, 0.0).sum(axis=1) * _INV_2PI
     return np.where(counts >= 3, f, 0.0)
 

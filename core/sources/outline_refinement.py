@@ -27,6 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
+from ..vec3 import cross, dot
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -35,9 +36,11 @@ MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with 
 def _on_edge(x, a, b, tol):
     """(…) bool: x lies on segment a-b (within tol, relative to |ab|)."""
     ab = b - a
-    L2 = np.einsum("...i,...i->...", ab, ab)
-    t = np.einsum("...i,...i->...", x - a, ab) / np.maximum(L2, 1e-300)
-    dist2 = np.einsum("...i,...i->...", x - a - t[..., None] * ab, x - a - t[..., None] * ab)
+    L2 = dot(ab, ab)
+    xa = x - a
+    t = dot(xa, ab) / np.maximum(L2, 1e-300)
+    off = xa - t[..., None] * ab
+    dist2 = dot(off, off)
     return (dist2 <= (tol * tol) * L2) & (t >= -tol) & (t <= 1 + tol)
 
 
@@ -45,30 +48,31 @@ def chord_mask(polys, counts, tri):
     """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
     u, k = polys.shape[:2]
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
-    a = polys
-    b = np.take_along_axis(polys, nxt[:, :, None], axis=1)
-    along = np.zeros((u, k), dtype=bool)
-    for e in range(3):
-        p, q = tri[:, e][:, None], tri[:, (e + 1) % 3][:, None]
-        along |= _on_edge(a, p, q, 1e-7) & _on_edge(b, p, q, 1e-7)
+    # Every vertex against the three triangle edges at once (U, K, 3); an
+    # edge k -> k+1 lies along triangle edge e when both its ends do.
+    p = tri[:, None, :, :]
+    q = tri[:, None, [1, 2, 0], :]
+    on = _on_edge(polys[:, :, None, :], p, q, 1e-7)
+    on_next = np.take_along_axis(on, nxt[:, :, None], axis=1)
+    along = np.any(on & on_next, axis=2)
     real = np.arange(k)[None, :] < counts[:, None]
     return real & ~along & (counts[:, None] >= 3)
 
 
 def _exit_point(c, n, tri):
     """Where the ray c + s n (s > 0) leaves the triangle (c inside it)."""
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    best = np.full(len(c), np.inf)
-    for e in range(3):
-        p, q = tri[:, e], tri[:, (e + 1) % 3]
-        pq = q - p
-        den = np.einsum("ij,ij->i", np.cross(n, pq), normal)
-        ok = np.abs(den) > 1e-300
-        den = np.where(ok, den, 1.0)
-        s = np.einsum("ij,ij->i", np.cross(p - c, pq), normal) / den
-        w = np.einsum("ij,ij->i", np.cross(p - c, n), normal) / den
-        hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
-        best = np.where(hit & (s < best), s, best)
+    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, None, :]
+    # The three edges at once (C, 3, 3): edge e runs p = tri[e] -> q = tri[e + 1].
+    p = tri
+    pq = tri[:, [1, 2, 0]] - p
+    den = dot(cross(n[:, None, :], pq), normal)
+    ok = np.abs(den) > 1e-300
+    den = np.where(ok, den, 1.0)
+    pc = p - c[:, None, :]
+    s = dot(cross(pc, pq), normal) / den
+    w = dot(cross(pc, n[:, None, :]), normal) / den
+    hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
+    best = np.where(hit, s, np.inf).min(axis=1)
     best = np.where(np.isfinite(best), best, 0.0)
     return c + best[:, None] * n
 
@@ -100,7 +104,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
     tests = np.zeros(u, dtype=np.int64)
     minority_visible = np.asarray(minority_visible, dtype=bool)
     odd_apex = np.asarray(odd_apex, dtype=bool)
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
     for level in range(levels):
         k = polys.shape[1]
@@ -111,7 +115,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         nxt = np.where(ck + 1 < counts[cu], ck + 1, 0)
         a, b = polys[cu, ck], polys[cu, nxt]
         c = 0.5 * (a + b)
-        outward = np.cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
+        outward = cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
         real = np.arange(k)[None, :] < counts[:, None]
         # Inward target: the odd vertex where there is one (its visibility is
         # known), else the polygon's centroid (tested).

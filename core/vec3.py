@@ -1,0 +1,45 @@
+"""Cross and dot products of 3-vectors (..., 3) and per-row slot gathers, without numpy's per-call overhead.
+
+The per-light pipeline calls these thousands of times on arrays of a few
+hundred to a few thousand rows, where ``np.cross`` (which moves axes and
+allocates several temporaries, ~35 us a call) and ``np.einsum`` cost more
+than the arithmetic. Both functions here do the same IEEE operations in the
+same order as the calls they replace, so results are bit-identical:
+
+- ``cross``: numpy's ``cross`` computes a1 b2 - a2 b1, a2 b0 - a0 b2,
+  a0 b1 - a1 b0 (one multiply each, then one subtraction);
+- ``dot``: ``einsum("...i,...i->...")`` over a length-3 axis sums the
+  products as (p0 + p2) + p1 (checked for the contiguous, strided and
+  broadcast operands the pipeline uses); writing that order out keeps the
+  bakes' bytes and makes it independent of einsum's SIMD kernels.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (broadcast), as ``np.cross`` computes it."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    out = np.empty(shape, dtype=np.result_type(a, b))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a . b over the last axis (broadcast), as ``einsum("...i,...i->...")`` sums it."""
+    p = a * b
+    return (p[..., 0] + p[..., 2]) + p[..., 1]
+
+
+def take_slots(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[n, idx[n, j]]`` for a (N, K, ...) and idx (N, J): what
+    ``np.take_along_axis(a, idx[:, :, None...], axis=1)`` gives, by one
+    ``np.take`` on flat indices (several times faster on polygon arrays)."""
+    n, k = a.shape[:2]
+    flat = idx + (np.arange(n, dtype=np.intp) * k)[:, None]
+    return np.take(a.reshape((n * k,) + a.shape[2:]), flat, axis=0)
