@@ -56,9 +56,14 @@ def _mix_int(x: int) -> int:
 
 def hash_keys(*keys) -> np.ndarray:
     """Hash broadcastable integer keys into uint64 (wrapping arithmetic)."""
+    return _fold(0, keys)
+
+
+def _fold(h, keys):
+    """Fold ``keys`` into the hash ``h`` (a Python int while every key so
+    far was a scalar, else a uint64 array), one key after the other."""
     # Scalar keys (seed, stream, step, ...) are mixed in Python integers:
     # the same modulo-2**64 arithmetic, without numpy's per-operation cost.
-    h = 0
     with np.errstate(over="ignore"):
         for k in keys:
             if np.ndim(k) == 0:
@@ -73,10 +78,22 @@ def hash_keys(*keys) -> np.ndarray:
     return np.uint64(h) if isinstance(h, int) else h
 
 
+def _to_unit(h) -> np.ndarray:
+    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)
+
+
 def uniform(*keys) -> np.ndarray:
     """Uniform float64 in [0, 1) from broadcastable integer keys.
 
     Convention for the algorithm: ``uniform(seed, query, face, edge, stream, step)``.
     """
-    h = hash_keys(*keys)
-    return (h >> _S11).astype(np.float64) * (1.0 / 9007199254740992.0)
+    return _to_unit(hash_keys(*keys))
+
+
+def uniform_after(prefix, *keys) -> np.ndarray:
+    """``uniform(*first, *keys)`` where ``prefix = hash_keys(*first)``: the
+    hash is a fold over the keys, so a caller that draws many times under
+    the same leading keys (a segment's seed, query, face, edge) hashes them
+    once."""
+    prefix = np.asarray(prefix, dtype=np.uint64)
+    return _to_unit(_fold(prefix if prefix.ndim else int(prefix), keys))

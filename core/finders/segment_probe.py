@@ -27,6 +27,7 @@ class SegmentProbe:
         self.seed = int(seed)
         self.tests = np.zeros(m, dtype=np.int64)
         self.redone = 0  # tests re-spent by TDF's fixed-point rounds (not in ``tests``)
+        self._key_prefix = None  # hash of (seed, query, face, edge) per segment, made at the first draw
 
     def __len__(self):
         return len(self.a)
@@ -45,6 +46,6 @@ class SegmentProbe:
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
-        return rng.uniform(
-            self.seed, self.query[idx], self.face[idx], self.edge[idx], int(stream), step, slot
-        )
+        if self._key_prefix is None:
+            self._key_prefix = rng.hash_keys(self.seed, self.query, self.face, self.edge)
+        return rng.uniform_after(self._key_prefix[idx], int(stream), step, slot)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import cross, dot
+from ..vec3 import cross, dot, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -48,15 +48,17 @@ def chord_mask(polys, counts, tri):
     """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
     u, k = polys.shape[:2]
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
-    # Every vertex against the three triangle edges at once (U, K, 3); an
-    # edge k -> k+1 lies along triangle edge e when both its ends do.
-    p = tri[:, None, :, :]
-    q = tri[:, None, [1, 2, 0], :]
-    on = _on_edge(polys[:, :, None, :], p, q, 1e-7)
-    on_next = np.take_along_axis(on, nxt[:, :, None], axis=1)
-    along = np.any(on & on_next, axis=2)
-    real = np.arange(k)[None, :] < counts[:, None]
-    return real & ~along & (counts[:, None] >= 3)
+    real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
+    # Every real vertex against the three triangle edges at once (R, 3); an
+    # edge k -> k+1 lies along triangle edge e when both its ends do (the
+    # next vertex of a real one is real).
+    ru, rk = np.nonzero(real)
+    on = np.zeros((u, k, 3), dtype=bool)
+    on[ru, rk] = _on_edge(polys[ru, rk][:, None, :], tri[ru], tri[ru][:, [1, 2, 0]], 1e-7)
+    along = np.any(on[ru, rk] & on[ru, nxt[ru, rk]], axis=1)
+    out = np.zeros((u, k), dtype=bool)
+    out[ru, rk] = ~along
+    return out
 
 
 def _exit_point(c, n, tri):
@@ -85,8 +87,8 @@ def _compact(polys, keep, capacity):
     slots = np.arange(capacity)[None, :]
     order = (order[:, :capacity] if order.shape[1] >= capacity
              else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge"))
-    order = np.where(slots < counts[:, None], order, np.take_along_axis(order, last[:, None], axis=1))
-    return np.take_along_axis(polys, order[:, :, None], axis=1), counts
+    order = np.where(slots < counts[:, None], order, order[np.arange(len(order)), last][:, None])
+    return take_slots(polys, order), counts
 
 
 def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd_apex, query, face, key,
@@ -119,7 +121,10 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         real = np.arange(k)[None, :] < counts[:, None]
         # Inward target: the odd vertex where there is one (its visibility is
         # known), else the polygon's centroid (tested).
-        centroid = (np.where(real[:, :, None], polys, 0.0).sum(axis=1) / np.maximum(counts, 1)[:, None])[cu]
+        # (summed per row, so computing it for the rows with chords only changes nothing)
+        rows, row_of = np.unique(cu, return_inverse=True)
+        centroid = (np.where(real[rows, :, None], polys[rows], 0.0).sum(axis=1)
+                    / np.maximum(counts[rows], 1)[:, None])[row_of]
         apex = odd_apex[cu]
         centroid = np.where(apex[:, None], tri[cu, 0], centroid)
         pts = points[cu]
@@ -141,7 +146,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
             t = rsb(probe, np.arange(go.size), np.zeros(go.size), np.ones(go.size), v_c[go], eps)
             found[go] = c[go] + t[:, None] * (target[go] - c[go])
             chord_tests[go] += probe.tests
-        np.add.at(tests, cu, chord_tests)
+        tests += np.bincount(cu, weights=chord_tests, minlength=u).astype(np.int64)
         # Interleave: vertex j at 2j, the point refining chord j at 2j + 1.
         wide = np.repeat(polys, 2, axis=1)
         keep = np.repeat(real, 2, axis=1)
