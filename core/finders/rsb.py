@@ -30,15 +30,21 @@ def rsb(probe, idx, lo, hi, v_lo, eps: float, salt: int = 0) -> np.ndarray:
         return lo
     width = hi - lo
     m = lo + width * probe.uniform(idx, Stream.RSB_SEED, salt)
-    active = np.flatnonzero(width >= 2.0 * eps)
-    m[width < 2.0 * eps] = 0.5 * (lo + hi)[width < 2.0 * eps]
-    while active.size:
-        v = probe.visible(idx[active], m[active])
-        left = v != v_lo[active]  # the change of visibility lies in [lo, m]
-        hi[active] = np.where(left, m[active], hi[active])
-        lo[active] = np.where(left, lo[active], m[active])
-        m[active] = 0.5 * (lo[active] + hi[active])
-        active = active[(hi[active] - lo[active]) >= 2.0 * eps]
+    narrow = width < 2.0 * eps
+    m[narrow] = 0.5 * (lo + hi)[narrow]
+    # The segments still searching, compacted: each step gathers nothing and
+    # writes back only the segments that finish.
+    pos = np.flatnonzero(width >= 2.0 * eps)
+    a_idx, a_lo, a_hi, a_m, a_v = idx[pos], lo[pos], hi[pos], m[pos], v_lo[pos]
+    while pos.size:
+        left = probe.visible(a_idx, a_m) != a_v  # the change of visibility lies in [lo, m]
+        a_hi = np.where(left, a_m, a_hi)
+        a_lo = np.where(left, a_lo, a_m)
+        a_m = 0.5 * (a_lo + a_hi)
+        go = (a_hi - a_lo) >= 2.0 * eps
+        if not go.all():
+            m[pos[~go]] = a_m[~go]
+            pos, a_idx, a_lo, a_hi, a_m, a_v = pos[go], a_idx[go], a_lo[go], a_hi[go], a_m[go], a_v[go]
     return m
 
 

@@ -58,7 +58,7 @@ class EmbreeVisibility(Visibility):
             return np.zeros(n, dtype=bool)
         o = np.ascontiguousarray(origins - self._shift, dtype=np.float32)
         d = np.ascontiguousarray(targets - origins, dtype=np.float32)
-        ok = np.any(d != 0.0, axis=1)
+        ok = (d[:, 0] != 0.0) | (d[:, 1] != 0.0) | (d[:, 2] != 0.0)  # np.any(axis=1) is ~7x slower on (n, 3)
         tfar = np.ones(n, dtype=np.float32)
         # OCCLUDED returns the geometry id of a blocker, -1 where none.
         res = self._scene.run(o, d, dists=tfar, query="OCCLUDED")

@@ -66,8 +66,8 @@ class Visibility:
         if n == 0:
             return np.zeros(0, dtype=bool)
         d = targets - origins
-        e = self.segment_epsilon
-        return np.asarray(self._blocked(origins + e * d, targets - e * d), dtype=bool)
+        d *= self.segment_epsilon  # the trim, e * d
+        return np.asarray(self._blocked(origins + d, targets - d), dtype=bool)
 
     def first_hit(self, origins, directions, max_distance: float = 1e30):
         """Primary rays: (hit bool (N,), distance (N,), unit normal facing the
