@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import rng
+from ..vec3 import cross, dot, norm
 from .rsb import rsb
 from .segment_probe import SegmentProbe
 
@@ -52,12 +53,12 @@ class _BoundaryDistance:
         e2 = self.v2 - self.v0
         # Fractions of d1 along v0->v1 and d2 along v0->v2: the chord d1-d2 is
         # x/a1 + y/b2 = 1 in the affine frame (v0; e1, e2).
-        self.a1 = np.maximum(np.einsum("ij,ij->i", d1 - self.v0, e1) / np.einsum("ij,ij->i", e1, e1), 1e-12)
-        self.b2 = np.maximum(np.einsum("ij,ij->i", d2 - self.v0, e2) / np.einsum("ij,ij->i", e2, e2), 1e-12)
+        self.a1 = np.maximum(dot(d1 - self.v0, e1) / dot(e1, e1), 1e-12)
+        self.b2 = np.maximum(dot(d2 - self.v0, e2) / dot(e2, e2), 1e-12)
         edge = self.v2 - self.v1
         # Height of v0 over the line v1v2: D = h (1 - s) for a point at
         # fraction s along v0 -> v(f).
-        self.h = np.linalg.norm(np.cross(self.v0 - self.v1, edge), axis=1) / np.linalg.norm(edge, axis=1)
+        self.h = norm(cross(self.v0 - self.v1, edge)) / norm(edge)
         self.v_edge = v_edge
         self.query, self.face, self.key = query, face, key
         self.seed = seed
@@ -82,7 +83,7 @@ class _BoundaryDistance:
         if bulge.size:
             t = rsb(probe, bulge, np.zeros(bulge.size), np.ones(bulge.size), v_i[bulge], self.inner_eps, salt=step)
             s[bulge] = s_chord[bulge] + t * (1.0 - s_chord[bulge])
-        np.add.at(self.tests, idx, probe.tests)
+        self.tests[idx] += probe.tests  # idx holds each unit once
         return self.h[idx] * (1.0 - s), v0 + s[:, None] * (vf - v0)
 
 

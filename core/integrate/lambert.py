@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import cross, dot, take_slots
+from ..vec3 import cross, dot, norm, take_slots
 
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
@@ -138,7 +138,7 @@ def _lambert_sum(points, normals_unit, polygons, counts):
     # r_{i+1} x r_i (not r_i x r_{i+1}): makes a polygon that is
     # counter-clockwise seen from P (Newell normal towards P) positive.
     c = cross(r1, r0)
-    c_len = np.linalg.norm(c, axis=2)
+    c_len = norm(c)
     # atan2 of |cross| and dot stays accurate for tiny and near-pi angles.
     theta = np.arctan2(c_len, dot(r0, r1))
     ok = real & (c_len > 0.0)
@@ -163,7 +163,7 @@ def form_factor(points, normals, polygons, counts) -> np.ndarray:
     polygons wholly below the horizon, give 0.
     """
     points, normals, polygons, counts = _check(points, normals, polygons, counts)
-    length = np.linalg.norm(normals, axis=1)
+    length = norm(normals)
     if np.any(length == 0.0):
         raise ValueError("normals contain zero-length vectors")
     if len(points) == 0:

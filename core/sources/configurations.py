@@ -25,6 +25,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from ..vec3 import take_slots
+
 
 class Config(IntEnum):
     C000 = 0
@@ -145,7 +147,6 @@ def assemble_minority(verts, odd_apex, edge_counts, edge_points, mf_point, mf_va
         raise ValueError("minority polygon exceeds its capacity")
     order = np.argsort(~valid, axis=1, kind="stable")[:, :capacity]
     last = np.maximum(counts - 1, 0)
-    order = np.where(np.arange(capacity)[None, :] < counts[:, None], order,
-                     np.take_along_axis(order, last[:, None], axis=1))
-    polys = np.take_along_axis(cand, order[:, :, None], axis=1)
+    order = np.where(np.arange(capacity)[None, :] < counts[:, None], order, order[np.arange(len(order)), last][:, None])
+    polys = take_slots(cand, order)
     return polys, counts

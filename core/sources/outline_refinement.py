@@ -27,7 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import cross, dot, take_slots
+from ..vec3 import cross, dot, norm, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -107,7 +107,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
     minority_visible = np.asarray(minority_visible, dtype=bool)
     odd_apex = np.asarray(odd_apex, dtype=bool)
     normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    normal /= np.maximum(norm(normal), 1e-300)[:, None]
     for level in range(levels):
         k = polys.shape[1]
         chords = chord_mask(polys, counts, tri)

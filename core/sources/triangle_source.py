@@ -43,6 +43,7 @@ import numpy as np
 from ..finders.minimum_finding import minimum_finding
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
+from ..vec3 import cross, dot, norm, take_slots
 from .configurations import FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config, assemble_minority, classify
 from .outline_refinement import refine_outline
 
@@ -89,9 +90,9 @@ class TriangleDomains:
         minority polygon traversed against it counts negative)."""
         tri = self.triangles
         if normal is None:
-            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         normal = np.broadcast_to(np.asarray(normal, dtype=np.float64), tri.shape[:1] + (3,))
-        unit = normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        unit = normal / np.maximum(norm(normal), 1e-300)[:, None]
         area = np.where(self.base_visible, _polygon_area(tri, np.full(len(tri), 3), unit), 0.0)
         sign = np.where(self.minority_visible, 1.0, -1.0)
         for slot in range(2):
@@ -108,16 +109,14 @@ def _polygon_area(polys, counts, unit_normal):
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
     real = np.arange(k)[None, :] < counts[:, None]
     q = np.where(real[:, :, None], polys, 0.0)
-    q1 = np.take_along_axis(q, nxt[:, :, None], axis=1)
-    newell = np.where(real[:, :, None], np.cross(q, q1), 0.0).sum(axis=1)
-    return np.where(counts >= 3, 0.5 * np.einsum("ij,ij->i", newell, unit_normal), 0.0)
+    q1 = take_slots(q, nxt)
+    newell = np.where(real[:, :, None], cross(q, q1), 0.0).sum(axis=1)
+    return np.where(counts >= 3, 0.5 * dot(newell, unit_normal), 0.0)
 
 
 def _rotate(a, shift):
     """Relabel per-vertex / per-edge arrays (P, 3, ...) by the rotation ``shift``."""
-    idx = (np.arange(3)[None, :] + shift[:, None]) % 3
-    idx = np.broadcast_to(idx.reshape(idx.shape + (1,) * (a.ndim - 2)), a.shape)
-    return np.take_along_axis(a, idx, axis=1)
+    return take_slots(a, (np.arange(3)[None, :] + shift[:, None]) % 3)
 
 
 def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, query, face, tri_key,
@@ -205,7 +204,7 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
                               settings.seed, settings.mu, settings.mf_inner_ratio)
         mf_valid[ill] = res.accepted
         mf_point[ill] = res.point
-        np.add.at(tests, pair, res.tests)
+        tests += np.bincount(pair, weights=res.tests, minlength=p).astype(np.int64)
 
     polys, counts = assemble_minority(u_verts, u_odd, u_counts, u_pts, mf_point, mf_valid)
     polys = np.where(np.isfinite(polys), polys, 0.0)
@@ -224,7 +223,7 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
         grown[has] = r_polys
         polys, counts = grown, counts.copy()
         counts[has] = r_counts
-        np.add.at(tests, pair, refine_tests)
+        tests += np.bincount(pair, weights=refine_tests, minlength=p).astype(np.int64)
     k = max(MINORITY_CAPACITY, polys.shape[1])
     minority = np.zeros((p, 2, k, 3))
     minority_counts = np.zeros((p, 2), dtype=np.int64)
@@ -232,7 +231,7 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
     minority[unit_pair, unit_slot, polys.shape[1]:] = polys[:, -1:]
     minority_counts[unit_pair, unit_slot] = counts
     mf_accepted = np.zeros(p, dtype=bool)
-    np.logical_or.at(mf_accepted, unit_pair, mf_valid)
+    mf_accepted[unit_pair[mf_valid]] = True
 
     code = config.astype(np.int64)
     code |= np.where(mf_accepted, MF_USED, 0)
