@@ -59,10 +59,14 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         active, pts, gaps, gmax = active[keep], pts[keep], gaps[keep], gmax[keep]
         if not active.size:
             break
-        # Random tie-break among the gaps equal to the largest.
+        # Random tie-break among the gaps equal to the largest (drawn only
+        # where two or more tie: a lone largest gap needs no draw).
         tie = gaps >= gmax[:, None] * (1.0 - 1e-12)
-        u = probe.uniform(idx[active][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
-        slot = np.argmax(np.where(tie, u, -1.0), axis=1)
+        slot = np.argmax(tie, axis=1)
+        tied = np.flatnonzero(np.count_nonzero(tie, axis=1) > 1)
+        if tied.size:
+            u = probe.uniform(idx[active[tied]][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
+            slot[tied] = np.argmax(np.where(tie[tied], u, -1.0), axis=1)
         rows = np.arange(active.size)
         x = 0.5 * (pts[rows, slot] + pts[rows, slot + 1])
     return found, m

@@ -82,7 +82,11 @@ def clip_to_hemisphere(points, normals, polygons, counts):
     repeat P), so padded edges have zero length and contribute nothing.
     The normals need not be unit length.
     """
-    points, normals, polygons, counts = _check(points, normals, polygons, counts)
+    return _clip(*_check(points, normals, polygons, counts))
+
+
+def _clip(points, normals, polygons, counts):
+    """``clip_to_hemisphere`` on checked arrays."""
     n_rows, k = polygons.shape[:2]
     nxt, real = _next_index(k, counts)
     d_cur = dot(polygons - points[:, None, :], normals[:, None, :])
@@ -168,7 +172,7 @@ def form_factor(points, normals, polygons, counts) -> np.ndarray:
         raise ValueError("normals contain zero-length vectors")
     if len(points) == 0:
         return np.zeros(0)
-    clipped, clipped_counts = clip_to_hemisphere(points, normals, polygons, counts)
+    clipped, clipped_counts = _clip(points, normals, polygons, counts)
     return _lambert_sum(points, normals / length[:, None], clipped, clipped_counts)
 
 
