@@ -69,12 +69,13 @@ class _BoundaryDistance:
 
     def __call__(self, idx, f, step):
         """(D (k,), d(f) (k, 3)) for units ``idx`` at edge parameters ``f``."""
-        v0 = self.v0[idx]
-        vf = (1.0 - f)[:, None] * self.v1[idx] + f[:, None] * self.v2[idx]
+        # Row gathers by np.take: several times faster than fancy indexing on (U, 3).
+        v0 = np.take(self.v0, idx, axis=0)
+        vf = (1.0 - f)[:, None] * np.take(self.v1, idx, axis=0) + f[:, None] * np.take(self.v2, idx, axis=0)
         s_chord = 1.0 / ((1.0 - f) / self.a1[idx] + f / self.b2[idx])
         s_chord = np.clip(s_chord, 0.0, 1.0)
         i_point = v0 + s_chord[:, None] * (vf - v0)
-        probe = SegmentProbe(self.visibility, self.points[idx], i_point, vf,
+        probe = SegmentProbe(self.visibility, np.take(self.points, idx, axis=0), i_point, vf,
                              self.query[idx], self.face[idx], self.key[idx], self.seed)
         local = np.arange(len(idx))
         v_i = probe.visible(local, np.zeros(len(idx)))

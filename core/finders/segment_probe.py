@@ -17,10 +17,15 @@ from .. import rng
 class SegmentProbe:
     def __init__(self, visibility, points, a, b, query, face, edge, seed: int):
         self.visibility = visibility
-        self.points = np.asarray(points, dtype=np.float64)
-        self.a = np.asarray(a, dtype=np.float64)
-        self.ab = np.asarray(b, dtype=np.float64) - self.a
-        m = len(self.a)
+        a = np.asarray(a, dtype=np.float64)
+        m = len(a)
+        # One (M, 9) table [point | a | b - a]: a probe step gathers one row
+        # per segment with one np.take (three fancy gathers cost ~3x more).
+        self._rows = np.empty((m, 9))
+        self._rows[:, 0:3] = np.asarray(points, dtype=np.float64)
+        self._rows[:, 3:6] = a
+        np.subtract(np.asarray(b, dtype=np.float64), a, out=self._rows[:, 6:9])
+        self.points, self.a, self.ab = self._rows[:, 0:3], self._rows[:, 3:6], self._rows[:, 6:9]
         self.query = np.broadcast_to(np.asarray(query, dtype=np.int64), (m,))
         self.face = np.broadcast_to(np.asarray(face, dtype=np.int64), (m,))
         self.edge = np.broadcast_to(np.asarray(edge, dtype=np.int64), (m,))
@@ -34,7 +39,8 @@ class SegmentProbe:
 
     def at(self, idx, t) -> np.ndarray:
         """World positions x(t) of segments ``idx``."""
-        return self.a[idx] + np.asarray(t)[:, None] * self.ab[idx]
+        r = np.take(self._rows, idx, axis=0)
+        return r[:, 3:6] + np.asarray(t)[:, None] * r[:, 6:9]
 
     def visible(self, idx, t) -> np.ndarray:
         """V(t) for segments ``idx`` (unique indices) at parameters ``t``."""
@@ -42,10 +48,14 @@ class SegmentProbe:
         if idx.size == 0:
             return np.zeros(0, dtype=bool)
         self.tests[idx] += 1
-        return ~self.visibility.occluded(self.points[idx], self.at(idx, t))
+        r = np.take(self._rows, idx, axis=0)
+        return ~self.visibility.occluded(r[:, 0:3], r[:, 3:6] + np.asarray(t)[:, None] * r[:, 6:9])
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
         if self._key_prefix is None:
+            if 2 * np.size(idx) < len(self):
+                # A draw for few of the segments (MF's bulging ones): hash just those.
+                return rng.uniform(self.seed, self.query[idx], self.face[idx], self.edge[idx], int(stream), step, slot)
             self._key_prefix = rng.hash_keys(self.seed, self.query, self.face, self.edge)
         return rng.uniform_after(self._key_prefix[idx], int(stream), step, slot)
