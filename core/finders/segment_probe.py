@@ -17,15 +17,10 @@ from .. import rng
 class SegmentProbe:
     def __init__(self, visibility, points, a, b, query, face, edge, seed: int):
         self.visibility = visibility
-        a = np.asarray(a, dtype=np.float64)
-        m = len(a)
-        # One (M, 9) table [point | a | b - a]: a probe step gathers one row
-        # per segment with one np.take (three fancy gathers cost ~3x more).
-        self._rows = np.empty((m, 9))
-        self._rows[:, 0:3] = np.asarray(points, dtype=np.float64)
-        self._rows[:, 3:6] = a
-        np.subtract(np.asarray(b, dtype=np.float64), a, out=self._rows[:, 6:9])
-        self.points, self.a, self.ab = self._rows[:, 0:3], self._rows[:, 3:6], self._rows[:, 6:9]
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.a = np.ascontiguousarray(a, dtype=np.float64)
+        self.ab = np.asarray(b, dtype=np.float64) - self.a
+        m = len(self.a)
         self.query = np.broadcast_to(np.asarray(query, dtype=np.int64), (m,))
         self.face = np.broadcast_to(np.asarray(face, dtype=np.int64), (m,))
         self.edge = np.broadcast_to(np.asarray(edge, dtype=np.int64), (m,))
@@ -39,8 +34,8 @@ class SegmentProbe:
 
     def at(self, idx, t) -> np.ndarray:
         """World positions x(t) of segments ``idx``."""
-        r = np.take(self._rows, idx, axis=0)
-        return r[:, 3:6] + np.asarray(t)[:, None] * r[:, 6:9]
+        # Row gathers by np.take: several times faster than fancy indexing on (M, 3).
+        return np.take(self.a, idx, axis=0) + np.asarray(t)[:, None] * np.take(self.ab, idx, axis=0)
 
     def visible(self, idx, t) -> np.ndarray:
         """V(t) for segments ``idx`` (unique indices) at parameters ``t``."""
@@ -48,8 +43,7 @@ class SegmentProbe:
         if idx.size == 0:
             return np.zeros(0, dtype=bool)
         self.tests[idx] += 1
-        r = np.take(self._rows, idx, axis=0)
-        return ~self.visibility.occluded(r[:, 0:3], r[:, 3:6] + np.asarray(t)[:, None] * r[:, 6:9])
+        return ~self.visibility.occluded(np.take(self.points, idx, axis=0), self.at(idx, t))
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
