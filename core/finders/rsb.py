@@ -32,19 +32,25 @@ def rsb(probe, idx, lo, hi, v_lo, eps: float, salt: int = 0) -> np.ndarray:
     m = lo + width * probe.uniform(idx, Stream.RSB_SEED, salt)
     narrow = width < 2.0 * eps
     m[narrow] = 0.5 * (lo + hi)[narrow]
-    # The segments still searching, compacted: each step gathers nothing and
-    # writes back only the segments that finish.
+    # The segments still searching, compacted (their geometry too): a step
+    # gathers nothing, and segments that finish are written back and dropped.
+    # Segments searching equal widths finish together, so mostly nothing is
+    # dropped until the last step.
     pos = np.flatnonzero(width >= 2.0 * eps)
     a_idx, a_lo, a_hi, a_m, a_v = idx[pos], lo[pos], hi[pos], m[pos], v_lo[pos]
+    rows = probe.rows(a_idx)
     while pos.size:
-        left = probe.visible(a_idx, a_m) != a_v  # the change of visibility lies in [lo, m]
+        left = probe.visible_rows(a_idx, rows, a_m) != a_v  # the change of visibility lies in [lo, m]
         a_hi = np.where(left, a_m, a_hi)
         a_lo = np.where(left, a_lo, a_m)
         a_m = 0.5 * (a_lo + a_hi)
         go = (a_hi - a_lo) >= 2.0 * eps
         if not go.all():
             m[pos[~go]] = a_m[~go]
-            pos, a_idx, a_lo, a_hi, a_m, a_v = pos[go], a_idx[go], a_lo[go], a_hi[go], a_m[go], a_v[go]
+            keep = np.flatnonzero(go)
+            pos, a_idx, a_lo, a_hi, a_m, a_v = pos[keep], a_idx[keep], a_lo[keep], a_hi[keep], a_m[keep], a_v[keep]
+            if keep.size:
+                rows = probe.take_rows(rows, keep)
     return m
 
 

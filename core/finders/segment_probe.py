@@ -45,6 +45,24 @@ class SegmentProbe:
         self.tests[idx] += 1
         return ~self.visibility.occluded(np.take(self.points, idx, axis=0), self.at(idx, t))
 
+    def rows(self, idx):
+        """The geometry of segments ``idx`` (point, a, b - a), gathered once
+        for a finder that probes the same segments step after step
+        (``visible_rows``); shrink it with ``take_rows``."""
+        return tuple(np.take(x, idx, axis=0) for x in (self.points, self.a, self.ab))
+
+    @staticmethod
+    def take_rows(rows, keep):
+        return tuple(np.take(x, keep, axis=0) for x in rows)
+
+    def visible_rows(self, idx, rows, t) -> np.ndarray:
+        """``visible(idx, t)`` with ``rows = self.rows(idx)`` already gathered."""
+        if len(idx) == 0:
+            return np.zeros(0, dtype=bool)
+        self.tests[idx] += 1
+        p, a, ab = rows
+        return ~self.visibility.occluded(p, a + np.asarray(t)[:, None] * ab)
+
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
         if self._key_prefix is None:
