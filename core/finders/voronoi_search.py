@@ -7,14 +7,16 @@ giving up when the largest gap is below ν (after the first probe, which is
 always made). If V differs from V_ref on any
 interval wider than ν, VS finds it.
 
-Known points live in a fixed-width array per segment: gaps above ν are split
-in halves, so at most 2/ν + 2 gaps ever exist (plus the random first probe).
+Known points live in a sorted array per segment that grows by one column a
+probe: gaps above ν are split in halves, so at most 2/ν + 2 gaps ever exist
+(plus the random first probe).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..rng import Stream
+from ..vec3 import take_slots
 
 
 def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
@@ -28,10 +30,6 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
     m = np.full(k, np.nan)
     if k == 0:
         return found, m
-    width = int(np.floor(2.0 * (hi - lo).max() / nu)) + 4
-    known = np.full((k, width), np.inf)
-    known[:, 0] = lo
-    known[:, 1] = hi
     # The random first probe x0 is made whatever the interval's width: the
     # paper tests V(x0) before it looks at any gap (Section 2.2, "State
     # P = 0"), so an interval narrower than nu (TDF's P = 1 search between
@@ -39,23 +37,30 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
     # steps after it stop below nu.
     active = np.flatnonzero(hi > lo)
     x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, salt)
+    # Known points per active segment, kept sorted: every probe lies inside
+    # the gap it halves, so it is inserted at that gap's end (``at``) and no
+    # row is ever re-sorted.
+    pts = np.stack([lo[active], hi[active]], axis=1)
+    at = np.ones(active.size, dtype=np.int64)
     column = 2
     while active.size:
         v = probe.visible(idx[active], x)
-        known[active, column] = x
         column += 1
         hit = v != v_ref[active]
         found[active[hit]] = True
         m[active[hit]] = x[hit]
-        active = active[~hit]
+        miss = np.flatnonzero(~hit)
+        active, pts, at, x = active[miss], pts[miss], at[miss], x[miss]
         if not active.size:
             break
-        # Largest gap between sorted known points (inf pads sort to the end).
-        pts = np.sort(known[active, :column], axis=1)
+        j = np.arange(column)[None, :]
+        pts = take_slots(pts, j - (j > at[:, None]))
+        pts[np.arange(active.size), at] = x
+        # Largest gap between the sorted known points.
         gaps = pts[:, 1:] - pts[:, :-1]
         gaps[~np.isfinite(gaps)] = -1.0
         gmax = gaps.max(axis=1)
-        keep = gmax >= nu
+        keep = np.flatnonzero(gmax >= nu)
         active, pts, gaps, gmax = active[keep], pts[keep], gaps[keep], gmax[keep]
         if not active.size:
             break
@@ -69,4 +74,5 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
             slot[tied] = np.argmax(np.where(tie[tied], u, -1.0), axis=1)
         rows = np.arange(active.size)
         x = 0.5 * (pts[rows, slot] + pts[rows, slot + 1])
+        at = slot + 1
     return found, m
