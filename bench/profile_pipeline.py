@@ -84,13 +84,17 @@ def fig7(args):
     vis = EmbreeVisibility(verts, tris)
     bounds = OccluderBounds(verts, tris)
     settings = Settings.preset(args.quality)
-    rec = _Recorder(vis) if not args.profile else None
-    res, sec = _profiled(lambda: bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings,
-                                             occluder_bounds=bounds), args.profile)
+    def bake():
+        return bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings, occluder_bounds=bounds)
+
+    res, sec = _profiled(bake, args.profile)
     tests = int(res.tests.sum())
     print(f"fig7 {args.light} {args.n}^2 {args.quality}: bake {sec:.3f} CPU s, {tests} tests "
           f"({tests / len(pts):.2f} per point)")
-    if rec is not None:
+    if not args.profile:
+        # A second, recorded bake (not timed) collects the segments it traces.
+        rec = _Recorder(vis)
+        bake()
         rec.restore()
         n_seg, bsec = rec.backend_seconds()
         print(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s; bake / backend = {sec / bsec:.1f}")
