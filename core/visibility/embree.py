@@ -56,8 +56,11 @@ class EmbreeVisibility(Visibility):
         n = len(origins)
         if self._scene is None:
             return np.zeros(n, dtype=bool)
-        o = np.ascontiguousarray(origins - self._shift, dtype=np.float32)
-        d = np.ascontiguousarray(targets - origins, dtype=np.float32)
+        # Subtracted in float64, rounded once into float32 (no float64 temporaries).
+        o = np.empty((n, 3), dtype=np.float32)
+        np.subtract(origins, self._shift, out=o, casting="unsafe")
+        d = np.empty((n, 3), dtype=np.float32)
+        np.subtract(targets, origins, out=d, casting="unsafe")
         ok = (d[:, 0] != 0.0) | (d[:, 1] != 0.0) | (d[:, 2] != 0.0)  # np.any(axis=1) is ~7x slower on (n, 3)
         tfar = np.ones(n, dtype=np.float32)
         # OCCLUDED returns the geometry id of a blocker, -1 where none.

@@ -67,7 +67,9 @@ class Visibility:
             return np.zeros(0, dtype=bool)
         d = targets - origins
         d *= self.segment_epsilon  # the trim, e * d
-        return np.asarray(self._blocked(origins + d, targets - d), dtype=bool)
+        trimmed_origins = origins + d
+        trimmed_targets = np.subtract(targets, d, out=d)  # d's buffer is ours: no new array
+        return np.asarray(self._blocked(trimmed_origins, trimmed_targets), dtype=bool)
 
     def first_hit(self, origins, directions, max_distance: float = 1e30):
         """Primary rays: (hit bool (N,), distance (N,), unit normal facing the
