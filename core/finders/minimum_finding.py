@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import rng
+from ..vec3 import cross, dot, norm
 from .rsb import rsb
 from .segment_probe import SegmentProbe
 
@@ -52,12 +53,12 @@ class _BoundaryDistance:
         e2 = self.v2 - self.v0
         # Fractions of d1 along v0->v1 and d2 along v0->v2: the chord d1-d2 is
         # x/a1 + y/b2 = 1 in the affine frame (v0; e1, e2).
-        self.a1 = np.maximum(np.einsum("ij,ij->i", d1 - self.v0, e1) / np.einsum("ij,ij->i", e1, e1), 1e-12)
-        self.b2 = np.maximum(np.einsum("ij,ij->i", d2 - self.v0, e2) / np.einsum("ij,ij->i", e2, e2), 1e-12)
+        self.a1 = np.maximum(dot(d1 - self.v0, e1) / dot(e1, e1), 1e-12)
+        self.b2 = np.maximum(dot(d2 - self.v0, e2) / dot(e2, e2), 1e-12)
         edge = self.v2 - self.v1
         # Height of v0 over the line v1v2: D = h (1 - s) for a point at
         # fraction s along v0 -> v(f).
-        self.h = np.linalg.norm(np.cross(self.v0 - self.v1, edge), axis=1) / np.linalg.norm(edge, axis=1)
+        self.h = norm(cross(self.v0 - self.v1, edge)) / norm(edge)
         self.v_edge = v_edge
         self.query, self.face, self.key = query, face, key
         self.seed = seed
@@ -68,12 +69,13 @@ class _BoundaryDistance:
 
     def __call__(self, idx, f, step):
         """(D (k,), d(f) (k, 3)) for units ``idx`` at edge parameters ``f``."""
-        v0 = self.v0[idx]
-        vf = (1.0 - f)[:, None] * self.v1[idx] + f[:, None] * self.v2[idx]
+        # Row gathers by np.take: several times faster than fancy indexing on (U, 3).
+        v0 = np.take(self.v0, idx, axis=0)
+        vf = (1.0 - f)[:, None] * np.take(self.v1, idx, axis=0) + f[:, None] * np.take(self.v2, idx, axis=0)
         s_chord = 1.0 / ((1.0 - f) / self.a1[idx] + f / self.b2[idx])
         s_chord = np.clip(s_chord, 0.0, 1.0)
         i_point = v0 + s_chord[:, None] * (vf - v0)
-        probe = SegmentProbe(self.visibility, self.points[idx], i_point, vf,
+        probe = SegmentProbe(self.visibility, np.take(self.points, idx, axis=0), i_point, vf,
                              self.query[idx], self.face[idx], self.key[idx], self.seed)
         local = np.arange(len(idx))
         v_i = probe.visible(local, np.zeros(len(idx)))
@@ -82,7 +84,7 @@ class _BoundaryDistance:
         if bulge.size:
             t = rsb(probe, bulge, np.zeros(bulge.size), np.ones(bulge.size), v_i[bulge], self.inner_eps, salt=step)
             s[bulge] = s_chord[bulge] + t * (1.0 - s_chord[bulge])
-        np.add.at(self.tests, idx, probe.tests)
+        self.tests[idx] += probe.tests  # idx holds each unit once
         return self.h[idx] * (1.0 - s), v0 + s[:, None] * (vf - v0)
 
 

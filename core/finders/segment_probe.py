@@ -17,8 +17,8 @@ from .. import rng
 class SegmentProbe:
     def __init__(self, visibility, points, a, b, query, face, edge, seed: int):
         self.visibility = visibility
-        self.points = np.asarray(points, dtype=np.float64)
-        self.a = np.asarray(a, dtype=np.float64)
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.a = np.ascontiguousarray(a, dtype=np.float64)
         self.ab = np.asarray(b, dtype=np.float64) - self.a
         m = len(self.a)
         self.query = np.broadcast_to(np.asarray(query, dtype=np.int64), (m,))
@@ -27,13 +27,15 @@ class SegmentProbe:
         self.seed = int(seed)
         self.tests = np.zeros(m, dtype=np.int64)
         self.redone = 0  # tests re-spent by TDF's fixed-point rounds (not in ``tests``)
+        self._key_prefix = None  # hash of (seed, query, face, edge) per segment, made at the first draw
 
     def __len__(self):
         return len(self.a)
 
     def at(self, idx, t) -> np.ndarray:
         """World positions x(t) of segments ``idx``."""
-        return self.a[idx] + np.asarray(t)[:, None] * self.ab[idx]
+        # Row gathers by np.take: several times faster than fancy indexing on (M, 3).
+        return np.take(self.a, idx, axis=0) + np.asarray(t)[:, None] * np.take(self.ab, idx, axis=0)
 
     def visible(self, idx, t) -> np.ndarray:
         """V(t) for segments ``idx`` (unique indices) at parameters ``t``."""
@@ -41,10 +43,31 @@ class SegmentProbe:
         if idx.size == 0:
             return np.zeros(0, dtype=bool)
         self.tests[idx] += 1
-        return ~self.visibility.occluded(self.points[idx], self.at(idx, t))
+        return ~self.visibility.occluded(np.take(self.points, idx, axis=0), self.at(idx, t))
+
+    def rows(self, idx):
+        """The geometry of segments ``idx`` (point, a, b - a), gathered once
+        for a finder that probes the same segments step after step
+        (``visible_rows``); shrink it with ``take_rows``."""
+        return tuple(np.take(x, idx, axis=0) for x in (self.points, self.a, self.ab))
+
+    @staticmethod
+    def take_rows(rows, keep):
+        return tuple(np.take(x, keep, axis=0) for x in rows)
+
+    def visible_rows(self, idx, rows, t) -> np.ndarray:
+        """``visible(idx, t)`` with ``rows = self.rows(idx)`` already gathered."""
+        if len(idx) == 0:
+            return np.zeros(0, dtype=bool)
+        self.tests[idx] += 1
+        p, a, ab = rows
+        return ~self.visibility.occluded(p, a + np.asarray(t)[:, None] * ab)
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""
-        return rng.uniform(
-            self.seed, self.query[idx], self.face[idx], self.edge[idx], int(stream), step, slot
-        )
+        if self._key_prefix is None:
+            if 2 * np.size(idx) < len(self):
+                # A draw for few of the segments (MF's bulging ones): hash just those.
+                return rng.uniform(self.seed, self.query[idx], self.face[idx], self.edge[idx], int(stream), step, slot)
+            self._key_prefix = rng.hash_keys(self.seed, self.query, self.face, self.edge)
+        return rng.uniform_after(self._key_prefix[idx], int(stream), step, slot)

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
+from ..vec3 import cross, dot, norm, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -35,9 +36,11 @@ MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with 
 def _on_edge(x, a, b, tol):
     """(…) bool: x lies on segment a-b (within tol, relative to |ab|)."""
     ab = b - a
-    L2 = np.einsum("...i,...i->...", ab, ab)
-    t = np.einsum("...i,...i->...", x - a, ab) / np.maximum(L2, 1e-300)
-    dist2 = np.einsum("...i,...i->...", x - a - t[..., None] * ab, x - a - t[..., None] * ab)
+    L2 = dot(ab, ab)
+    xa = x - a
+    t = dot(xa, ab) / np.maximum(L2, 1e-300)
+    off = xa - t[..., None] * ab
+    dist2 = dot(off, off)
     return (dist2 <= (tol * tol) * L2) & (t >= -tol) & (t <= 1 + tol)
 
 
@@ -45,30 +48,33 @@ def chord_mask(polys, counts, tri):
     """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
     u, k = polys.shape[:2]
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
-    a = polys
-    b = np.take_along_axis(polys, nxt[:, :, None], axis=1)
-    along = np.zeros((u, k), dtype=bool)
-    for e in range(3):
-        p, q = tri[:, e][:, None], tri[:, (e + 1) % 3][:, None]
-        along |= _on_edge(a, p, q, 1e-7) & _on_edge(b, p, q, 1e-7)
-    real = np.arange(k)[None, :] < counts[:, None]
-    return real & ~along & (counts[:, None] >= 3)
+    real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
+    # Every real vertex against the three triangle edges at once (R, 3); an
+    # edge k -> k+1 lies along triangle edge e when both its ends do (the
+    # next vertex of a real one is real).
+    ru, rk = np.nonzero(real)
+    on = np.zeros((u, k, 3), dtype=bool)
+    on[ru, rk] = _on_edge(polys[ru, rk][:, None, :], tri[ru], tri[ru][:, [1, 2, 0]], 1e-7)
+    along = np.any(on[ru, rk] & on[ru, nxt[ru, rk]], axis=1)
+    out = np.zeros((u, k), dtype=bool)
+    out[ru, rk] = ~along
+    return out
 
 
 def _exit_point(c, n, tri):
     """Where the ray c + s n (s > 0) leaves the triangle (c inside it)."""
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    best = np.full(len(c), np.inf)
-    for e in range(3):
-        p, q = tri[:, e], tri[:, (e + 1) % 3]
-        pq = q - p
-        den = np.einsum("ij,ij->i", np.cross(n, pq), normal)
-        ok = np.abs(den) > 1e-300
-        den = np.where(ok, den, 1.0)
-        s = np.einsum("ij,ij->i", np.cross(p - c, pq), normal) / den
-        w = np.einsum("ij,ij->i", np.cross(p - c, n), normal) / den
-        hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
-        best = np.where(hit & (s < best), s, best)
+    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, None, :]
+    # The three edges at once (C, 3, 3): edge e runs p = tri[e] -> q = tri[e + 1].
+    p = tri
+    pq = tri[:, [1, 2, 0]] - p
+    den = dot(cross(n[:, None, :], pq), normal)
+    ok = np.abs(den) > 1e-300
+    den = np.where(ok, den, 1.0)
+    pc = p - c[:, None, :]
+    s = dot(cross(pc, pq), normal) / den
+    w = dot(cross(pc, n[:, None, :]), normal) / den
+    hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
+    best = np.where(hit, s, np.inf).min(axis=1)
     best = np.where(np.isfinite(best), best, 0.0)
     return c + best[:, None] * n
 
@@ -81,8 +87,8 @@ def _compact(polys, keep, capacity):
     slots = np.arange(capacity)[None, :]
     order = (order[:, :capacity] if order.shape[1] >= capacity
              else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge"))
-    order = np.where(slots < counts[:, None], order, np.take_along_axis(order, last[:, None], axis=1))
-    return np.take_along_axis(polys, order[:, :, None], axis=1), counts
+    order = np.where(slots < counts[:, None], order, order[np.arange(len(order)), last][:, None])
+    return take_slots(polys, order), counts
 
 
 def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd_apex, query, face, key,
@@ -100,8 +106,8 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
     tests = np.zeros(u, dtype=np.int64)
     minority_visible = np.asarray(minority_visible, dtype=bool)
     odd_apex = np.asarray(odd_apex, dtype=bool)
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(norm(normal), 1e-300)[:, None]
     for level in range(levels):
         k = polys.shape[1]
         chords = chord_mask(polys, counts, tri)
@@ -111,11 +117,14 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         nxt = np.where(ck + 1 < counts[cu], ck + 1, 0)
         a, b = polys[cu, ck], polys[cu, nxt]
         c = 0.5 * (a + b)
-        outward = np.cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
+        outward = cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
         real = np.arange(k)[None, :] < counts[:, None]
         # Inward target: the odd vertex where there is one (its visibility is
         # known), else the polygon's centroid (tested).
-        centroid = (np.where(real[:, :, None], polys, 0.0).sum(axis=1) / np.maximum(counts, 1)[:, None])[cu]
+        # (summed per row, so computing it for the rows with chords only changes nothing)
+        rows, row_of = np.unique(cu, return_inverse=True)
+        centroid = (np.where(real[rows, :, None], polys[rows], 0.0).sum(axis=1)
+                    / np.maximum(counts[rows], 1)[:, None])[row_of]
         apex = odd_apex[cu]
         centroid = np.where(apex[:, None], tri[cu, 0], centroid)
         pts = points[cu]
@@ -137,7 +146,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
             t = rsb(probe, np.arange(go.size), np.zeros(go.size), np.ones(go.size), v_c[go], eps)
             found[go] = c[go] + t[:, None] * (target[go] - c[go])
             chord_tests[go] += probe.tests
-        np.add.at(tests, cu, chord_tests)
+        tests += np.bincount(cu, weights=chord_tests, minlength=u).astype(np.int64)
         # Interleave: vertex j at 2j, the point refining chord j at 2j + 1.
         wide = np.repeat(polys, 2, axis=1)
         keep = np.repeat(real, 2, axis=1)
