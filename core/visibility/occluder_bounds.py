@@ -85,6 +85,7 @@ class OccluderBounds:
             self.corners = np.zeros((0, 3, 3))
             self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
             self.leaf_tri = np.zeros((0, 1), dtype=np.int64)
+            self.leaf_real = np.zeros((0, 1), dtype=bool)
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
@@ -116,6 +117,11 @@ class OccluderBounds:
         self.centre = corners.mean(axis=1)
         self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
         self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
+        # The same per leaf slot (the tests gather a leaf's triangles at once); padding slots are not real.
+        self.leaf_real = np.array([np.arange(size) < b - a for a, b in bounds])  # (B, L)
+        self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
+        self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
+        self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
         lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
         hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
@@ -235,16 +241,25 @@ class OccluderBounds:
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        for r in range(int(rank.max()) + 1):  # one leaf per frustum per round (measured best)
-            sel = np.flatnonzero(rank == r)
+        # Rounds of leaves per frustum, 1, 1, 2, 4, ... (ranks [0], [1], [2, 3],
+        # [4, 7], ...): a frustum that meets a triangle is settled and drops
+        # out (shadowed points meet one in their first leaves), while the
+        # near misses, which must see every leaf, take few rounds.
+        top = int(rank.max()) + 1
+        edges = [0, 1] + [1 << k for k in range(1, max(1, top - 1).bit_length() + 1)]
+        for r0, r1 in zip(edges[:-1], edges[1:]):
+            if r0 >= top:
+                break
+            sel = np.flatnonzero((rank >= r0) & (rank < r1))
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
-                ps = np.repeat(pi[sel[t:t + sub]], per_leaf)
-                ts = self.leaf_tri[bi[sel[t:t + sub]]].reshape(-1)
-                # Bounding spheres first (one dot per plane), the exact test on what is left.
-                near = fr.sphere_maybe(ps, self.centre[ts], self.radius[ts])
-                ps, ts = ps[near], ts[near]
-                hit = fr.triangle_meets(ps, self.corners[ts])
+                ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
+                # Bounding spheres first, the frustum's planes broadcast over
+                # the leaf's triangles; the exact test on what is left.
+                near = fr.spheres_maybe(ps, self.leaf_centre[bs], self.leaf_radius[bs]) & self.leaf_real[bs]
+                m, slot = np.nonzero(near)
+                ps = ps[m]
+                hit = fr.triangle_meets(ps, self.leaf_corners[bs[m], slot])
                 out[ps[hit]] = True
         return out
 
@@ -350,14 +365,16 @@ class _Frusta:
             keep[idx] = ok
         return keep
 
-    def sphere_maybe(self, pi, c, r) -> np.ndarray:
-        """(M,) bool: may the ball (c, r) meet frustum pi? The polygon's
-        plane and the side planes (conservative)."""
-        bc = np.einsum("ij,ij->i", c, self.nrm[pi])
-        br = r * self.nrm_len[pi]
-        keep = (bc + br >= self.slab_lo[pi]) & (bc - br <= self.slab_hi[pi])
-        d = np.einsum("ikj,ij->ik", self.side[pi], c) - r[:, None] * self.side_len[pi]
-        return keep & ~np.any(d > self.top[pi], axis=1)
+    def spheres_maybe(self, pi, c, r) -> np.ndarray:
+        """(M, L) bool: may the ball (c[m, l], r[m, l]) meet frustum pi[m]?
+        The polygon's plane and the side planes (conservative), gathered
+        once per frustum and broadcast over its L balls (a leaf's
+        triangles)."""
+        bc = np.einsum("mlj,mj->ml", c, self.nrm[pi])
+        br = r * self.nrm_len[pi][:, None]
+        keep = (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
+        d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
+        return keep & ~np.any(d > self.top[pi][:, None, :], axis=2)
 
     def triangle_meets(self, pi, tri) -> np.ndarray:
         """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
