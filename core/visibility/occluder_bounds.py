@@ -332,14 +332,21 @@ class _Frusta:
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
+        self.apex_c = self.apex_h = None  # the apex points' box (``hug``)
 
     def hug(self, pts, starts, group):
         """Fit the box, slab and side planes to each apex's own points
         (``pts[starts[i]:starts[i + 1]]``, ``group`` their apex) instead of
-        its ball: their hull with the polygon is what the segments fill. The
-        ball still bounds the axes that depend on the occluder triangle."""
-        self.lo = np.minimum(np.minimum.reduceat(pts, starts, axis=0), self._poly_lo)
-        self.hi = np.maximum(np.maximum.reduceat(pts, starts, axis=0), self._poly_hi)
+        its ball: their hull with the polygon is what the segments fill. On
+        the axes that depend on the occluder triangle the apex's reach is
+        the tighter of its ball's and its points' box's: a tile of a flat
+        receiver is a flat box, which its own surface's plane separates
+        from the frustum as it separates each point's, where the ball
+        straddles that plane."""
+        box_lo, box_hi = np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
+        self.apex_c, self.apex_h = 0.5 * (box_lo + box_hi), 0.5 * (box_hi - box_lo)
+        self.lo = np.minimum(box_lo, self._poly_lo)
+        self.hi = np.maximum(box_hi, self._poly_hi)
         pc = np.einsum("mj,mj->m", pts, self.nrm[group])
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
@@ -376,6 +383,19 @@ class _Frusta:
         d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
         return keep & ~np.any(d > self.top[pi][:, None, :], axis=2)
 
+    def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
+        """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
+        q, less ``off``: f0 (its centre's) widened by the ball, clipped to
+        its points' box where ``hug`` gave one (both hold every point)."""
+        ball = (self.r[q] if f0.ndim == 1 else self.r[q][:, None]) * axis_len
+        lo, hi = f0 - ball, f0 + ball
+        if self.apex_h is not None:
+            spec = "mj,mj->m" if f0.ndim == 1 else "maj,mj->ma"
+            c = np.einsum(spec, axis, self.apex_c[q]) - off
+            reach = np.einsum(spec, np.abs(axis), self.apex_h[q])
+            lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
+        return lo, hi
+
     def triangle_meets(self, pi, tri) -> np.ndarray:
         """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
         complete separating-axis test for two convex polytopes: the face
@@ -396,12 +416,13 @@ class _Frusta:
         alive, q, t = alive[ok], q[ok], t[ok]
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - np.einsum("mj,mj->m", t[:, 0], tn)[:, None]
+        off = np.einsum("mj,mj->m", t[:, 0], tn)
+        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - off[:, None]
         tn_len = np.linalg.norm(tn, axis=1)
         eps = 1e-9 * tn_len * self.scale[q]
-        ball = self.r[q] * tn_len  # the apex ball's reach along the axis
-        d_min = np.minimum(d[:, 1:].min(axis=1), d[:, 0] - ball)
-        d_max = np.maximum(d[:, 1:].max(axis=1), d[:, 0] + ball)
+        a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
+        d_min = np.minimum(d[:, 1:].min(axis=1), a_lo)
+        d_max = np.maximum(d[:, 1:].max(axis=1), a_hi)
         ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
         if alive.size:
@@ -412,9 +433,9 @@ class _Frusta:
             tp = np.einsum("maj,mvj->mav", ax, t)
             ax_len = np.linalg.norm(ax, axis=2)
             eps = 1e-9 * ax_len * self.scale[q][:, None]
-            ball = self.r[q][:, None] * ax_len
-            f_max = np.maximum(fp[..., 1:].max(axis=2), fp[..., 0] + ball)
-            f_min = np.minimum(fp[..., 1:].min(axis=2), fp[..., 0] - ball)
+            a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
+            f_max = np.maximum(fp[..., 1:].max(axis=2), a_hi)
+            f_min = np.minimum(fp[..., 1:].min(axis=2), a_lo)
             sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
             keep[alive[~np.any(sep, axis=1)]] = True
         return keep
