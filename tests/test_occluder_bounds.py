@@ -188,6 +188,18 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     floor = OccluderBounds(floor_v, np.array([[0, 1, 2], [0, 2, 3]]), tile_size=0.5)
     on_floor = np.c_[rng.uniform(-2, 2, (500, 2)), np.full(500, 1e-4)]
     assert not floor.tiles_maybe(on_floor, poly).any()
+    # A sloping floor (no axis-aligned box separates it) under a light whose
+    # plane does not separate it either: a tile's apex is its points' flat
+    # box, which the floor's plane separates from the frustum as it
+    # separates each point's, where a ball about the tile's points would
+    # straddle it.
+    c, s_ = np.cos(0.3), np.sin(0.3)
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]])
+    slope = OccluderBounds(floor_v @ rot.T, np.array([[0, 1, 2], [0, 2, 3]]), tile_size=0.5)
+    on_slope = on_floor @ rot.T
+    tilted = np.array([[-0.3, -0.3, 2.0], [0.3, -0.3, 2.6], [0.0, 0.4, 2.3]])
+    assert not slope.frustum_maybe(on_slope, tilted).any()
+    assert not slope.tiles_maybe(on_slope, tilted).any()
 
 
 def test_chunking_changes_neither_pixels_nor_tests():

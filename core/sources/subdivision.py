@@ -383,11 +383,19 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         # points were chunked changes nothing.
         vertex_vis, v_tests = vertex_visibility(light, visibility, points, active)
         tests += v_tests
-        for fi, f in enumerate(light.faces):
-            r = np.flatnonzero(active[:, fi] & vertex_vis[:, f].all(axis=1))  # no ray proved an occluder
+        # All faces with as many vertices in one call (fewer, larger numpy
+        # operations; the tiles are per face as they would be face by face).
+        unproved = np.stack([active[:, fi] & vertex_vis[:, f].all(axis=1) for fi, f in enumerate(light.faces)],
+                            axis=1)  # no ray proved an occluder
+        sizes = np.array([len(f) for f in light.faces])
+        for k in np.unique(sizes):
+            fk = np.flatnonzero(sizes == k)
+            r, j = np.nonzero(unproved[:, fk])
             if r.size:
-                maybe = bounds.tiles_maybe(points[r], light.vertices[f])
-                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], light.vertices[f])
+                fi = fk[j]
+                polys = light.vertices[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
+                maybe = bounds.tiles_maybe(points[r], polys, polygon_id=fi)
+                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], polys[maybe])
                 run[r, fi] = maybe
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)

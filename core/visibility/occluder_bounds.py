@@ -155,23 +155,33 @@ class OccluderBounds:
     def n_boxes(self) -> int:
         return len(self.lo)
 
-    def tiles_maybe(self, points, polygon) -> np.ndarray:
+    def tiles_maybe(self, points, polygon, polygon_id=None) -> np.ndarray:
         """(N,) bool, conservative: may an occluder meet the frustum from
-        the tile ``points[i]`` lies in towards the one planar convex
-        ``polygon`` (K, 3)? A tile is the points given that share a cube of
-        a fixed world grid (side ``tile_size``); its frustum is the hull of
-        those points and the polygon, so it holds every point's frustum and
-        False settles them all at once (no occluder meets their frusta);
-        True says nothing. A tile hugs its points (a patch of a receiver
-        never meets the receiver's own surface), so it depends on which
-        points are asked together: use it only to skip work whose answer is
-        the same either way (``subdivision.shade_faces``)."""
+        the tile ``points[i]`` lies in towards the planar convex
+        ``polygon`` (K, 3), or ``polygon[i]`` (N, K, 3) with ``polygon_id``
+        (N,) ints telling which points share one (the polygons of one id
+        are the same)? A tile is the points given that share a polygon and
+        a cube of a fixed world grid (side ``tile_size``); its frustum is
+        the hull of those points and the polygon, so it holds every point's
+        frustum and False settles them all at once (no occluder meets their
+        frusta); True says nothing. A tile hugs its points (a patch of a
+        receiver never meets the receiver's own surface), so it depends on
+        which points are asked together: use it only to skip work whose
+        answer is the same either way (``subdivision.shade_faces``).
+        Several polygons in one call cost what one does: the work is per
+        tile, the numpy calls per call."""
         points = as_points("points", points)
         poly = np.asarray(polygon, dtype=np.float64)
         n = len(points)
+        if poly.ndim == 3 and (poly.shape[0] != n or polygon_id is None or np.shape(polygon_id) != (n,)):
+            raise ValueError(f"per-point polygons (N, K, 3) need polygon_id (N,), got {poly.shape}, "
+                             f"{np.shape(polygon_id)} for {n} points")
         if not n or self.n_boxes == 0:
             return np.zeros(n, dtype=bool)
-        cell = np.unique(np.floor(points / self.tile_size).astype(np.int64), axis=0, return_inverse=True)[1]
+        key = np.floor(points / self.tile_size).astype(np.int64)
+        if poly.ndim == 3:
+            key = np.c_[np.asarray(polygon_id, dtype=np.int64), key]
+        cell = np.unique(key, axis=0, return_inverse=True)[1]
         cell = cell.reshape(-1)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
@@ -186,7 +196,8 @@ class OccluderBounds:
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
             radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
-            tf = _Frusta(centre, np.broadcast_to(poly, (c.size,) + poly.shape), self.segment_epsilon,
+            tile_poly = poly[order[starts[c]]] if poly.ndim == 3 else np.broadcast_to(poly, (c.size,) + poly.shape)
+            tf = _Frusta(centre, tile_poly, self.segment_epsilon,
                          radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
             tf.hug(p, st, local)
             maybe[c] = self._meets(tf, *self._walk(tf, np.arange(c.size)))
