@@ -343,19 +343,26 @@ class _Frusta:
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
-        self.apex_c = self.apex_h = None  # the apex points' box (``hug``)
+        self.apex_c = self.apex_h = self.apex_frame = None  # the apex points' oriented box (``hug``)
 
     def hug(self, pts, starts, group):
         """Fit the box, slab and side planes to each apex's own points
         (``pts[starts[i]:starts[i + 1]]``, ``group`` their apex) instead of
         its ball: their hull with the polygon is what the segments fill. On
         the axes that depend on the occluder triangle the apex's reach is
-        the tighter of its ball's and its points' box's: a tile of a flat
-        receiver is a flat box, which its own surface's plane separates
-        from the frustum as it separates each point's, where the ball
-        straddles that plane."""
+        the tighter of its ball's and its points' box's, the box in the
+        points' principal frame: a tile of a flat receiver, at any slope, is
+        a flat box, which its own surface's plane separates from the
+        frustum as it separates each point's, where the ball straddles
+        that plane."""
         box_lo, box_hi = np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
-        self.apex_c, self.apex_h = 0.5 * (box_lo + box_hi), 0.5 * (box_hi - box_lo)
+        dev = pts - self.verts[group, 0]
+        cov = np.add.reduceat(dev[:, :, None] * dev[:, None, :], starts, axis=0)
+        frame = np.linalg.eigh(cov)[1].transpose(0, 2, 1)  # (T, 3, 3), rows: the principal axes
+        u = np.einsum("mkj,mj->mk", frame[group], dev)
+        u_lo, u_hi = np.minimum.reduceat(u, starts, axis=0), np.maximum.reduceat(u, starts, axis=0)
+        self.apex_c = self.verts[:, 0] + np.einsum("tkj,tk->tj", frame, 0.5 * (u_lo + u_hi))
+        self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
         self.lo = np.minimum(box_lo, self._poly_lo)
         self.hi = np.maximum(box_hi, self._poly_hi)
         pc = np.einsum("mj,mj->m", pts, self.nrm[group])
@@ -397,13 +404,20 @@ class _Frusta:
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
         """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
         q, less ``off``: f0 (its centre's) widened by the ball, clipped to
-        its points' box where ``hug`` gave one (both hold every point)."""
+        its points' oriented box where ``hug`` gave one (both hold every
+        point; round-off in the box's frame is far inside the callers'
+        margins)."""
         ball = (self.r[q] if f0.ndim == 1 else self.r[q][:, None]) * axis_len
         lo, hi = f0 - ball, f0 + ball
         if self.apex_h is not None:
-            spec = "mj,mj->m" if f0.ndim == 1 else "maj,mj->ma"
-            c = np.einsum(spec, axis, self.apex_c[q]) - off
-            reach = np.einsum(spec, np.abs(axis), self.apex_h[q])
+            if f0.ndim == 1:
+                c = np.einsum("mj,mj->m", axis, self.apex_c[q]) - off
+                reach = np.einsum("mk,mk->m", np.abs(np.einsum("mkj,mj->mk", self.apex_frame[q], axis)),
+                                  self.apex_h[q])
+            else:
+                c = np.einsum("maj,mj->ma", axis, self.apex_c[q])
+                reach = np.einsum("mak,mk->ma", np.abs(np.einsum("mkj,maj->mak", self.apex_frame[q], axis)),
+                                  self.apex_h[q])
             lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
         return lo, hi
 
