@@ -13,8 +13,9 @@ Blender leaves casting shadows) never make its frustum "maybe".
 
 Bounds: the occluder triangles are clustered by a fixed-depth median split
 of their centroids along the longest axis (numpy only) into at most
-``max_leaves`` leaves (default 256); each leaf keeps the AABB of its
-triangles' vertices (slightly padded).
+``max_leaves`` leaves (default: about ``_TRIANGLES_PER_LEAF`` triangles a
+leaf, 256 to 4096 leaves); each leaf keeps the AABB of its triangles'
+vertices (slightly padded).
 
 Test (separating-axis theorem): boxes are culled with a subset of the axes
 (conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
@@ -48,32 +49,42 @@ from .interface import SEGMENT_EPSILON, as_points
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
+# Default leaf size: smaller leaves cost more box tests on the walk, larger
+# ones more sphere tests per leaf (measured best on the room's 18 k and the
+# Fig. 7 floor's 2.3 k triangles: 1 024 and 256 leaves).
+_TRIANGLES_PER_LEAF = 16
+_LEAVES = (256, 4096)
 
 
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
-    def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7,
+    def __init__(self, vertices, triangles, max_leaves: int | None = None, pad: float = 1e-7,
                  segment_epsilon: float = SEGMENT_EPSILON, tile_size: float | None = None):
         """``segment_epsilon``: the relative trim of both ends of every
         visibility segment (``Visibility.occluded``); the frusta are trimmed
         the same way, so they hold exactly the segments the ray tracer is
         asked about. ``tile_size``: the side of the world-space tiles of
-        ``tiles_maybe`` (default: the occluders' largest extent / 32)."""
+        ``tiles_maybe`` (default: the occluders' largest extent / 32).
+        ``max_leaves``: default by the triangle count (module docstring);
+        the leaves never change an answer, only its cost."""
         verts = as_points("vertices", vertices)
         if not (0.0 <= segment_epsilon < 0.5):
             raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
         self.segment_epsilon = float(segment_epsilon)
-        self.max_leaves, self.pad = int(max_leaves), float(pad)
         tris = np.asarray(triangles)
         if tris.size == 0:
             tris = np.zeros((0, 3), dtype=np.int64)
+        if max_leaves is None:
+            want = max(1, len(tris) // _TRIANGLES_PER_LEAF)
+            max_leaves = int(np.clip(1 << (want.bit_length() - 1), *_LEAVES))
         if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer):
             raise ValueError(f"triangles must be an integer (T, 3) array, got {tris.dtype} {tris.shape}")
         if tris.size and (tris.min() < 0 or tris.max() >= len(verts)):
             raise ValueError("triangles refer to vertices that do not exist")
         if not (isinstance(max_leaves, (int, np.integer)) and max_leaves >= 1):
             raise ValueError(f"max_leaves must be a positive integer, got {max_leaves!r}")
+        self.max_leaves, self.pad = int(max_leaves), float(pad)
         self.n_triangles = len(tris)
         if tile_size is None:
             extent = float(np.ptp(verts[np.unique(tris)], axis=0).max()) if tris.size else 1.0
