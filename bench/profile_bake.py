@@ -3,6 +3,7 @@
     .venv/bin/python bench/profile_bake.py room [--n 64]          # bench/room_scene.py, irradiance, the API
     .venv/bin/python bench/profile_bake.py fig7 [--n 256] [--light triangle|square]
     .venv/bin/python bench/profile_bake.py fig7 --no-profile      # CPU seconds without the profiler's overhead
+    PYTHONPATH=DIR .venv/bin/python bench/profile_bake.py room --numba   # the bounds as a numba kernel (measurement)
 
 ``room``: the room of ``bench/room_scene.py`` built in bpy and baked through
 ``api.bake_lightmaps`` (mode irradiance, the default preset, one process:
@@ -16,7 +17,10 @@ so wall time says little), tests per texel, the CPU seconds inside the
 occluder bounds (``OccluderBounds`` methods, cumulative), the top functions
 by cumulative time, and a digest of the answer (sha256 of every output
 array and the test counts), so two versions can be compared for identical
-pixels and test counts.
+pixels and test counts. ``--numba`` answers the bounds' triangle-level
+tests with ``bench/numba_bounds.py``'s kernel (numba is no dependency: it
+must be importable, e.g. installed with ``pip install --target DIR``), and
+prints its import and compile (or cache load) CPU seconds apart.
 """
 from __future__ import annotations
 
@@ -74,6 +78,21 @@ def bake_fig7(n: int, light: str):
     return run, answer
 
 
+def use_numba_kernel():
+    from penumbra.core.visibility import occluder_bounds
+
+    t0 = time.process_time()
+    import numba_bounds
+
+    t1 = time.process_time()
+    numba_bounds.install(occluder_bounds)
+    tri = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]])
+    ob = occluder_bounds.OccluderBounds(tri, np.array([[0, 1, 2]]))
+    ob.frustum_maybe(np.zeros((1, 3)), tri + [0.0, 0.0, 1.0])  # compiles (or loads the cache)
+    t2 = time.process_time()
+    print(f"numba kernel: import {t1 - t0:.2f} CPU s, first call (compile or cache load) {t2 - t1:.2f} CPU s")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene", choices=("room", "fig7"))
@@ -81,7 +100,10 @@ def main(argv=None) -> int:
     ap.add_argument("--light", default="triangle", choices=("triangle", "square"), help="fig7's light")
     ap.add_argument("--top", type=int, default=25, help="functions listed, by cumulative time")
     ap.add_argument("--no-profile", action="store_true", help="time the bake alone (no profiler overhead)")
+    ap.add_argument("--numba", action="store_true", help="the bounds' triangle tests by bench/numba_bounds.py")
     args = ap.parse_args(argv)
+    if args.numba:
+        use_numba_kernel()
     n = args.n or (64 if args.scene == "room" else 256)
     run, answer = bake_room(n) if args.scene == "room" else bake_fig7(n, args.light)
 
