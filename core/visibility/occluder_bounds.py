@@ -350,6 +350,7 @@ class _Frusta:
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = np.linalg.norm(self.side, axis=2)
+        self.abs_side = np.abs(self.side)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
@@ -396,7 +397,7 @@ class _Frusta:
             br = np.einsum("ij,ij->i", h, np.abs(nrm))
             ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
             side = self.side[q]
-            box_min = np.einsum("ikj,ij->ik", side, c) - np.einsum("ikj,ij->ik", np.abs(side), h)
+            box_min = (np.matmul(side, c[:, :, None]) - np.matmul(self.abs_side[q], h[:, :, None]))[..., 0]
             ok &= ~np.any(box_min > self.top[q], axis=1)
             keep[idx] = ok
         return keep
@@ -444,7 +445,7 @@ class _Frusta:
         in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
         alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
         q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
-        below = np.einsum("mvj,mkj->mkv", t, self.side[q]) <= self.top[q][:, :, None]  # (M, K, 3)
+        below = np.matmul(self.side[q], t.transpose(0, 2, 1)) <= self.top[q][:, :, None]  # (M, K, 3)
         # A vertex inside the frustum settles the pair (most pairs in shadow).
         inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
         keep[alive[inside]] = True
@@ -463,10 +464,13 @@ class _Frusta:
         alive, q, t = alive[ok], q[ok], t[ok]
         if alive.size:
             # Edge x edge axes (2K frustum edges x 3 triangle edges).
-            te = t[:, [1, 2, 0]] - t  # (M, 3, 3)
-            ax = np.cross(self.edges[q][:, :, None, :], te[:, None, :, :]).reshape(len(q), -1, 3)
-            fp = np.einsum("maj,mvj->mav", ax, self.verts[q])
-            tp = np.einsum("maj,mvj->mav", ax, t)
+            te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
+            fe = self.edges[q][:, :, None]  # (M, 2K, 1, 3)
+            ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
+                           fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
+                           fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
+            fp = np.matmul(ax, self.verts[q].transpose(0, 2, 1))  # (M, 6K, K + 1)
+            tp = np.matmul(ax, t.transpose(0, 2, 1))  # (M, 6K, 3)
             ax_len = np.linalg.norm(ax, axis=2)
             eps = 1e-9 * ax_len * self.scale[q][:, None]
             a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
