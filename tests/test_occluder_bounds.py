@@ -1,5 +1,6 @@
 """Occluder bounds: conservative frustum tests, and fully lit points at zero tests."""
 import numpy as np
+import pytest
 
 from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.parallel.point_baker import PointSet, bake_points
@@ -200,6 +201,26 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     tilted = np.array([[-0.3, -0.3, 2.0], [0.3, -0.3, 2.6], [0.0, 0.4, 2.3]])
     assert not slope.frustum_maybe(on_slope, tilted).any()
     assert not slope.tiles_maybe(on_slope, tilted).any()
+
+
+def test_tiles_of_several_polygons_in_one_call_are_each_polygons_own():
+    # shade_faces asks about every face of a light at once: the tiles are
+    # keyed by polygon as well as by cell, so each point gets the answer it
+    # gets when its polygon is asked about alone.
+    rng = np.random.default_rng(9)
+    v, t = _random_boxes(rng, 25)
+    ob = OccluderBounds(v, t, tile_size=0.2)
+    pts = rng.uniform(-2, 2, (2000, 3))
+    polys = np.array([[[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]],
+                      [[0.5, 0.5, 2.2], [1.1, 0.4, 2.6], [0.7, 1.2, 2.4]]])
+    which = rng.integers(0, 2, len(pts))
+    together = ob.tiles_maybe(pts, polys[which], polygon_id=which)
+    for k in range(2):
+        alone = ob.tiles_maybe(pts[which == k], polys[k])
+        assert np.array_equal(together[which == k], alone)
+    assert together.any() and not together.all()
+    with pytest.raises(ValueError, match="polygon_id"):
+        ob.tiles_maybe(pts, polys[which])
 
 
 def test_chunking_changes_neither_pixels_nor_tests():

@@ -29,9 +29,12 @@ axes the test is exact (up to a round-off margin that errs towards
 "maybe"): "maybe" then means an occluder triangle really meets the
 frustum, i.e. blocks some segment from the point to the polygon, so points
 next to a shadow are not sent to the ray tracer (or subdivided) for
-nothing. The per-point axes are computed once per call (``_Frusta``).
-``tiles_maybe`` runs the same test once for a tile of neighbouring points
-(the hull of the tile's points as the apex): a clear tile settles them all.
+nothing. The per-point axes are computed once per call (``_Frusta``); a
+leaf's triangles are first culled by their bounding spheres, the frustum's
+planes broadcast over the whole leaf, and a frustum drops out at the first
+triangle it meets. ``tiles_maybe`` runs the same test once for a tile of
+neighbouring points (the hull of the tile's points as the apex, bounded by
+their oriented box): a clear tile settles them all.
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
 no occluder is fully lit -- its shadowed value is the unshadowed one, after
