@@ -104,15 +104,15 @@ def _tri_meets(i, t, nrm, slab_lo, slab_hi, side, top, verts, edges, scale, r, K
 
 @njit(cache=True, nogil=True)
 def meets(idx, flo, fhi, nrm, nrm_len, slab_lo, slab_hi, side, side_len, top, verts, edges, scale, r,
-          has_box, apex_c, apex_h, apex_frame, node_lo, node_hi, node_child, node_count, leaf_base, leaf_centre, leaf_radius, leaf_corners, leaf_n):
+          has_box, apex_c, apex_h, apex_frame, node_lo, node_hi, node_child, node_count, leaf_base, leaf_centre,
+          leaf_radius, leaf_corners, leaf_n):
     """out[m] for frusta idx[m]: does an occluder triangle meet it? Nodes: every level's boxes, root first
     (node 0); node_child[n] the first child's node id (-1: a leaf, leaf id n - leaf_base)."""
     K = side.shape[1]
     out = np.zeros(idx.size, np.bool_)
-    stack = np.empty(64 * 2, np.int64)
+    stack = np.empty(128, np.int64)  # depth first: at most (levels x children) entries
     for m in range(idx.size):
         i = idx[m]
-        sp = 0
         stack[0] = 0
         sp = 1
         hit = False
