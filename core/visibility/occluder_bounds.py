@@ -13,8 +13,9 @@ Blender leaves casting shadows) never make its frustum "maybe".
 
 Bounds: the occluder triangles are clustered by a fixed-depth median split
 of their centroids along the longest axis (numpy only) into at most
-``max_leaves`` leaves (default 256); each leaf keeps the AABB of its
-triangles' vertices (slightly padded).
+``max_leaves`` leaves (default: about ``_TRIANGLES_PER_LEAF`` triangles a
+leaf, 256 to 4096 leaves); each leaf keeps the AABB of its triangles'
+vertices (slightly padded).
 
 Test (separating-axis theorem): boxes are culled with a subset of the axes
 (conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
@@ -28,9 +29,12 @@ axes the test is exact (up to a round-off margin that errs towards
 "maybe"): "maybe" then means an occluder triangle really meets the
 frustum, i.e. blocks some segment from the point to the polygon, so points
 next to a shadow are not sent to the ray tracer (or subdivided) for
-nothing. The per-point axes are computed once per call (``_Frusta``).
-``tiles_maybe`` runs the same test once for a tile of neighbouring points
-(the hull of the tile's points as the apex): a clear tile settles them all.
+nothing. The per-point axes are computed once per call (``_Frusta``); a
+leaf's triangles are first culled by their bounding spheres, the frustum's
+planes broadcast over the whole leaf, and a frustum drops out at the first
+triangle it meets. ``tiles_maybe`` runs the same test once for a tile of
+neighbouring points (the hull of the tile's points as the apex, bounded by
+their oriented box): a clear tile settles them all.
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
 no occluder is fully lit -- its shadowed value is the unshadowed one, after
@@ -48,32 +52,42 @@ from .interface import SEGMENT_EPSILON, as_points
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
+# Default leaf size: smaller leaves cost more box tests on the walk, larger
+# ones more sphere tests per leaf (measured best on the room's 18 k and the
+# Fig. 7 floor's 2.3 k triangles: 1 024 and 256 leaves).
+_TRIANGLES_PER_LEAF = 16
+_LEAVES = (256, 4096)
 
 
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
-    def __init__(self, vertices, triangles, max_leaves: int = 256, pad: float = 1e-7,
+    def __init__(self, vertices, triangles, max_leaves: int | None = None, pad: float = 1e-7,
                  segment_epsilon: float = SEGMENT_EPSILON, tile_size: float | None = None):
         """``segment_epsilon``: the relative trim of both ends of every
         visibility segment (``Visibility.occluded``); the frusta are trimmed
         the same way, so they hold exactly the segments the ray tracer is
         asked about. ``tile_size``: the side of the world-space tiles of
-        ``tiles_maybe`` (default: the occluders' largest extent / 32)."""
+        ``tiles_maybe`` (default: the occluders' largest extent / 32).
+        ``max_leaves``: default by the triangle count (module docstring);
+        the leaves never change an answer, only its cost."""
         verts = as_points("vertices", vertices)
         if not (0.0 <= segment_epsilon < 0.5):
             raise ValueError(f"segment_epsilon must be in [0, 0.5), got {segment_epsilon!r}")
         self.segment_epsilon = float(segment_epsilon)
-        self.max_leaves, self.pad = int(max_leaves), float(pad)
         tris = np.asarray(triangles)
         if tris.size == 0:
             tris = np.zeros((0, 3), dtype=np.int64)
+        if max_leaves is None:
+            want = max(1, len(tris) // _TRIANGLES_PER_LEAF)
+            max_leaves = int(np.clip(1 << (want.bit_length() - 1), *_LEAVES))
         if tris.ndim != 2 or tris.shape[1] != 3 or not np.issubdtype(tris.dtype, np.integer):
             raise ValueError(f"triangles must be an integer (T, 3) array, got {tris.dtype} {tris.shape}")
         if tris.size and (tris.min() < 0 or tris.max() >= len(verts)):
             raise ValueError("triangles refer to vertices that do not exist")
         if not (isinstance(max_leaves, (int, np.integer)) and max_leaves >= 1):
             raise ValueError(f"max_leaves must be a positive integer, got {max_leaves!r}")
+        self.max_leaves, self.pad = int(max_leaves), float(pad)
         self.n_triangles = len(tris)
         if tile_size is None:
             extent = float(np.ptp(verts[np.unique(tris)], axis=0).max()) if tris.size else 1.0
@@ -85,6 +99,7 @@ class OccluderBounds:
             self.corners = np.zeros((0, 3, 3))
             self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
             self.leaf_tri = np.zeros((0, 1), dtype=np.int64)
+            self.leaf_real = np.zeros((0, 1), dtype=bool)
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
@@ -116,6 +131,11 @@ class OccluderBounds:
         self.centre = corners.mean(axis=1)
         self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
         self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
+        # The same per leaf slot (the tests gather a leaf's triangles at once); padding slots are not real.
+        self.leaf_real = np.array([np.arange(size) < b - a for a, b in bounds])  # (B, L)
+        self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
+        self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
+        self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
         lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
         hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
@@ -149,23 +169,33 @@ class OccluderBounds:
     def n_boxes(self) -> int:
         return len(self.lo)
 
-    def tiles_maybe(self, points, polygon) -> np.ndarray:
+    def tiles_maybe(self, points, polygon, polygon_id=None) -> np.ndarray:
         """(N,) bool, conservative: may an occluder meet the frustum from
-        the tile ``points[i]`` lies in towards the one planar convex
-        ``polygon`` (K, 3)? A tile is the points given that share a cube of
-        a fixed world grid (side ``tile_size``); its frustum is the hull of
-        those points and the polygon, so it holds every point's frustum and
-        False settles them all at once (no occluder meets their frusta);
-        True says nothing. A tile hugs its points (a patch of a receiver
-        never meets the receiver's own surface), so it depends on which
-        points are asked together: use it only to skip work whose answer is
-        the same either way (``subdivision.shade_faces``)."""
+        the tile ``points[i]`` lies in towards the planar convex
+        ``polygon`` (K, 3), or ``polygon[i]`` (N, K, 3) with ``polygon_id``
+        (N,) ints telling which points share one (the polygons of one id
+        are the same)? A tile is the points given that share a polygon and
+        a cube of a fixed world grid (side ``tile_size``); its frustum is
+        the hull of those points and the polygon, so it holds every point's
+        frustum and False settles them all at once (no occluder meets their
+        frusta); True says nothing. A tile hugs its points (a patch of a
+        receiver never meets the receiver's own surface), so it depends on
+        which points are asked together: use it only to skip work whose
+        answer is the same either way (``subdivision.shade_faces``).
+        Several polygons in one call cost what one does: the work is per
+        tile, the numpy calls per call."""
         points = as_points("points", points)
         poly = np.asarray(polygon, dtype=np.float64)
         n = len(points)
+        if poly.ndim == 3 and (poly.shape[0] != n or polygon_id is None or np.shape(polygon_id) != (n,)):
+            raise ValueError(f"per-point polygons (N, K, 3) need polygon_id (N,), got {poly.shape}, "
+                             f"{np.shape(polygon_id)} for {n} points")
         if not n or self.n_boxes == 0:
             return np.zeros(n, dtype=bool)
-        cell = np.unique(np.floor(points / self.tile_size).astype(np.int64), axis=0, return_inverse=True)[1]
+        key = np.floor(points / self.tile_size).astype(np.int64)
+        if poly.ndim == 3:
+            key = np.c_[np.asarray(polygon_id, dtype=np.int64), key]
+        cell = np.unique(key, axis=0, return_inverse=True)[1]
         cell = cell.reshape(-1)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
@@ -180,7 +210,8 @@ class OccluderBounds:
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
             radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
-            tf = _Frusta(centre, np.broadcast_to(poly, (c.size,) + poly.shape), self.segment_epsilon,
+            tile_poly = poly[order[starts[c]]] if poly.ndim == 3 else np.broadcast_to(poly, (c.size,) + poly.shape)
+            tf = _Frusta(centre, tile_poly, self.segment_epsilon,
                          radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
             tf.hug(p, st, local)
             maybe[c] = self._meets(tf, *self._walk(tf, np.arange(c.size)))
@@ -235,16 +266,25 @@ class OccluderBounds:
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        for r in range(int(rank.max()) + 1):  # one leaf per frustum per round (measured best)
-            sel = np.flatnonzero(rank == r)
+        # Rounds of leaves per frustum, 1, 1, 2, 4, ... (ranks [0], [1], [2, 3],
+        # [4, 7], ...): a frustum that meets a triangle is settled and drops
+        # out (shadowed points meet one in their first leaves), while the
+        # near misses, which must see every leaf, take few rounds.
+        top = int(rank.max()) + 1
+        edges = [0, 1] + [1 << k for k in range(1, max(1, top - 1).bit_length() + 1)]
+        for r0, r1 in zip(edges[:-1], edges[1:]):
+            if r0 >= top:
+                break
+            sel = np.flatnonzero((rank >= r0) & (rank < r1))
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
-                ps = np.repeat(pi[sel[t:t + sub]], per_leaf)
-                ts = self.leaf_tri[bi[sel[t:t + sub]]].reshape(-1)
-                # Bounding spheres first (one dot per plane), the exact test on what is left.
-                near = fr.sphere_maybe(ps, self.centre[ts], self.radius[ts])
-                ps, ts = ps[near], ts[near]
-                hit = fr.triangle_meets(ps, self.corners[ts])
+                ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
+                # Bounding spheres first, the frustum's planes broadcast over
+                # the leaf's triangles; the exact test on what is left.
+                near = fr.spheres_maybe(ps, self.leaf_centre[bs], self.leaf_radius[bs]) & self.leaf_real[bs]
+                m, slot = np.nonzero(near)
+                ps = ps[m]
+                hit = fr.triangle_meets(ps, self.leaf_corners[bs[m], slot])
                 out[ps[hit]] = True
         return out
 
@@ -313,18 +353,33 @@ class _Frusta:
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = np.linalg.norm(self.side, axis=2)
+        self.abs_side = np.abs(self.side)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
+        self.apex_c = self.apex_h = self.apex_frame = None  # the apex points' oriented box (``hug``)
 
     def hug(self, pts, starts, group):
         """Fit the box, slab and side planes to each apex's own points
         (``pts[starts[i]:starts[i + 1]]``, ``group`` their apex) instead of
-        its ball: their hull with the polygon is what the segments fill. The
-        ball still bounds the axes that depend on the occluder triangle."""
-        self.lo = np.minimum(np.minimum.reduceat(pts, starts, axis=0), self._poly_lo)
-        self.hi = np.maximum(np.maximum.reduceat(pts, starts, axis=0), self._poly_hi)
+        its ball: their hull with the polygon is what the segments fill. On
+        the axes that depend on the occluder triangle the apex's reach is
+        the tighter of its ball's and its points' box's, the box in the
+        points' principal frame: a tile of a flat receiver, at any slope, is
+        a flat box, which its own surface's plane separates from the
+        frustum as it separates each point's, where the ball straddles
+        that plane."""
+        box_lo, box_hi = np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
+        dev = pts - self.verts[group, 0]
+        cov = np.add.reduceat(dev[:, :, None] * dev[:, None, :], starts, axis=0)
+        frame = np.linalg.eigh(cov)[1].transpose(0, 2, 1)  # (T, 3, 3), rows: the principal axes
+        u = np.einsum("mkj,mj->mk", frame[group], dev)
+        u_lo, u_hi = np.minimum.reduceat(u, starts, axis=0), np.maximum.reduceat(u, starts, axis=0)
+        self.apex_c = self.verts[:, 0] + np.einsum("tkj,tk->tj", frame, 0.5 * (u_lo + u_hi))
+        self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
+        self.lo = np.minimum(box_lo, self._poly_lo)
+        self.hi = np.maximum(box_hi, self._poly_hi)
         pc = np.einsum("mj,mj->m", pts, self.nrm[group])
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
@@ -345,19 +400,41 @@ class _Frusta:
             br = np.einsum("ij,ij->i", h, np.abs(nrm))
             ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
             side = self.side[q]
-            box_min = np.einsum("ikj,ij->ik", side, c) - np.einsum("ikj,ij->ik", np.abs(side), h)
+            box_min = (np.matmul(side, c[:, :, None]) - np.matmul(self.abs_side[q], h[:, :, None]))[..., 0]
             ok &= ~np.any(box_min > self.top[q], axis=1)
             keep[idx] = ok
         return keep
 
-    def sphere_maybe(self, pi, c, r) -> np.ndarray:
-        """(M,) bool: may the ball (c, r) meet frustum pi? The polygon's
-        plane and the side planes (conservative)."""
-        bc = np.einsum("ij,ij->i", c, self.nrm[pi])
-        br = r * self.nrm_len[pi]
-        keep = (bc + br >= self.slab_lo[pi]) & (bc - br <= self.slab_hi[pi])
-        d = np.einsum("ikj,ij->ik", self.side[pi], c) - r[:, None] * self.side_len[pi]
-        return keep & ~np.any(d > self.top[pi], axis=1)
+    def spheres_maybe(self, pi, c, r) -> np.ndarray:
+        """(M, L) bool: may the ball (c[m, l], r[m, l]) meet frustum pi[m]?
+        The polygon's plane and the side planes (conservative), gathered
+        once per frustum and broadcast over its L balls (a leaf's
+        triangles)."""
+        bc = np.einsum("mlj,mj->ml", c, self.nrm[pi])
+        br = r * self.nrm_len[pi][:, None]
+        keep = (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
+        d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
+        return keep & ~np.any(d > self.top[pi][:, None, :], axis=2)
+
+    def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
+        """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
+        q, less ``off``: f0 (its centre's) widened by the ball, clipped to
+        its points' oriented box where ``hug`` gave one (both hold every
+        point; round-off in the box's frame is far inside the callers'
+        margins)."""
+        ball = (self.r[q] if f0.ndim == 1 else self.r[q][:, None]) * axis_len
+        lo, hi = f0 - ball, f0 + ball
+        if self.apex_h is not None:
+            if f0.ndim == 1:
+                c = np.einsum("mj,mj->m", axis, self.apex_c[q]) - off
+                reach = np.einsum("mk,mk->m", np.abs(np.einsum("mkj,mj->mk", self.apex_frame[q], axis)),
+                                  self.apex_h[q])
+            else:
+                c = np.einsum("maj,mj->ma", axis, self.apex_c[q])
+                reach = np.einsum("mak,mk->ma", np.abs(np.einsum("mkj,maj->mak", self.apex_frame[q], axis)),
+                                  self.apex_h[q])
+            lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
+        return lo, hi
 
     def triangle_meets(self, pi, tri) -> np.ndarray:
         """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
@@ -371,7 +448,7 @@ class _Frusta:
         in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
         alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
         q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
-        below = np.einsum("mvj,mkj->mkv", t, self.side[q]) <= self.top[q][:, :, None]  # (M, K, 3)
+        below = np.matmul(self.side[q], t.transpose(0, 2, 1)) <= self.top[q][:, :, None]  # (M, K, 3)
         # A vertex inside the frustum settles the pair (most pairs in shadow).
         inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
         keep[alive[inside]] = True
@@ -379,25 +456,29 @@ class _Frusta:
         alive, q, t = alive[ok], q[ok], t[ok]
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - np.einsum("mj,mj->m", t[:, 0], tn)[:, None]
+        off = np.einsum("mj,mj->m", t[:, 0], tn)
+        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - off[:, None]
         tn_len = np.linalg.norm(tn, axis=1)
         eps = 1e-9 * tn_len * self.scale[q]
-        ball = self.r[q] * tn_len  # the apex ball's reach along the axis
-        d_min = np.minimum(d[:, 1:].min(axis=1), d[:, 0] - ball)
-        d_max = np.maximum(d[:, 1:].max(axis=1), d[:, 0] + ball)
+        a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
+        d_min = np.minimum(d[:, 1:].min(axis=1), a_lo)
+        d_max = np.maximum(d[:, 1:].max(axis=1), a_hi)
         ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
         if alive.size:
             # Edge x edge axes (2K frustum edges x 3 triangle edges).
-            te = t[:, [1, 2, 0]] - t  # (M, 3, 3)
-            ax = np.cross(self.edges[q][:, :, None, :], te[:, None, :, :]).reshape(len(q), -1, 3)
-            fp = np.einsum("maj,mvj->mav", ax, self.verts[q])
-            tp = np.einsum("maj,mvj->mav", ax, t)
+            te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
+            fe = self.edges[q][:, :, None]  # (M, 2K, 1, 3)
+            ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
+                           fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
+                           fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
+            fp = np.matmul(ax, self.verts[q].transpose(0, 2, 1))  # (M, 6K, K + 1)
+            tp = np.matmul(ax, t.transpose(0, 2, 1))  # (M, 6K, 3)
             ax_len = np.linalg.norm(ax, axis=2)
             eps = 1e-9 * ax_len * self.scale[q][:, None]
-            ball = self.r[q][:, None] * ax_len
-            f_max = np.maximum(fp[..., 1:].max(axis=2), fp[..., 0] + ball)
-            f_min = np.minimum(fp[..., 1:].min(axis=2), fp[..., 0] - ball)
+            a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
+            f_max = np.maximum(fp[..., 1:].max(axis=2), a_hi)
+            f_min = np.minimum(fp[..., 1:].min(axis=2), a_lo)
             sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
             keep[alive[~np.any(sep, axis=1)]] = True
         return keep
