@@ -123,6 +123,42 @@ def cycles_bake(images, res, samples, seed):
             for n, img in images.items()}, sec
 
 
+def footprint_weights(res, ss):
+    """{receiver: (weights (res, ss, res, ss), edge_centre (res, res) bool)}: the sub-texels of a
+    res * ss raster that Cycles' bake averages for each texel of the res raster. Cycles jitters each
+    sample uniformly over the central half of the texel (its differentials span half a texel) and,
+    when the jittered point leaves the triangle the texel centre lies on, draws again
+    (``bake_jitter_barycentric`` in ``kernel/integrator/init_from_bake.h``): the average is over
+    (central half) x (that triangle). So: sub-texels whose centre is in the central half, covered,
+    and on the same triangle as the texel's centre. ``edge_centre``: texels whose centre lies on a
+    triangle edge (within 1e-9 in barycentrics), whose triangle, hence footprint, is ambiguous."""
+    import bpy
+
+    from penumbra.core.points import raster
+    from penumbra.pipeline import gather
+
+    dg = bpy.context.evaluated_depsgraph_get()
+    c = (np.arange(ss) + 0.5) / ss
+    central = (c > 0.25) & (c < 0.75)
+    out = {}
+    for name in room_scene.RECEIVERS:
+        rec = gather.gather_receiver(dg, bpy.data.objects[name], room_scene.UV_MAP)
+        top = raster.rasterize(rec.uv, rec.positions, rec.normals, (res, res), margin=0)
+        face = np.full((res, res), -1)
+        inside = top.inside
+        face[top.xy[inside, 1], top.xy[inside, 0]] = top.face[inside]
+        edge = np.zeros((res, res), bool)
+        edge[top.xy[inside, 1], top.xy[inside, 0]] = top.barycentric[inside].min(axis=1) < 1e-9
+        sub = raster.rasterize(rec.uv, rec.positions, rec.normals, (res * ss, res * ss), margin=0)
+        sface = np.full((res * ss, res * ss), -2)
+        si = sub.inside
+        sface[sub.xy[si, 1], sub.xy[si, 0]] = sub.face[si]
+        w = (sface.reshape(res, ss, res, ss) == face[:, None, :, None])
+        w &= central[None, :, None, None] & central[None, None, None, :]
+        out[name] = (w.astype(np.float64), edge)
+    return out
+
+
 def cache_path(light, res, samples, seed):
     import bpy
 
@@ -154,9 +190,9 @@ def main():
     ap.add_argument("--contact", type=float, default=2.0)
     ap.add_argument("--lights", nargs="*", default=list(ALL_LIGHTS))
     ap.add_argument("--supersample", type=int, default=1,
-                    help="also bake Penumbra at this many times the resolution and score the mean of each "
-                         "texel's central-half sub-texels (what Cycles' jittered bake averages), so sharp "
-                         "shadow edges are compared like for like (even factors: 2 x 2 of every 4 x 4 ...)")
+                    help="bake Penumbra at this many times the resolution and score, per texel, the mean of "
+                         "the sub-texels Cycles' jittered bake averages (footprint_weights), so sharp shadow "
+                         "edges are compared like for like (multiples of 4: 8 gives 4 x 4 per texel)")
     args = ap.parse_args()
     import bpy  # noqa: F401
 
@@ -167,22 +203,29 @@ def main():
     res = args.res
     pen = {}
     ss = args.supersample
+    footprint = None
     for light in args.lights:
         t0 = time.perf_counter()
         out = api.bake_lightmaps(names, lights=[light], settings=api.BakeSettings(mode="irradiance",
                                                                                   resolution=res * ss))
         arrays = {n: out.arrays[f"{n}/irradiance"][..., :3].mean(axis=2) for n in names}
         if ss > 1:
-            # Sub-texels whose centres lie in the central half of their texel, averaged.
-            c = (np.arange(ss) + 0.5) / ss
-            keep = np.flatnonzero((c > 0.25) & (c < 0.75))
-            arrays = {n: a.reshape(res, ss, res, ss)[:, keep][:, :, :, keep].mean(axis=(1, 3))
-                      for n, a in arrays.items()}
+            if footprint is None:
+                footprint = footprint_weights(res, ss)
+            arrays = {n: (a.reshape(res, ss, res, ss) * footprint[n][0]).sum(axis=(1, 3))
+                      / np.maximum(footprint[n][0].sum(axis=(1, 3)), 1e-300) for n, a in arrays.items()}
         pen[light] = (arrays, time.perf_counter() - t0, out.stats["tests_per_texel_mean"])
         room.log(f"Penumbra {light}: {pen[light][1]:.1f} s, {pen[light][2]:.1f} tests/texel")
     images = cycles_setup(res)
     masks = room.scored_masks(res, args.contact)
+    if ss > 1:
+        for n in names:
+            # Texels whose centre lies on a triangle edge: which triangle Cycles bakes them from, and so
+            # which part of the footprint it samples, is its rasteriser's choice.
+            masks[n]["mask"] = masks[n]["mask"] & ~footprint[n][1] & (footprint[n][0].sum(axis=(1, 3)) > 0)
+            masks[n]["edge_centre"] = int(footprint[n][1].sum())
     rows = {}
+    arrays_out = {}
     for light in args.lights:
         ref, _ = reference(images, light, res, args.ref_samples)
         only(light)
@@ -220,6 +263,8 @@ def main():
         row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
         row[f"cycles_{s}"]["seconds"] = sec
         rows[light] = row
+        arrays_out.update({f"{light}/{who}/{n}": a[n] for who, a in (("penumbra", pen[light][0]), ("cycles", cyc),
+                                                                      ("reference", ref)) for n in names})
         p, c = row["penumbra"], row[f"cycles_{s}"]
         print(f"{light:10s} mean ratio {p['mean_ratio']:.4f}  rel RMSE Penumbra {p['rel_rmse_corrected']:.4f} "
               f"Cycles {s} {c['rel_rmse_corrected']:.4f}; smooth texels ({p['smooth_texels']}) Penumbra "
@@ -230,7 +275,8 @@ def main():
     path.write_text(json.dumps(dict(res=res, supersample=ss, ref_samples=args.ref_samples, samples=args.samples,
                                     lights=rows),
                                indent=1))
-    print(f"saved {path.relative_to(ROOT)}")
+    np.savez_compressed(path.with_suffix(".npz"), **arrays_out)
+    print(f"saved {path.relative_to(ROOT)} (and the images: .npz)")
 
 
 if __name__ == "__main__":

@@ -52,9 +52,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import rng
 from .integrate.cubature import domain_emission_mean, visible_domain_pieces
 from .integrate.lambert import form_factor
-from .sources.configurations import CONFIG_MASK, FULLY_OCCLUDED, MF_USED, Config, dominant_config
+from .sources import subdivision
+from .sources.configurations import CONFIG_MASK, FALLBACK, FULLY_OCCLUDED, MF_USED, Config, dominant_config
 from .sources.polygon_source import light_domains, light_layout
 
 MIN_SIDES = 8
@@ -401,13 +403,120 @@ def unshadowed_soft(points, normals, light) -> _Unshadowed:
     return u
 
 
+FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds their memory)
+LAMP_FALLBACK_KEY = -2  # face key of the lamp fallback's random numbers (light-level edges use -1)
+
+
+def _targets(light, points, u, idx, w):
+    """Points on the lamp's emitting surface along unit directions ``w``
+    (M, S, 3) from the points ``idx``: the disk facing the point (soft
+    falloff), the sphere's near side, or the sun's far disk."""
+    p = points[idx][:, None, :]
+    c = np.einsum("msj,mj->ms", w, u.s[idx])
+    if isinstance(light, SunLight):
+        t = u.far[idx][:, None] / np.maximum(c, 1e-12)
+    elif light.soft_falloff:
+        t = u.d[idx][:, None] / np.maximum(c, 1e-12)
+    else:
+        d = u.d[idx][:, None]
+        t = d * c - np.sqrt(np.maximum(light.radius ** 2 - d * d * np.maximum(1.0 - c * c, 0.0), 0.0))
+    return p + t[..., None] * w
+
+
+def _cone_fallback(light, points, normals, u, idx, visibility, query, seed, grid):
+    """Jittered stratified visible fraction of the lamp's cone of directions
+    at the points ``idx``: (ratio (M,), tests (M,)). grid x grid strata,
+    uniform in solid angle ((1 - cos phi) x azimuth, what a light sampler
+    draws for a sphere, a disk facing the point or the sun), each weighted
+    by cos(theta) x the spot attenuation; the ratio of the visible weight to
+    the whole is applied to the exact unshadowed value (a ratio estimator:
+    an unblocked point gets exactly 1). Random numbers: ``Stream.STRATIFIED``
+    keyed by the query id, so chunking changes nothing."""
+    block = max(1, FALLBACK_BLOCK // (grid * grid))
+    if idx.size > block:
+        parts = [_cone_fallback(light, points, normals, u, idx[i:i + block], visibility, query[i:i + block], seed,
+                                grid) for i in range(0, idx.size, block)]
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    s = u.s[idx]
+    cos_b = np.sqrt(np.maximum(1.0 - u.sin_half[idx] ** 2, 0.0))
+    helper = np.where(np.abs(s[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    e1 = np.cross(helper, s)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(s, e1)
+    cell = np.arange(grid * grid)
+    ci, cj = cell // grid, cell % grid
+    q = query[:, None]
+    ju = rng.uniform(seed, q, LAMP_FALLBACK_KEY, 0, int(rng.Stream.STRATIFIED), 2 * cell[None])
+    jv = rng.uniform(seed, q, LAMP_FALLBACK_KEY, 0, int(rng.Stream.STRATIFIED), 2 * cell[None] + 1)
+    c = 1.0 - (ci[None] + ju) / grid * (1.0 - cos_b)[:, None]  # cos phi, uniform in solid angle
+    sp = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+    a = 2.0 * math.pi * (cj[None] + jv) / grid
+    w = (c[..., None] * s[:, None] + (sp * np.cos(a))[..., None] * e1[:, None]
+         + (sp * np.sin(a))[..., None] * e2[:, None])
+    x = _targets(light, points, u, idx, w)
+    weight = np.maximum(np.einsum("msj,mj->ms", w, normals[idx]), 0.0) * _attenuation(light, points[idx][:, None],
+                                                                                          x)
+    need = weight > 0
+    seen = np.zeros(weight.shape, bool)
+    rr, cc = np.nonzero(need)
+    if rr.size:
+        seen[rr, cc] = ~visibility.occluded(points[idx[rr]], x[rr, cc])
+    den = weight.sum(axis=1)
+    ratio = np.where(den > 0, (weight * seen).sum(axis=1) / np.where(den > 0, den, 1.0), 1.0)
+    return ratio, need.sum(axis=1).astype(np.int64)
+
+
+def _out_of_class(ld, points, normals, f_poly, visibility, query, prev, seed, bounds):
+    """The repair layer's evidence on the per-point polygons
+    (``subdivision``'s module docstring): (failed (M,) bool, tests (M,)).
+    Validation tests at well-spread points of every triangle with
+    discontinuities (``subdivision._validation_counts`` /
+    ``_validate_pairs``: their number sized by the triangle's share of the
+    point's light); the C000 blind spot: a point whose whole polygon was
+    predicted lit although its frustum meets an occluder (the caller ran
+    only such points) has its lit triangles whose own frustum meets one
+    validated too; neighbour evidence: a failure at the previous or next
+    point of the sweep row counts here as well."""
+    m = len(points)
+    dom = ld.domains
+    pp = ld.pair_point
+    base = dom.config & CONFIG_MASK
+    lit = (base == Config.C000) & dom.base_visible
+    all_lit = np.ones(m, bool)
+    np.logical_and.at(all_lit, pp, lit)
+    blind = np.zeros(pp.size, bool)
+    if bounds is not None:
+        cand = np.flatnonzero(lit & all_lit[pp])
+        if cand.size:
+            blind[cand] = bounds.frustum_maybe(points[pp[cand]], dom.triangles[cand])
+    kp = subdivision._validation_counts(ld, points, normals, f_poly, None, blind)
+    wrong, v_tests = subdivision._validate_pairs(ld, points, normals, visibility, query, seed, kp)
+    tests = np.bincount(pp, weights=v_tests, minlength=m).astype(np.int64)
+    own = np.bincount(pp, weights=wrong, minlength=m) > 0
+    failed = own.copy()
+    if subdivision.NEIGHBOUR_EVIDENCE:
+        # Out-of-class clutter belongs to the occluders, which row
+        # neighbours share; only their own failures count, so nothing
+        # propagates along a row.
+        failed |= subdivision._neighbour_any(prev, own[:, None])[:, 0] & (tests > 0)
+    return failed, tests
+
+
 def shade_soft_light(points, normals, light, visibility, settings, query, prev, *, occluder_bounds=None,
                      minimum_finding: bool = True) -> SoftShading:
     """Unshadowed and shadowed light of a ``SphereLight`` or ``SunLight`` at
-    validated points (unit normals; see ``shade.shade_light``). Source
-    subdivision (``settings.max_depth``) is not applied to these lights:
-    the per-point polygon is small and convex, the paper's algorithm alone
-    shades it."""
+    validated points (unit normals; see ``shade.shade_light``). With
+    ``settings.max_depth`` > 0 the repair layer runs on the per-point
+    polygon (``_out_of_class``: validation, the C000 blind spot, neighbour
+    evidence); a point whose prediction fails falls back at once to
+    stratified sampling of the lamp's cone of directions at the density
+    ``subdivision`` reaches at its depth limit (``FALLBACK_GRID`` x
+    2^max_depth strata a side). Subdividing the polygon first, as
+    ``subdivision`` does for a fixed face, would need its vertices per
+    point; the lamp's polygon is small, so the occluders that defeat the
+    paper's configurations there (slats, a lattice, foliage) cover it with
+    many edges at once and its children would fail too: the cluttered
+    case, which ``subdivision`` also samples at once."""
     n = len(points)
     u = unshadowed_soft(points, normals, light)
     un = u.value
@@ -467,11 +576,26 @@ def shade_soft_light(points, normals, light, visibility, settings, query, prev, 
         pp_all = ld.pair_point
         att_all = _spot_mean(light, pr, nr, [(pp_all, dom.triangles, np.full(pp_all.size, 3), np.ones(pp_all.size))])
         frac = frac * np.where(att_all > 0, att_vis / np.where(att_all > 0, att_all, 1.0), 0.0)
-    sh[sel] = np.clip(un[sel] * frac[:, None], 0.0, un[sel])
     tests[sel] = ld.tests
+    counts["fallback"] = 0
+    if settings.max_depth > 0:
+        failed, v_tests = _out_of_class(ld, pr, nr, f_poly, visibility, query[sel], sub_prev, settings.seed,
+                                        occluder_bounds)
+        tests[sel] += v_tests
+        fi = np.flatnonzero(failed)
+        if fi.size:
+            grid = subdivision.FALLBACK_GRID * 2 ** settings.max_depth
+            ratio, f_tests = _cone_fallback(light, points, normals, u, sel[fi], visibility, query[sel[fi]],
+                                            settings.seed, grid)
+            frac[fi] = ratio
+            tests[sel[fi]] += f_tests
+            counts["fallback"] = int(fi.size)
+    sh[sel] = np.clip(un[sel] * frac[:, None], 0.0, un[sel])
     table = np.zeros((sel.size, max(layout.n_triangle_slots, 1)), np.uint8)
     table[ld.pair_point, ld.pair_slot] = dom.config
     codes[sel] = dominant_config(table)
+    if counts["fallback"]:
+        codes[sel[fi]] |= np.uint8(FALLBACK)
     base = dom.config & CONFIG_MASK
     counts.update({c.name: int(np.count_nonzero(base == c.value)) for c in Config})
     counts["MF"] = int(np.count_nonzero(dom.config & MF_USED))
