@@ -1,6 +1,6 @@
 """The room with all six kinds of light, each against Cycles: rectangle, disk, emissive screen, point, spot, sun.
 
-    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256] [--supersample 4]
+    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256] [--supersample 8]
 
 Scene: ``bench/room_scene.build_room`` plus three lamps as a user adds them
 (``add_lamps``): ``PointLamp`` (radius 0.2 m, Soft Falloff on, Blender's
@@ -16,6 +16,21 @@ by a hash of this file and room_scene.py). Scored texels as in
 reference's, and the relative RMSE of Penumbra and of Cycles at
 ``--samples`` against the reference, both corrected for the reference's own
 noise (sigma^2 / S, sigma^2 from the ``--samples`` run).
+
+Like for like (``--supersample``, 8 for the figures in the notes): Cycles'
+bake value is not the texel centre's. It jitters every sample uniformly
+over the central half of the texel and rejects a jittered point that
+leaves the triangle the texel centre lies on (``footprint_weights``), so
+across a sharp shadow edge, and at every texel whose footprint straddles a
+triangle edge (the diagonal of a quad), a texel-centre value and Cycles'
+average differ by design, and Cycles at any sample count shares that
+difference (a high-sample reference favours Cycles-256 there). With
+``--supersample SS`` Penumbra bakes at SS x the resolution and each texel
+scores the mean of the sub-texels of that same footprint (central half, on
+the centre's triangle), the same way for every light; texels whose centre
+lies exactly on a triangle edge (whose triangle is the rasteriser's choice)
+are left out. The alternative, masking texels near shadow edges as
+``bench/room.py`` masks contact edges, would drop exactly the penumbrae.
 """
 from __future__ import annotations
 
@@ -260,7 +275,8 @@ def main():
             svar = sum((((cyc[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() / (1 / s + 1 / S)) / S for n in names)
             row[who].update(smooth_texels=sc,
                             smooth_rel_rmse_corrected=math.sqrt(max(sd2 - svar, 0.0) / max(sc, 1)) / mean)
-        row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
+        row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2], scored_texels=count,
+                               edge_centre_texels=sum(masks[n].get("edge_centre", 0) for n in names))
         row[f"cycles_{s}"]["seconds"] = sec
         rows[light] = row
         arrays_out.update({f"{light}/{who}/{n}": a[n] for who, a in (("penumbra", pen[light][0]), ("cycles", cyc),
@@ -269,7 +285,8 @@ def main():
         print(f"{light:10s} mean ratio {p['mean_ratio']:.4f}  rel RMSE Penumbra {p['rel_rmse_corrected']:.4f} "
               f"Cycles {s} {c['rel_rmse_corrected']:.4f}; smooth texels ({p['smooth_texels']}) Penumbra "
               f"{p['smooth_rel_rmse_corrected']:.4f} Cycles {c['smooth_rel_rmse_corrected']:.4f}  "
-              f"({p['tests_per_texel']:.0f} tests/texel, {p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
+              f"({p['tests_per_texel']:.1f} tests/texel, {p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s; "
+              f"{count} texels scored, {p['edge_centre_texels']} left out on triangle edges)", flush=True)
     room.RESULTS.mkdir(parents=True, exist_ok=True)
     path = room.RESULTS / f"room_six_lights_{res}{f'_ss{ss}' if ss > 1 else ''}.json"
     path.write_text(json.dumps(dict(res=res, supersample=ss, ref_samples=args.ref_samples, samples=args.samples,

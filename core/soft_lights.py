@@ -33,6 +33,12 @@ only shapes the penumbra. k follows RSB's tolerance: the k-gon's sagitta
 rho pi^2 / (2 k^2) is kept below RSB's error on an edge, epsilon 2 pi rho / k,
 i.e. k >= pi / (4 epsilon) (16 at the paper's epsilon = 0.05).
 
+Beyond the paper (presets with ``max_depth`` > 0, the default): the
+repair layer of ``sources/subdivision`` checks the per-point polygon's
+visible domain (validation tests, the C000 blind spot, row neighbours'
+failures) and a point that fails is shaded by stratified sampling of the
+lamp's cone of directions instead (``shade_soft_light``).
+
 A spot's attenuation varies over the light (within the cone of directions
 the light subtends): it is integrated over the visible domain with the
 cubature rule (``cubature.domain_emission_mean``, Section 4's path for
