@@ -130,7 +130,8 @@ def main():
         for p in args.presets:
             d = o[p]
             line.append(f"  {p:9s} rel RMSE {d['rel_rmse']:.4f} max {d['rel_max']:.3f} "
-                        f"({d['tests_per_point']:.1f} tests/point, {d['fallback_points']} fell back, {d['cpu_s']:.1f} CPU s)")
+                        f"({d['tests_per_point']:.1f} tests/point, {d['fallback_points']} fell back, "
+                        f"{d['cpu_s']:.1f} CPU s)")
         print("\n".join(line), flush=True)
 
 
