@@ -1,6 +1,6 @@
 """The room with all six kinds of light, each against Cycles: rectangle, disk, emissive screen, point, spot, sun.
 
-    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256] [--supersample 4]
+    .venv/bin/python bench/room_six_lights.py [--res 64] [--ref-samples 4096] [--samples 256] [--supersample 8]
 
 Scene: ``bench/room_scene.build_room`` plus three lamps as a user adds them
 (``add_lamps``): ``PointLamp`` (radius 0.2 m, Soft Falloff on, Blender's
@@ -16,6 +16,21 @@ by a hash of this file and room_scene.py). Scored texels as in
 reference's, and the relative RMSE of Penumbra and of Cycles at
 ``--samples`` against the reference, both corrected for the reference's own
 noise (sigma^2 / S, sigma^2 from the ``--samples`` run).
+
+Like for like (``--supersample``, 8 for the figures in the notes): Cycles'
+bake value is not the texel centre's. It jitters every sample uniformly
+over the central half of the texel and rejects a jittered point that
+leaves the triangle the texel centre lies on (``footprint_weights``), so
+across a sharp shadow edge, and at every texel whose footprint straddles a
+triangle edge (the diagonal of a quad), a texel-centre value and Cycles'
+average differ by design, and Cycles at any sample count shares that
+difference (a high-sample reference favours Cycles-256 there). With
+``--supersample SS`` Penumbra bakes at SS x the resolution and each texel
+scores the mean of the sub-texels of that same footprint (central half, on
+the centre's triangle), the same way for every light; texels whose centre
+lies exactly on a triangle edge (whose triangle is the rasteriser's choice)
+are left out. The alternative, masking texels near shadow edges as
+``bench/room.py`` masks contact edges, would drop exactly the penumbrae.
 """
 from __future__ import annotations
 
@@ -123,6 +138,42 @@ def cycles_bake(images, res, samples, seed):
             for n, img in images.items()}, sec
 
 
+def footprint_weights(res, ss):
+    """{receiver: (weights (res, ss, res, ss), edge_centre (res, res) bool)}: the sub-texels of a
+    res * ss raster that Cycles' bake averages for each texel of the res raster. Cycles jitters each
+    sample uniformly over the central half of the texel (its differentials span half a texel) and,
+    when the jittered point leaves the triangle the texel centre lies on, draws again
+    (``bake_jitter_barycentric`` in ``kernel/integrator/init_from_bake.h``): the average is over
+    (central half) x (that triangle). So: sub-texels whose centre is in the central half, covered,
+    and on the same triangle as the texel's centre. ``edge_centre``: texels whose centre lies on a
+    triangle edge (within 1e-9 in barycentrics), whose triangle, hence footprint, is ambiguous."""
+    import bpy
+
+    from penumbra.core.points import raster
+    from penumbra.pipeline import gather
+
+    dg = bpy.context.evaluated_depsgraph_get()
+    c = (np.arange(ss) + 0.5) / ss
+    central = (c > 0.25) & (c < 0.75)
+    out = {}
+    for name in room_scene.RECEIVERS:
+        rec = gather.gather_receiver(dg, bpy.data.objects[name], room_scene.UV_MAP)
+        top = raster.rasterize(rec.uv, rec.positions, rec.normals, (res, res), margin=0)
+        face = np.full((res, res), -1)
+        inside = top.inside
+        face[top.xy[inside, 1], top.xy[inside, 0]] = top.face[inside]
+        edge = np.zeros((res, res), bool)
+        edge[top.xy[inside, 1], top.xy[inside, 0]] = top.barycentric[inside].min(axis=1) < 1e-9
+        sub = raster.rasterize(rec.uv, rec.positions, rec.normals, (res * ss, res * ss), margin=0)
+        sface = np.full((res * ss, res * ss), -2)
+        si = sub.inside
+        sface[sub.xy[si, 1], sub.xy[si, 0]] = sub.face[si]
+        w = (sface.reshape(res, ss, res, ss) == face[:, None, :, None])
+        w &= central[None, :, None, None] & central[None, None, None, :]
+        out[name] = (w.astype(np.float64), edge)
+    return out
+
+
 def cache_path(light, res, samples, seed):
     import bpy
 
@@ -154,9 +205,9 @@ def main():
     ap.add_argument("--contact", type=float, default=2.0)
     ap.add_argument("--lights", nargs="*", default=list(ALL_LIGHTS))
     ap.add_argument("--supersample", type=int, default=1,
-                    help="also bake Penumbra at this many times the resolution and score the mean of each "
-                         "texel's central-half sub-texels (what Cycles' jittered bake averages), so sharp "
-                         "shadow edges are compared like for like (even factors: 2 x 2 of every 4 x 4 ...)")
+                    help="bake Penumbra at this many times the resolution and score, per texel, the mean of "
+                         "the sub-texels Cycles' jittered bake averages (footprint_weights), so sharp shadow "
+                         "edges are compared like for like (multiples of 4: 8 gives 4 x 4 per texel)")
     args = ap.parse_args()
     import bpy  # noqa: F401
 
@@ -167,22 +218,29 @@ def main():
     res = args.res
     pen = {}
     ss = args.supersample
+    footprint = None
     for light in args.lights:
         t0 = time.perf_counter()
         out = api.bake_lightmaps(names, lights=[light], settings=api.BakeSettings(mode="irradiance",
                                                                                   resolution=res * ss))
         arrays = {n: out.arrays[f"{n}/irradiance"][..., :3].mean(axis=2) for n in names}
         if ss > 1:
-            # Sub-texels whose centres lie in the central half of their texel, averaged.
-            c = (np.arange(ss) + 0.5) / ss
-            keep = np.flatnonzero((c > 0.25) & (c < 0.75))
-            arrays = {n: a.reshape(res, ss, res, ss)[:, keep][:, :, :, keep].mean(axis=(1, 3))
-                      for n, a in arrays.items()}
+            if footprint is None:
+                footprint = footprint_weights(res, ss)
+            arrays = {n: (a.reshape(res, ss, res, ss) * footprint[n][0]).sum(axis=(1, 3))
+                      / np.maximum(footprint[n][0].sum(axis=(1, 3)), 1e-300) for n, a in arrays.items()}
         pen[light] = (arrays, time.perf_counter() - t0, out.stats["tests_per_texel_mean"])
         room.log(f"Penumbra {light}: {pen[light][1]:.1f} s, {pen[light][2]:.1f} tests/texel")
     images = cycles_setup(res)
     masks = room.scored_masks(res, args.contact)
+    if ss > 1:
+        for n in names:
+            # Texels whose centre lies on a triangle edge: which triangle Cycles bakes them from, and so
+            # which part of the footprint it samples, is its rasteriser's choice.
+            masks[n]["mask"] = masks[n]["mask"] & ~footprint[n][1] & (footprint[n][0].sum(axis=(1, 3)) > 0)
+            masks[n]["edge_centre"] = int(footprint[n][1].sum())
     rows = {}
+    arrays_out = {}
     for light in args.lights:
         ref, _ = reference(images, light, res, args.ref_samples)
         only(light)
@@ -217,20 +275,25 @@ def main():
             svar = sum((((cyc[n][smooth[n]] - ref[n][smooth[n]]) ** 2).sum() / (1 / s + 1 / S)) / S for n in names)
             row[who].update(smooth_texels=sc,
                             smooth_rel_rmse_corrected=math.sqrt(max(sd2 - svar, 0.0) / max(sc, 1)) / mean)
-        row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2])
+        row["penumbra"].update(seconds=pen[light][1], tests_per_texel=pen[light][2], scored_texels=count,
+                               edge_centre_texels=sum(masks[n].get("edge_centre", 0) for n in names))
         row[f"cycles_{s}"]["seconds"] = sec
         rows[light] = row
+        arrays_out.update({f"{light}/{who}/{n}": a[n] for who, a in (("penumbra", pen[light][0]), ("cycles", cyc),
+                                                                      ("reference", ref)) for n in names})
         p, c = row["penumbra"], row[f"cycles_{s}"]
         print(f"{light:10s} mean ratio {p['mean_ratio']:.4f}  rel RMSE Penumbra {p['rel_rmse_corrected']:.4f} "
               f"Cycles {s} {c['rel_rmse_corrected']:.4f}; smooth texels ({p['smooth_texels']}) Penumbra "
               f"{p['smooth_rel_rmse_corrected']:.4f} Cycles {c['smooth_rel_rmse_corrected']:.4f}  "
-              f"({p['tests_per_texel']:.0f} tests/texel, {p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s)", flush=True)
+              f"({p['tests_per_texel']:.1f} tests/texel, {p['seconds']:.0f} s; Cycles {s}: {sec:.0f} s; "
+              f"{count} texels scored, {p['edge_centre_texels']} left out on triangle edges)", flush=True)
     room.RESULTS.mkdir(parents=True, exist_ok=True)
     path = room.RESULTS / f"room_six_lights_{res}{f'_ss{ss}' if ss > 1 else ''}.json"
     path.write_text(json.dumps(dict(res=res, supersample=ss, ref_samples=args.ref_samples, samples=args.samples,
                                     lights=rows),
                                indent=1))
-    print(f"saved {path.relative_to(ROOT)}")
+    np.savez_compressed(path.with_suffix(".npz"), **arrays_out)
+    print(f"saved {path.relative_to(ROOT)} (and the images: .npz)")
 
 
 if __name__ == "__main__":
