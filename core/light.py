@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .emission_texture import EmissionTexture
+
 
 @dataclass(frozen=True)
 class PolygonLight:
@@ -41,11 +43,26 @@ class PolygonLight:
     # face normal (``kernel/light/area.h``, k from ``scene/light.cpp``); this
     # too goes through the cubature path.
     spread: float = math.pi
+    # An image feeding the emission (Cycles' Image Texture node): ``emission_image``
+    # (H, W, 3) linear radiance (colour x strength), ``emission_uv`` (F, 2, 4) per
+    # face the affine map world (x, y, z, 1) -> UV (all NaN where the image does
+    # not cover the face), Cycles' extension and interpolation names. Plain
+    # fields so the light travels to worker processes as data; the lookup
+    # structure is ``texture`` (``emission_texture.EmissionTexture``). For the
+    # faces it covers, ``radiance`` becomes the image's mean over the face.
+    emission_image: np.ndarray | None = None
+    emission_uv: np.ndarray | None = None
+    emission_extension: str = "REPEAT"
+    emission_interpolation: str = "Linear"
     # Filled in by __post_init__: per-face unit normals (F, 3), areas (F,)
     # and area centroids (F, 3).
     normals: np.ndarray = field(init=False, repr=False)
     areas: np.ndarray = field(init=False, repr=False)
     centroids: np.ndarray = field(init=False, repr=False)
+    # With an emission image: the lookup, and per face (F,) the midpoint
+    # splits its cubature needs for the picture's detail (0 for others).
+    texture: EmissionTexture | None = field(init=False, repr=False)
+    texture_levels: np.ndarray | None = field(init=False, repr=False)
 
     def __post_init__(self):
         verts = np.asarray(self.vertices, dtype=np.float64)
@@ -111,6 +128,38 @@ class PolygonLight:
             raise ValueError(f"light {self.name!r}: spread must be an angle in (0, 180] degrees, got {self.spread!r}")
         object.__setattr__(self, "spread", min(float(self.spread), math.pi))
         object.__setattr__(self, "centroids", np.array(centroids))
+        texture, levels = None, None
+        if (self.emission_image is None) != (self.emission_uv is None):
+            raise ValueError(f"light {self.name!r}: emission_image and emission_uv come together")
+        if self.emission_image is not None:
+            try:
+                texture = EmissionTexture(self.emission_image, self.emission_uv, self.emission_extension,
+                                          self.emission_interpolation)
+            except ValueError as exc:
+                raise ValueError(f"light {self.name!r}: {exc}") from None
+            if len(texture.uv_maps) != len(faces):
+                raise ValueError(f"light {self.name!r}: emission_uv must have one map per face "
+                                 f"({len(faces)}), got {len(texture.uv_maps)}")
+            covered = np.flatnonzero(texture.covered)
+            # The faces' fan triangles carry the detail measure; a face's
+            # level is its fan triangles' largest.
+            tri, owner = [], []
+            for i in covered:
+                p = verts[faces[i]]
+                tri.append(np.stack([np.broadcast_to(p[0], (len(p) - 2, 3)), p[1:-1], p[2:]], axis=1))
+                owner.append(np.full(len(p) - 2, i))
+            levels = np.zeros(len(faces), dtype=np.int64)
+            if covered.size:
+                tri, owner = np.concatenate(tri), np.concatenate(owner)
+                lv, mean = texture.face_detail(tri, owner)
+                np.maximum.at(levels, owner, lv)
+                w = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+                face_mean = np.zeros((len(faces), 3))
+                np.add.at(face_mean, owner, mean * w[:, None])
+                rad = rad.copy()
+                rad[covered] = face_mean[covered] / np.array(areas)[covered, None]
+        object.__setattr__(self, "texture", texture)
+        object.__setattr__(self, "texture_levels", levels)
         object.__setattr__(self, "vertices", verts)
         object.__setattr__(self, "faces", faces)
         object.__setattr__(self, "radiance", rad)
@@ -125,7 +174,7 @@ class PolygonLight:
     def textured(self) -> bool:
         """Whether the emission varies over the light (a radiance field over
         some face, or a spread below 180 degrees): the cubature path."""
-        return self.radiance_gradient is not None or self.spread < math.pi
+        return self.radiance_gradient is not None or self.spread < math.pi or self.texture is not None
 
     def spread_factor(self, face, points, x) -> np.ndarray:
         """Cycles' spread attenuation (...,) of light samples x (..., 3) of
@@ -143,14 +192,23 @@ class PolygonLight:
         tan_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 0.0)) / np.maximum(cos_a, 1e-300)
         return np.where(cos_a > 0.0, np.maximum((tan_h - tan_a) * k, 0.0), 0.0)
 
-    def radiance_at(self, face, x) -> np.ndarray:
-        """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same leading shape)."""
+    def radiance_at(self, face, x, area=None) -> np.ndarray:
+        """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same
+        leading shape). ``area`` (...): the emitter area (m^2) each point
+        stands for in a cubature rule, so an emission image is read as its
+        mean over that patch (a prefiltered lookup; None: point samples)."""
         face = np.asarray(face)
         r = self.radiance[face]
-        if self.radiance_gradient is None:
-            return r
-        dx = np.asarray(x) - self.centroids[face]
-        return np.maximum(r + np.einsum("...cj,...j->...c", self.radiance_gradient[face], dx), 0.0)
+        if self.radiance_gradient is not None:
+            dx = np.asarray(x) - self.centroids[face]
+            r = np.maximum(r + np.einsum("...cj,...j->...c", self.radiance_gradient[face], dx), 0.0)
+        if self.texture is not None:
+            on = self.texture.covered[face]
+            if np.any(on):
+                r = np.array(np.broadcast_to(r, np.shape(x)[:-1] + (3,)))
+                r[on] = self.texture.radiance(face[on], np.asarray(x)[on],
+                                              None if area is None else np.broadcast_to(area, face.shape)[on])
+        return r
 
     @property
     def power_weight(self) -> np.ndarray:

@@ -38,7 +38,8 @@ from .sources.subdivision import face_geometry, shade_faces
 from .visibility.interface import as_points
 
 TEXTURE_DEGREE = 5  # cubature rule of textured faces (Dunavant's 7 points) ...
-TEXTURE_LEVELS = 1  # ... on each fan triangle split once at its midpoints
+TEXTURE_LEVELS = 1  # ... on each fan triangle split once at its midpoints (at least: an emission
+# image's faces are split as often as the picture's detail on them asks, ``PolygonLight.texture_levels``)
 
 CONFIG_COUNT_KEYS = ("C000", "C002", "C022", "C222", "C011", "C112", "MF", "occluded",
                      "subdivided", "fallback", "bounds_lit")
@@ -90,15 +91,21 @@ def _face_means(points, normals, light, pair_point, pair_face, pieces):
     """Cubature mean radiance (M, 3) per (point, face) pair ``pair_point``,
     ``pair_face`` (M,) over ``pieces`` owned by pair indices (NaN where
     nothing counts)."""
-    def emission(owner, x):
+    def emission(owner, x, area=None):
         face = np.broadcast_to(pair_face[owner][:, None], x.shape[:2])
-        e = light.radiance_at(face, x)
+        e = light.radiance_at(face, x, area)
         if light.spread < np.pi:
             e = e * light.spread_factor(face, points[pair_point[owner]][:, None, :], x)[..., None]
         return e
 
+    if light.texture is None:
+        return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
+                                    TEXTURE_DEGREE, TEXTURE_LEVELS)
+    # An emission image: each pair's face split by the picture's detail on it,
+    # and each rule point reading the picture's mean over its patch.
+    levels = np.maximum(light.texture_levels[pair_face], TEXTURE_LEVELS)
     return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
-                                TEXTURE_DEGREE, TEXTURE_LEVELS)
+                                TEXTURE_DEGREE, levels, footprint=True)
 
 
 def _whole_faces(light, pair_point, pair_face):

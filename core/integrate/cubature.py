@@ -193,7 +193,8 @@ def _split4(tri, rows):
     return kids.reshape(-1, 3, 3), np.repeat(rows, 4)
 
 
-def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, levels: int = 0) -> np.ndarray:
+def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, levels=0,
+                         footprint: bool = False) -> np.ndarray:
     """Form-factor-weighted mean emission over signed polygonal domains (paper
     Section 4's cubature path, for emitters whose radiance varies over the
     surface): (N, C) = sum_pieces sign * int E g / sum_pieces sign * int g,
@@ -204,7 +205,11 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
     (owner (M,) point index, polygons (M, K, 3), counts (M,), sign (M,));
     ``emission(owner (R,), x (R, Q, 3)) -> (R, Q, C)``; ``levels`` midpoint
     splits of every fan triangle first (for emission with kinks, e.g. a
-    spot's cone edge, where a single rule on a sliver is coarse). Rows whose weights sum
+    spot's cone edge, where a single rule on a sliver is coarse), one number
+    or one per point (N,) (a textured face's own detail); with ``footprint``
+    the emission is called as ``emission(owner, x, area (R, Q))``, ``area``
+    the emitter area each rule point stands for (its sub-triangle's / Q),
+    for prefiltered texture lookups. Rows whose weights sum
     to zero (nothing visible) get NaN: the caller multiplies by a zero form
     factor there. Used as a RATIO against Lambert's exact form factor of the
     same domain, so the rule's error in the geometry term cancels to first
@@ -213,36 +218,63 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
     normals = np.asarray(normals, dtype=np.float64)
     n = len(points)
     num, den = None, np.zeros(n)
+    per_point = np.ndim(levels) > 0
+    if per_point:
+        levels = np.asarray(levels, dtype=np.int64)
+        if levels.shape != (n,) or np.any(levels < 0):
+            raise ValueError(f"levels must be a non-negative integer or one per point ({n},)")
     for owner, polys, counts, sign in pieces:
         owner = np.asarray(owner, dtype=np.int64)
         polys = np.asarray(polys, dtype=np.float64)
         counts = np.asarray(counts, dtype=np.int64)
         sign = np.broadcast_to(np.asarray(sign, dtype=np.float64), owner.shape)
-        # Blocks of pieces bound the rule-point arrays' memory.
-        per_piece = max(polys.shape[1] - 2, 1) * 4 ** levels
-        block = max(1, CUBATURE_BLOCK // per_piece)
-        for b0 in range(0, owner.size, block):
-            sl = slice(b0, b0 + block)
-            tri, real = _fan(polys[sl], counts[sl])
-            m, t = real.shape
-            rows = np.repeat(np.arange(m), t)[real.ravel()]
-            tri = tri.reshape(-1, 3, 3)[real.ravel()]
-            for _ in range(levels):
-                tri, rows = _split4(tri, rows)
-            pt = owner[sl][rows]
-            x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
-            g = g * sign[sl][rows][:, None]
-            e = np.asarray(emission(pt, x), dtype=np.float64)
-            if e.ndim == 2:
-                e = e[:, :, None]
-            if num is None:
-                num = np.zeros((n, e.shape[2]))
-            np.add.at(num, pt, np.einsum("rq,rqc->rc", g, e))
-            np.add.at(den, pt, g.sum(axis=1))
+        if per_point:
+            groups = [(int(lv), np.flatnonzero(levels[owner] == lv)) for lv in np.unique(levels[owner])]
+        else:
+            groups = [(int(levels), None)]
+        for lv, sel in groups:
+            if sel is None:
+                g_owner, g_polys, g_counts, g_sign = owner, polys, counts, sign
+            else:
+                g_owner, g_polys, g_counts, g_sign = owner[sel], polys[sel], counts[sel], sign[sel]
+            num = _accumulate(points, normals, g_owner, g_polys, g_counts, g_sign, emission, degree, lv,
+                              footprint, num, den)
     if num is None:
         return np.full((n, 1), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den[:, None] != 0.0, num / np.where(den != 0.0, den, 1.0)[:, None], np.nan)
+
+
+def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, levels, footprint, num, den):
+    """Add one piece list's (all at ``levels`` splits) numerators and
+    denominators into num (N, C) (made on first use, returned) and den (N,)."""
+    n = len(points)
+    # Blocks of pieces bound the rule-point arrays' memory.
+    per_piece = max(polys.shape[1] - 2, 1) * 4 ** levels
+    block = max(1, CUBATURE_BLOCK // per_piece)
+    for b0 in range(0, owner.size, block):
+        sl = slice(b0, b0 + block)
+        tri, real = _fan(polys[sl], counts[sl])
+        m, t = real.shape
+        rows = np.repeat(np.arange(m), t)[real.ravel()]
+        tri = tri.reshape(-1, 3, 3)[real.ravel()]
+        for _ in range(levels):
+            tri, rows = _split4(tri, rows)
+        pt = owner[sl][rows]
+        x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
+        g = g * sign[sl][rows][:, None]
+        if footprint:
+            area = triangle_areas(tri) / x.shape[1]
+            e = np.asarray(emission(pt, x, np.broadcast_to(area[:, None], x.shape[:2])), dtype=np.float64)
+        else:
+            e = np.asarray(emission(pt, x), dtype=np.float64)
+        if e.ndim == 2:
+            e = e[:, :, None]
+        if num is None:
+            num = np.zeros((n, e.shape[2]))
+        np.add.at(num, pt, np.einsum("rq,rqc->rc", g, e))
+        np.add.at(den, pt, g.sum(axis=1))
+    return num
 
 
 def visible_domain_pieces(domains, owner):

@@ -1,0 +1,188 @@
+"""An emission image on a light's faces (core/emission_texture.py) through Section 4's cubature path.
+
+References are independent of the code under test: box means by dense
+sampling of the texel grid, and the irradiance of a square screen showing a
+piecewise-constant picture by a dense midpoint integral of
+L(x) cos cos / (pi r^2) over texel-aligned cells (each cell inside one
+texel, the texel's value read straight from the array), with the
+visibility of every cell's segment (an analytic sphere occluder).
+"""
+import numpy as np
+import pytest
+
+from penumbra.core.emission_texture import EmissionTexture, affine_uv_maps, srgb_to_linear
+from penumbra.core.light import PolygonLight
+from penumbra.core.settings import Settings
+from penumbra.core.shade import shade_light, unshadowed_light
+from penumbra.core.visibility.interface import Unoccluded
+from penumbra.dev.analytic_visibility import SphereOccluders
+
+W, H = 8, 4  # the picture's texels
+RNG = np.random.default_rng(7)
+PICTURE = RNG.uniform(0.0, 3.0, (H, W, 3))
+PICTURE[:, ::3] *= 0.05  # dark bars: strong contrast
+
+# A 1.6 x 0.8 m screen at z = 1 facing down, two triangles, UV (0..1) over it.
+CORNERS = np.array([[-0.8, -0.4, 1.0], [0.8, -0.4, 1.0], [0.8, 0.4, 1.0], [-0.8, 0.4, 1.0]])
+CORNER_UV = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+TRIS = ([0, 2, 1], [0, 3, 2])  # clockwise seen from +z: the normal points down (one-sided tests)
+
+
+def _screen(extension="EXTEND", interpolation="Closest", picture=PICTURE, uv_scale=1.0, one_sided=True):
+    uv = affine_uv_maps(CORNERS[list(TRIS)], CORNER_UV[list(TRIS)] * uv_scale)
+    return PolygonLight("screen", CORNERS, TRIS, np.ones((2, 3)), one_sided=one_sided,
+                        emission_image=picture, emission_uv=uv, emission_extension=extension,
+                        emission_interpolation=interpolation)
+
+
+def _reference(points, normals, vis, picture=PICTURE, uv_scale=1.0, per_texel=40):
+    """Dense midpoint integral over texel-aligned cells of the screen (REPEAT
+    and EXTEND agree for uv_scale <= 1; REPEAT tiles it for larger)."""
+    nx, ny = int(round(W * uv_scale)) * per_texel, int(round(H * uv_scale)) * per_texel
+    cu, cv = (np.arange(nx) + 0.5) / nx, (np.arange(ny) + 0.5) / ny
+    gu, gv = np.meshgrid(cu, cv)
+    xs = np.stack([-0.8 + 1.6 * gu.ravel(), -0.4 + 0.8 * gv.ravel(), np.ones(gu.size)], axis=1)
+    tu = np.floor(gu.ravel() * uv_scale * W).astype(int) % W
+    tv = np.floor(gv.ravel() * uv_scale * H).astype(int) % H
+    rad = picture[tv, tu]
+    da = 1.6 * 0.8 / (nx * ny)
+    un = np.zeros((len(points), 3))
+    sh = np.zeros((len(points), 3))
+    for i, (p, n) in enumerate(zip(points, normals)):
+        r = xs - p
+        r2 = np.einsum("ij,ij->i", r, r)
+        w = np.maximum(r @ n, 0) * np.maximum(r[:, 2], 0) / (np.pi * r2 * r2) * da
+        seen = ~vis.occluded(np.broadcast_to(p, xs.shape), xs)
+        un[i] = (w[:, None] * rad).sum(axis=0)
+        sh[i] = ((w * seen)[:, None] * rad).sum(axis=0)
+    return un, sh
+
+
+def _row(n=36, height=0.0):
+    x = np.linspace(-1.4, 1.4, n)
+    pts = np.stack([x, np.full(n, 0.07), np.full(n, height)], axis=1)
+    nrm = np.tile([0.0, 0.2, 1.0], (n, 1)) / np.linalg.norm([0.0, 0.2, 1.0])
+    return pts, nrm, np.arange(n, dtype=np.int64), np.arange(n, dtype=np.int64) - 1
+
+
+@pytest.mark.parametrize("extension", ["REPEAT", "EXTEND", "CLIP", "MIRROR"])
+@pytest.mark.parametrize("interpolation", ["Closest", "Linear"])
+def test_box_means_match_dense_sampling_of_the_texel_grid(extension, interpolation):
+    tex = EmissionTexture(PICTURE, np.zeros((1, 2, 4)), extension, interpolation)
+    rng = np.random.default_rng(3)
+    u, v, width = rng.uniform(-1.3, 2.3, 30), rng.uniform(-1.3, 2.3, 30), rng.uniform(0.6, 7.0, 30)
+    got = tex.box_mean(u, v, width)
+
+    def texel(x, y):
+        i, j = np.floor(x).astype(int), np.floor(y).astype(int)
+        inside = (i >= 0) & (i < W) & (j >= 0) & (j < H)
+        if extension == "REPEAT":
+            i, j = i % W, j % H
+        elif extension == "MIRROR":
+            i, j = i % (2 * W), j % (2 * H)
+            i, j = np.where(i >= W, 2 * W - 1 - i, i), np.where(j >= H, 2 * H - 1 - j, j)
+        i, j = np.clip(i, 0, W - 1), np.clip(j, 0, H - 1)
+        val = PICTURE[j, i]
+        return np.where(inside[..., None], val, 0.0) if extension == "CLIP" else val
+
+    s = (np.arange(600) + 0.5) / 600 - 0.5
+    for k in range(30):
+        # Linear: the Closest image under a one-texel box, read by a box of the same variance.
+        span = width[k] if interpolation == "Closest" else np.hypot(1.0, width[k])
+        gx, gy = np.meshgrid(u[k] * W + s * span, v[k] * H + s * span)
+        np.testing.assert_allclose(got[k], texel(gx, gy).mean(axis=(0, 1)), atol=2e-3 * PICTURE.max())
+
+
+def test_point_lookups_are_cycles_closest_and_bilinear_texels():
+    tex_c = EmissionTexture(PICTURE, np.zeros((1, 2, 4)), "EXTEND", "Closest")
+    tex_l = EmissionTexture(PICTURE, np.zeros((1, 2, 4)), "EXTEND", "Linear")
+    x, y = 3.3, 2.6  # texel units; Cycles' texel centres at i + 0.5
+    np.testing.assert_allclose(tex_c.box_mean(np.array([x / W]), np.array([y / H]), 0.0)[0], PICTURE[2, 3])
+    i, j, tx, ty = 2, 2, 0.8, 0.1
+    bil = ((1 - tx) * (1 - ty) * PICTURE[j, i] + tx * (1 - ty) * PICTURE[j, i + 1]
+           + (1 - tx) * ty * PICTURE[j + 1, i] + tx * ty * PICTURE[j + 1, i + 1])
+    np.testing.assert_allclose(tex_l.box_mean(np.array([x / W]), np.array([y / H]), 0.0)[0], bil, rtol=1e-12)
+
+
+def test_srgb_decoding_is_the_standard_curve():
+    np.testing.assert_allclose(srgb_to_linear(np.array([0.0, 0.04045, 0.5, 1.0])),
+                               [0.0, 0.04045 / 12.92, 0.21404114, 1.0], rtol=1e-6)
+
+
+def test_face_radiance_is_the_pictures_mean_and_levels_follow_its_detail():
+    light = _screen()
+    # Each triangle covers half the picture (split by the diagonal u = v): its mean, densely.
+    s = (np.arange(400) + 0.5) / 400
+    gu, gv = np.meshgrid(s, s)
+    vals = PICTURE[np.floor(gv * H).astype(int), np.floor(gu * W).astype(int)]
+    tri_mean = np.stack([vals[gv < gu].mean(axis=0), vals[gv >= gu].mean(axis=0)])
+    np.testing.assert_allclose(light.radiance, tri_mean, rtol=0.02)
+    assert light.textured
+    flat = _screen(picture=np.full((H, W, 3), 0.7))
+    np.testing.assert_allclose(flat.radiance, 0.7, rtol=1e-9)
+    assert np.all(flat.texture_levels == 0)
+    big = RNG.uniform(0.0, 1.0, (64, 128, 3))
+    assert np.all(_screen(picture=big).texture_levels > np.max(light.texture_levels) - 1)
+    assert np.all(_screen(picture=big).texture_levels >= 2)
+
+
+@pytest.mark.parametrize("extension, interpolation, uv_scale", [
+    ("EXTEND", "Closest", 1.0), ("REPEAT", "Closest", 2.0)])
+def test_unoccluded_screen_matches_the_dense_integral(extension, interpolation, uv_scale):
+    light = _screen(extension, interpolation, uv_scale=uv_scale)
+    pts, nrm, q, prev = _row()
+    r = shade_light(pts, nrm, light, Unoccluded(), Settings(), q, prev)
+    ref_un, _ = _reference(pts, nrm, Unoccluded(), uv_scale=uv_scale)
+    err = np.abs(r.unshadowed - ref_un).max(axis=0) / ref_un.max(axis=0)
+    print(extension, uv_scale, "max error / max", err)
+    assert np.all(err < 0.005)
+    np.testing.assert_allclose(unshadowed_light(pts, nrm, light), r.unshadowed)
+    # The picture matters: its face means alone are off by more.
+    mean_only = PolygonLight("m", CORNERS, TRIS, light.radiance, one_sided=True)
+    m = shade_light(pts, nrm, mean_only, Unoccluded(), Settings(), q, prev).unshadowed
+    assert np.abs(m - ref_un).max() > 4 * np.abs(r.unshadowed - ref_un).max()
+
+
+def test_partly_blocked_screen_matches_the_dense_integral():
+    occ = SphereOccluders(np.array([[0.1, 0.0, 0.5]]), np.array([0.2]))
+    light = _screen()
+    pts, nrm, q, prev = _row()
+    ref_un, ref_sh = _reference(pts, nrm, occ)
+    pen = (ref_sh[:, 0] > 0.02 * ref_un[:, 0]) & (ref_sh[:, 0] < 0.98 * ref_un[:, 0])
+    assert pen.sum() > 10
+    # The default preset: within 2.5 % of the brightest point (its visible
+    # polygon alone is off by 1.2 % for a uniform screen here) ...
+    r = shade_light(pts, nrm, light, occ, Settings(), q, prev)
+    err = np.abs(r.shadowed - ref_sh).max(axis=0) / ref_un.max(axis=0)
+    print("shadowed max error / max", err)
+    assert np.all(err < 0.025)
+    # ... and the high preset converges (measured 0.2-0.4 %).
+    high = shade_light(pts, nrm, light, occ, Settings.preset("high"), q, prev)
+    assert np.all(np.abs(high.shadowed - ref_sh).max(axis=0) / ref_un.max(axis=0) < 0.006)
+
+
+def test_a_flat_picture_is_the_uniform_light():
+    pts, nrm, q, prev = _row(16)
+    occ = SphereOccluders(np.array([[0.1, 0.0, 0.5]]), np.array([0.2]))
+    flat = _screen(picture=np.full((H, W, 3), 0.7))
+    uniform = PolygonLight("u", CORNERS, TRIS, np.full((2, 3), 0.7), one_sided=True)
+    a = shade_light(pts, nrm, flat, occ, Settings(), q, prev)
+    b = shade_light(pts, nrm, uniform, occ, Settings(), q, prev)
+    np.testing.assert_allclose(a.shadowed, b.shadowed, rtol=1e-9, atol=1e-15)
+    np.testing.assert_array_equal(a.tests, b.tests)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(emission_image=np.ones((2, 2, 3))), "come together"),
+    (dict(emission_image=np.ones((2, 2)), emission_uv=np.zeros((2, 2, 4))), r"\(H, W, 3\)"),
+    (dict(emission_image=-np.ones((2, 2, 3)), emission_uv=np.zeros((2, 2, 4))), "non-negative"),
+    (dict(emission_image=np.ones((2, 2, 3)), emission_uv=np.zeros((3, 2, 4))), "one map per face"),
+    (dict(emission_image=np.ones((2, 2, 3)), emission_uv=np.full((2, 2, 4), np.inf)), "finite"),
+    (dict(emission_image=np.ones((2, 2, 3)), emission_uv=np.zeros((2, 2, 4)), emission_extension="WRAP"),
+     "extension"),
+    (dict(emission_image=np.ones((2, 2, 3)), emission_uv=np.zeros((2, 2, 4)), emission_interpolation="x"),
+     "interpolation"),
+])
+def test_bad_emission_images_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PolygonLight("screen", CORNERS, TRIS, np.ones((2, 3)), **kwargs)
