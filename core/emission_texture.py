@@ -16,12 +16,15 @@ table). The mean of the Closest image (texels as constant cells) over a box
 is exact; the Linear image is the Closest image convolved with a one-texel
 box, so a box of width sqrt(1 + w^2) (the same variance as the two boxes
 convolved) stands for it, which is exact bilinear interpolation when the
-patch is a point. Cycles converts byte sRGB texels to linear after
-interpolating them; here texels are linear before, which differs only
-within one texel of an edge under Linear interpolation.
+patch is a point. Cycles decodes byte sRGB texels AFTER interpolating them
+(a bright-dark edge is darker than the linear blend, by a tenth of the
+light for a small test card); such an image under Linear interpolation is
+tabled as that function sampled 8 x 8 times per texel (fewer for a large
+image, where edges are a small part of the picture).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +37,7 @@ INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
 # finest patch a rule point stands for is never near a texel of such an
 # image, and the summed-area table would otherwise take gigabytes.
 MAX_TEXELS = 1 << 22
+SRGB_SUPERSAMPLING = 8  # samples per texel and axis of a byte sRGB image under Linear interpolation, at most
 DETAIL_DEGREE = 5  # the rule the shading uses on textured faces (Dunavant's 7 points)
 MAX_DETAIL_LEVELS = 3  # midpoint splits of a textured triangle at most (64 sub-triangles)
 MEAN_LEVELS = 6  # midpoint splits at most for a face's mean radiance (4096 sub-triangles)
@@ -52,18 +56,24 @@ def _box_reduce(img: np.ndarray, k: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EmissionTexture:
-    """``image`` (H, W, 3) linear radiance, row 0 at v = 0 (Blender's pixel
-    order); ``uv_maps`` (F, 2, 4) per face the affine map world (x, y, z, 1)
-    -> (u, v), NaN for faces the image does not cover (they keep their
-    uniform radiance); ``extension`` and ``interpolation`` as Cycles names them."""
+    """``image`` (H, W, 3) texel values, row 0 at v = 0 (Blender's pixel
+    order): linear radiance, or with ``srgb`` the sRGB-encoded texels of a
+    byte image in [0, 1], decoded as Cycles decodes them and then multiplied
+    by ``strength``; ``uv_maps`` (F, 2, 4) per face the affine map world
+    (x, y, z, 1) -> (u, v), NaN for faces the image does not cover (they
+    keep their uniform radiance); ``extension`` and ``interpolation`` as
+    Cycles names them."""
 
     image: np.ndarray
     uv_maps: np.ndarray
     extension: str = "REPEAT"
     interpolation: str = "Linear"
-    sat: np.ndarray = field(init=False, repr=False)  # summed-area table (H'+1, W'+1, 3) of the (mirrored) image
-    period: tuple = field(init=False, repr=False)  # (columns, rows) of the table's image (2W', 2H' mirrored)
-    scale: int = field(init=False, repr=False)  # box-reduction factor of a huge image (1 normally)
+    srgb: bool = False
+    strength: float = 1.0
+    sat: np.ndarray = field(init=False, repr=False)  # summed-area table (rows+1, columns+1, 3) of the looked-up image
+    dims: tuple = field(init=False, repr=False)  # (W', H'): texels of the looked-up image across the UV square
+    period: tuple = field(init=False, repr=False)  # (columns, rows) of the table (2W', 2H' mirrored)
+    box_linear: bool = field(init=False, repr=False)  # the lookup adds Linear interpolation's one-texel box
 
     def __post_init__(self):
         img = np.asarray(self.image, dtype=np.float64)
@@ -71,6 +81,8 @@ class EmissionTexture:
             raise ValueError(f"emission image must be an (H, W, 3) array, got shape {img.shape}")
         if not np.all(np.isfinite(img)) or np.any(img < 0):
             raise ValueError("emission image must be finite and non-negative")
+        if not (isinstance(self.strength, (int, float)) and math.isfinite(self.strength) and self.strength >= 0):
+            raise ValueError(f"emission image strength must be a finite number >= 0, got {self.strength!r}")
         uv = np.asarray(self.uv_maps, dtype=np.float64)
         if uv.ndim != 3 or uv.shape[1:] != (2, 4):
             raise ValueError(f"emission uv_maps must be an (F, 2, 4) array, got shape {uv.shape}")
@@ -80,10 +92,24 @@ class EmissionTexture:
             raise ValueError(f"emission image extension must be one of {EXTENSIONS}, got {self.extension!r}")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"emission image interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
-        k = 1
-        while img.shape[0] * img.shape[1] > MAX_TEXELS * k * k:
-            k *= 2
-        work = _box_reduce(img, k) if k > 1 else img
+        linear = self.interpolation != "Closest"
+        work = img
+        if self.srgb:
+            k = int(min(SRGB_SUPERSAMPLING, math.isqrt(max(MAX_TEXELS // (img.shape[0] * img.shape[1]), 1))))
+            if linear and k > 1:
+                # Cycles interpolates the encoded bytes and decodes after
+                # (``svm_image_texture``): a dark-bright edge is darker than
+                # the linear blend. Sample that function k x k per texel.
+                work, linear = _srgb_bilinear(img, k, self.extension), False
+            else:
+                work = srgb_to_linear(img)
+        work = work * float(self.strength)
+        r = 1
+        while work.shape[0] * work.shape[1] > MAX_TEXELS * r * r:
+            r *= 2
+        if r > 1:
+            work = _box_reduce(work, r)
+        dims = (work.shape[1], work.shape[0])
         if self.extension == "MIRROR":
             # Mirroring is repeating the image mirrored into a 2 x 2 tile.
             top = np.concatenate([work, work[:, ::-1]], axis=1)
@@ -94,8 +120,9 @@ class EmissionTexture:
         object.__setattr__(self, "image", img)
         object.__setattr__(self, "uv_maps", uv)
         object.__setattr__(self, "sat", sat)
+        object.__setattr__(self, "dims", dims)
         object.__setattr__(self, "period", (w, h))
-        object.__setattr__(self, "scale", k)
+        object.__setattr__(self, "box_linear", linear)
 
     @property
     def covered(self) -> np.ndarray:
@@ -104,9 +131,8 @@ class EmissionTexture:
 
     @property
     def texel_size(self) -> tuple:
-        """(W, H) of the image as looked up (after any box reduction)."""
-        h, w = self.image.shape[:2]
-        return -(-w // self.scale), -(-h // self.scale)
+        """(W', H') of the image as looked up (after any supersampling or box reduction)."""
+        return self.dims
 
     # -- the summed-area table ----------------------------------------------
 
@@ -166,7 +192,7 @@ class EmissionTexture:
         w, h = self.texel_size
         x, y = np.asarray(u, dtype=np.float64) * w, np.asarray(v, dtype=np.float64) * h
         width = np.broadcast_to(np.asarray(width, dtype=np.float64), x.shape)
-        linear = self.interpolation != "Closest"
+        linear = self.box_linear
         if linear:
             width = np.sqrt(1.0 + width * width)
         half = 0.5 * np.maximum(width, 1e-9)
@@ -279,6 +305,38 @@ def _split4(tri, rows):
     return kids.reshape(-1, 3, 3), np.repeat(rows, 4)
 
 
+def _texel_index(i, n, extension):
+    """Texel indices i (any integers) on an axis of n texels, and whether each
+    is inside (CLIP: outside texels read black)."""
+    if extension == "REPEAT":
+        return i % n, np.ones(i.shape, dtype=bool)
+    if extension == "MIRROR":
+        m = i % (2 * n)
+        return np.where(m >= n, 2 * n - 1 - m, m), np.ones(i.shape, dtype=bool)
+    return np.clip(i, 0, n - 1), (i >= 0) & (i < n) if extension == "CLIP" else np.ones(i.shape, dtype=bool)
+
+
+def _srgb_bilinear(enc, k, extension):
+    """(k H, k W, 3) linear values of Cycles' Linear lookup of sRGB texels
+    ``enc`` (H, W, 3) at the centres of k x k cells per texel: bilinear in
+    the encoded values (texel centres at i + 1/2), then decoded."""
+    h, w = enc.shape[:2]
+
+    def axis(n):
+        c = (np.arange(n * k) + 0.5) / k - 0.5
+        i0 = np.floor(c).astype(np.int64)
+        t = c - i0
+        a, in_a = _texel_index(i0, n, extension)
+        b, in_b = _texel_index(i0 + 1, n, extension)
+        return a, b, (1 - t) * in_a, t * in_b
+
+    xa, xb, xwa, xwb = axis(w)
+    ya, yb, ywa, ywb = axis(h)
+    rows = enc[:, xa] * xwa[None, :, None] + enc[:, xb] * xwb[None, :, None]  # (H, kW, 3)
+    both = rows[ya] * ywa[:, None, None] + rows[yb] * ywb[:, None, None]  # (kH, kW, 3)
+    return srgb_to_linear(both)
+
+
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """The sRGB transfer function's inverse (IEC 61966-2-1), as Cycles applies
     it to byte sRGB texels (``color_srgb_to_linear``)."""
@@ -289,14 +347,17 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def affine_uv_maps(corners, uvs) -> np.ndarray:
     """(T, 2, 4) affine maps world -> UV of triangles with world corners
     (T, 3, 3) and corner UVs (T, 3, 2), tangent to each triangle (no
-    change along its normal)."""
+    change along its normal); NaN for a zero-area triangle."""
     p = np.asarray(corners, dtype=np.float64)
     t = np.asarray(uvs, dtype=np.float64)
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     n = np.cross(e1, e2)
     m = np.stack([e1, e2, n], axis=2)  # columns
+    det = np.linalg.det(m) if len(m) else np.zeros(0)
+    ok = np.isfinite(det) & (np.abs(det) > 0.0)
+    m = np.where(ok[:, None, None], m, np.eye(3))
     d = np.stack([t[:, 1] - t[:, 0], t[:, 2] - t[:, 0], np.zeros_like(t[:, 0])], axis=2)  # (T, 2, 3)
-    a = d @ np.linalg.inv(m)
+    a = np.where(ok[:, None, None], d @ np.linalg.inv(m), np.nan)
     b = t[:, 0] - np.einsum("tkj,tj->tk", a, p[:, 0])
     return np.concatenate([a, b[:, :, None]], axis=2)
 

@@ -44,7 +44,7 @@ class PolygonLight:
     # too goes through the cubature path.
     spread: float = math.pi
     # An image feeding the emission (Cycles' Image Texture node): ``emission_image``
-    # (H, W, 3) linear radiance (colour x strength), ``emission_uv`` (F, 2, 4) per
+    # (H, W, 3) linear radiance (colour x strength; but see ``emission_srgb``), ``emission_uv`` (F, 2, 4) per
     # face the affine map world (x, y, z, 1) -> UV (all NaN where the image does
     # not cover the face), Cycles' extension and interpolation names. Plain
     # fields so the light travels to worker processes as data; the lookup
@@ -54,6 +54,10 @@ class PolygonLight:
     emission_uv: np.ndarray | None = None
     emission_extension: str = "REPEAT"
     emission_interpolation: str = "Linear"
+    # A byte sRGB image: ``emission_image`` holds the encoded texels (0..1),
+    # decoded as Cycles does (after interpolating), times ``emission_strength``.
+    emission_srgb: bool = False
+    emission_strength: float = 1.0
     # Filled in by __post_init__: per-face unit normals (F, 3), areas (F,)
     # and area centroids (F, 3).
     normals: np.ndarray = field(init=False, repr=False)
@@ -134,7 +138,8 @@ class PolygonLight:
         if self.emission_image is not None:
             try:
                 texture = EmissionTexture(self.emission_image, self.emission_uv, self.emission_extension,
-                                          self.emission_interpolation)
+                                          self.emission_interpolation, self.emission_srgb,
+                                          self.emission_strength)
             except ValueError as exc:
                 raise ValueError(f"light {self.name!r}: {exc}") from None
             if len(texture.uv_maps) != len(faces):

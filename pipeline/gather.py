@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.emission_texture import affine_uv_maps, srgb_to_linear
 from ..core.light import PolygonLight
 from . import blender_compat, lamps, validation
 from .request import DEFAULT_UV_MAP
@@ -196,6 +197,137 @@ def emission_colour_attribute(mat):
     return src.layer_name, float(strength.default_value)
 
 
+# Colour spaces whose byte texels Cycles takes as they are (data, or already linear).
+LINEAR_COLOUR_SPACES = ("Non-Color", "Linear Rec.709", "scene_linear")
+
+
+@dataclass(frozen=True)
+class ImageEmission:
+    """An Emission (or Principled emission) colour fed by an Image Texture
+    node: the node, its UV map (name; "" = the mesh's active render map),
+    the strength, and ``problem``: None when Penumbra can integrate it as
+    Cycles renders it, else what it cannot follow (the light then uses the
+    image's mean colour)."""
+
+    node: object
+    uv_map: str
+    strength: float
+    problem: str | None
+
+
+def emission_image_texture(mat):
+    """``ImageEmission`` when the material's surface is an Emission or
+    Principled shader whose emission colour comes from an Image Texture
+    node's Color output; else None (other graphs keep ``material_emission``)."""
+    node = _surface_node(mat)
+    if node is None or node.mute:
+        return None
+    if node.type == "EMISSION":
+        colour, strength = node.inputs["Color"], node.inputs["Strength"]
+    elif node.type == "BSDF_PRINCIPLED":
+        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
+    else:
+        return None
+    src = _linked_node(colour)
+    if src is None or src.type != "TEX_IMAGE":
+        return None
+    problem = None
+    if colour.links[0].from_socket.name != "Color":
+        problem = f"the emission colour comes from the node's {colour.links[0].from_socket.name} output"
+    elif strength.is_linked:
+        problem = "its emission strength is linked (only a plain number is read)"
+    elif src.projection != "FLAT":
+        problem = f"the Image Texture's projection is {src.projection} (only Flat is read)"
+    uv_map = ""
+    vec = src.inputs["Vector"]
+    if vec.is_linked and problem is None:
+        vnode = _linked_node(vec)
+        sock = vec.links[0].from_socket.name
+        if vnode is not None and vnode.type == "UVMAP" and not vnode.from_instancer:
+            uv_map = vnode.uv_map
+        elif not (vnode is not None and vnode.type == "TEX_COORD" and sock == "UV"):
+            what = vnode.type if vnode is not None else "a muted link"
+            problem = f"the Image Texture's Vector input comes from {what} (only UV maps are read)"
+    return ImageEmission(src, uv_map, float(strength.default_value) if not strength.is_linked else 1.0, problem)
+
+
+def image_texels(image):
+    """``((H, W, 3) RGB texels, srgb)`` of an image as Cycles reads it for
+    emission (alpha ignored; row 0 at v = 0), or ``(None, why not)``.
+    ``srgb``: byte sRGB texels, still encoded (Cycles decodes them after
+    interpolating); byte data and linear colour spaces are read as they
+    are, and float images Blender holds in scene linear already."""
+    if image is None:
+        return None, "the Image Texture node has no image"
+    if image.source not in ("FILE", "GENERATED"):
+        return None, f"image {image.name!r} is a {image.source.lower()} (only single images are read)"
+    w, h = image.size[:]
+    n = w * h
+    if n == 0:
+        where = f" (file {image.filepath!r} not found?)" if image.source == "FILE" else ""
+        return None, f"image {image.name!r} has no pixels{where}"
+    space = image.colorspace_settings.name
+    if not image.is_float and space != "sRGB" and space not in LINEAR_COLOUR_SPACES:
+        return None, f"image {image.name!r} is in colour space {space!r} (only sRGB, Non-Color and linear are read)"
+    channels = image.channels
+    px = np.empty(n * channels, dtype=np.float32)
+    image.pixels.foreach_get(px)
+    rgb = px.reshape(h, w, channels)[..., :3].astype(np.float64)
+    if channels < 3:
+        rgb = np.repeat(px.reshape(h, w, channels)[..., :1], 3, axis=2).astype(np.float64)
+    if not np.all(np.isfinite(rgb)):
+        return None, f"image {image.name!r} has NaN or infinite pixels"
+    return (np.maximum(rgb, 0.0), not image.is_float and space == "sRGB"), None
+
+
+def _texels_mean(texels):
+    """The mean linear colour of ``image_texels``' texels."""
+    rgb, srgb = texels
+    return (srgb_to_linear(rgb) if srgb else rgb).mean(axis=(0, 1))
+
+
+def _uv_layer_name(mesh, name):
+    """The UV map ``name`` ("" = active render) of ``mesh``, or None."""
+    if name:
+        return name if name in mesh.uv_layers else None
+    for layer in mesh.uv_layers:
+        if layer.active_render:
+            return layer.name
+    return None
+
+
+def _slot_images(obj, name, warnings):
+    """Per material slot: ``(ImageEmission, pixels)`` for a slot whose
+    emission image Penumbra integrates, the uniform RGB it falls back to
+    (reported in ``warnings``), or None (no emission image)."""
+    out, chosen = [], None
+    for slot in obj.material_slots:
+        info = emission_image_texture(slot.material)
+        if info is None:
+            out.append(None)
+            continue
+        where = f"light {name!r}, material {slot.material.name!r}"
+        pixels, why = image_texels(info.node.image)
+        if pixels is None:
+            fallback = material_emission(slot.material, [])
+            warnings.append(f"{where}: {why}; uses the Emission node's own colour {np.round(fallback, 3).tolist()} "
+                            f"(Cycles renders a missing image magenta)")
+            out.append(fallback)
+            continue
+        mean = _texels_mean(pixels) * info.strength
+        key = (info.node.image.name_full, info.node.extension, info.node.interpolation, info.uv_map, info.strength)
+        if info.problem is None and chosen not in (None, key):
+            info = ImageEmission(info.node, info.uv_map, info.strength,
+                                 "the light already shows another image (one image per light)")
+        if info.problem is not None:
+            warnings.append(f"{where}: {info.problem}; uses the image's mean colour {np.round(mean, 3).tolist()}")
+            out.append(mean)
+            continue
+        chosen = key
+        out.append((info, pixels))
+    return out
+
+
 def _corner_colours(mesh, name):
     """(L, 3) linear RGB of colour attribute ``name`` ("" = active render) per loop, or None."""
     attrs = mesh.color_attributes
@@ -314,8 +446,16 @@ def _mesh_light(obj, mat, name, warnings):
     """One PolygonLight of the emissive faces of an evaluated mesh object, or
     None if it emits nothing."""
     slot_attr = [emission_colour_attribute(s.material) for s in obj.material_slots]
-    slot_emission = [material_emission(s.material, warnings) if a is None else np.full(3, a[1])
-                     for s, a in zip(obj.material_slots, slot_attr)]
+    slot_img = _slot_images(obj, name, warnings)
+    slot_emission = []
+    for s, a, im in zip(obj.material_slots, slot_attr, slot_img):
+        if isinstance(im, tuple):
+            slot_emission.append(np.full(3, max(im[0].strength, 0.0)))
+        elif im is not None:
+            slot_emission.append(np.maximum(im, 0.0))
+        else:
+            slot_emission.append(material_emission(s.material, warnings) if a is None else np.full(3, a[1]))
+    image = next((im for im in slot_img if isinstance(im, tuple)), None)
     memo = {material_key(s.material): e for s, e in zip(obj.material_slots, slot_emission)}
     if light_kind(obj, memo) != "emissive":
         if any(has_emitter(s.material) for s in obj.material_slots):
@@ -334,11 +474,26 @@ def _mesh_light(obj, mat, name, warnings):
         loop_vert = np.empty(len(mesh.loops), dtype=np.int64)
         mesh.loops.foreach_get("vertex_index", loop_vert)
         corner = {a[0]: _corner_colours(mesh, a[0]) for a in slot_attr if a is not None}
+        corner_uv = None
+        if image is not None:
+            layer = _uv_layer_name(mesh, image[0].uv_map)
+            if layer is not None:
+                corner_uv = np.empty(len(mesh.loops) * 2, dtype=np.float64)
+                mesh.uv_layers[layer].uv.foreach_get("vector", corner_uv)
+                corner_uv = corner_uv.reshape(-1, 2)
     finally:
         obj.to_mesh_clear()
     for a, c in corner.items():
         if c is None:
             warnings.append(f"light {name!r}: colour attribute {a or '(active)'!r} not found; using white")
+    if image is not None and corner_uv is None:
+        info, pixels = image
+        mean = _texels_mean(pixels) * info.strength
+        what = f"UV map {info.uv_map!r}" if info.uv_map else "UV map"
+        warnings.append(f"light {name!r}: the mesh has no {what} for image {info.node.image.name!r}; "
+                        f"uses the image's mean colour {np.round(mean, 3).tolist()}")
+        slot_emission = [mean if isinstance(im, tuple) else e for im, e in zip(slot_img, slot_emission)]
+        image = None
     if npoly == 0:
         return None
     table = np.array(slot_emission)
@@ -352,12 +507,18 @@ def _mesh_light(obj, mat, name, warnings):
     varying = np.array([slot_attr[k] is not None and corner.get(slot_attr[k][0]) is not None for k in slot_of],
                        dtype=bool) & emits
     good &= ~varying
+    # Faces showing the emission image: their loop triangles (Cycles
+    # interpolates UVs linearly over each), each with its affine UV map.
+    pictured = np.array([isinstance(slot_img[k], tuple) for k in slot_of], dtype=bool) & emits
+    pictured = pictured if image is not None else np.zeros_like(emits)
+    varying &= ~pictured
+    good &= ~pictured
     faces, rad = [], []
     # Planar convex polygons stay whole; others are split into their triangles.
     for i in np.flatnonzero(emits & good):
         faces.append(loop_vert[start[i] : start[i] + count[i]])
         rad.append(emission[i])
-    bad = emits & ~good & ~varying
+    bad = emits & ~good & ~varying & ~pictured
     if np.any(bad):
         sel = bad[tri_p]
         faces.extend(tri_v[sel])
@@ -374,6 +535,19 @@ def _mesh_light(obj, mat, name, warnings):
         grads = list(g)
         warnings.append(f"light {name!r}: emission varies over its faces (colour attribute); "
                         f"integrated by cubature over the visible domain")
+    n_grad = len(faces)
+    uv_maps = None
+    if image is not None and np.any(pictured):
+        info, pixels = image
+        sel = np.flatnonzero(pictured[tri_p])
+        uv_maps = affine_uv_maps(co_w[tri_v[sel]], corner_uv[_tri_l[sel]])
+        faces.extend(tri_v[sel])
+        rad.extend(np.broadcast_to(_texels_mean(pixels) * info.strength, (sel.size, 3)))
+        img = info.node.image
+        warnings.append(f"light {name!r}: emission from image {img.name!r} ({img.size[0]} x {img.size[1]}, "
+                        f"{img.colorspace_settings.name}, {info.node.interpolation}, {info.node.extension}); "
+                        f"integrated by cubature over the visible domain"
+                        + (" (Cubic read as Linear)" if info.node.interpolation in ("Cubic", "Smart") else ""))
     # Drop zero-area faces (PolygonLight rejects them) and report them.
     p = [co_w[f] for f in faces]
     areas = np.array([np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) * 0.5 for q in p])
@@ -381,7 +555,12 @@ def _mesh_light(obj, mat, name, warnings):
     keep = areas > 1e-12 * scale * scale
     if not np.all(keep):
         warnings.append(f"light {name!r}: {int((~keep).sum())} emissive face(s) of zero area ignored")
-    grad = np.concatenate([np.zeros((n_flat, 3, 3)), np.array(grads).reshape(-1, 3, 3)])[keep]
+    grad = np.concatenate([np.zeros((n_flat, 3, 3)), np.array(grads).reshape(-1, 3, 3),
+                           np.zeros((len(faces) - n_grad, 3, 3))])[keep]
+    if uv_maps is not None:
+        uv_maps = np.concatenate([np.full((n_grad, 2, 4), np.nan), uv_maps])[keep]
+        # Non-finite UVs: the face shows the image's mean (its uniform radiance).
+        uv_maps[~np.all(np.isfinite(uv_maps), axis=(1, 2))] = np.nan
     faces = [f for f, k in zip(faces, keep) if k]
     rad = [r for r, k in zip(rad, keep) if k]
     if not faces:
@@ -391,8 +570,14 @@ def _mesh_light(obj, mat, name, warnings):
     splits = np.cumsum([len(f) for f in faces])[:-1]
     # Faces share (compacted) vertex indices, as the core expects.
     faces = tuple(np.split(inverse, splits))
+    extra = {}
+    if uv_maps is not None:
+        info, pixels = image
+        extra = dict(emission_image=pixels[0], emission_srgb=pixels[1], emission_strength=max(info.strength, 0.0),
+                     emission_uv=uv_maps, emission_extension=info.node.extension,
+                     emission_interpolation=info.node.interpolation)
     return PolygonLight(name, co_w[used], faces, np.array(rad), one_sided=False,
-                        radiance_gradient=grad if np.any(grad) else None)
+                        radiance_gradient=grad if np.any(grad) else None, **extra)
 
 
 def has_emitter(mat) -> bool:

@@ -13,6 +13,7 @@ bpy = pytest.importorskip("bpy")
 
 from test_cycles_lamp_units import RES, _bake, _floor, _penumbra_texels  # noqa: E402
 
+from penumbra.core.light import PolygonLight  # noqa: E402
 from penumbra.core.settings import Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.visibility.backends import make_visibility  # noqa: E402
@@ -110,3 +111,169 @@ def test_area_light_spread_matches_cycles(spread_deg):
     assert np.all(np.abs(ratio - 1) < 0.01) and rms < 0.03
     if spread_deg < 90:
         assert np.all(got[want[..., 0] == 0] < 0.01 * want.max())  # outside the spread Cycles is dark too
+
+
+# ---------------------------------------------------------------------------
+# An Image Texture on the emission colour: a screen showing a test card.
+
+CARD_W, CARD_H = 32, 16
+HIGH_SAMPLES = 4096  # the reference; Penumbra's error is set against Cycles' own at 256 samples
+
+
+def _test_card():
+    """sRGB bytes: eight colour bars over the top half, a 4-texel checker of
+    near-white and near-black below (strong contrast in every channel)."""
+    bars = np.array([[0.9, 0.9, 0.9], [0.9, 0.9, 0.1], [0.1, 0.9, 0.9], [0.1, 0.9, 0.1],
+                     [0.9, 0.1, 0.9], [0.9, 0.1, 0.1], [0.1, 0.1, 0.9], [0.05, 0.05, 0.05]])
+    px = np.ones((CARD_H, CARD_W, 4))
+    px[CARD_H // 2:, :, :3] = np.repeat(bars, CARD_W // 8, axis=0)[None]
+    ii, jj = np.meshgrid(np.arange(CARD_W), np.arange(CARD_H // 2))
+    px[:CARD_H // 2, :, :3] = np.where((((ii // 4) + (jj // 4)) % 2 == 0)[..., None], 0.85, 0.08)
+    img = bpy.data.images.new("TestCard", CARD_W, CARD_H, alpha=False)
+    img.pixels.foreach_set(px.astype(np.float32).ravel())
+    img.pack()  # a packed PNG, as a user's screen image is once the .blend is saved with it
+    return img
+
+
+def _screen(image, interpolation="Linear", extension="REPEAT", uv_node=False):
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.1, 0.05, 0.7))
+    screen = bpy.context.active_object
+    screen.name = "Screen"
+    screen.scale = (1.3, 0.65, 1.0)
+    screen.rotation_euler = (np.pi, 0.0, 0.15)  # faces the floor, turned a little
+    mat = bpy.data.materials.new("ScreenMat")
+    nt = blender_compat.ensure_material_nodes(mat)
+    for n in list(nt.nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nt.nodes.remove(n)
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Strength"].default_value = 4.0
+    tex = nt.nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    tex.interpolation = interpolation
+    tex.extension = extension
+    nt.links.new(tex.outputs["Color"], em.inputs["Color"])
+    if uv_node:
+        uv = nt.nodes.new("ShaderNodeUVMap")
+        uv.uv_map = "UVMap"
+        nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    nt.links.new(em.outputs[0], next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL").inputs["Surface"])
+    screen.data.materials.append(mat)
+    screen.visible_shadow = False
+    return screen, tex
+
+
+def _compare(penumbra, cycles_hi, cycles_256, lit):
+    mean = cycles_hi[lit].mean(axis=0)
+    ratio = penumbra[lit].mean(axis=0) / mean
+    rms = np.sqrt(((penumbra[lit] - cycles_hi[lit]) ** 2).mean()) / mean.mean()
+    rms_256 = np.sqrt(((cycles_256[lit] - cycles_hi[lit]) ** 2).mean()) / mean.mean()
+    return ratio, rms, rms_256
+
+
+def _bake_at(scene, floor, img, samples, seed):
+    scene.cycles.samples = samples
+    scene.cycles.seed = seed
+    return _bake(floor, img)
+
+
+def _shadowed_texels(light, vis):
+    offs = (np.arange(4) + 0.5) / 4 * 0.5 + 0.25
+    c = np.arange(RES)
+    r_, c_, a, b = np.meshgrid(c, c, offs, offs, indexing="ij")
+    pts = np.stack([(2 * (c_ + b) / RES - 1).ravel(), (2 * (r_ + a) / RES - 1).ravel(), np.zeros(r_.size)], 1)
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    res = shade_light(pts, nrm, light, vis, Settings(), np.arange(len(pts)), np.full(len(pts), -1))
+    return res.shadowed.reshape(RES, RES, 16, 3).mean(axis=2), int(res.tests.sum())
+
+
+@pytest.mark.parametrize("interpolation, extension, uv_node", [("Linear", "REPEAT", False),
+                                                                ("Closest", "EXTEND", True)])
+def test_image_texture_emitter_matches_cycles_unoccluded_and_shadowed(interpolation, extension, uv_node):
+    from penumbra.pipeline import lamps
+
+    scene, floor, img = _floor()
+    _screen(_test_card(), interpolation, extension, uv_node)
+    warnings = []
+    dg = bpy.context.evaluated_depsgraph_get()
+    (light,) = gather.gather_lights(dg, warnings=warnings)
+    assert light.texture is not None and any("image 'TestCard'" in w and "cubature" in w for w in warnings)
+    assert "cubature" in lamps.light_kind(light)
+    want = _penumbra_texels(light)
+    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
+    low = _bake_at(scene, floor, img, 256, 2)
+    lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
+    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    print(f"\n{interpolation}/{extension} unoccluded: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}")
+    assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
+    # The picture shows: against the screen's mean colour alone the floor is wrong by more.
+    flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
+    ratio_f, rms_f, _ = _compare(_penumbra_texels(flat), hi, low, lit)
+    assert rms_f > 2 * rms
+
+    # A box between them: the visible part of the picture lights each texel.
+    bpy.ops.mesh.primitive_cube_add(size=0.3, location=(0.05, 0.0, 0.35))
+    dg = bpy.context.evaluated_depsgraph_get()
+    (light,) = gather.gather_lights(dg)
+    verts, tris = gather.gather_occluders(dg, exclude=("Plane",))
+    vis, _ = make_visibility(verts, tris, backend="bvh")
+    want, tests = _shadowed_texels(light, vis)
+    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
+    low = _bake_at(scene, floor, img, 256, 2)
+    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    print(f"{interpolation}/{extension} shadowed: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}, "
+          f"{tests / (RES * RES * 16):.1f} tests per point")
+    assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
+
+
+def _plain_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return bpy.context.scene
+
+
+def test_missing_image_falls_back_to_the_emission_colour_with_a_warning(tmp_path):
+    _plain_scene()
+    img = bpy.data.images.new("Gone", 4, 4)
+    img.filepath_raw = str(tmp_path / "gone.png")
+    img.file_format = "PNG"
+    img.save()
+    missing = bpy.data.images.load(str(tmp_path / "gone.png"))
+    (tmp_path / "gone.png").unlink()
+    missing.reload()
+    _screen(missing)
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is None
+    (w,) = [w for w in warnings if "Screen" in w]
+    assert "image 'gone.png' has no pixels" in w and "own colour" in w
+    np.testing.assert_allclose(light.radiance, 4.0)  # the Emission node's white x strength
+
+
+def test_no_uv_map_uses_the_images_mean_colour_with_a_warning():
+    _plain_scene()
+    screen, _tex = _screen(_test_card())
+    screen.data.uv_layers.remove(screen.data.uv_layers[0])
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is None and not light.textured
+    (w,) = [w for w in warnings if "Screen" in w]
+    assert "no UV map" in w and "mean colour" in w
+
+
+def test_unsupported_vector_input_uses_the_images_mean_colour_with_a_warning():
+    _plain_scene()
+    screen, tex = _screen(_test_card())
+    nt = screen.data.materials[0].node_tree
+    mapping = nt.nodes.new("ShaderNodeMapping")
+    nt.links.new(mapping.outputs[0], tex.inputs["Vector"])
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is None
+    (w,) = [w for w in warnings if "Screen" in w]
+    assert "Vector input comes from MAPPING" in w and "mean colour" in w
+    # The mean of the card, decoded from sRGB, times the strength.
+    px = np.empty(CARD_W * CARD_H * 4, dtype=np.float32)
+    tex.image.pixels.foreach_get(px)
+    from penumbra.core.emission_texture import srgb_to_linear
+    want = srgb_to_linear(px.reshape(-1, 4)[:, :3]).mean(axis=0) * 4.0
+    np.testing.assert_allclose(light.radiance[0], want, rtol=1e-6)

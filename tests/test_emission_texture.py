@@ -186,3 +186,37 @@ def test_a_flat_picture_is_the_uniform_light():
 def test_bad_emission_images_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PolygonLight("screen", CORNERS, TRIS, np.ones((2, 3)), **kwargs)
+
+
+def test_srgb_texels_are_decoded_after_bilinear_interpolation_as_cycles_does():
+    """Cycles' ``svm_image_texture`` interpolates byte sRGB texels and decodes
+    the result: across a black-white edge the light is less than the linear
+    blend's. Reference: that formula sampled densely, averaged over boxes."""
+    enc = np.zeros((2, 4, 3))
+    enc[:, 2:] = 1.0  # black | white, encoded
+    enc[1, :, 2] = 0.5
+    tex = EmissionTexture(enc, np.zeros((1, 2, 4)), "EXTEND", "Linear", srgb=True, strength=2.0)
+
+    def cycles(x, y):  # texel units, centres at i + 0.5, edge texels extended
+        xc, yc = np.clip(x - 0.5, 0, 3), np.clip(y - 0.5, 0, 1)
+        i, j = np.minimum(np.floor(xc).astype(int), 2), np.minimum(np.floor(yc).astype(int), 0)
+        tx, ty = (xc - i)[..., None], (yc - j)[..., None]
+        v = ((1 - ty) * ((1 - tx) * enc[j, i] + tx * enc[j, i + 1]) + ty * ((1 - tx) * enc[j + 1, i] + tx * enc[j + 1, i + 1]))
+        return 2.0 * srgb_to_linear(v)
+
+    s = (np.arange(400) + 0.5) / 400 - 0.5
+    # (The point sample sits at a sample's centre: between samples it takes the nearest.)
+    for u, v, width in [(0.5, 0.5, 1.0), (0.45, 0.3, 0.5), (0.6, 0.7, 2.0), (0.5 + 1 / 64, 0.5 + 1 / 32, 0.0)]:
+        span = max(width, 1e-9)
+        gx, gy = np.meshgrid(u * 4 + s * span, v * 2 + s * span)
+        want = cycles(gx, gy).mean(axis=(0, 1))
+        # ``box_mean`` takes widths in the texels it looks up (this image's are supersampled).
+        got = tex.box_mean(np.array([u]), np.array([v]), np.array([width * tex.texel_size[0] / 4]))[0]
+        np.testing.assert_allclose(got, want, atol=0.01 * 2.0)
+    # The edge is darker than a linear blend of the decoded texels would be.
+    lin = EmissionTexture(2.0 * srgb_to_linear(enc), np.zeros((1, 2, 4)), "EXTEND", "Linear")
+    u, v = np.array([0.5]), np.array([0.25])
+    assert tex.box_mean(u, v, tex.texel_size[0] / 4)[0, 0] < 0.75 * lin.box_mean(u, v, 1.0)[0, 0]
+    # Closest: a texel's decoded value.
+    near = EmissionTexture(enc, np.zeros((1, 2, 4)), "EXTEND", "Closest", srgb=True, strength=2.0)
+    np.testing.assert_allclose(near.box_mean(np.array([0.6]), np.array([0.8]), 0.0)[0], 2.0 * srgb_to_linear(enc[1, 2]))
