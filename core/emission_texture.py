@@ -5,7 +5,9 @@ linear-RGB image (H, W, 3), already multiplied by the emission strength,
 looked up at each face's UV coordinates (an affine map world -> UV per
 triangle, as Cycles interpolates UVs linearly over each triangle), with
 Cycles' extension (REPEAT, EXTEND, CLIP, MIRROR) and interpolation
-(Linear, Closest; Cubic and Smart are read as Linear).
+(Linear, Closest; Cubic and Smart are read as Linear). Under CLIP, Cycles
+blends the edge texels with black for half a texel outside the image;
+here the image stops at its edge.
 
 Section 4's cubature path integrates the emission over the visible domain
 with a low-degree rule on sub-triangles. A rule point stands for a patch of
@@ -29,7 +31,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .integrate.cubature import triangle_rule
 
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
@@ -37,10 +38,9 @@ INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
 # finest patch a rule point stands for is never near a texel of such an
 # image, and the summed-area table would otherwise take gigabytes.
 MAX_TEXELS = 1 << 22
-SRGB_SUPERSAMPLING = 8  # samples per texel and axis of a byte sRGB image under Linear interpolation, at most
-DETAIL_DEGREE = 5  # the rule the shading uses on textured faces (Dunavant's 7 points)
+LINEAR_SUPERSAMPLING = 8  # cells per texel and axis of an image under Linear interpolation, at most
+ROW_CAP = 32  # cell rows a triangle's exact mean walks at most (coarser pyramid levels beyond)
 MAX_DETAIL_LEVELS = 3  # midpoint splits of a textured triangle at most (64 sub-triangles)
-MEAN_LEVELS = 6  # midpoint splits at most for a face's mean radiance (4096 sub-triangles)
 DETAIL_TOLERANCE = 0.02  # a sub-triangle is "flat" when its rule points' values differ by less (of the face's mean)
 
 
@@ -74,6 +74,7 @@ class EmissionTexture:
     dims: tuple = field(init=False, repr=False)  # (W', H'): texels of the looked-up image across the UV square
     period: tuple = field(init=False, repr=False)  # (columns, rows) of the table (2W', 2H' mirrored)
     box_linear: bool = field(init=False, repr=False)  # the lookup adds Linear interpolation's one-texel box
+    rows: list = field(init=False, repr=False)  # ``_RowTables`` of the picture as cells, and of its box reductions
 
     def __post_init__(self):
         img = np.asarray(self.image, dtype=np.float64)
@@ -94,15 +95,15 @@ class EmissionTexture:
             raise ValueError(f"emission image interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
         linear = self.interpolation != "Closest"
         work = img
-        if self.srgb:
-            k = int(min(SRGB_SUPERSAMPLING, math.isqrt(max(MAX_TEXELS // (img.shape[0] * img.shape[1]), 1))))
-            if linear and k > 1:
-                # Cycles interpolates the encoded bytes and decodes after
-                # (``svm_image_texture``): a dark-bright edge is darker than
-                # the linear blend. Sample that function k x k per texel.
-                work, linear = _srgb_bilinear(img, k, self.extension), False
-            else:
-                work = srgb_to_linear(img)
+        k = int(min(LINEAR_SUPERSAMPLING, math.isqrt(max(MAX_TEXELS // (img.shape[0] * img.shape[1]), 1))))
+        if linear and k > 1:
+            # Cells of k x k samples per texel of Cycles' bilinear lookup
+            # (for sRGB bytes: interpolated encoded, then decoded, as
+            # ``svm_image_texture`` does, darker across an edge than a
+            # linear blend), so the picture is constant cells either way.
+            work, linear = _bilinear_cells(img, k, self.extension, self.srgb), False
+        elif self.srgb:
+            work = srgb_to_linear(img)
         work = work * float(self.strength)
         r = 1
         while work.shape[0] * work.shape[1] > MAX_TEXELS * r * r:
@@ -117,6 +118,7 @@ class EmissionTexture:
         h, w = work.shape[:2]
         sat = np.zeros((h + 1, w + 1, 3))
         sat[1:, 1:] = work.cumsum(axis=0).cumsum(axis=1)
+        object.__setattr__(self, "rows", _pyramid(work, self.extension, dims))
         object.__setattr__(self, "image", img)
         object.__setattr__(self, "uv_maps", uv)
         object.__setattr__(self, "sat", sat)
@@ -220,80 +222,107 @@ class EmissionTexture:
         w, h = self.texel_size
         return np.linalg.norm(np.cross(m[..., 0, :], m[..., 1, :]), axis=-1) * w * h
 
-    def radiance(self, face, x, area=None):
-        """Radiance (..., 3) at world points x (..., 3) of covered faces
-        ``face`` (...); ``area`` (...) the emitter area each point stands
-        for (m^2; None: a point sample)."""
+    def radiance(self, face, x, patches=None, weights=None):
+        """Radiance (R, Q, 3) at world points x (R, Q, 3) of covered faces
+        ``face`` (R, Q). With ``patches`` (R, 3, 3), the sub-triangle each
+        row's points lie in, and the rule's ``weights`` (Q,): each point
+        reads the picture's box mean over its share of the sub-triangle
+        (prefiltered at the rule's scale), shifted so that the rule's mean
+        over the sub-triangle is the picture's EXACT mean there
+        (``triangle_means``): the zeroth moment exact, the rule's points
+        carrying only how the picture varies across the sub-triangle (a
+        grid of texel edges lined up with the sub-triangles cannot bias
+        it). None: point samples."""
         u, v = self.uv(face, x)
-        if area is None:
-            width = np.zeros(np.shape(u))
-        else:
-            width = np.sqrt(np.maximum(np.asarray(area) * self.texels_per_area(face), 0.0))
-        return self.box_mean(u, v, width)
+        if patches is None:
+            return self.box_mean(u, v, np.zeros(np.shape(u)))
+        face = np.asarray(face)
+        tri = np.asarray(patches, dtype=np.float64)
+        w = np.asarray(weights, dtype=np.float64)
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        width = np.sqrt(area * self.texels_per_area(face[:, 0]) / len(w))
+        samples = self.box_mean(u, v, np.broadcast_to(width[:, None], np.shape(u)))
+        means = self.triangle_means(face[:, 0], tri)
+        shift = means - np.einsum("rqc,q->rc", samples, w)
+        return np.maximum(samples + shift[:, None, :], 0.0)
+
+    def triangle_means(self, face, triangles) -> np.ndarray:
+        """Exact mean radiance (R, 3) of the picture (as constant cells) over
+        world triangles (R, 3, 3) on covered faces ``face`` (R,), by Green's
+        theorem: the area integral is the contour integral of F dy, F the
+        row-wise integral, summed row by row. The cost is per row, so a
+        triangle spanning more than ROW_CAP rows is integrated over the
+        picture box-reduced until it spans no more (exact for the reduced
+        picture; neighbouring sub-triangles' errors along a shared edge
+        cancel in their sum). Zero-area ones: the value at the centroid."""
+        face = np.asarray(face, dtype=np.int64)
+        tri = np.asarray(triangles, dtype=np.float64)
+        out = np.zeros((len(tri), 3))
+        if len(tri) == 0:
+            return out
+        m = self.uv_maps[face]
+        uvc = np.einsum("rkj,rcj->rck", m[..., :3], tri) + m[:, None, :, 3]
+        w, h = self.texel_size
+        xs, ys = uvc[..., 0] * w, uvc[..., 1] * h  # (R, 3) cell units
+        area2 = (xs[:, 1] - xs[:, 0]) * (ys[:, 2] - ys[:, 0]) - (xs[:, 2] - xs[:, 0]) * (ys[:, 1] - ys[:, 0])
+        span = np.ceil(ys.max(axis=1)) - np.floor(ys.min(axis=1))
+        # The pyramid level whose cells keep the row loop within ROW_CAP rows.
+        level = np.clip(np.ceil(np.log2(np.maximum(span, 1.0) / ROW_CAP)), 0, len(self.rows) - 1).astype(np.int64)
+        flat = np.abs(area2) <= 1e-12
+        for p in np.unique(level[~flat]):
+            e = np.flatnonzero((level == p) & ~flat)
+            tables, k = self.rows[p], 0.5 ** p
+            acc = np.zeros((e.size, 3))
+            for a, b in ((0, 1), (1, 2), (2, 0)):
+                acc += tables.edge_integrals(xs[e, a] * k, ys[e, a] * k, xs[e, b] * k, ys[e, b] * k)
+            out[e] = acc / (0.5 * area2[e] * k * k)[:, None]
+        o = np.flatnonzero(flat)
+        if o.size:
+            c = uvc[o].mean(axis=1)
+            out[o] = self.box_mean(c[:, 0], c[:, 1], np.zeros(o.size))
+        return np.maximum(out, 0.0)
 
     # -- per face ---------------------------------------------------------------
 
-    def _rule_values(self, face_rows, tri, degree=DETAIL_DEGREE):
-        """Box-filtered values (M, Q, 3) at the rule points of sub-triangles
-        tri (M, 3, 3) of faces face_rows (M,), each point standing for 1/Q of
-        its sub-triangle."""
-        bary, _w = triangle_rule(degree)
-        x = np.einsum("qk,mkj->mqj", bary, tri)
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        f = np.broadcast_to(face_rows[:, None], x.shape[:2])
-        return self.radiance(f, x, np.broadcast_to((area / len(bary))[:, None], x.shape[:2]))
-
     def face_detail(self, triangles, faces=None):
         """Per triangle (F,) the midpoint splits the cubature needs for the
-        picture on it, and its mean radiance (F, 3).
+        picture on it, and its exact mean radiance (F, 3).
 
-        Splits stop at the first level where, in every sub-triangle, the
-        rule points' prefiltered values agree within DETAIL_TOLERANCE of the
-        face's mean (the picture is flat at the rule's scale), or where a
-        rule point stands for a sixteenth of a texel or less (finer splits
-        resolve nothing more), or at MAX_DETAIL_LEVELS. ``triangles`` (F, 3, 3)
-        world corners of the faces ``faces`` (F,) (default 0..F-1)."""
+        A level is enough when each of its sub-triangles' four children has
+        (within DETAIL_TOLERANCE of the face's mean) the sub-triangle's own
+        mean: the picture is flat at that scale, so a sub-triangle's mean
+        times the rule's geometry weights is its integral. Splits stop too
+        where sub-triangles hold a quarter cell or less, and at
+        MAX_DETAIL_LEVELS. ``triangles`` (F, 3, 3) world corners of faces
+        ``faces`` (F,) (default 0..F-1)."""
         tri = np.asarray(triangles, dtype=np.float64)
         n = len(tri)
         faces = np.arange(n) if faces is None else np.asarray(faces, dtype=np.int64)
         levels = np.zeros(n, dtype=np.int64)
         if n == 0:
             return levels, np.zeros((0, 3))
-        q = len(triangle_rule(DETAIL_DEGREE)[1])
+        mean = self.triangle_means(faces, tri)
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        texels = area * self.texels_per_area(faces)
-        # The mean (for power weighting and thresholds, not the shading): the
-        # rule on sub-triangles fine enough that a rule point stands for a
-        # sixteenth of a texel (boxes reaching over the face's edges then
-        # matter little), at most MEAN_LEVELS splits.
-        finest = np.clip(np.ceil(np.log(np.maximum(16.0 * texels / q, 1.0)) / np.log(4.0)), 0, MEAN_LEVELS)
-        mean = np.zeros((n, 3))
-        for lv in np.unique(finest).astype(int):
-            sel = np.flatnonzero(finest == lv)
-            sub, rows = tri[sel], np.arange(sel.size)
-            for _ in range(lv):
-                sub, rows = _split4(sub, rows)
-            vals = self._rule_values(faces[sel][rows], sub)
-            _b, w = triangle_rule(DETAIL_DEGREE)
-            np.add.at(mean, sel[rows], np.einsum("mqc,q->mc", vals, w) / 4.0 ** lv)
+        cells = area * self.texels_per_area(faces)
         scale = np.maximum(mean.max(axis=1), 1e-300)
         active = np.arange(n)
-        sub, rows = tri, np.arange(n)
+        sub, rows, sub_mean = tri, np.arange(n), mean
         for lv in range(MAX_DETAIL_LEVELS + 1):
-            vals = self._rule_values(faces[active][rows], sub)
-            spread = (vals.max(axis=1) - vals.min(axis=1)).max(axis=1) / scale[active][rows]
-            rough = np.zeros(active.size, dtype=bool)
-            np.logical_or.at(rough, rows, spread > DETAIL_TOLERANCE)
-            # A rule point far below a texel sees a constant picture but for
-            # texel edges: nothing to gain from splitting further.
-            rough &= texels[active] / 4.0 ** lv > q / 16.0
             levels[active] = lv
-            if lv == MAX_DETAIL_LEVELS or not np.any(rough):
+            if lv == MAX_DETAIL_LEVELS:
                 break
-            keep = rough[rows]
-            sub, rows = sub[keep], np.cumsum(rough)[rows[keep]] - 1
+            kids, kid_rows = _split4(sub, rows)
+            kid_mean = self.triangle_means(faces[active][kid_rows], kids)
+            diff = np.abs(kid_mean - np.repeat(sub_mean, 4, axis=0)).max(axis=1) / scale[active][kid_rows]
+            rough = np.zeros(active.size, dtype=bool)
+            np.logical_or.at(rough, kid_rows, diff > DETAIL_TOLERANCE)
+            rough &= cells[active] / 4.0 ** lv > 0.25
+            if not np.any(rough):
+                break
+            keep = rough[kid_rows]
+            sub, sub_mean = kids[keep], kid_mean[keep]
+            rows = (np.cumsum(rough) - 1)[kid_rows[keep]]
             active = active[rough]
-            sub, rows = _split4(sub, rows)
         return levels, mean
 
 
@@ -303,6 +332,106 @@ def _split4(tri, rows):
     ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
     kids = np.stack([np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))], axis=1)
     return kids.reshape(-1, 3, 3), np.repeat(rows, 4)
+
+
+class _RowTables:
+    """One picture as constant cells (rows, columns, 3) with, per row, F (the
+    integral along it from 0) and G (the integral of F) at cell boundaries:
+    the exact integral over a triangle by Green's theorem, row by row."""
+
+    def __init__(self, cells, extension):
+        self.cells, self.extension = cells, extension
+        h, w = cells.shape[:2]
+        self.row_f = np.zeros((h, w + 1, 3))
+        self.row_f[:, 1:] = cells.cumsum(axis=1)
+        self.row_g = np.zeros((h, w + 1, 3))
+        self.row_g[:, 1:] = np.cumsum(self.row_f[:, :-1] + 0.5 * cells, axis=1)
+
+    def row_fg(self, j, x):
+        """F and G (..., 3) of cell rows j (..., any integers) at x (...)
+        (cell units), with the extension: F(x) the row's integral over
+        [0, x], G(x) the integral of F over [0, x]."""
+        w, h = self.cells.shape[1], self.cells.shape[0]
+        ext = self.extension
+        if ext in ("REPEAT", "MIRROR"):
+            jj, row_in = j % h, None
+        else:
+            jj = np.clip(j, 0, h - 1)
+            row_in = (j >= 0) & (j < h) if ext == "CLIP" else None
+        full_f, full_g = self.row_f[jj, w], self.row_g[jj, w]
+
+        def inside(r):
+            i = np.clip(np.floor(r), 0, w - 1).astype(np.int64)
+            t = (r - i)[..., None]
+            f = self.cells[jj, i]
+            return self.row_f[jj, i] + t * f, self.row_g[jj, i] + t * self.row_f[jj, i] + 0.5 * t * t * f
+
+        if ext in ("REPEAT", "MIRROR"):
+            q = np.floor(x / w)
+            r = x - q * w
+            fr, gr = inside(r)
+            q_ = q[..., None]
+            return (q_ * full_f + fr,
+                    full_f * w * (q_ * (q_ - 1.0) * 0.5) + q_ * full_g + q_ * full_f * r[..., None] + gr)
+        c = np.clip(x, 0, w)
+        fr, gr = inside(c)
+        below, above = np.minimum(x, 0.0)[..., None], np.maximum(x - w, 0.0)[..., None]
+        if ext == "CLIP":
+            f_out, g_out = fr, gr + full_f * above
+        else:  # EXTEND: the first and last cells continue outward
+            first, last = self.cells[jj, 0], self.cells[jj, w - 1]
+            f_out = fr + below * first + above * last
+            g_out = gr + 0.5 * below * below * first + full_f * above + 0.5 * above * above * last
+        if row_in is not None:
+            f_out, g_out = f_out * row_in[..., None], g_out * row_in[..., None]
+        return f_out, g_out
+
+    def edge_integrals(self, xa, ya, xb, yb):
+        """Line integrals (E, 3) of F dy along edges (xa, ya) -> (xb, yb)
+        (cell units), row by row (F is linear in x within a row, so each
+        row's piece is a difference of G)."""
+        lo, hi = np.minimum(ya, yb), np.maximum(ya, yb)
+        sgn = np.sign(yb - ya)[:, None]
+        j0 = np.floor(lo).astype(np.int64)
+        rows = np.maximum(np.ceil(hi).astype(np.int64) - j0, 0)
+        dy = yb - ya
+        slope = np.where(dy != 0.0, (xb - xa) / np.where(dy != 0.0, dy, 1.0), 0.0)
+        total = np.zeros((len(xa), 3))
+        for k in range(int(rows.max(initial=0))):
+            j = j0 + k
+            y1, y2 = np.maximum(lo, j), np.minimum(hi, j + 1.0)
+            live = (k < rows) & (y2 > y1)
+            x1, x2 = xa + (y1 - ya) * slope, xa + (y2 - ya) * slope
+            f1, g1 = self.row_fg(j, x1)
+            f2, g2 = self.row_fg(j, x2)
+            fm, _ = self.row_fg(j, 0.5 * (x1 + x2))
+            steep = np.abs(x2 - x1) > 1e-9 * np.maximum(np.abs(x1), 1.0)
+            seg = np.where(steep[:, None], (g2 - g1) / np.where(steep, slope, 1.0)[:, None],
+                           fm * (y2 - y1)[:, None])
+            total += np.where(live[:, None], seg, 0.0)
+        return sgn * total
+
+
+
+def _pyramid(cells, extension, dims):
+    """Row tables of the picture and of its 2 x 2 box reductions: level p
+    holds cells 2^p wide. Periodic extensions need sizes that halve
+    exactly (else the period would drift); EXTEND and CLIP pad the far
+    edges with what the extension shows there (edge cells, black)."""
+    levels = [_RowTables(cells, extension)]
+    w, h = dims
+    work = cells
+    while work.shape[0] > ROW_CAP:
+        if extension in ("REPEAT", "MIRROR"):
+            if work.shape[0] % 2 or work.shape[1] % 2:
+                break
+            pad = work
+        else:
+            ph, pw = work.shape[0] % 2, work.shape[1] % 2
+            pad = np.pad(work, ((0, ph), (0, pw), (0, 0)), mode="edge" if extension == "EXTEND" else "constant")
+        work = 0.25 * (pad[0::2, 0::2] + pad[1::2, 0::2] + pad[0::2, 1::2] + pad[1::2, 1::2])
+        levels.append(_RowTables(work, extension))
+    return levels
 
 
 def _texel_index(i, n, extension):
@@ -316,10 +445,10 @@ def _texel_index(i, n, extension):
     return np.clip(i, 0, n - 1), (i >= 0) & (i < n) if extension == "CLIP" else np.ones(i.shape, dtype=bool)
 
 
-def _srgb_bilinear(enc, k, extension):
-    """(k H, k W, 3) linear values of Cycles' Linear lookup of sRGB texels
-    ``enc`` (H, W, 3) at the centres of k x k cells per texel: bilinear in
-    the encoded values (texel centres at i + 1/2), then decoded."""
+def _bilinear_cells(enc, k, extension, srgb):
+    """(k H, k W, 3) linear values of Cycles' Linear lookup of texels ``enc``
+    (H, W, 3) at the centres of k x k cells per texel: bilinear (texel
+    centres at i + 1/2), then decoded if ``srgb``."""
     h, w = enc.shape[:2]
 
     def axis(n):
@@ -334,7 +463,7 @@ def _srgb_bilinear(enc, k, extension):
     ya, yb, ywa, ywb = axis(h)
     rows = enc[:, xa] * xwa[None, :, None] + enc[:, xb] * xwb[None, :, None]  # (H, kW, 3)
     both = rows[ya] * ywa[:, None, None] + rows[yb] * ywb[:, None, None]  # (kH, kW, 3)
-    return srgb_to_linear(both)
+    return srgb_to_linear(both) if srgb else both
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:

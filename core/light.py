@@ -197,11 +197,13 @@ class PolygonLight:
         tan_a = np.sqrt(np.maximum(1.0 - cos_a * cos_a, 0.0)) / np.maximum(cos_a, 1e-300)
         return np.where(cos_a > 0.0, np.maximum((tan_h - tan_a) * k, 0.0), 0.0)
 
-    def radiance_at(self, face, x, area=None) -> np.ndarray:
+    def radiance_at(self, face, x, patches=None, weights=None) -> np.ndarray:
         """Radiance (..., 3) at points x (..., 3) of faces ``face`` (...) (same
-        leading shape). ``area`` (...): the emitter area (m^2) each point
-        stands for in a cubature rule, so an emission image is read as its
-        mean over that patch (a prefiltered lookup; None: point samples)."""
+        leading shape). ``patches`` (R, 3, 3) and ``weights`` (Q,), with face
+        and x of shape (R, Q[, 3]): the cubature sub-triangle each row of
+        points lies in and the rule's weights, so an emission image is read
+        prefiltered to the rule's scale with its exact mean over each
+        sub-triangle (``EmissionTexture.radiance``; None: point samples)."""
         face = np.asarray(face)
         r = self.radiance[face]
         if self.radiance_gradient is not None:
@@ -211,8 +213,12 @@ class PolygonLight:
             on = self.texture.covered[face]
             if np.any(on):
                 r = np.array(np.broadcast_to(r, np.shape(x)[:-1] + (3,)))
-                r[on] = self.texture.radiance(face[on], np.asarray(x)[on],
-                                              None if area is None else np.broadcast_to(area, face.shape)[on])
+                if patches is None:
+                    r[on] = self.texture.radiance(face[on][:, None], np.asarray(x)[on][:, None])[:, 0]
+                else:
+                    rows = np.flatnonzero(on.any(axis=1))
+                    tex = self.texture.radiance(face[rows], np.asarray(x)[rows], np.asarray(patches)[rows], weights)
+                    r[rows] = np.where(on[rows][..., None], tex, r[rows])
         return r
 
     @property

@@ -91,9 +91,9 @@ def _face_means(points, normals, light, pair_point, pair_face, pieces):
     """Cubature mean radiance (M, 3) per (point, face) pair ``pair_point``,
     ``pair_face`` (M,) over ``pieces`` owned by pair indices (NaN where
     nothing counts)."""
-    def emission(owner, x, area=None):
+    def emission(owner, x, patches=None, weights=None):
         face = np.broadcast_to(pair_face[owner][:, None], x.shape[:2])
-        e = light.radiance_at(face, x, area)
+        e = light.radiance_at(face, x, patches, weights)
         if light.spread < np.pi:
             e = e * light.spread_factor(face, points[pair_point[owner]][:, None, :], x)[..., None]
         return e
@@ -102,7 +102,7 @@ def _face_means(points, normals, light, pair_point, pair_face, pieces):
         return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
                                     TEXTURE_DEGREE, TEXTURE_LEVELS)
     # An emission image: each pair's face split by the picture's detail on it,
-    # and each rule point reading the picture's mean over its patch.
+    # and each rule point reading the picture's exact mean over its sub-triangle.
     levels = np.maximum(light.texture_levels[pair_face], TEXTURE_LEVELS)
     return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
                                 TEXTURE_DEGREE, levels, footprint=True)

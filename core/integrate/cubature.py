@@ -207,9 +207,9 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
     splits of every fan triangle first (for emission with kinks, e.g. a
     spot's cone edge, where a single rule on a sliver is coarse), one number
     or one per point (N,) (a textured face's own detail); with ``footprint``
-    the emission is called as ``emission(owner, x, area (R, Q))``, ``area``
-    the emitter area each rule point stands for (its sub-triangle's / Q),
-    for prefiltered texture lookups. Rows whose weights sum
+    the emission is called as ``emission(owner, x, triangles (R, 3, 3),
+    weights (Q,))``, each row's sub-triangle and the rule's weights, for
+    prefiltered texture lookups. Rows whose weights sum
     to zero (nothing visible) get NaN: the caller multiplies by a zero form
     factor there. Used as a RATIO against Lambert's exact form factor of the
     same domain, so the rule's error in the geometry term cancels to first
@@ -264,8 +264,7 @@ def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, l
         x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
         g = g * sign[sl][rows][:, None]
         if footprint:
-            area = triangle_areas(tri) / x.shape[1]
-            e = np.asarray(emission(pt, x, np.broadcast_to(area[:, None], x.shape[:2])), dtype=np.float64)
+            e = np.asarray(emission(pt, x, tri, triangle_rule(degree)[1]), dtype=np.float64)
         else:
             e = np.asarray(emission(pt, x), dtype=np.float64)
         if e.ndim == 2:
