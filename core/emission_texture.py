@@ -10,19 +10,23 @@ blends the edge texels with black for half a texel outside the image;
 here the image stops at its edge.
 
 Section 4's cubature path integrates the emission over the visible domain
-with a low-degree rule on sub-triangles. A rule point stands for a patch of
-the emitter much larger than a texel, so sampling the picture there would
-alias; instead each point reads the picture's MEAN over a box the size of
-its patch (a prefiltered lookup, exact for the box, from a summed-area
-table). The mean of the Closest image (texels as constant cells) over a box
-is exact; the Linear image is the Closest image convolved with a one-texel
-box, so a box of width sqrt(1 + w^2) (the same variance as the two boxes
-convolved) stands for it, which is exact bilinear interpolation when the
-patch is a point. Cycles decodes byte sRGB texels AFTER interpolating them
-(a bright-dark edge is darker than the linear blend, by a tenth of the
-light for a small test card); such an image under Linear interpolation is
-tabled as that function sampled 8 x 8 times per texel (fewer for a large
-image, where edges are a small part of the picture).
+with a low-degree rule on sub-triangles. A rule point stands for a patch
+that may hold many texels, so sampling the picture there would alias. The
+picture is tabled as constant cells: Closest's texels as they are; under
+Linear, Cycles' bilinear lookup sampled 8 x 8 times per texel (fewer for a
+large image), which also follows Cycles in decoding byte sRGB texels AFTER
+interpolating them (``svm_image_texture``: a bright-dark edge is darker
+than the linear blend, a tenth of the light of a small test card). Then:
+
+- the exact mean of the cells over any triangle, by Green's theorem (the
+  area integral is the contour integral of F dy, F each row's running
+  integral), row by row, on a box-reduced level of the picture when the
+  triangle spans more than ROW_CAP rows (``triangle_means``);
+- box means from a summed-area table (``box_mean``), each rule point reading
+  its share of the sub-triangle, scaled so the rule's mean over the
+  sub-triangle is the exact one (``radiance``);
+- per face, the midpoint splits the picture's detail asks for
+  (``face_detail``) and its exact mean (the light's ``radiance``).
 """
 from __future__ import annotations
 
@@ -31,17 +35,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 INTERPOLATIONS = ("Linear", "Closest", "Cubic", "Smart")
-# Images beyond this many texels are box-reduced by an integer factor: the
+# Pictures beyond this many cells are box-reduced by a power of two: the
 # finest patch a rule point stands for is never near a texel of such an
-# image, and the summed-area table would otherwise take gigabytes.
+# image, and the tables would otherwise take gigabytes.
 MAX_TEXELS = 1 << 22
 LINEAR_SUPERSAMPLING = 8  # cells per texel and axis of an image under Linear interpolation, at most
 ROW_CAP = 32  # cell rows a triangle's exact mean walks at most (coarser pyramid levels beyond)
 MAX_DETAIL_LEVELS = 3  # midpoint splits of a textured triangle at most (64 sub-triangles)
-DETAIL_TOLERANCE = 0.02  # a sub-triangle is "flat" when its rule points' values differ by less (of the face's mean)
+# A sub-triangle is "flat" when its children's means differ from its own by
+# less than this fraction of the face's mean.
+DETAIL_TOLERANCE = 0.02
 
 
 def _box_reduce(img: np.ndarray, k: int) -> np.ndarray:
@@ -92,7 +97,8 @@ class EmissionTexture:
         if self.extension not in EXTENSIONS:
             raise ValueError(f"emission image extension must be one of {EXTENSIONS}, got {self.extension!r}")
         if self.interpolation not in INTERPOLATIONS:
-            raise ValueError(f"emission image interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
+            raise ValueError(f"emission image interpolation must be one of {INTERPOLATIONS}, "
+                             f"got {self.interpolation!r}")
         linear = self.interpolation != "Closest"
         work = img
         k = int(min(LINEAR_SUPERSAMPLING, math.isqrt(max(MAX_TEXELS // (img.shape[0] * img.shape[1]), 1))))
@@ -227,24 +233,35 @@ class EmissionTexture:
         ``face`` (R, Q). With ``patches`` (R, 3, 3), the sub-triangle each
         row's points lie in, and the rule's ``weights`` (Q,): each point
         reads the picture's box mean over its share of the sub-triangle
-        (prefiltered at the rule's scale), shifted so that the rule's mean
+        (prefiltered at the rule's scale), scaled so that the rule's mean
         over the sub-triangle is the picture's EXACT mean there
         (``triangle_means``): the zeroth moment exact, the rule's points
         carrying only how the picture varies across the sub-triangle (a
         grid of texel edges lined up with the sub-triangles cannot bias
         it). None: point samples."""
-        u, v = self.uv(face, x)
         if patches is None:
+            u, v = self.uv(face, x)
             return self.box_mean(u, v, np.zeros(np.shape(u)))
         face = np.asarray(face)
         tri = np.asarray(patches, dtype=np.float64)
         w = np.asarray(weights, dtype=np.float64)
+        # Points that see a face whole share its sub-triangles (and so the
+        # rule's points): read each distinct sub-triangle once.
+        key = np.concatenate([face[:, :1].astype(np.float64), tri.reshape(-1, 9)], axis=1)
+        _key, first, back = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        if len(first) < len(tri):
+            return self.radiance(face[first], np.asarray(x)[first], tri[first], w)[back.reshape(-1)]
+        u, v = self.uv(face, x)
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         width = np.sqrt(area * self.texels_per_area(face[:, 0]) / len(w))
         samples = self.box_mean(u, v, np.broadcast_to(width[:, None], np.shape(u)))
         means = self.triangle_means(face[:, 0], tri)
-        shift = means - np.einsum("rqc,q->rc", samples, w)
-        return np.maximum(samples + shift[:, None, :], 0.0)
+        rule = np.einsum("rqc,q->rc", samples, w)
+        # Scaled, not shifted: a shift would go negative beside a dark
+        # texel and clipping it would bias the light upwards.
+        ok = rule > 1e-12 * np.maximum(means, 1e-300)
+        scale = np.where(ok, means / np.where(ok, rule, 1.0), 0.0)
+        return np.where(ok[:, None, :], samples * scale[:, None, :], means[:, None, :])
 
     def triangle_means(self, face, triangles) -> np.ndarray:
         """Exact mean radiance (R, 3) of the picture (as constant cells) over
@@ -257,9 +274,15 @@ class EmissionTexture:
         cancel in their sum). Zero-area ones: the value at the centroid."""
         face = np.asarray(face, dtype=np.int64)
         tri = np.asarray(triangles, dtype=np.float64)
-        out = np.zeros((len(tri), 3))
         if len(tri) == 0:
-            return out
+            return np.zeros((0, 3))
+        # The same sub-triangles recur for every point that sees a whole
+        # face: integrate each distinct one once.
+        key = np.concatenate([face[:, None].astype(np.float64), tri.reshape(-1, 9)], axis=1)
+        key, first, back = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        if len(key) < len(tri):
+            return self.triangle_means(face[first], tri[first])[back.reshape(-1)]
+        out = np.zeros((len(tri), 3))
         m = self.uv_maps[face]
         uvc = np.einsum("rkj,rcj->rck", m[..., :3], tri) + m[:, None, :, 3]
         w, h = self.texel_size

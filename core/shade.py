@@ -103,9 +103,12 @@ def _face_means(points, normals, light, pair_point, pair_face, pieces):
                                     TEXTURE_DEGREE, TEXTURE_LEVELS)
     # An emission image: each pair's face split by the picture's detail on it,
     # and each rule point reading the picture's exact mean over its sub-triangle.
+    # A piece smaller than its face is split less, to sub-triangles of the
+    # face's own (its level's) size.
     levels = np.maximum(light.texture_levels[pair_face], TEXTURE_LEVELS)
+    target = light.areas[pair_face] / 4.0 ** levels
     return domain_emission_mean(points[pair_point], normals[pair_point], pieces, emission,
-                                TEXTURE_DEGREE, levels, footprint=True)
+                                TEXTURE_DEGREE, int(levels.max(initial=0)), footprint=True, target_area=target)
 
 
 def _whole_faces(light, pair_point, pair_face):

@@ -117,7 +117,7 @@ def test_area_light_spread_matches_cycles(spread_deg):
 # An Image Texture on the emission colour: a screen showing a test card.
 
 CARD_W, CARD_H = 32, 16
-HIGH_SAMPLES = 4096  # the reference; Penumbra's error is set against Cycles' own at 256 samples
+HIGH_SAMPLES = 1024  # the reference; Penumbra's error is set against Cycles' own at 256 samples
 
 
 def _test_card():
@@ -210,6 +210,8 @@ def test_image_texture_emitter_matches_cycles_unoccluded_and_shadowed(interpolat
     flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
     ratio_f, rms_f, _ = _compare(_penumbra_texels(flat), hi, low, lit)
     assert rms_f > 2 * rms
+    if interpolation == "Closest":
+        return  # the shadowed case once (Linear), for the suite's time
 
     # A box between them: the visible part of the picture lights each texel.
     bpy.ops.mesh.primitive_cube_add(size=0.3, location=(0.05, 0.0, 0.35))

@@ -240,7 +240,8 @@ def test_srgb_texels_are_decoded_after_bilinear_interpolation_as_cycles_does():
         xc, yc = np.clip(x - 0.5, 0, 3), np.clip(y - 0.5, 0, 1)
         i, j = np.minimum(np.floor(xc).astype(int), 2), np.minimum(np.floor(yc).astype(int), 0)
         tx, ty = (xc - i)[..., None], (yc - j)[..., None]
-        v = ((1 - ty) * ((1 - tx) * enc[j, i] + tx * enc[j, i + 1]) + ty * ((1 - tx) * enc[j + 1, i] + tx * enc[j + 1, i + 1]))
+        v = ((1 - ty) * ((1 - tx) * enc[j, i] + tx * enc[j, i + 1])
+             + ty * ((1 - tx) * enc[j + 1, i] + tx * enc[j + 1, i + 1]))
         return 2.0 * srgb_to_linear(v)
 
     s = (np.arange(400) + 0.5) / 400 - 0.5

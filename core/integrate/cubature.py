@@ -194,7 +194,7 @@ def _split4(tri, rows):
 
 
 def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, levels=0,
-                         footprint: bool = False) -> np.ndarray:
+                         footprint: bool = False, target_area=None) -> np.ndarray:
     """Form-factor-weighted mean emission over signed polygonal domains (paper
     Section 4's cubature path, for emitters whose radiance varies over the
     surface): (N, C) = sum_pieces sign * int E g / sum_pieces sign * int g,
@@ -209,7 +209,10 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
     or one per point (N,) (a textured face's own detail); with ``footprint``
     the emission is called as ``emission(owner, x, triangles (R, 3, 3),
     weights (Q,))``, each row's sub-triangle and the rule's weights, for
-    prefiltered texture lookups. Rows whose weights sum
+    prefiltered texture lookups. ``target_area`` (N,), with ``levels`` the
+    most splits: each fan triangle is split until its sub-triangles are no
+    larger (a small piece of a face needs fewer splits than the whole face
+    for sub-triangles of the same size). Rows whose weights sum
     to zero (nothing visible) get NaN: the caller multiplies by a zero form
     factor there. Used as a RATIO against Lambert's exact form factor of the
     same domain, so the rule's error in the geometry term cancels to first
@@ -238,16 +241,18 @@ def domain_emission_mean(points, normals, pieces, emission, degree: int = 3, lev
             else:
                 g_owner, g_polys, g_counts, g_sign = owner[sel], polys[sel], counts[sel], sign[sel]
             num = _accumulate(points, normals, g_owner, g_polys, g_counts, g_sign, emission, degree, lv,
-                              footprint, num, den)
+                              footprint, num, den, target_area)
     if num is None:
         return np.full((n, 1), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den[:, None] != 0.0, num / np.where(den != 0.0, den, 1.0)[:, None], np.nan)
 
 
-def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, levels, footprint, num, den):
-    """Add one piece list's (all at ``levels`` splits) numerators and
-    denominators into num (N, C) (made on first use, returned) and den (N,)."""
+def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, levels, footprint, num, den,
+                target_area=None):
+    """Add one piece list's (all at ``levels`` splits, or with
+    ``target_area`` at most that many) numerators and denominators into
+    num (N, C) (made on first use, returned) and den (N,)."""
     n = len(points)
     # Blocks of pieces bound the rule-point arrays' memory.
     per_piece = max(polys.shape[1] - 2, 1) * 4 ** levels
@@ -258,8 +263,21 @@ def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, l
         m, t = real.shape
         rows = np.repeat(np.arange(m), t)[real.ravel()]
         tri = tri.reshape(-1, 3, 3)[real.ravel()]
-        for _ in range(levels):
-            tri, rows = _split4(tri, rows)
+        if target_area is None:
+            for _ in range(levels):
+                tri, rows = _split4(tri, rows)
+        else:
+            area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+            ratio = area / np.maximum(target_area[owner[sl][rows]], 1e-300)
+            want = np.clip(np.ceil(0.5 * np.log2(np.maximum(ratio, 1.0)) - 1e-9), 0, levels).astype(np.int64)
+            parts_t, parts_r = [], []
+            for lv in np.unique(want):
+                t_, r_ = tri[want == lv], rows[want == lv]
+                for _ in range(int(lv)):
+                    t_, r_ = _split4(t_, r_)
+                parts_t.append(t_)
+                parts_r.append(r_)
+            tri, rows = np.concatenate(parts_t), np.concatenate(parts_r)
         pt = owner[sl][rows]
         x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
         g = g * sign[sl][rows][:, None]
