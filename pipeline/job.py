@@ -24,6 +24,7 @@ pixels. ``cancel()`` at any point drops the work with nothing written.
 """
 from __future__ import annotations
 
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -121,6 +122,14 @@ class Job:
     # much as baking this many points.
     PROCESS_MIN_POINTS = 16384
     _pool = None  # the job's worker processes, started by the first band that needs them
+    # Tests per point the next band's chunks are sized for (a chunk's working
+    # set grows with its tests): the heaviest chunk baked so far
+    # (``PointBaker.heaviest_chunk_tests``), so a heavy band after light
+    # ones cannot come in large chunks once heavy work has been seen; before
+    # any band it is unknown and taken as heavy (the smallest chunks).
+    # Tests per point are the same however the points are chunked, so the
+    # chunks are too: a rerun cuts the same ones.
+    _heaviest_tests = math.inf
 
     def __init__(self, context_or_scene, request: BakeRequest):
         t0 = time.perf_counter()
@@ -335,6 +344,9 @@ class Job:
             baker, state = self._baker, self._band_state
             self._baker = self._band_state = None
             if not isinstance(baker, EmptyBaker):
+                heaviest = baker.heaviest_chunk_tests()
+                self._heaviest_tests = (heaviest if self._heaviest_tests == math.inf
+                                        else max(self._heaviest_tests, heaviest))
                 result = baker.result()
                 self._scatter(target, band, state, result)
                 self.tallies.setdefault(target, Tally()).add(result)
@@ -352,7 +364,7 @@ class Job:
         if self._use_pool and self._pool is None:
             self._pool = self._start_pool()
         return PointBaker(pointset, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                          occluder_bounds=self.occluder_bounds, pool=self._pool)
+                          occluder_bounds=self.occluder_bounds, pool=self._pool, tests_per_point=self._heaviest_tests)
 
     def _start_pool(self):
         from ..core.parallel import tasks

@@ -91,3 +91,44 @@ def test_stats_count_every_texel_once(baked):
     assert st["tests_per_texel_histogram"]["counts"] == hist.tolist()
     codes = np.bincount(whole.config & 7, minlength=8)
     assert dom == {name: int(codes[code]) for code, name in CONFIG_NAMES.items()}
+
+
+def test_chunks_follow_the_work_and_keep_the_pixels(baked, monkeypatch):
+    """A chunk's working set grows with its tests: the first band (work
+    unknown) goes in the smallest chunks, each later band in chunks of about
+    ``TASK_TESTS`` tests at the heaviest chunk's tests per point so far, so
+    light rows go in large chunks until heavy ones have been seen, and then
+    none comes in a large chunk; the pixels and the stats stay those of the
+    512-point chunks."""
+    from penumbra.core.parallel.point_baker import PointBaker
+
+    job0, outcome = baked
+    monkeypatch.setattr(PointBaker, "MIN_TASK_POINTS", 2 * RES)
+    monkeypatch.setattr(PointBaker, "TASK_TESTS", 40 * RES * RES // 16)
+    bands = []  # per band: [(points, tests)] of each chunk, recorded as merged
+    merge = PointBaker._merge
+
+    def recording(self, res):
+        if res["index"] == 0:
+            bands.append([])
+        bands[-1].append((len(res["tests"]), int(res["tests"].sum())))
+        merge(self, res)
+
+    monkeypatch.setattr(PointBaker, "_merge", recording)
+    job = BakeJob(bpy.context, BakeRequest(objects=["Floor"], resolution=RES, write_images=False, seed=5,
+                                           chunk_points=RES * RES // 4, workers=1))
+    out = job.run()
+    assert np.array_equal(out.arrays["Floor/shadow"], outcome.arrays["Floor/shadow"])
+    assert out.stats["tests_per_texel_histogram"] == outcome.stats["tests_per_texel_histogram"]
+    assert out.stats["configuration_counts"] == outcome.stats["configuration_counts"]
+    assert len(bands) == 4
+    assert all(p <= 2 * RES for p, _ in bands[0])  # no estimate yet: the smallest chunks
+    heaviest, sizes = 0.0, []
+    for before, band in zip(bands, bands[1:]):
+        heaviest = max(heaviest, max(t / p for p, t in before))
+        bound = max(2 * RES, PointBaker.TASK_TESTS / heaviest)
+        assert all(p <= bound + RES for p, _ in band[:-1])  # cut at the first row start past the bound
+        sizes.append(max(p for p, _ in band))
+    # This floor's second band is its heaviest: light rows before it go in
+    # one chunk, every row after it in small ones.
+    assert sizes[0] == RES * RES // 4 and max(sizes[1:]) < RES * RES // 8

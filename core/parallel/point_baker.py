@@ -108,16 +108,27 @@ class PointBaker:
     # ... but no smaller than this: every chunk pays the pipeline's fixed
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
     MIN_TASK_POINTS = 4096
+    # A chunk's working set grows with its visibility tests, not its points
+    # (the validation and subdivision arrays are per test: about 30 bytes
+    # per test measured on the room, 180 MiB for 4 096 texels at 860 tests
+    # each): a chunk is cut to about this many tests when the work per point
+    # is known, so a worker's peak memory stays bounded however hard the
+    # scene while easy points still go in large, cheap chunks.
+    TASK_TESTS = 1 << 22
     POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None, pool=None):
+                 occluder_bounds=None, pool=None, tests_per_point: float | None = None):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
         no tests; needed for the C000 blind-spot repair). ``pool``: a
         ``process_pool.ProcessPool`` over the same scene (``tasks.scene_payload``)
         to bake the chunks in, left running for the next point set; None
-        bakes in this process. Neither changes the answer."""
+        bakes in this process. ``tests_per_point``: the expected tests per
+        point (e.g. the heaviest chunk of the points baked before,
+        ``heaviest_chunk_tests``): chunks are cut to about ``TASK_TESTS``
+        tests, never below ``MIN_TASK_POINTS`` nor above ``chunk_points``.
+        None of these changes the answer, only the chunks."""
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -126,10 +137,8 @@ class PointBaker:
         self.settings = settings
         self.occluder_bounds = occluder_bounds
         self.pool = pool
-        if pool is not None:
-            share = -(-len(pointset) // (pool.workers * self.TASKS_PER_WORKER))
-            chunk_points = min(chunk_points, max(self.MIN_TASK_POINTS, share))
-        self.chunks = chunk_bounds(pointset.prev, chunk_points)
+        self.chunks = chunk_bounds(pointset.prev, self.task_points(len(pointset), chunk_points, tests_per_point,
+                                                                   None if pool is None else pool.workers))
         self.next_chunk = 0  # chunks before it are merged into the result
         self._submitted = 0
         self._arrived = {}  # chunk index -> result waiting for its predecessors
@@ -143,6 +152,31 @@ class PointBaker:
             config_counts={},
             seconds={"shade": 0.0},
         )
+
+    @classmethod
+    def task_points(cls, points: int, chunk_points: int, tests_per_point: float | None = None,
+                    workers: int | None = None) -> int:
+        """Points per chunk for ``points`` points: at most ``chunk_points``;
+        on ``workers`` processes, no more than an equal share of
+        ``TASKS_PER_WORKER`` tasks each; with ``tests_per_point`` known, no
+        more than ``TASK_TESTS`` tests; neither bound below ``MIN_TASK_POINTS``."""
+        bound = chunk_points
+        if workers is not None:
+            share = -(-points // (workers * cls.TASKS_PER_WORKER))
+            bound = min(bound, max(cls.MIN_TASK_POINTS, share))
+        if tests_per_point is not None and tests_per_point > 0:
+            bound = min(bound, max(cls.MIN_TASK_POINTS, int(cls.TASK_TESTS / tests_per_point)))
+        return bound
+
+    def heaviest_chunk_tests(self) -> float:
+        """The largest mean of tests per point over the merged chunks (0.0
+        for none): the next points' expected work, for ``tests_per_point``."""
+        if not self.next_chunk:
+            return 0.0
+        starts = np.array([a for a, _ in self.chunks[:self.next_chunk]], dtype=np.int64)
+        sizes = np.array([b - a for a, b in self.chunks[:self.next_chunk]], dtype=np.float64)
+        sums = np.add.reduceat(self._result.tests[:self.chunks[self.next_chunk - 1][1]], starts)
+        return float((sums / sizes).max())
 
     @property
     def done(self) -> bool:
