@@ -82,9 +82,10 @@ def penumbra_child(res, out_path):
         json.dump(stats, f, indent=1, default=str)
 
 
-def _tree_rss_kib(root):
-    """Summed VmRSS (KiB) of process ``root`` and all its descendants (Linux /proc)."""
-    kids, rss = {}, {}
+def _tree_memory_kib(root):
+    """(summed VmRSS, {pid: VmHWM}) in KiB of process ``root`` and all its
+    descendants (Linux /proc)."""
+    kids, rss, hwm = {}, {}, {}
     for d in os.listdir("/proc"):
         if not d.isdigit():
             continue
@@ -92,16 +93,20 @@ def _tree_rss_kib(root):
             with open(f"/proc/{d}/stat") as f:
                 ppid = int(f.read().rsplit(")", 1)[1].split()[1])
             with open(f"/proc/{d}/status") as f:
-                rss[int(d)] = next((int(ln.split()[1]) for ln in f if ln.startswith("VmRSS:")), 0)
+                fields = {k: int(v.split()[0]) for k, _, v in (ln.partition(":") for ln in f)
+                          if k in ("VmRSS", "VmHWM")}
+            rss[int(d)], hwm[int(d)] = fields.get("VmRSS", 0), fields.get("VmHWM", 0)
             kids.setdefault(ppid, []).append(int(d))
         except (OSError, ValueError, IndexError):
             continue
-    total, todo = 0, [root]
+    total, peaks, todo = 0, {}, [root]
     while todo:
         p = todo.pop()
         total += rss.get(p, 0)
+        if p in hwm:
+            peaks[p] = hwm[p]
         todo += kids.get(p, [])
-    return total
+    return total, peaks
 
 
 def run_penumbra(res):
@@ -109,19 +114,24 @@ def run_penumbra(res):
 
     The bake may start worker processes: ``peak_tree_rss_mib`` is the peak of the
     summed RSS of the child and its workers (sampled every 0.1 s), ``peak_rss_mib``
-    the largest single process's peak (``os.wait4``)."""
+    the largest single process's peak (``os.wait4``), ``peak_main_rss_mib`` and
+    ``peak_worker_rss_mib`` the bake's own process's and each worker's peak
+    (VmHWM, the last sample before each ended: a worker is killed at the end)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = OUT / f"room_penumbra_{res}.npz"
     cmd = [sys.executable, str(ROOT / "bench" / "room.py"), "--child", "--res", str(res), "--child-out", str(path)]
     err_path = OUT / f"room_penumbra_{res}.stderr"
     with open(err_path, "w") as err_file:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file)
-        tree = 0
+        tree, hwm = 0, {}
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
-            tree = max(tree, _tree_rss_kib(proc.pid))
+            total, peaks = _tree_memory_kib(proc.pid)
+            tree = max(tree, total)
+            for p, v in peaks.items():
+                hwm[p] = max(hwm.get(p, 0), v)
             time.sleep(0.1)
     err = err_path.read_text()
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -130,6 +140,8 @@ def run_penumbra(res):
     stats = json.loads(open(str(path) + ".json").read())
     stats["peak_rss_mib"] = usage.ru_maxrss / 1024.0  # Linux: KiB
     stats["peak_tree_rss_mib"] = max(tree, usage.ru_maxrss) / 1024.0
+    stats["peak_main_rss_mib"] = hwm.pop(proc.pid, 0) / 1024.0
+    stats["peak_worker_rss_mib"] = [v / 1024.0 for _, v in sorted(hwm.items())]
     stats["rss_before_bake_mib"] = stats.pop("rss_before_bake_kib") / 1024.0
     arrays = dict(np.load(path))
     return arrays, stats
@@ -297,12 +309,16 @@ def run(args):
     log(f"Penumbra: irradiance bake at {res}² x {len(room_scene.RECEIVERS)} (subprocess) ...")
     pen, pstats = run_penumbra(res)
     log(f"   {pstats['wall_seconds']:.1f} s, {pstats['tests_per_texel_mean']:.1f} tests/texel, "
-        f"peak RSS {pstats['peak_rss_mib']:.0f} MiB (process tree {pstats['peak_tree_rss_mib']:.0f} MiB)")
+        f"peak RSS {pstats['peak_rss_mib']:.0f} MiB (process tree {pstats['peak_tree_rss_mib']:.0f} MiB; "
+        f"bake process {pstats['peak_main_rss_mib']:.0f} MiB, workers "
+        f"{', '.join(f'{w:.0f}' for w in pstats['peak_worker_rss_mib']) or 'none'} MiB)")
     data = dict(meta=dict(res=res, command=args.command, commit=commit(),
                           date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                           contact_texels=args.contact, ref_samples=args.ref_samples),
                 penumbra=dict(seconds=pstats["wall_seconds"], tests_per_texel=pstats["tests_per_texel_mean"],
                               peak_rss_mib=pstats["peak_rss_mib"], peak_tree_rss_mib=pstats["peak_tree_rss_mib"],
+                              peak_main_rss_mib=pstats["peak_main_rss_mib"],
+                              peak_worker_rss_mib=pstats["peak_worker_rss_mib"],
                               rss_before_bake_mib=pstats["rss_before_bake_mib"],
                               workers=pstats["settings"]["workers"], backend=pstats["settings"]["backend"],
                               quality=pstats["settings"]["quality"], seconds_stages=pstats.get("seconds"),
@@ -444,6 +460,9 @@ def report_lines():
         m, p = d["meta"], d["penumbra"]
         tree = (f", process tree with its workers {p['peak_tree_rss_mib']:.0f} MiB" if "peak_tree_rss_mib" in p
                 else " (one process: measured before the bake used worker processes)")
+        if "peak_main_rss_mib" in p:
+            tree += (f" (the bake's process {p['peak_main_rss_mib']:.0f} MiB, each worker "
+                     f"{', '.join(f'{w:.0f}' for w in p['peak_worker_rss_mib']) or 'none'} MiB)")
         L += [f"Memory at {m['res']}² × 3 receivers (`{m['command']}`, commit `{m['commit']}`, {m['date']}): peak RSS "
               f"{p['peak_rss_mib']:.0f} MiB{tree} ({p['rss_before_bake_mib']:.0f} MiB before the bake: bpy and the "
               f"scene), {p['seconds']:.0f} s, {p['tests_per_texel']:.1f} tests per texel.", ""]

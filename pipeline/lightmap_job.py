@@ -25,7 +25,11 @@ from .job import BakeOutcome, Job, scene_and_depsgraph
 from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
 
-OVERLAP_GRID_MAX = 1024  # texels per side for the overlapping-UV estimate
+# Texels per side for the overlapping-UV estimate. It rasterises the whole
+# map at once, so its candidate arrays are the job's largest in this process
+# before the bake (about 280 MiB at 1024²); at 512² an estimate for the
+# warning costs a quarter of that (precheck's uses 96²).
+OVERLAP_GRID_MAX = 512
 
 
 @dataclass
