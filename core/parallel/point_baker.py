@@ -109,7 +109,7 @@ class PointBaker:
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
     MIN_TASK_POINTS = 4096
     # A chunk's working set grows with its visibility tests, not its points
-    # (the validation and subdivision arrays are per test: about 30 bytes
+    # (the validation and subdivision arrays are per test: about 50 bytes
     # per test measured on the room, 180 MiB for 4 096 texels at 860 tests
     # each): a chunk is cut to about this many tests when the work per point
     # is known, so a worker's peak memory stays bounded however hard the
