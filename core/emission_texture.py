@@ -101,7 +101,9 @@ class EmissionTexture:
                              f"got {self.interpolation!r}")
         linear = self.interpolation != "Closest"
         work = img
-        k = int(min(LINEAR_SUPERSAMPLING, math.isqrt(max(MAX_TEXELS // (img.shape[0] * img.shape[1]), 1))))
+        # MIRROR tables hold the picture 2 x 2 times: a quarter of the budget each.
+        budget = MAX_TEXELS // 4 if self.extension == "MIRROR" else MAX_TEXELS
+        k = int(min(LINEAR_SUPERSAMPLING, math.isqrt(max(budget // (img.shape[0] * img.shape[1]), 1))))
         if linear and k > 1:
             # Cells of k x k samples per texel of Cycles' bilinear lookup
             # (for sRGB bytes: interpolated encoded, then decoded, as
@@ -112,7 +114,7 @@ class EmissionTexture:
             work = srgb_to_linear(img)
         work = work * float(self.strength)
         r = 1
-        while work.shape[0] * work.shape[1] > MAX_TEXELS * r * r:
+        while work.shape[0] * work.shape[1] > budget * r * r:
             r *= 2
         if r > 1:
             work = _box_reduce(work, r)

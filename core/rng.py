@@ -67,7 +67,7 @@ def _fold(h, keys):
     with np.errstate(over="ignore"):
         for k in keys:
             if np.ndim(k) == 0:
-                mk = (_GOLDEN_INT + _mix_int((int(np.int64(k)) + _GOLDEN_INT) & _MASK)) & _MASK
+                mk = (_GOLDEN_INT + _mix_int((int(k) + _GOLDEN_INT) & _MASK)) & _MASK  # & wraps as int64 -> uint64 does
                 if isinstance(h, int):
                     h = _mix_int((h + mk) & _MASK)
                 else:

@@ -60,8 +60,8 @@ class Settings:
             raise ValueError(f"segment_epsilon must be in [0, 0.01), got {self.segment_epsilon!r}")
         if not (isinstance(self.chord_refinement, int) and 0 <= self.chord_refinement <= 4):
             raise ValueError(f"chord_refinement must be an integer in [0, 4], got {self.chord_refinement!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.seed, int) or not 0 <= self.seed < 2**64:
+            raise ValueError(f"seed must be an integer from 0 to 2**64 - 1, got {self.seed!r}")
         if not (isinstance(self.max_depth, int) and 0 <= self.max_depth <= 8):
             raise ValueError(f"max_depth must be an integer in [0, 8], got {self.max_depth!r}")
         if not (self.subdivision_tolerance >= 0.0 and math.isfinite(self.subdivision_tolerance)):

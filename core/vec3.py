@@ -3,7 +3,7 @@
 The per-light pipeline calls these thousands of times on arrays of a few
 hundred to a few thousand rows, where ``np.cross`` (which moves axes and
 allocates several temporaries, ~35 us a call) and ``np.einsum`` cost more
-than the arithmetic. Both functions here do the same IEEE operations in the
+than the arithmetic. The functions here do the same IEEE operations in the
 same order as the calls they replace, so results are bit-identical:
 
 - ``cross``: numpy's ``cross`` computes a1 b2 - a2 b1, a2 b0 - a0 b2,

@@ -102,3 +102,24 @@ def test_bad_input():
         cubature.integrate_over_triangles(lambda x: x[..., 0], np.zeros((2, 3)), 2)
     with pytest.raises(ValueError, match="NaN"):
         cubature.integrate_over_triangles(lambda x: x[..., 0], np.full((1, 3, 3), np.nan), 2)
+
+
+def test_domain_emission_mean_does_not_depend_on_where_its_blocks_fall(monkeypatch):
+    # Pieces of one point of very different sizes: split to different levels
+    # by target_area. A chunk's sizes set the block length, so two chunkings
+    # of the same points cut the blocks elsewhere; the sum must not notice.
+    g = np.random.default_rng(3)
+    centres = np.c_[g.uniform(-1, 1, (40, 2)), np.full(40, 2.0)]
+    size = 10.0 ** g.uniform(-2, 0, 40)
+    square = np.array([[-1, -1, 0], [-1, 1, 0], [1, 1, 0], [1, -1, 0.0]])
+    polys = centres[:, None, :] + size[:, None, None] * square[None] * [1, 1, 0]
+    pieces = [(np.zeros(40, np.int64), polys, np.full(40, 4), np.ones(40))]
+
+    def emission(owner, x):
+        return np.stack([1.0 + np.sin(5 * x[..., 0]), 1.0 + x[..., 1] ** 2, np.ones(x.shape[:2])], axis=-1)
+
+    args = (np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), pieces, emission, 3, np.array([3]))
+    want = cubature.domain_emission_mean(*args, target_area=np.array([0.003]))
+    monkeypatch.setattr(cubature, "CUBATURE_BLOCK", 37)
+    got = cubature.domain_emission_mean(*args, target_area=np.array([0.003]))
+    assert np.array_equal(got, want)

@@ -260,3 +260,18 @@ def test_srgb_texels_are_decoded_after_bilinear_interpolation_as_cycles_does():
     # Closest: a texel's decoded value.
     near = EmissionTexture(enc, np.zeros((1, 2, 4)), "EXTEND", "Closest", srgb=True, strength=2.0)
     np.testing.assert_allclose(near.box_mean(np.array([0.6]), np.array([0.8]), 0.0)[0], 2.0 * srgb_to_linear(enc[1, 2]))
+
+
+def test_a_textured_light_gives_the_same_bytes_however_the_points_are_chunked(monkeypatch):
+    from penumbra.core.integrate import cubature
+
+    occ = SphereOccluders(np.array([[0.1, 0.0, 0.5]]), np.array([0.2]))
+    light = _screen(extension="REPEAT", interpolation="Linear", uv_scale=2.0)
+    pts, nrm, q, prev = _row()
+    whole = shade_light(pts, nrm, light, occ, Settings(), q, prev)
+    # A chunk's cubature blocks hold as many pieces as its largest polygon
+    # and split level allow, so another chunk of the same points cuts them
+    # elsewhere: no point's sum may depend on where.
+    monkeypatch.setattr(cubature, "CUBATURE_BLOCK", 37)
+    small = shade_light(pts, nrm, light, occ, Settings(), q, prev)
+    assert np.array_equal(small.shadowed, whole.shadowed) and np.array_equal(small.unshadowed, whole.unshadowed)

@@ -173,7 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--mu", type=_open_unit, metavar="M",
                    help=f"minimum-finding tolerance in (0, 1), overrides the preset "
                         f"(paper and standard: {DEFAULT_TOLERANCES.mu:g})")
-    g.add_argument("--seed", type=_int_range(0, None, "seed"), metavar="N",
+    g.add_argument("--seed", type=_int_range(0, 2**64 - 1, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",
                    help="per texel, skip lights below F x the texel's strongest light: no shadow rays, "

@@ -270,14 +270,19 @@ def _accumulate(points, normals, owner, polys, counts, sign, emission, degree, l
             area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
             ratio = area / np.maximum(target_area[owner[sl][rows]], 1e-300)
             want = np.clip(np.ceil(0.5 * np.log2(np.maximum(ratio, 1.0)) - 1e-9), 0, levels).astype(np.int64)
-            parts_t, parts_r = [], []
+            parts_t, parts_r, parts_src = [], [], []
             for lv in np.unique(want):
                 t_, r_ = tri[want == lv], rows[want == lv]
                 for _ in range(int(lv)):
                     t_, r_ = _split4(t_, r_)
                 parts_t.append(t_)
                 parts_r.append(r_)
-            tri, rows = np.concatenate(parts_t), np.concatenate(parts_r)
+                parts_src.append(np.repeat(np.flatnonzero(want == lv), 4 ** int(lv)))
+            # Back in fan-triangle order (children stay after their parent's
+            # earlier siblings): each point's sum then runs in the same order
+            # wherever the block boundaries fall, so chunking keeps the bytes.
+            order = np.argsort(np.concatenate(parts_src), kind="stable")
+            tri, rows = np.concatenate(parts_t)[order], np.concatenate(parts_r)[order]
         pt = owner[sl][rows]
         x, g = _signed_geometry(points[pt], normals[pt], tri, degree)
         g = g * sign[sl][rows][:, None]

@@ -96,6 +96,7 @@ from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
 FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
+BOUNDS_PAIR_BLOCK = 1 << 20  # (point, face) pairs per occluder-bounds call (bounds its memory)
 CLUTTER_MIN = 2  # a face is cluttered when at least this many validation tests disagree ...
 CLUTTER_FRACTION = 0.15  # ... and at least this fraction of them
 VALIDATION_POINTS = 21  # most validation points on one triangle (R2 set, module docstring)
@@ -388,15 +389,19 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         unproved = np.stack([active[:, fi] & vertex_vis[:, f].all(axis=1) for fi, f in enumerate(light.faces)],
                             axis=1)  # no ray proved an occluder
         sizes = np.array([len(f) for f in light.faces])
+        # Blocks of faces bound the (pairs, k, 3) arrays for lights of many faces.
+        per_block = max(1, BOUNDS_PAIR_BLOCK // max(n, 1))
         for k in np.unique(sizes):
-            fk = np.flatnonzero(sizes == k)
-            r, j = np.nonzero(unproved[:, fk])
-            if r.size:
-                fi = fk[j]
-                polys = light.vertices[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
-                maybe = bounds.tiles_maybe(points[r], polys, polygon_id=fi)
-                maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], polys[maybe])
-                run[r, fi] = maybe
+            fk_all = np.flatnonzero(sizes == k)
+            for b0 in range(0, fk_all.size, per_block):
+                fk = fk_all[b0:b0 + per_block]
+                r, j = np.nonzero(unproved[:, fk])
+                if r.size:
+                    fi = fk[j]
+                    polys = light.vertices[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
+                    maybe = bounds.tiles_maybe(points[r], polys, polygon_id=fi)
+                    maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], polys[maybe])
+                    run[r, fi] = maybe
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
     if not run.any():

@@ -100,6 +100,8 @@ class OccluderBounds:
             self.centre, self.radius = np.zeros((0, 3)), np.zeros(0)
             self.leaf_tri = np.zeros((0, 1), dtype=np.int64)
             self.leaf_real = np.zeros((0, 1), dtype=bool)
+            self.leaf_corners = np.zeros((0, 1, 3, 3))
+            self.leaf_centre, self.leaf_radius = np.zeros((0, 1, 3)), np.zeros((0, 1))
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
