@@ -96,6 +96,7 @@ def test_defaults_come_from_scene(scene):
     (["--nu", "1"], "nu"),
     (["--mu", "-0.1"], "mu"),
     (["--seed", "-1"], "seed"),
+    (["--seed", str(2 ** 64)], "seed"),
     (["--light-threshold", "1"], "light-threshold"),
     (["--light-threshold", "-0.1"], "light-threshold"),
     (["--margin", "-2"], "margin"),

@@ -1,4 +1,5 @@
 """The quality presets: one table, and a "paper" preset that is the paper's algorithm alone."""
+import numpy as np
 import pytest
 
 from penumbra.core.settings import DEFAULT_QUALITY, PRESET_DESCRIPTIONS, QUALITY_PRESETS, Settings
@@ -43,3 +44,16 @@ def test_draft_is_the_papers_polygon_at_coarser_tolerances():
     d = Settings.preset("draft")
     assert (d.chord_refinement, d.max_depth, d.subdivision_tolerance) == (0, 0, 0.0)
     assert d.epsilon > Settings.preset("paper").epsilon
+
+
+@pytest.mark.parametrize("seed", [-1, 2 ** 64, 1.5])
+def test_a_seed_outside_64_bits_is_refused_with_a_message(seed):
+    with pytest.raises(ValueError, match="seed must be an integer from 0 to 2\\*\\*64 - 1"):
+        Settings(seed=seed)
+
+
+def test_the_largest_seeds_bake():
+    from penumbra.core import rng
+
+    assert rng.uniform(2 ** 64 - 1, np.arange(3), 1, 2).shape == (3,)
+    assert not np.array_equal(rng.uniform(2 ** 63, np.arange(3), 1), rng.uniform(2 ** 63 + 1, np.arange(3), 1))
