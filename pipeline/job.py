@@ -127,8 +127,9 @@ class Job:
     # (``PointBaker.heaviest_chunk_tests``), so a heavy band after light
     # ones cannot come in large chunks once heavy work has been seen; before
     # any band it is unknown and taken as heavy (the smallest chunks).
-    # Tests per point are the same however the points are chunked, so the
-    # chunks are too: a rerun cuts the same ones.
+    # Tests per point are the same however the points are chunked, so with
+    # the same worker count a rerun cuts the same chunks; with another the
+    # chunks differ and the pixels do not.
     _heaviest_tests = math.inf
 
     def __init__(self, context_or_scene, request: BakeRequest):
