@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from ..core.emission_texture import affine_uv_maps, srgb_to_linear
 from ..core.light import PolygonLight
-from . import blender_compat, lamps, validation
+from . import blender_compat, emission_bake, lamps, validation
 from .request import DEFAULT_UV_MAP
 
 # Object types Blender can turn into a mesh with ``to_mesh``.
@@ -213,6 +214,95 @@ class ImageEmission:
     uv_map: str
     strength: float
     problem: str | None
+    baked: str | None = None  # what Cycles baked (the graph), for a picture from ``emission_bake``
+
+
+# The sampling of a picture Cycles baked (``emission_bake``): linear texels, read as Linear with EXTEND.
+_BAKED_SAMPLING = SimpleNamespace(image=None, extension="EXTEND", interpolation="Linear")
+
+
+def emission_needs_bake(mat):
+    """What the emission of ``mat`` comes from when it is a node graph the
+    gatherer does not read (an Emission or Principled emission colour or
+    strength linked to anything but a Color Attribute or an Image Texture:
+    procedural textures, Mapping, Blackbody, colour mixes, ...), else None.
+    Such emission is baked by Cycles (``emission_bake``)."""
+    node = _surface_node(mat)
+    if node is None or node.mute:
+        return None
+    if node.type == "EMISSION":
+        colour, strength = node.inputs["Color"], node.inputs["Strength"]
+    elif node.type == "BSDF_PRINCIPLED":
+        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
+        if not strength.is_linked and strength.default_value == 0.0:
+            return None
+    else:
+        return None
+    src, ssrc = _linked_node(colour), _linked_node(strength)
+    if src is not None and src.type in ("VERTEX_COLOR", "TEX_IMAGE"):
+        return None
+    if src is not None:
+        return f"the emission colour comes from a {src.bl_label} node"
+    if ssrc is not None:
+        return f"the emission strength comes from a {ssrc.bl_label} node"
+    return None
+
+
+def _uv_overlap(mesh, layer) -> str | None:
+    """Why a UV map cannot hold a baked picture of the mesh, cheaply
+    detected (UVs outside [0, 1], or triangles' UV areas summing to more than
+    the unit square, so some overlap), or None."""
+    uv = np.empty(len(mesh.loops) * 2, dtype=np.float64)
+    mesh.uv_layers[layer].uv.foreach_get("vector", uv)
+    uv = uv.reshape(-1, 2)
+    if not np.all(np.isfinite(uv)) or uv.min(initial=0.0) < 0.0 or uv.max(initial=0.0) > 1.0:
+        return f"UV map {layer!r} reaches outside the unit square"
+    mesh.calc_loop_triangles()
+    tl = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("loops", tl)
+    t = uv[tl.reshape(-1, 3)]
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    if 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum() > 1.0 + 1e-6:
+        return f"UV map {layer!r} overlaps itself"
+    return None
+
+
+def _bake_unreadable_emission(depsgraph, names, warnings) -> dict:
+    """{original object name: (H, W, 3) linear picture, UV map name} of the
+    emissive meshes whose emission is a graph the gatherer does not read
+    (``emission_needs_bake``), baked by Cycles; meshes that cannot be baked
+    (no UV map, overlapping UVs, a failed bake) are left out with a warning and
+    keep the mean-colour fallback. The bakes run after the depsgraph's
+    instances have been walked (they add and remove data)."""
+    todo = {}
+    for obj, _mat, name, parent in _instances(depsgraph):
+        if names is not None and obj.name not in names and parent not in names:
+            continue
+        if obj.type not in MESH_LIKE or obj.original.name_full in todo:
+            continue
+        slots = [s.material for s in obj.material_slots]
+        why = [w for w in map(emission_needs_bake, slots) if w is not None]
+        if not why or any(emission_image_texture(m) is not None for m in slots):
+            continue  # nothing to bake, or the light shows an image already (one image per light)
+        mesh = obj.to_mesh()
+        try:
+            layer = _uv_layer_name(mesh, "")
+            problem = "the mesh has no UV map" if layer is None else _uv_overlap(mesh, layer)
+        finally:
+            obj.to_mesh_clear()
+        if problem is not None:
+            warnings.append(f"light {name!r}: {why[0]}, which Penumbra cannot evaluate, and {problem} to bake it "
+                            f"over; uses the emission's unlinked colour")
+            continue
+        todo[obj.original.name_full] = (obj.original, layer, why[0], name)
+    baked = {}
+    for key, (orig, layer, why, name) in todo.items():
+        try:
+            baked[key] = (emission_bake.bake_emission(orig, layer), layer)
+        except RuntimeError as exc:
+            warnings.append(f"light {name!r}: {why}; Cycles could not bake it ({exc}); "
+                            f"uses the emission's unlinked colour")
+    return baked
 
 
 def emission_image_texture(mat):
@@ -296,13 +386,21 @@ def _uv_layer_name(mesh, name):
     return None
 
 
-def _slot_images(obj, name, warnings):
+def _slot_images(obj, name, warnings, baked=None):
     """Per material slot: ``(ImageEmission, pixels)`` for a slot whose
     emission image Penumbra integrates, the uniform RGB it falls back to
-    (reported in ``warnings``), or None (no emission image)."""
+    (reported in ``warnings``), or None (no emission image). ``baked``:
+    ``(picture, UV map)`` Cycles baked of the object's emission, shown by
+    the slots whose graph the gatherer does not read."""
     out, chosen = [], None
     for slot in obj.material_slots:
         info = emission_image_texture(slot.material)
+        why = emission_needs_bake(slot.material) if info is None and baked is not None else None
+        if why is not None:
+            info = ImageEmission(_BAKED_SAMPLING, baked[1], 1.0, None, baked=why)
+            chosen = ("baked",)
+            out.append((info, (baked[0], False)))
+            continue
         if info is None:
             out.append(None)
             continue
@@ -442,11 +540,11 @@ def _planar_convex(co, loop_vert, start, count):
     return ok
 
 
-def _mesh_light(obj, mat, name, warnings):
+def _mesh_light(obj, mat, name, warnings, baked=None):
     """One PolygonLight of the emissive faces of an evaluated mesh object, or
-    None if it emits nothing."""
+    None if it emits nothing. ``baked``: see ``_slot_images``."""
     slot_attr = [emission_colour_attribute(s.material) for s in obj.material_slots]
-    slot_img = _slot_images(obj, name, warnings)
+    slot_img = _slot_images(obj, name, warnings, baked)
     slot_emission = []
     for s, a, im in zip(obj.material_slots, slot_attr, slot_img):
         if isinstance(im, tuple):
@@ -490,7 +588,8 @@ def _mesh_light(obj, mat, name, warnings):
         info, pixels = image
         mean = _texels_mean(pixels) * info.strength
         what = f"UV map {info.uv_map!r}" if info.uv_map else "UV map"
-        warnings.append(f"light {name!r}: the mesh has no {what} for image {info.node.image.name!r}; "
+        shown = "the baked emission" if info.baked else f"image {info.node.image.name!r}"
+        warnings.append(f"light {name!r}: the mesh has no {what} for {shown}; "
                         f"uses the image's mean colour {np.round(mean, 3).tolist()}")
         slot_emission = [mean if isinstance(im, tuple) else e for im, e in zip(slot_img, slot_emission)]
         image = None
@@ -544,10 +643,16 @@ def _mesh_light(obj, mat, name, warnings):
         faces.extend(tri_v[sel])
         rad.extend(np.broadcast_to(_texels_mean(pixels) * info.strength, (sel.size, 3)))
         img = info.node.image
-        warnings.append(f"light {name!r}: emission from image {img.name!r} ({img.size[0]} x {img.size[1]}, "
-                        f"{img.colorspace_settings.name}, {info.node.interpolation}, {info.node.extension}); "
-                        f"integrated by cubature over the visible domain"
-                        + (" (Cubic read as Linear)" if info.node.interpolation in ("Cubic", "Smart") else ""))
+        if info.baked:
+            h, w = pixels[0].shape[:2]
+            warnings.append(f"light {name!r}: {info.baked}, which Penumbra cannot evaluate: emission baked by "
+                            f"Cycles to a {w} x {h} linear image over UV map {info.uv_map!r}; integrated by "
+                            f"cubature over the visible domain")
+        else:
+            warnings.append(f"light {name!r}: emission from image {img.name!r} ({img.size[0]} x {img.size[1]}, "
+                            f"{img.colorspace_settings.name}, {info.node.interpolation}, {info.node.extension}); "
+                            f"integrated by cubature over the visible domain"
+                            + (" (Cubic read as Linear)" if info.node.interpolation in ("Cubic", "Smart") else ""))
     # Drop zero-area faces (PolygonLight rejects them) and report them.
     p = [co_w[f] for f in faces]
     areas = np.array([np.linalg.norm(np.cross(q, np.roll(q, -1, axis=0)).sum(axis=0)) * 0.5 for q in p])
@@ -655,6 +760,7 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
     warnings = [] if warnings is None else warnings
     names = None if include is None else set(include)
     lights = []
+    baked = _bake_unreadable_emission(depsgraph, names, warnings)
     bounds = None  # the scene's box, for suns' far ends (computed once, when a sun needs it)
     for obj, mat, name, parent in _instances(depsgraph):
         if names is not None and obj.name not in names and parent not in names:
@@ -671,7 +777,7 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
             else:
                 pl = _area_light(obj, mat, name, disk_sides, warnings)
         elif obj.type in MESH_LIKE:
-            pl = _mesh_light(obj, mat, name, warnings)
+            pl = _mesh_light(obj, mat, name, warnings, baked.get(obj.original.name_full))
         else:
             continue
         if pl is not None:

@@ -279,3 +279,95 @@ def test_unsupported_vector_input_uses_the_images_mean_colour_with_a_warning():
     from penumbra.core.emission_texture import srgb_to_linear
     want = srgb_to_linear(px.reshape(-1, 4)[:, :3]).mean(axis=0) * 4.0
     np.testing.assert_allclose(light.radiance[0], want, rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------
+# An emission graph Penumbra cannot evaluate: Cycles bakes it into a picture
+# (``pipeline/emission_bake.py``) that the emission-image path integrates.
+
+
+def _graph_screen():
+    """A screen whose colour is a Mix between orange and blue by a Gradient
+    Texture (Generated coordinates): a node graph, not an image."""
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.1, 0.05, 0.7))
+    screen = bpy.context.active_object
+    screen.name = "Screen"
+    screen.scale = (1.3, 0.65, 1.0)
+    screen.rotation_euler = (np.pi, 0.0, 0.15)
+    mat = bpy.data.materials.new("GraphMat")
+    nt = blender_compat.ensure_material_nodes(mat)
+    for n in list(nt.nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nt.nodes.remove(n)
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Strength"].default_value = 4.0
+    grad = nt.nodes.new("ShaderNodeTexGradient")
+    mix = nt.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.inputs["A"].default_value = (1.0, 0.2, 0.05, 1.0)
+    mix.inputs["B"].default_value = (0.05, 0.3, 1.0, 1.0)
+    nt.links.new(grad.outputs["Fac"], mix.inputs["Factor"])
+    nt.links.new(mix.outputs["Result"], em.inputs["Color"])
+    nt.links.new(em.outputs[0], next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL").inputs["Surface"])
+    screen.data.materials.append(mat)
+    screen.visible_shadow = False
+    return screen
+
+
+def test_unreadable_emission_graph_is_baked_by_cycles_and_matches_it():
+    from penumbra.pipeline import lamps
+
+    scene, floor, img = _floor()
+    _graph_screen()
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is not None and "cubature" in lamps.light_kind(light)
+    (w,) = [w for w in warnings if "Screen" in w]
+    assert "Mix node" in w and "baked by Cycles" in w
+    want = _penumbra_texels(light)
+    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
+    low = _bake_at(scene, floor, img, 256, 2)
+    lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
+    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    print(f"\nbaked graph unoccluded: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}")
+    assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
+    # The gradient shows: against the mean colour alone the floor is wrong by more.
+    flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
+    _ratio_f, rms_f, _ = _compare(_penumbra_texels(flat), hi, low, lit)
+    print(f"mean colour only: rms {rms_f:.4f}")
+    assert rms_f > 2 * rms
+
+
+def test_baking_an_emission_graph_leaves_the_users_scene_as_it_was():
+    _plain_scene()
+    scene = bpy.context.scene
+    scene.render.engine = "BLENDER_EEVEE"
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    floor = bpy.context.active_object
+    screen = _graph_screen()
+    nt = screen.data.materials[0].node_tree
+    active_node = nt.nodes.active
+    bpy.ops.object.select_all(action="DESELECT")
+    floor.select_set(True)
+    bpy.context.view_layer.objects.active = floor
+    before = (scene.render.engine, len(bpy.data.scenes), len(bpy.data.images), len(nt.nodes),
+              [o.name for o in screen.users_collection])
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is not None and any("baked by Cycles" in w for w in warnings)
+    after = (scene.render.engine, len(bpy.data.scenes), len(bpy.data.images), len(nt.nodes),
+             [o.name for o in screen.users_collection])
+    assert after == before and bpy.context.scene == scene
+    assert bpy.context.view_layer.objects.active == floor and nt.nodes.active == active_node
+    assert [o.name for o in bpy.context.selected_objects] == [floor.name]
+
+
+def test_emission_graph_without_a_uv_map_keeps_the_unlinked_colour_with_a_warning():
+    _plain_scene()
+    screen = _graph_screen()
+    screen.data.uv_layers.remove(screen.data.uv_layers[0])
+    n_images = len(bpy.data.images)
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is None and len(bpy.data.images) == n_images
+    assert any("Mix node" in w and "no UV map" in w for w in warnings)
