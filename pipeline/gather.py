@@ -239,7 +239,12 @@ def emission_needs_bake(mat):
     else:
         return None
     src, ssrc = _linked_node(colour), _linked_node(strength)
-    if src is not None and src.type in ("VERTEX_COLOR", "TEX_IMAGE"):
+    if src is not None and src.type == "TEX_IMAGE":
+        # An Image Texture the image path cannot follow (a Mapping on its
+        # Vector, a Box projection, a linked strength, ...): Cycles can.
+        info = emission_image_texture(mat)
+        return info.problem
+    if src is not None and src.type == "VERTEX_COLOR":
         return None
     if src is not None:
         return f"the emission colour comes from a {src.bl_label} node"
@@ -282,7 +287,8 @@ def _bake_unreadable_emission(depsgraph, names, warnings) -> dict:
             continue
         slots = [s.material for s in obj.material_slots]
         why = [w for w in map(emission_needs_bake, slots) if w is not None]
-        if not why or any(emission_image_texture(m) is not None for m in slots):
+        readable = [emission_image_texture(m) for m in slots]
+        if not why or any(im is not None and im.problem is None for im in readable):
             continue  # nothing to bake, or the light shows an image already (one image per light)
         mesh = obj.to_mesh()
         try:
@@ -395,7 +401,7 @@ def _slot_images(obj, name, warnings, baked=None):
     out, chosen = [], None
     for slot in obj.material_slots:
         info = emission_image_texture(slot.material)
-        why = emission_needs_bake(slot.material) if info is None and baked is not None else None
+        why = emission_needs_bake(slot.material) if baked is not None else None
         if why is not None:
             info = ImageEmission(_BAKED_SAMPLING, baked[1], 1.0, None, baked=why)
             chosen = ("baked",)

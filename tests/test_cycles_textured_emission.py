@@ -262,23 +262,31 @@ def test_no_uv_map_uses_the_images_mean_colour_with_a_warning():
     assert "no UV map" in w and "mean colour" in w
 
 
-def test_unsupported_vector_input_uses_the_images_mean_colour_with_a_warning():
+def test_unsupported_vector_input_is_baked_by_cycles():
+    """A Mapping on the Image Texture's Vector: the image path cannot follow
+    it, so Cycles bakes the emission; an identity Mapping gives back the card."""
     _plain_scene()
     screen, tex = _screen(_test_card())
     nt = screen.data.materials[0].node_tree
     mapping = nt.nodes.new("ShaderNodeMapping")
+    nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["UV"], mapping.inputs["Vector"])
     nt.links.new(mapping.outputs[0], tex.inputs["Vector"])
     warnings = []
     (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
-    assert light.texture is None
+    assert light.texture is not None
     (w,) = [w for w in warnings if "Screen" in w]
-    assert "Vector input comes from MAPPING" in w and "mean colour" in w
-    # The mean of the card, decoded from sRGB, times the strength.
-    px = np.empty(CARD_W * CARD_H * 4, dtype=np.float32)
-    tex.image.pixels.foreach_get(px)
-    from penumbra.core.emission_texture import srgb_to_linear
-    want = srgb_to_linear(px.reshape(-1, 4)[:, :3]).mean(axis=0) * 4.0
-    np.testing.assert_allclose(light.radiance[0], want, rtol=1e-6)
+    assert "Vector input comes from MAPPING" in w and "baked by Cycles" in w
+    # The same floor as the image path (checked against Cycles above) gives, Mapping unlinked.
+    baked = _penumbra_texels(light)
+    nt.links.remove(tex.inputs["Vector"].links[0])
+    (direct,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get())
+    assert direct.texture is not None
+    want = _penumbra_texels(direct)
+    lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
+    ratio = baked[lit].mean(axis=0) / want[lit].mean(axis=0)
+    rms = np.sqrt(((baked[lit] - want[lit]) ** 2).mean()) / want[lit].mean()
+    print(f"\nbaked Mapping vs image path: mean ratio {ratio}, rms {rms:.4f}")
+    assert np.all(np.abs(ratio - 1) < 0.01) and rms < 0.01
 
 
 # ---------------------------------------------------------------------------
