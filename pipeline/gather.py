@@ -747,7 +747,7 @@ def light_kind(obj, memo=None) -> str | None:
     return None
 
 
-def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) -> list:
+def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None, emission_baked=None) -> list:
     """Every light Penumbra can bake, as ``PolygonLight`` in world space.
 
     POINT, SPOT and SUN lamps become the core's soft lights
@@ -759,7 +759,9 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
     polygons are split into triangles). ``include``: optional object names
     to restrict to (an instance matches by its own or its instancer's name).
     Skipped lights and approximations are reported by appending a line to
-    ``warnings`` (a list) when given.
+    ``warnings`` (a list) when given; the names of lights whose emission
+    Cycles baked (``emission_bake``) are added to ``emission_baked`` (a set)
+    when given.
     """
     if not (isinstance(disk_sides, int) and disk_sides >= 3):
         raise ValueError(f"disk_sides must be an integer >= 3, got {disk_sides!r}")
@@ -783,7 +785,10 @@ def gather_lights(depsgraph, include=None, disk_sides: int = 16, warnings=None) 
             else:
                 pl = _area_light(obj, mat, name, disk_sides, warnings)
         elif obj.type in MESH_LIKE:
-            pl = _mesh_light(obj, mat, name, warnings, baked.get(obj.original.name_full))
+            picture = baked.get(obj.original.name_full)
+            pl = _mesh_light(obj, mat, name, warnings, picture)
+            if pl is not None and picture is not None and emission_baked is not None:
+                emission_baked.add(pl.name)
         else:
             continue
         if pl is not None:

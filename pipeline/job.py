@@ -147,9 +147,10 @@ class Job:
 
         include = list(request.lights) if request.lights else None
         skipped: list = []
+        self.emission_baked = set()
         try:
             self.lights = gather.gather_lights(depsgraph, include=include, disk_sides=request.disk_sides,
-                                               warnings=skipped)
+                                               warnings=skipped, emission_baked=self.emission_baked)
         except ValueError as exc:
             raise BakeError(str(exc)) from None
         self.warnings.extend(skipped)
@@ -479,7 +480,8 @@ class Job:
             "seed": s.seed,
             "lights": list(self.light_names),
             # How each light is integrated (an emitter whose radiance varies is named "cubature").
-            "light_kinds": {light.name: lamps.light_kind(light) for light in self.lights},
+            "light_kinds": {light.name: lamps.light_kind(light, light.name in self.emission_baked)
+                            for light in self.lights},
             "receivers": [],
         }
         stats.update(self._stats_extra())

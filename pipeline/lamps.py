@@ -39,9 +39,11 @@ def scene_bounds(points) -> tuple:
     return (lo - pad, hi + pad)
 
 
-def light_kind(light) -> str:
+def light_kind(light, emission_baked: bool = False) -> str:
     """How the core treats ``light``, for the stats: e.g. "spot, soft falloff,
-    radius 0.15 m", "sun, 4 deg", "polygon, cubature (varying emission)"."""
+    radius 0.15 m", "sun, 4 deg", "polygon, cubature (varying emission)";
+    ``emission_baked``: its emission is a picture Cycles baked of a node
+    graph Penumbra cannot read (``emission_bake``)."""
     if isinstance(light, SunLight):
         return f"sun, {math.degrees(light.angle):g} deg" + (" (hard)" if light.angle == 0 else "")
     if isinstance(light, SphereLight):
@@ -50,6 +52,8 @@ def light_kind(light) -> str:
             return f"{kind}, hard"
         return f"{kind}, {'soft falloff' if light.soft_falloff else 'sphere'}, radius {light.radius:g} m"
     base = f"polygon, {len(light.faces)} face{'s' if len(light.faces) != 1 else ''}"
+    if emission_baked:
+        return base + ", cubature (emission baked by Cycles)"
     return base + (", cubature (varying emission)" if light.textured else ", Lambert (uniform emission)")
 
 

@@ -327,9 +327,11 @@ def test_unreadable_emission_graph_is_baked_by_cycles_and_matches_it():
 
     scene, floor, img = _floor()
     _graph_screen()
-    warnings = []
-    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
-    assert light.texture is not None and "cubature" in lamps.light_kind(light)
+    warnings, emission_baked = [], set()
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings,
+                                    emission_baked=emission_baked)
+    assert light.texture is not None and emission_baked == {light.name}
+    assert lamps.light_kind(light, light.name in emission_baked).endswith("cubature (emission baked by Cycles)")
     (w,) = [w for w in warnings if "Screen" in w]
     assert "Mix node" in w and "baked by Cycles" in w
     want = _penumbra_texels(light)
