@@ -152,18 +152,25 @@ def _shader_emission(node, warnings, where, depth=0) -> np.ndarray:
     return zero
 
 
-def _linked_node(sock):
+def _linked_socket(sock):
+    """(node, output socket) feeding input ``sock`` through any reroutes, or
+    (None, None) when it is unlinked or the link is muted (Cycles then uses
+    the input's own value)."""
     if not sock.is_linked:
-        return None
+        return None, None
     link = sock.links[0]
     if link.is_muted:
-        return None
-    node = link.from_node
-    while node.type == "REROUTE":
-        if not node.inputs[0].is_linked:
-            return None
-        node = node.inputs[0].links[0].from_node
-    return node
+        return None, None
+    while link.from_node.type == "REROUTE":
+        inp = link.from_node.inputs[0]
+        if not inp.is_linked or inp.links[0].is_muted:
+            return None, None
+        link = inp.links[0]
+    return link.from_node, link.from_socket
+
+
+def _linked_node(sock):
+    return _linked_socket(sock)[0]
 
 
 def _surface_node(mat):
@@ -324,26 +331,24 @@ def emission_image_texture(mat):
         colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
     else:
         return None
-    src = _linked_node(colour)
-    if src is None or src.type != "TEX_IMAGE":
+    src, src_socket = _linked_socket(colour)
+    if src is None or src.type != "TEX_IMAGE" or src.mute:
         return None
     problem = None
-    if colour.links[0].from_socket.name != "Color":
-        problem = f"the emission colour comes from the node's {colour.links[0].from_socket.name} output"
+    if src_socket.name != "Color":
+        problem = f"the emission colour comes from the node's {src_socket.name} output"
     elif strength.is_linked:
         problem = "its emission strength is linked (only a plain number is read)"
     elif src.projection != "FLAT":
         problem = f"the Image Texture's projection is {src.projection} (only Flat is read)"
     uv_map = ""
     vec = src.inputs["Vector"]
-    if vec.is_linked and problem is None:
-        vnode = _linked_node(vec)
-        sock = vec.links[0].from_socket.name
-        if vnode is not None and vnode.type == "UVMAP" and not vnode.from_instancer:
+    vnode, vsock = _linked_socket(vec)
+    if vnode is not None and problem is None:  # unlinked or muted: the active render UV map
+        if vnode.type == "UVMAP" and not vnode.from_instancer:
             uv_map = vnode.uv_map
-        elif not (vnode is not None and vnode.type == "TEX_COORD" and sock == "UV"):
-            what = vnode.type if vnode is not None else "a muted link"
-            problem = f"the Image Texture's Vector input comes from {what} (only UV maps are read)"
+        elif not (vnode.type == "TEX_COORD" and vsock.name == "UV"):
+            problem = f"the Image Texture's Vector input comes from {vnode.type} (only UV maps are read)"
     return ImageEmission(src, uv_map, float(strength.default_value) if not strength.is_linked else 1.0, problem)
 
 

@@ -262,6 +262,24 @@ def test_no_uv_map_uses_the_images_mean_colour_with_a_warning():
     assert "no UV map" in w and "mean colour" in w
 
 
+def test_reroutes_and_a_muted_vector_link_are_read_as_cycles_reads_them():
+    """Image -> Reroute -> Emission is the image itself; a muted link on the
+    Vector input is no link (the active render UV map), as in Cycles."""
+    _plain_scene()
+    screen, tex = _screen(_test_card())
+    nt = screen.data.materials[0].node_tree
+    em = next(n for n in nt.nodes if n.type == "EMISSION")
+    reroute = nt.nodes.new("NodeReroute")
+    nt.links.new(tex.outputs["Color"], reroute.inputs[0])
+    nt.links.new(reroute.outputs[0], em.inputs["Color"])
+    mapping = nt.nodes.new("ShaderNodeMapping")
+    nt.links.new(mapping.outputs[0], tex.inputs["Vector"]).is_muted = True
+    warnings = []
+    (light,) = gather.gather_lights(bpy.context.evaluated_depsgraph_get(), warnings=warnings)
+    assert light.texture is not None
+    assert not [w for w in warnings if "Screen" in w and ("mean colour" in w or "baked" in w)], warnings
+
+
 def test_unsupported_vector_input_is_baked_by_cycles():
     """A Mapping on the Image Texture's Vector: the image path cannot follow
     it, so Cycles bakes the emission; an identity Mapping gives back the card."""
