@@ -183,6 +183,19 @@ def _surface_node(mat):
     return None if out is None else _linked_node(out.inputs["Surface"])
 
 
+def _emission_sockets(mat):
+    """(shader node, emission colour input, strength input) of the material's
+    active surface when it is an unmuted Emission or Principled shader, else None."""
+    node = _surface_node(mat)
+    if node is None or node.mute:
+        return None
+    if node.type == "EMISSION":
+        return node, node.inputs["Color"], node.inputs["Strength"]
+    if node.type == "BSDF_PRINCIPLED":
+        return node, node.inputs["Emission Color"], node.inputs["Emission Strength"]
+    return None
+
+
 def emission_colour_attribute(mat):
     """(attribute name, strength) when the material's surface is an Emission
     (or Principled emission) shader whose colour comes straight from a
@@ -190,15 +203,10 @@ def emission_colour_attribute(mat):
     attribute) and whose strength is a plain number; else None. Cycles
     interpolates such colours linearly over each triangle, so each triangle
     is an exactly affine emitter (``PolygonLight.radiance_gradient``)."""
-    node = _surface_node(mat)
-    if node is None or node.mute:
+    sockets = _emission_sockets(mat)
+    if sockets is None:
         return None
-    if node.type == "EMISSION":
-        colour, strength = node.inputs["Color"], node.inputs["Strength"]
-    elif node.type == "BSDF_PRINCIPLED":
-        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
-    else:
-        return None
+    _node, colour, strength = sockets
     src = _linked_node(colour)
     if src is None or src.type != "VERTEX_COLOR" or strength.is_linked:
         return None
@@ -234,16 +242,11 @@ def emission_needs_bake(mat):
     strength linked to anything but a Color Attribute or an Image Texture:
     procedural textures, Mapping, Blackbody, colour mixes, ...), else None.
     Such emission is baked by Cycles (``emission_bake``)."""
-    node = _surface_node(mat)
-    if node is None or node.mute:
+    sockets = _emission_sockets(mat)
+    if sockets is None:
         return None
-    if node.type == "EMISSION":
-        colour, strength = node.inputs["Color"], node.inputs["Strength"]
-    elif node.type == "BSDF_PRINCIPLED":
-        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
-        if not strength.is_linked and strength.default_value == 0.0:
-            return None
-    else:
+    node, colour, strength = sockets
+    if node.type == "BSDF_PRINCIPLED" and not strength.is_linked and strength.default_value == 0.0:
         return None
     src, ssrc = _linked_node(colour), _linked_node(strength)
     if src is not None and src.type == "TEX_IMAGE":
@@ -322,15 +325,10 @@ def emission_image_texture(mat):
     """``ImageEmission`` when the material's surface is an Emission or
     Principled shader whose emission colour comes from an Image Texture
     node's Color output; else None (other graphs keep ``material_emission``)."""
-    node = _surface_node(mat)
-    if node is None or node.mute:
+    sockets = _emission_sockets(mat)
+    if sockets is None:
         return None
-    if node.type == "EMISSION":
-        colour, strength = node.inputs["Color"], node.inputs["Strength"]
-    elif node.type == "BSDF_PRINCIPLED":
-        colour, strength = node.inputs["Emission Color"], node.inputs["Emission Strength"]
-    else:
-        return None
+    _node, colour, strength = sockets
     src, src_socket = _linked_socket(colour)
     if src is None or src.type != "TEX_IMAGE" or src.mute:
         return None
