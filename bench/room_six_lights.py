@@ -19,14 +19,15 @@ noise (sigma^2 / S, sigma^2 from the ``--samples`` run).
 
 Like for like (``--supersample``, 8 for the figures in the notes): Cycles'
 bake value is not the texel centre's. It jitters every sample uniformly
-over the central half of the texel and rejects a jittered point that
+over a square about the texel centre (the central half up to Blender 5.1,
+the whole texel from 5.2: ``dev/cycles_bake``) and rejects a jittered point that
 leaves the triangle the texel centre lies on (``footprint_weights``), so
 across a sharp shadow edge, and at every texel whose footprint straddles a
 triangle edge (the diagonal of a quad), a texel-centre value and Cycles'
 average differ by design, and Cycles at any sample count shares that
 difference (a high-sample reference favours Cycles-256 there). With
 ``--supersample SS`` Penumbra bakes at SS x the resolution and each texel
-scores the mean of the sub-texels of that same footprint (central half, on
+scores the mean of the sub-texels of that same footprint (that square, on
 the centre's triangle), the same way for every light; texels whose centre
 lies exactly on a triangle edge (whose triangle is the rasteriser's choice)
 are left out. The alternative, masking texels near shadow edges as
@@ -141,20 +142,22 @@ def cycles_bake(images, res, samples, seed):
 def footprint_weights(res, ss):
     """{receiver: (weights (res, ss, res, ss), edge_centre (res, res) bool)}: the sub-texels of a
     res * ss raster that Cycles' bake averages for each texel of the res raster. Cycles jitters each
-    sample uniformly over the central half of the texel (its differentials span half a texel) and,
-    when the jittered point leaves the triangle the texel centre lies on, draws again
-    (``bake_jitter_barycentric`` in ``kernel/integrator/init_from_bake.h``): the average is over
-    (central half) x (that triangle). So: sub-texels whose centre is in the central half, covered,
-    and on the same triangle as the texel's centre. ``edge_centre``: texels whose centre lies on a
+    sample uniformly over a square about the texel centre (``dev/cycles_bake``: the central half
+    up to Blender 5.1, the whole texel from 5.2) and, when the jittered point leaves the triangle
+    the texel centre lies on, draws again (``bake_jitter_barycentric`` in
+    ``kernel/integrator/init_from_bake.h``): the average is over (that square) x (that triangle).
+    So: sub-texels whose centre is in the square, covered, and on the same triangle as the
+    texel's centre. ``edge_centre``: texels whose centre lies on a
     triangle edge (within 1e-9 in barycentrics), whose triangle, hence footprint, is ambiguous."""
     import bpy
 
     from penumbra.core.points import raster
+    from penumbra.dev import cycles_bake
     from penumbra.pipeline import gather
 
     dg = bpy.context.evaluated_depsgraph_get()
     c = (np.arange(ss) + 0.5) / ss
-    central = (c > 0.25) & (c < 0.75)
+    central = np.abs(c - 0.5) < 0.5 * cycles_bake.footprint_width(bpy.app.version)
     out = {}
     for name in room_scene.RECEIVERS:
         rec = gather.gather_receiver(dg, bpy.data.objects[name], room_scene.UV_MAP)

@@ -3,7 +3,7 @@
 Bakes Cycles' DIFFUSE direct pass (colour off) on a small floor lit by one
 lamp and compares every lit texel with Penumbra's unshadowed light of the
 lamp as ``pipeline/gather.gather_lights`` converts it (averaged over the
-central half of each texel, where Cycles jitters its bake samples). Cycles
+part of each texel where Cycles jitters its bake samples, ``dev/cycles_bake``). Cycles
 is the reference: these fix the conversions in ``pipeline/lamps.py``.
 """
 import math
@@ -17,10 +17,17 @@ from penumbra.core.settings import Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.soft_lights import SphereLight, SunLight  # noqa: E402
 from penumbra.core.visibility.interface import Unoccluded  # noqa: E402
+from penumbra.dev import cycles_bake  # noqa: E402
 from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 RES = 16
 SAMPLES = 512
+# Texels whose centre lies on the floor quad's diagonal (u = v): Cycles bakes
+# each from one of the two triangles, keeps only jittered samples on that
+# triangle's side (dev/cycles_bake), and so averages half the square there,
+# a centroid off the texel centre (worth 1-3 % of a texel's light from 5.2 on,
+# where the square is the whole texel). Comparisons leave them out.
+ON_DIAGONAL = np.eye(RES, dtype=bool)
 
 
 def _floor():
@@ -54,9 +61,10 @@ def _bake(floor, img):
 
 
 def _penumbra_texels(light):
-    """(RES, RES, 3) unshadowed light over the central half of each texel
-    (the default plane maps world (x, y) = (2u - 1, 2v - 1))."""
-    offs = (np.arange(4) + 0.5) / 4 * 0.5 + 0.25
+    """(RES, RES, 3) unshadowed light averaged over the part of each texel
+    Cycles' bake averages (``dev/cycles_bake``; the default plane maps world
+    (x, y) = (2u - 1, 2v - 1))."""
+    offs = cycles_bake.footprint_offsets(4, bpy.app.version)
     c = np.arange(RES)
     row, col, a, b = np.meshgrid(c, c, offs, offs, indexing="ij")
     pts = np.stack([(2 * (col + b) / RES - 1).ravel(), (2 * (row + a) / RES - 1).ravel(), np.zeros(row.size)], 1)

@@ -11,12 +11,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from test_cycles_lamp_units import RES, _bake, _floor, _penumbra_texels  # noqa: E402
+from test_cycles_lamp_units import ON_DIAGONAL, RES, _bake, _floor, _penumbra_texels  # noqa: E402
 
 from penumbra.core.light import PolygonLight  # noqa: E402
 from penumbra.core.settings import Settings  # noqa: E402
 from penumbra.core.shade import shade_light  # noqa: E402
 from penumbra.core.visibility.backends import make_visibility  # noqa: E402
+from penumbra.dev import cycles_bake  # noqa: E402
 from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 
@@ -72,7 +73,7 @@ def test_colour_attribute_emitter_matches_cycles_unoccluded_and_shadowed():
     verts, tris = gather.gather_occluders(dg, exclude=("Plane",))
     vis, _ = make_visibility(verts, tris, backend="bvh")
     got = _bake(floor, img)
-    offs = (np.arange(4) + 0.5) / 4 * 0.5 + 0.25
+    offs = cycles_bake.footprint_offsets(4, bpy.app.version)
     c = np.arange(RES)
     r_, c_, a, b = np.meshgrid(c, c, offs, offs, indexing="ij")
     pts = np.stack([(2 * (c_ + b) / RES - 1).ravel(), (2 * (r_ + a) / RES - 1).ravel(), np.zeros(r_.size)], 1)
@@ -164,6 +165,7 @@ def _screen(image, interpolation="Linear", extension="REPEAT", uv_node=False):
 
 
 def _compare(penumbra, cycles_hi, cycles_256, lit):
+    lit = lit & ~ON_DIAGONAL
     mean = cycles_hi[lit].mean(axis=0)
     ratio = penumbra[lit].mean(axis=0) / mean
     rms = np.sqrt(((penumbra[lit] - cycles_hi[lit]) ** 2).mean()) / mean.mean()
@@ -177,8 +179,27 @@ def _bake_at(scene, floor, img, samples, seed):
     return _bake(floor, img)
 
 
+def _against_cycles(want, scene, floor, img, lit=None):
+    """Penumbra's texels ``want`` scored against Cycles at HIGH_SAMPLES, with
+    Cycles at 256 samples (another seed) as the bar: (ratio, rms, rms_256,
+    (hi, low, lit)) where ``lit`` defaults to the texels holding at least 5 %
+    of the brightest one's light."""
+    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
+    low = _bake_at(scene, floor, img, 256, 2)
+    if lit is None:
+        lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
+    return (*_compare(want, hi, low, lit), (hi, low, lit))
+
+
+def _mean_colour_rms(light, bakes):
+    """The relative RMS of the same light with its emission's mean colour
+    only: how much the picture itself matters on this floor."""
+    flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
+    return _compare(_penumbra_texels(flat), *bakes)[1]
+
+
 def _shadowed_texels(light, vis):
-    offs = (np.arange(4) + 0.5) / 4 * 0.5 + 0.25
+    offs = cycles_bake.footprint_offsets(4, bpy.app.version)
     c = np.arange(RES)
     r_, c_, a, b = np.meshgrid(c, c, offs, offs, indexing="ij")
     pts = np.stack([(2 * (c_ + b) / RES - 1).ravel(), (2 * (r_ + a) / RES - 1).ravel(), np.zeros(r_.size)], 1)
@@ -199,17 +220,11 @@ def test_image_texture_emitter_matches_cycles_unoccluded_and_shadowed(interpolat
     (light,) = gather.gather_lights(dg, warnings=warnings)
     assert light.texture is not None and any("image 'TestCard'" in w and "cubature" in w for w in warnings)
     assert "cubature" in lamps.light_kind(light)
-    want = _penumbra_texels(light)
-    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
-    low = _bake_at(scene, floor, img, 256, 2)
-    lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
-    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    ratio, rms, rms_256, bakes = _against_cycles(_penumbra_texels(light), scene, floor, img)
     print(f"\n{interpolation}/{extension} unoccluded: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}")
     assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
     # The picture shows: against the screen's mean colour alone the floor is wrong by more.
-    flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
-    ratio_f, rms_f, _ = _compare(_penumbra_texels(flat), hi, low, lit)
-    assert rms_f > 2 * rms
+    assert _mean_colour_rms(light, bakes) > 2 * rms
     if interpolation == "Closest":
         return  # the shadowed case once (Linear), for the suite's time
 
@@ -220,9 +235,7 @@ def test_image_texture_emitter_matches_cycles_unoccluded_and_shadowed(interpolat
     verts, tris = gather.gather_occluders(dg, exclude=("Plane",))
     vis, _ = make_visibility(verts, tris, backend="bvh")
     want, tests = _shadowed_texels(light, vis)
-    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
-    low = _bake_at(scene, floor, img, 256, 2)
-    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    ratio, rms, rms_256, _ = _against_cycles(want, scene, floor, img, lit=bakes[2])
     print(f"{interpolation}/{extension} shadowed: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}, "
           f"{tests / (RES * RES * 16):.1f} tests per point")
     assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
@@ -340,9 +353,6 @@ def _graph_screen():
     return screen
 
 
-@pytest.mark.xfail(bpy.app.version >= (5, 2, 0), strict=False,
-                   reason="Blender 5.2 and 5.3: mean within 0.2 % but RMS 0.0080 against Cycles-256's 0.0058 "
-                          "(4.2-5.1: 0.0038 against 0.0045); not yet understood")
 def test_unreadable_emission_graph_is_baked_by_cycles_and_matches_it():
     from penumbra.pipeline import lamps
 
@@ -355,16 +365,11 @@ def test_unreadable_emission_graph_is_baked_by_cycles_and_matches_it():
     assert lamps.light_kind(light, light.name in emission_baked).endswith("cubature (emission baked by Cycles)")
     (w,) = [w for w in warnings if "Screen" in w]
     assert "Mix node" in w and "baked by Cycles" in w
-    want = _penumbra_texels(light)
-    hi = _bake_at(scene, floor, img, HIGH_SAMPLES, 1)
-    low = _bake_at(scene, floor, img, 256, 2)
-    lit = want.mean(axis=2) > 0.05 * want.mean(axis=2).max()
-    ratio, rms, rms_256 = _compare(want, hi, low, lit)
+    ratio, rms, rms_256, bakes = _against_cycles(_penumbra_texels(light), scene, floor, img)
     print(f"\nbaked graph unoccluded: mean ratio {ratio}, rms {rms:.4f}, Cycles-256 rms {rms_256:.4f}")
     assert np.all(np.abs(ratio - 1) < 0.01) and rms <= rms_256
     # The gradient shows: against the mean colour alone the floor is wrong by more.
-    flat = PolygonLight("flat", light.vertices, light.faces, light.radiance)
-    _ratio_f, rms_f, _ = _compare(_penumbra_texels(flat), hi, low, lit)
+    rms_f = _mean_colour_rms(light, bakes)
     print(f"mean colour only: rms {rms_f:.4f}")
     assert rms_f > 2 * rms
 

@@ -14,6 +14,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from penumbra.dev import cycles_bake  # noqa: E402
 from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 RES = 16
@@ -63,15 +64,15 @@ def _bake(floor, img):
 
 
 def _expected(floor, light_poly, radiance, i, j):
-    """radiance x F averaged over the central half of texel (i, j), the
-    region Cycles jitters its bake samples over."""
+    """radiance x F averaged over the part of texel (i, j) Cycles jitters its
+    bake samples over (``dev/cycles_bake``)."""
     dg = bpy.context.evaluated_depsgraph_get()
     rec = gather.gather_receiver(dg, floor)
     # The default plane maps world (x, y) = (2u - 1, 2v - 1) on z = 0.
     uv = rec.uv.reshape(-1, 2)
     xy = rec.positions.reshape(-1, 3)[:, :2]
     assert np.allclose(xy, 2 * uv - 1)
-    offs = (np.arange(4) + 0.5) / 4 * 0.5 + 0.25  # central half, 4x4 points
+    offs = cycles_bake.footprint_offsets(4, bpy.app.version)  # 4 x 4 points
     fs = [
         lambert_F(np.array([2 * (i + a) / RES - 1, 2 * (j + b) / RES - 1, 0.0]), np.array([0, 0, 1.0]), light_poly)
         for a in offs
