@@ -297,6 +297,9 @@ class EmissionTexture:
         for p in np.unique(level[~flat]):
             e = np.flatnonzero((level == p) & ~flat)
             tables, k = self.rows[p], 0.5 ** p
+            if tables.cells.shape[:2] == (1, 1):  # a periodic picture reduced to its mean
+                out[e] = tables.cells[0, 0]
+                continue
             acc = np.zeros((e.size, 3))
             for a, b in ((0, 1), (1, 2), (2, 0)):
                 acc += tables.edge_integrals(xs[e, a] * k, ys[e, a] * k, xs[e, b] * k, ys[e, b] * k)
@@ -442,12 +445,17 @@ def _pyramid(cells, extension, dims):
     """Row tables of the picture and of its 2 x 2 box reductions: level p
     holds cells 2^p wide. Periodic extensions need sizes that halve
     exactly (else the period would drift); EXTEND and CLIP pad the far
-    edges with what the extension shows there (edge cells, black)."""
+    edges with what the extension shows there (edge cells, black). A
+    periodic picture is reduced on below ROW_CAP rows, down to one cell
+    where its sizes allow: a triangle spanning many periods (a tiled UV
+    map) then walks at most ROW_CAP rows of a coarser level, or none (one
+    cell: the picture's mean), instead of every row of every period."""
     levels = [_RowTables(cells, extension)]
     w, h = dims
     work = cells
-    while work.shape[0] > ROW_CAP:
-        if extension in ("REPEAT", "MIRROR"):
+    periodic = extension in ("REPEAT", "MIRROR")
+    while work.shape[0] > ROW_CAP or (periodic and work.shape[0] > 1 and work.shape[1] > 1):
+        if periodic:
             if work.shape[0] % 2 or work.shape[1] % 2:
                 break
             pad = work

@@ -275,3 +275,32 @@ def test_a_textured_light_gives_the_same_bytes_however_the_points_are_chunked(mo
     monkeypatch.setattr(cubature, "CUBATURE_BLOCK", 37)
     small = shade_light(pts, nrm, light, occ, Settings(), q, prev)
     assert np.array_equal(small.shadowed, whole.shadowed) and np.array_equal(small.unshadowed, whole.unshadowed)
+
+
+@pytest.mark.parametrize("extension", ["REPEAT", "MIRROR"])
+def test_a_picture_tiled_many_times_walks_few_rows_and_keeps_its_mean(monkeypatch, extension):
+    """A tiled UV map (a triangle spanning some forty periods of a 16 x 16
+    picture): the exact mean walks at most ROW_CAP rows of a reduced level
+    per edge, not every row of every period, and still matches dense
+    sampling of Cycles' lookup."""
+    from penumbra.core import emission_texture as et
+
+    pic = np.random.default_rng(11).uniform(0.0, 2.0, (16, 16, 3))
+    pic[:, ::4] *= 0.1
+    tex = EmissionTexture(pic, np.array([[[1.0, 0, 0, 0], [0, 1.0, 0, 0]]]), extension, "Closest")
+    calls = []
+    row_fg = et._RowTables.row_fg
+    monkeypatch.setattr(et._RowTables, "row_fg", lambda self, j, x: calls.append(1) or row_fg(self, j, x))
+    tri = np.array([[[0.1, 0.2, 0.0], [37.3, 1.1, 0.0], [5.2, 41.7, 0.0]]])
+    got = tex.triangle_means(np.zeros(1, dtype=int), tri)[0]
+    assert len(calls) <= 3 * 3 * et.ROW_CAP  # three edges, three lookups per row walked
+    a, b = np.meshgrid((np.arange(1500) + 0.5) / 1500, (np.arange(1500) + 0.5) / 1500)
+    a, b = a[a + b < 1], b[a + b < 1]
+    p = tri[0, :, :2]
+    x = p[0] + a[:, None] * (p[1] - p[0]) + b[:, None] * (p[2] - p[0])
+    i, j = np.floor(x[:, 0] * 16).astype(int), np.floor(x[:, 1] * 16).astype(int)
+    if extension == "MIRROR":
+        i, j = i % 32, j % 32
+        i, j = np.where(i >= 16, 31 - i, i), np.where(j >= 16, 31 - j, j)
+    want = pic[j % 16, i % 16].mean(axis=0)
+    np.testing.assert_allclose(got, want, rtol=0.01)
