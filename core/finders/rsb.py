@@ -7,6 +7,12 @@ hi − lo < 2ε and answers the midpoint. Because of the random first probe the
 expected answer is a continuous function of the true location, so
 neighbouring texels do not band. All segments advance in lockstep; a segment
 drops out of the batch as soon as its interval is small enough.
+
+Several searches may run on one segment in one batch (``idx`` may repeat,
+each with its own ``salt``): every search is independent of the others, so
+merging searches that callers would run one after the other (TDF's two
+halves, the RSB and TDF segments of a sweep) changes no answer and no test
+count, only the number of visibility batches.
 """
 from __future__ import annotations
 
@@ -15,12 +21,13 @@ import numpy as np
 from ..rng import Stream
 
 
-def rsb(probe, idx, lo, hi, v_lo, eps: float, salt: int = 0) -> np.ndarray:
+def rsb(probe, idx, lo, hi, v_lo, eps: float, salt=0) -> np.ndarray:
     """Discontinuity locations (k,) for segments ``idx`` of ``probe``.
 
     ``lo``, ``hi`` (k,) bound the search on the segment's own t axis;
-    ``v_lo`` (k,) is V(lo). ``salt`` separates several RSB runs on one segment
-    (e.g. TDF's two halves) so their random seeds are independent.
+    ``v_lo`` (k,) is V(lo). ``salt`` (an int, or (k,) ints) separates several
+    RSB runs on one segment (e.g. TDF's two halves) so their random seeds
+    are independent.
     """
     idx = np.asarray(idx)
     lo = np.array(lo, dtype=np.float64, copy=True)
@@ -32,25 +39,31 @@ def rsb(probe, idx, lo, hi, v_lo, eps: float, salt: int = 0) -> np.ndarray:
     m = lo + width * probe.uniform(idx, Stream.RSB_SEED, salt)
     narrow = width < 2.0 * eps
     m[narrow] = 0.5 * (lo + hi)[narrow]
-    # The segments still searching, compacted (their geometry too): a step
-    # gathers nothing, and segments that finish are written back and dropped.
-    # Segments searching equal widths finish together, so mostly nothing is
+    # The searches still running, compacted (their geometry too): a step
+    # gathers nothing, and searches that finish are written back and dropped.
+    # Searches of equal widths finish together, so mostly nothing is
     # dropped until the last step.
     pos = np.flatnonzero(width >= 2.0 * eps)
-    a_idx, a_lo, a_hi, a_m, a_v = idx[pos], lo[pos], hi[pos], m[pos], v_lo[pos]
-    rows = probe.rows(a_idx)
+    steps = np.zeros(idx.size, dtype=np.int64)  # tests per search, added to the probe once
+    a_lo, a_hi, a_m, a_v = lo[pos], hi[pos], m[pos], v_lo[pos]
+    rows = probe.rows(idx[pos])
+    step = 0
     while pos.size:
-        left = probe.visible_rows(a_idx, rows, a_m) != a_v  # the change of visibility lies in [lo, m]
-        a_hi = np.where(left, a_m, a_hi)
-        a_lo = np.where(left, a_lo, a_m)
+        step += 1
+        left = probe.trace_rows(rows, a_m) != a_v  # the change of visibility lies in [lo, m]
+        np.copyto(a_hi, a_m, where=left)
+        np.copyto(a_lo, a_m, where=~left)
         a_m = 0.5 * (a_lo + a_hi)
         go = (a_hi - a_lo) >= 2.0 * eps
         if not go.all():
-            m[pos[~go]] = a_m[~go]
+            done = ~go
+            m[pos[done]] = a_m[done]
+            steps[pos[done]] = step
             keep = np.flatnonzero(go)
-            pos, a_idx, a_lo, a_hi, a_m, a_v = pos[keep], a_idx[keep], a_lo[keep], a_hi[keep], a_m[keep], a_v[keep]
+            pos, a_lo, a_hi, a_m, a_v = pos[keep], a_lo[keep], a_hi[keep], a_m[keep], a_v[keep]
             if keep.size:
                 rows = probe.take_rows(rows, keep)
+    np.add.at(probe.tests, idx, steps)
     return m
 
 

@@ -48,19 +48,21 @@ class SegmentProbe:
     def rows(self, idx):
         """The geometry of segments ``idx`` (point, a, b - a), gathered once
         for a finder that probes the same segments step after step
-        (``visible_rows``); shrink it with ``take_rows``."""
+        (``trace_rows``); shrink it with ``take_rows``."""
         return tuple(np.take(x, idx, axis=0) for x in (self.points, self.a, self.ab))
 
     @staticmethod
     def take_rows(rows, keep):
         return tuple(np.take(x, keep, axis=0) for x in rows)
 
-    def visible_rows(self, idx, rows, t) -> np.ndarray:
-        """``visible(idx, t)`` with ``rows = self.rows(idx)`` already gathered."""
-        if len(idx) == 0:
-            return np.zeros(0, dtype=bool)
-        self.tests[idx] += 1
+    def trace_rows(self, rows, t) -> np.ndarray:
+        """V(t) on the segments whose geometry ``rows`` holds, WITHOUT
+        counting: the caller adds the tests to ``self.tests`` itself (RSB
+        counts each segment's steps once at the end, which also lets one
+        batch probe a segment twice, e.g. TDF's two halves)."""
         p, a, ab = rows
+        if len(p) == 0:
+            return np.zeros(0, dtype=bool)
         return ~self.visibility.occluded(p, a + np.asarray(t)[:, None] * ab)
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:

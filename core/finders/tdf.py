@@ -27,6 +27,14 @@ def tdf(probe, idx, v_end, prev_count, prev_p, prev_v0, nu: float, eps: float):
     ``prev_v0`` (k,) (V(0) at the previous pixel) describe the coherence
     state. Returns (count (k,) in {0, 2}, p (k, 2) sorted, nan where absent).
     """
+    found, m = tdf_locate(probe, idx, v_end, prev_count, prev_p, prev_v0, nu)
+    hit = np.flatnonzero(found)
+    h_idx, h_lo, h_hi, h_v, h_salt = tdf_halves(np.asarray(idx)[hit], m[hit], np.asarray(v_end, dtype=bool)[hit])
+    return tdf_answer(found, rsb(probe, h_idx, h_lo, h_hi, h_v, eps, h_salt))
+
+
+def tdf_locate(probe, idx, v_end, prev_count, prev_p, prev_v0, nu: float):
+    """TDF's first part: (found (k,) bool, m (k,) a t with V(m) ≠ V(ends) where found)."""
     idx = np.asarray(idx)
     k = idx.size
     v_end = np.asarray(v_end, dtype=bool)
@@ -34,8 +42,7 @@ def tdf(probe, idx, v_end, prev_count, prev_p, prev_v0, nu: float, eps: float):
     prev_p = np.asarray(prev_p, dtype=np.float64).reshape(k, 2)
     found = np.zeros(k, dtype=bool)
     m = np.full(k, np.nan)
-    zeros, ones = np.zeros(k), np.ones(k)
-    lo, hi = zeros.copy(), ones.copy()  # where VS looks if the guess fails
+    lo, hi = np.zeros(k), np.ones(k)  # where VS looks if the guess fails
 
     # P = 1: the endpoint whose visibility changed is t_v; guess between it and p1.
     one = prev_count == 1
@@ -57,11 +64,24 @@ def tdf(probe, idx, v_end, prev_count, prev_p, prev_v0, nu: float, eps: float):
         f, x = voronoi_search(probe, idx[search], lo[search], hi[search], v_end[search], nu)
         found[search[f]] = True
         m[search[f]] = x[f]
+    return found, m
 
+
+def tdf_halves(idx, m, v_end):
+    """RSB's arguments (idx, lo, hi, V(lo), salt) for the two discontinuities
+    of segments ``idx`` around their points ``m``: [0, m] (salt 1) first,
+    then [m, 1] (salt 2), as ONE batch of 2k searches."""
+    k = len(idx)
+    return (np.concatenate([idx, idx]), np.concatenate([np.zeros(k), m]), np.concatenate([m, np.ones(k)]),
+            np.concatenate([v_end, ~v_end]), np.repeat(np.array([1, 2], dtype=np.int64), k))
+
+
+def tdf_answer(found, t):
+    """(count (k,), p (k, 2)) from ``found`` and the RSB answers ``t`` of
+    ``tdf_halves`` for the found segments (in order)."""
     count = np.where(found, 2, 0)
-    p = np.full((k, 2), np.nan)
+    p = np.full((found.size, 2), np.nan)
     hit = np.flatnonzero(found)
-    if hit.size:
-        p[hit, 0] = rsb(probe, idx[hit], zeros[hit], m[hit], v_end[hit], eps, salt=1)
-        p[hit, 1] = rsb(probe, idx[hit], m[hit], ones[hit], ~v_end[hit], eps, salt=2)
+    p[hit, 0] = t[: hit.size]
+    p[hit, 1] = t[hit.size:]
     return count, p
