@@ -46,15 +46,33 @@ def _on_edge(x, a, b, tol):
 
 def chord_mask(polys, counts, tri):
     """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
+    return _chords(_vertices_on_edges(polys, counts, tri), counts)
+
+
+def _on_triangle_edges(x, tri):
+    """(R, 3) bool: points x (R, 3) on each edge of their triangles tri (R, 3, 3)."""
+    return _on_edge(x[:, None, :], tri, tri[:, [1, 2, 0]], 1e-7)
+
+
+def _vertices_on_edges(polys, counts, tri):
+    """(U, K, 3) bool: real vertex k of polygon u lies on triangle edge e
+    (False on padding and on polygons of fewer than 3 vertices)."""
     u, k = polys.shape[:2]
-    nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
     real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
-    # Every real vertex against the three triangle edges at once (R, 3); an
-    # edge k -> k+1 lies along triangle edge e when both its ends do (the
-    # next vertex of a real one is real).
     ru, rk = np.nonzero(real)
     on = np.zeros((u, k, 3), dtype=bool)
-    on[ru, rk] = _on_edge(polys[ru, rk][:, None, :], tri[ru], tri[ru][:, [1, 2, 0]], 1e-7)
+    on[ru, rk] = _on_triangle_edges(polys[ru, rk], tri[ru])
+    return on
+
+
+def _chords(on, counts):
+    """``chord_mask`` from the vertices' edge flags ``on``: an edge k -> k+1
+    lies along triangle edge e when both its ends do (the next vertex of a
+    real one is real)."""
+    u, k = on.shape[:2]
+    nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
+    real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
+    ru, rk = np.nonzero(real)
     along = np.any(on[ru, rk] & on[ru, nxt[ru, rk]], axis=1)
     out = np.zeros((u, k), dtype=bool)
     out[ru, rk] = ~along
@@ -79,8 +97,9 @@ def _exit_point(c, n, tri):
     return c + best[:, None] * n
 
 
-def _compact(polys, keep, capacity):
-    """Drop vertices where ``keep`` is False, pad with the last kept vertex."""
+def _compact(polys, keep, capacity, *more):
+    """Drop vertices where ``keep`` is False, pad with the last kept vertex;
+    arrays ``more`` (U, K, ...) aligned with ``polys`` are compacted alike."""
     counts = keep.sum(axis=1)
     order = np.argsort(~keep, axis=1, kind="stable")
     last = np.maximum(counts - 1, 0)
@@ -88,7 +107,7 @@ def _compact(polys, keep, capacity):
     order = (order[:, :capacity] if order.shape[1] >= capacity
              else np.pad(order, ((0, 0), (0, capacity - order.shape[1])), mode="edge"))
     order = np.where(slots < counts[:, None], order, order[np.arange(len(order)), last][:, None])
-    return take_slots(polys, order), counts
+    return (take_slots(polys, order), counts) + tuple(take_slots(x, order) for x in more)
 
 
 def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd_apex, query, face, key,
@@ -108,36 +127,44 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
     odd_apex = np.asarray(odd_apex, dtype=bool)
     normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normal /= np.maximum(norm(normal), 1e-300)[:, None]
+    # Which triangle edges each vertex lies on: kept along with the polygon
+    # (a vertex never moves), so each level tests only the points it adds.
+    on = _vertices_on_edges(polys, counts, tri)
     for level in range(levels):
         k = polys.shape[1]
-        chords = chord_mask(polys, counts, tri)
+        chords = _chords(on, counts)
         cu, ck = np.nonzero(chords)
         if not cu.size:
             break
         nxt = np.where(ck + 1 < counts[cu], ck + 1, 0)
         a, b = polys[cu, ck], polys[cu, nxt]
         c = 0.5 * (a + b)
-        outward = cross(b - a, normal[cu])  # polygons run counter-clockwise about the normal
         real = np.arange(k)[None, :] < counts[:, None]
-        # Inward target: the odd vertex where there is one (its visibility is
-        # known), else the polygon's centroid (tested).
-        # (summed per row, so computing it for the rows with chords only changes nothing)
-        rows, row_of = np.unique(cu, return_inverse=True)
-        centroid = (np.where(real[rows, :, None], polys[rows], 0.0).sum(axis=1)
-                    / np.maximum(counts[rows], 1)[:, None])[row_of]
         apex = odd_apex[cu]
-        centroid = np.where(apex[:, None], tri[cu, 0], centroid)
         pts = points[cu]
         chord_tests = np.ones(cu.size, dtype=np.int64)
         v_c = ~visibility.occluded(pts, c)
         out = v_c == minority_visible[cu]  # c lies in the minority region: bulge outwards
-        target = np.where(out[:, None], _exit_point(c, outward, tri[cu]), centroid)
+        # Where RSB looks (each computed for the chords that use it): outwards,
+        # the triangle boundary along the chord's outward normal (polygons run
+        # counter-clockwise about the normal); inwards, the odd vertex where
+        # there is one (its visibility is known), else the polygon's centroid
+        # (tested).
+        target = np.empty_like(c)
+        o = np.flatnonzero(out)
+        if o.size:
+            target[o] = _exit_point(c[o], cross(b[o] - a[o], normal[cu[o]]), tri[cu[o]])
+        ia = np.flatnonzero(~out & apex)
+        target[ia] = tri[cu[ia], 0]
         ok = out | apex  # the odd vertex needs no test
         inward = np.flatnonzero(~out & ~apex)
         if inward.size:
-            v_y = ~visibility.occluded(pts[inward], centroid[inward])
+            ri = cu[inward]
+            centroid = np.where(real[ri, :, None], polys[ri], 0.0).sum(axis=1) / np.maximum(counts[ri], 1)[:, None]
+            target[inward] = centroid
+            v_y = ~visibility.occluded(pts[inward], centroid)
             chord_tests[inward] += 1
-            ok[inward] = v_y == minority_visible[cu[inward]]
+            ok[inward] = v_y == minority_visible[ri]
         go = np.flatnonzero(ok)
         found = np.full((cu.size, 3), np.nan)
         if go.size:
@@ -149,11 +176,14 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         tests += np.bincount(cu, weights=chord_tests, minlength=u).astype(np.int64)
         # Interleave: vertex j at 2j, the point refining chord j at 2j + 1.
         wide = np.repeat(polys, 2, axis=1)
+        wide_on = np.repeat(on, 2, axis=1)
         keep = np.repeat(real, 2, axis=1)
         keep[:, 1::2] = False
-        wide[cu[go], 2 * ck[go] + 1] = found[go]
-        keep[cu[go], 2 * ck[go] + 1] = True
+        gu, gk = cu[go], 2 * ck[go] + 1
+        wide[gu, gk] = found[go]
+        wide_on[gu, gk] = _on_triangle_edges(found[go], tri[gu])
+        keep[gu, gk] = True
         # A fixed capacity (never the batch's largest count), so padding and
         # hence Lambert's summation order do not depend on the chunk.
-        polys, counts = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1))
+        polys, counts, on = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1), wide_on)
     return polys, counts, tests
