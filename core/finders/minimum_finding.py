@@ -62,6 +62,9 @@ class _BoundaryDistance:
         self.v_edge = v_edge
         self.query, self.face, self.key = query, face, key
         self.seed = seed
+        # The units' (seed, query, face, key) hashed once: every evaluation's
+        # probe and the random mid-point draw continue from it.
+        self.key_prefix = rng.hash_keys(seed, query, face, key)
         self.inner_eps = inner_eps
         self.tests = np.zeros(len(points), dtype=np.int64)
         self.d0 = self.h * (1.0 - self.a1)
@@ -76,7 +79,8 @@ class _BoundaryDistance:
         s_chord = np.clip(s_chord, 0.0, 1.0)
         i_point = v0 + s_chord[:, None] * (vf - v0)
         probe = SegmentProbe(self.visibility, np.take(self.points, idx, axis=0), i_point, vf,
-                             self.query[idx], self.face[idx], self.key[idx], self.seed)
+                             self.query[idx], self.face[idx], self.key[idx], self.seed,
+                             key_prefix=np.take(self.key_prefix, idx))
         local = np.arange(len(idx))
         v_i = probe.visible(local, np.zeros(len(idx)))
         s = s_chord.copy()
@@ -108,7 +112,7 @@ def minimum_finding(visibility, points, verts, d1, d2, v_edge, query, face, key,
         return MFResult(z, np.zeros((0, 3)), np.zeros(0), z, np.zeros(0, dtype=np.int64))
     lo, hi = np.zeros(u), np.ones(u)
     d_lo, d_hi = D.d0.copy(), D.d1.copy()
-    mid = rng.uniform(seed, D.query, D.face, D.key, int(rng.Stream.MF_MID), 0)
+    mid = rng.uniform_after(D.key_prefix, int(rng.Stream.MF_MID), 0)
     everyone = np.arange(u)
     d_mid, p_mid = D(everyone, mid, 0)
 

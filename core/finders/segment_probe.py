@@ -15,7 +15,7 @@ from .. import rng
 
 
 class SegmentProbe:
-    def __init__(self, visibility, points, a, b, query, face, edge, seed: int):
+    def __init__(self, visibility, points, a, b, query, face, edge, seed: int, key_prefix=None):
         self.visibility = visibility
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.a = np.ascontiguousarray(a, dtype=np.float64)
@@ -27,7 +27,10 @@ class SegmentProbe:
         self.seed = int(seed)
         self.tests = np.zeros(m, dtype=np.int64)
         self.redone = 0  # tests re-spent by TDF's fixed-point rounds (not in ``tests``)
-        self._key_prefix = None  # hash of (seed, query, face, edge) per segment, made at the first draw
+        # Hash of (seed, query, face, edge) per segment, made at the first
+        # draw, or given (``rng.hash_keys`` of them) by a caller that makes
+        # many probes over the same keys (Minimum Finding's evaluations).
+        self._key_prefix = key_prefix
 
     def __len__(self):
         return len(self.a)
