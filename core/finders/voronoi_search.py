@@ -39,20 +39,24 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
     x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, salt)
     # Known points per active segment, kept sorted: every probe lies inside
     # the gap it halves, so it is inserted at that gap's end (``at``) and no
-    # row is ever re-sorted.
+    # row is ever re-sorted. The searches still running are compacted with
+    # their geometry (``rows``) and reference visibility, once a step; each
+    # search's tests are added to the probe when it stops.
     pts = np.stack([lo[active], hi[active]], axis=1)
     at = np.ones(active.size, dtype=np.int64)
+    a_ref = v_ref[active]
+    rows = probe.rows(idx[active])
+    steps = np.zeros(k, dtype=np.int64)
     column = 2
+    step = 0
     while active.size:
-        v = probe.visible(idx[active], x)
+        step += 1
+        hit = probe.trace_rows(rows, x) != a_ref
         column += 1
-        hit = v != v_ref[active]
         found[active[hit]] = True
         m[active[hit]] = x[hit]
-        miss = np.flatnonzero(~hit)
-        active, pts, at, x = active[miss], pts[miss], at[miss], x[miss]
-        if not active.size:
-            break
+        # The probe joins the known points (for the rows that hit too: they
+        # leave below, and each row's arithmetic is its own).
         j = np.arange(column)[None, :]
         pts = take_slots(pts, j - (j > at[:, None]))
         pts[np.arange(active.size), at] = x
@@ -60,10 +64,14 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         gaps = pts[:, 1:] - pts[:, :-1]
         gaps[~np.isfinite(gaps)] = -1.0
         gmax = gaps.max(axis=1)
-        keep = np.flatnonzero(gmax >= nu)
-        active, pts, gaps, gmax = active[keep], pts[keep], gaps[keep], gmax[keep]
-        if not active.size:
-            break
+        stay = ~hit & (gmax >= nu)
+        if not stay.all():
+            steps[active[~stay]] = step
+            keep = np.flatnonzero(stay)
+            active, pts, gaps, gmax, a_ref = active[keep], pts[keep], gaps[keep], gmax[keep], a_ref[keep]
+            if not active.size:
+                break
+            rows = probe.take_rows(rows, keep)
         # Random tie-break among the gaps equal to the largest (drawn only
         # where two or more tie: a lone largest gap needs no draw).
         tie = gaps >= gmax[:, None] * (1.0 - 1e-12)
@@ -72,7 +80,8 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         if tied.size:
             u = probe.uniform(idx[active[tied]][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
             slot[tied] = np.argmax(np.where(tie[tied], u, -1.0), axis=1)
-        rows = np.arange(active.size)
-        x = 0.5 * (pts[rows, slot] + pts[rows, slot + 1])
+        r = np.arange(active.size)
+        x = 0.5 * (pts[r, slot] + pts[r, slot + 1])
         at = slot + 1
+    np.add.at(probe.tests, idx, steps)
     return found, m

@@ -270,8 +270,12 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
         seg_prev.append(np.full(dp.size, -1))
     cat = np.concatenate
     seg_point_all = cat(seg_point)
-    probe = SegmentProbe(visibility, points[seg_point_all], cat(seg_a), cat(seg_b), query[seg_point_all],
-                         cat(seg_face), cat(seg_key), settings.seed)
+    seg_query, seg_face_all, seg_key_all = query[seg_point_all], cat(seg_face), cat(seg_key)
+    # The sweep draws on every segment several times (RSB, VS, TDF's halves):
+    # hash the segments' keys once, up front, instead of per draw.
+    probe = SegmentProbe(visibility, points[seg_point_all], cat(seg_a), cat(seg_b), seg_query, seg_face_all,
+                         seg_key_all, settings.seed,
+                         key_prefix=rng.hash_keys(settings.seed, seg_query, seg_face_all, seg_key_all))
     count, p = sweep_edges(probe, cat(seg_v0), cat(seg_v1), cat(seg_prev), settings.epsilon, settings.nu)
     np.add.at(tests, seg_point_all, probe.tests)
 
