@@ -164,3 +164,29 @@ def test_sweep_is_identical_however_the_rows_are_chunked():
         p = np.concatenate([q for _, q in parts])
         assert np.array_equal(count, whole[0])
         assert np.array_equal(p, whole[1], equal_nan=True)
+
+
+def test_rsb_searches_two_intervals_of_one_segment_in_one_batch():
+    # A shadow band [lo, hi] on every segment: its two ends searched on
+    # [0, m] and [m, 1] (TDF's halves) in ONE call, segments repeated, each
+    # search with its own salt. Both ends within eps of the exact band, tests
+    # within the bisection's bound for its interval, and answers and test
+    # counts those of two separate calls (the batch changes nothing).
+    rng = np.random.default_rng(5)
+    m, eps = 400, 0.01
+    lo = rng.uniform(0.05, 0.45, m)
+    hi = rng.uniform(0.55, 0.95, m)
+    mid = np.full(m, 0.5)
+    vis = IntervalsOnX(lo[:, None], hi[:, None])
+    idx = np.arange(m)
+    probe = make_probe(vis, m)
+    both = rsb(probe, np.concatenate([idx, idx]), np.concatenate([np.zeros(m), mid]),
+               np.concatenate([mid, np.ones(m)]), np.concatenate([np.ones(m, bool), np.zeros(m, bool)]), eps,
+               np.repeat([1, 2], m))
+    assert np.abs(both[:m] - lo).max() <= eps and np.abs(both[m:] - hi).max() <= eps
+    assert probe.tests.max() <= 2 * max_rsb_steps(0.5, eps) and probe.tests.min() >= 2
+    apart = make_probe(vis, m)
+    left = rsb(apart, idx, np.zeros(m), mid, np.ones(m, bool), eps, salt=1)
+    right = rsb(apart, idx, mid, np.ones(m), np.zeros(m, bool), eps, salt=2)
+    assert np.array_equal(both, np.concatenate([left, right]))
+    assert np.array_equal(probe.tests, apart.tests)
