@@ -63,7 +63,7 @@ class _BoundaryDistance:
         self.query, self.face, self.key = query, face, key
         self.seed = seed
         # The units' (seed, query, face, key) hashed once: every evaluation's
-        # probe and the random mid-point draw continue from it.
+        # probe continues from it.
         self.key_prefix = rng.hash_keys(seed, query, face, key)
         self.inner_eps = inner_eps
         self.tests = np.zeros(len(points), dtype=np.int64)
@@ -112,7 +112,7 @@ def minimum_finding(visibility, points, verts, d1, d2, v_edge, query, face, key,
         return MFResult(z, np.zeros((0, 3)), np.zeros(0), z, np.zeros(0, dtype=np.int64))
     lo, hi = np.zeros(u), np.ones(u)
     d_lo, d_hi = D.d0.copy(), D.d1.copy()
-    mid = rng.uniform_after(D.key_prefix, int(rng.Stream.MF_MID), 0)
+    mid = rng.uniform(seed, D.query, D.face, D.key, int(rng.Stream.MF_MID), 0)
     everyone = np.arange(u)
     d_mid, p_mid = D(everyone, mid, 0)
 
