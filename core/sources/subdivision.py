@@ -106,6 +106,7 @@ VALIDATION_MIN = 4  # at least this many on a triangle that is validated at all
 VALIDATION_OCCLUDED = 3  # at most this many on a fully occluded C000 triangle
 NEIGHBOUR_EVIDENCE = True  # a face failed at a row neighbour counts as failed here (shade_faces)
 VALIDATION_MARGIN = 0.03  # skip points this close (x triangle size) to a minority polygon's edge
+VALIDATION_BLOCK = 2048  # validation points per batch of edge tests: small temporaries stay in cache
 
 
 @dataclass
@@ -222,6 +223,48 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
     return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
 
 
+def _used_entries(kr: np.ndarray):
+    """The used (row, point) entries of rows holding ``kr`` points each,
+    flattened row by row: (row (E,), point number (E,), first entry of
+    each row (R,))."""
+    row = np.repeat(np.arange(kr.size), kr)
+    start = np.cumsum(kr) - kr
+    return row, np.arange(row.size) - start[row], start
+
+
+def _winding_and_distance(x, y, u0, v0, u1, v1):
+    """Winding number of a polygon about each point (x[e], y[e]) and the
+    squared distance to its nearest edge: (wind (E,), d2 (E,)). The polygon
+    of point e has edges (u0, v0)[:, e] -> (u1, v1)[:, e], arrays (k, E)
+    (points innermost: every operation runs over long contiguous rows; the
+    temporaries are reused in place, E is kept small by the caller)."""
+    du, dv = u1 - u0, v1 - v0
+    xr, yr = x - u0, y - v0
+    left = du * yr
+    left -= xr * dv
+    # Upward edges with the point on their left count +1, downward ones
+    # with the point on their right -1.
+    below0, below1 = v0 <= y, v1 <= y
+    up = (below0 > below1) & (left > 0)
+    down = (below1 > below0) & (left < 0)
+    wind = np.add.reduce(np.subtract(up.view(np.int8), down.view(np.int8)), axis=0, dtype=np.int32)
+    # Nearest point of each edge: the projection clamped to the segment.
+    dd = du * du
+    dd += dv * dv
+    h = xr * du
+    h += yr * dv
+    h /= np.where(dd > 0, dd, 1.0)
+    np.clip(h, 0.0, 1.0, out=h)
+    du *= h
+    dv *= h
+    xr -= du
+    yr -= dv
+    xr *= xr
+    yr *= yr
+    xr += yr
+    return wind, xr.min(axis=0)
+
+
 def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     """Section 3's prediction checked at well-spread points of each triangle:
     (wrong (P,) int: tests that disagree, tests (P,)). ``kp`` (P,): points
@@ -237,20 +280,21 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     points and periodic occluders (slats aliasing VS's regular probes)."""
     dom = ld.domains
     p = len(ld.pair_point)
-    wrong = np.zeros(p, np.int64)
-    tests = np.zeros(p, np.int64)
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
-        return wrong, tests
-    L = int(kp[rows].max())
-    lat = _lattice(L)
+        return np.zeros(p, np.int64), np.zeros(p, np.int64)
+    # Most rows use a few of the VALIDATION_POINTS points: every per-point
+    # array holds only the used entries (row er[e], point ej[e]).
+    kr = kp[rows]
+    er, ej, first = _used_entries(kr)
+    lat = _lattice(int(kr.max()))
     pp = ld.pair_point[rows]
-    q = query[pp][:, None]
-    slot = ld.pair_slot[rows][:, None]
-    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
-    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
-    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
-    t = (lat[None, :, 1] + dv) % 1.0
+    q = query[pp]
+    slot = ld.pair_slot[rows]
+    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)[er]
+    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)[er]
+    s = (lat[ej, 0] + du) % 1.0
+    t = (lat[ej, 1] + dv) % 1.0
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
     tri = dom.triangles[rows]
@@ -263,42 +307,44 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     e2 = np.cross(nrm_u, e1)
     bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
     bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
-    xu = s * bu[:, None] + t * cu[:, None]
-    xv = s * bv[:, None] + t * cv[:, None]
-    use = np.arange(L)[None, :] < kp[rows][:, None]
-    weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
+    xu = s * bu[er] + t * cu[er]
+    xv = s * bv[er] + t * cv[er]
+    use = np.ones(er.size, bool)
+    weight = dom.base_visible[rows].astype(np.int64)[er]
     margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
-        # Rows grouped by their polygon's vertex count: every array is
-        # (rows, points, edges) with no padding edges.
+        # Rows grouped by their polygon's vertex count (no padding edges):
+        # the edges are set up per row, then gathered for the entries still
+        # in use, a block at a time.
         for k in np.unique(cnt[cnt >= 3]):
             rb = np.flatnonzero(cnt == k)
+            ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
+            eb = first[rb][ix] + j
+            keep = use[eb]  # ... still in use
+            ix, eb = ix[keep], eb[keep]
             poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
-            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])[:, None, :]  # (Rb, 1, k): edge e -> e+1, the last wraps to 0
-            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])[:, None, :]
-            u1, v1 = np.roll(u0, -1, axis=2), np.roll(v0, -1, axis=2)
-            X, Y = xu[rb][:, :, None], xv[rb][:, :, None]
-            du_, dv_ = u1 - u0, v1 - v0
-            left = du_ * (Y - v0) - (X - u0) * dv_
-            wind = (((v0 <= Y) & (Y < v1) & (left > 0)).sum(axis=2)
-                    - ((v1 <= Y) & (Y < v0) & (left < 0)).sum(axis=2))
-            dd = du_ * du_ + dv_ * dv_
-            h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            ex, ey = X - u0 - h * du_, Y - v0 - h * dv_
-            d2 = (ex * ex + ey * ey).min(axis=2)
-            weight[rb] += sign[rb, None] * wind
-            use[rb] &= d2 > margin2[rb, None]
+            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])  # (Rb, k): edge e -> e+1, the last wraps to 0
+            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])
+            edges = [np.ascontiguousarray(z.T) for z in (u0, v0, np.roll(u0, -1, axis=1), np.roll(v0, -1, axis=1))]
+            for b0 in range(0, eb.size, VALIDATION_BLOCK):
+                ib, e_b = ix[b0:b0 + VALIDATION_BLOCK], eb[b0:b0 + VALIDATION_BLOCK]
+                wind, d2 = _winding_and_distance(xu[e_b], xv[e_b], *(z[:, ib] for z in edges))
+                rows_b = er[e_b]
+                weight[e_b] += sign[rows_b] * wind
+                use[e_b] = d2 > margin2[rows_b]
     # The predicted domain counts each point weight times (0 or 1 when the
     # prediction is a valid domain): it expects visibility where weight > 0.
-    rr, ll = np.nonzero(use)
-    if rr.size:
-        x = a[rr] + s[rr, ll, None] * (b - a)[rr] + t[rr, ll, None] * (c - a)[rr]
-        seen = ~visibility.occluded(points[pp[rr]], x)
-        np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
-        np.add.at(tests, rows[rr], 1)
-    return wrong, tests
+    e = np.flatnonzero(use)
+    if not e.size:
+        return np.zeros(p, np.int64), np.zeros(p, np.int64)
+    r = er[e]
+    x = a[r] + s[e, None] * (b - a)[r] + t[e, None] * (c - a)[r]
+    seen = ~visibility.occluded(points[pp[r]], x)
+    bad = seen != (weight[e] > 0)
+    return (np.bincount(rows[r[bad]], minlength=p).astype(np.int64),
+            np.bincount(rows[r], minlength=p).astype(np.int64))
 
 
 def _neighbour_any(prev, flag):
