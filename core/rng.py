@@ -33,11 +33,22 @@ class Stream(IntEnum):
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
-    x = x ^ (x >> _S30)  # a new array: the in-place steps below never touch the caller's
+    """splitmix64's finaliser on a copy of ``x``."""
+    return _mix_inplace(x ^ (x >> _S30), first_done=True)
+
+
+def _mix_inplace(x: np.ndarray, first_done: bool = False) -> np.ndarray:
+    """splitmix64's finaliser on an array this module made, in place (the
+    shifts share one scratch array: no temporary per step)."""
+    t = x >> _S30
+    if not first_done:
+        x ^= t
     x *= _M1
-    x ^= x >> _S27
+    np.right_shift(x, _S27, out=t)
+    x ^= t
     x *= _M2
-    x ^= x >> _S31
+    np.right_shift(x, _S31, out=t)
+    x ^= t
     return x
 
 
@@ -61,20 +72,39 @@ def hash_keys(*keys) -> np.ndarray:
 
 def _fold(h, keys):
     """Fold ``keys`` into the hash ``h`` (a Python int while every key so
-    far was a scalar, else a uint64 array), one key after the other."""
+    far was a scalar, else a uint64 array), one key after the other:
+    h <- mix(h + golden + mix(key + golden)), modulo 2**64."""
     # Scalar keys (seed, stream, step, ...) are mixed in Python integers:
     # the same modulo-2**64 arithmetic, without numpy's per-operation cost.
-    with np.errstate(over="ignore"):
-        for k in keys:
-            if np.ndim(k) == 0:
-                mk = (_GOLDEN_INT + _mix_int((int(k) + _GOLDEN_INT) & _MASK)) & _MASK  # & wraps as int64 -> uint64 does
-                if isinstance(h, int):
-                    h = _mix_int((h + mk) & _MASK)
-                else:
-                    h = _mix(h + np.uint64(mk))
+    # Array steps work in place on arrays made here (``own``), never on a
+    # caller's; the sums are regrouped, which modulo 2**64 changes nothing.
+    # Only array operations touch uint64 (they wrap silently), so no
+    # overflow warning can arise.
+    own = False
+    for k in keys:
+        if np.ndim(k) == 0:
+            mk = (_GOLDEN_INT + _mix_int((int(k) + _GOLDEN_INT) & _MASK)) & _MASK  # & wraps as int64 -> uint64 does
+            if isinstance(h, int):
+                h = _mix_int((h + mk) & _MASK)
+                continue
+            if own:
+                h += np.uint64(mk)
             else:
-                k = np.asarray(k).astype(np.int64, copy=False).view(np.uint64)
-                h = _mix((np.uint64(h) if isinstance(h, int) else h) + _GOLDEN + _mix(k + _GOLDEN))
+                h = h + np.uint64(mk)
+        else:
+            m = _mix_inplace(np.asarray(k).astype(np.int64, copy=False).view(np.uint64) + _GOLDEN)
+            if isinstance(h, int):
+                m += np.uint64((h + _GOLDEN_INT) & _MASK)
+                h = m
+            else:
+                m += _GOLDEN
+                if m.shape == np.broadcast_shapes(m.shape, h.shape):
+                    m += h
+                    h = m
+                else:
+                    h = h + m
+        own = True
+        _mix_inplace(h)
     return np.uint64(h) if isinstance(h, int) else h
 
 

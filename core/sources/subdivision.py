@@ -95,7 +95,7 @@ from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
-FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
+FALLBACK_BLOCK = 1 << 15  # fallback samples per batch (small temporaries: fewer page faults)
 BOUNDS_PAIR_BLOCK = 1 << 20  # (point, face) pairs per occluder-bounds call (bounds its memory)
 CLUTTER_MIN = 2  # a face is cluttered when at least this many validation tests disagree ...
 CLUTTER_FRACTION = 0.15  # ... and at least this fraction of them
@@ -291,8 +291,9 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     pp = ld.pair_point[rows]
     q = query[pp]
     slot = ld.pair_slot[rows]
-    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)[er]
-    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)[er]
+    key = rng.hash_keys(seed, q, slot, -1, int(rng.Stream.SUBDIVISION))  # the two shifts' common keys, hashed once
+    du = rng.uniform_after(key, 0)[er]
+    dv = rng.uniform_after(key, 1)[er]
     s = (lat[ej, 0] + du) % 1.0
     t = (lat[ej, 1] + dv) % 1.0
     fold = s + t > 1.0
@@ -347,13 +348,20 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
             np.bincount(rows[r], minlength=p).astype(np.int64))
 
 
+def _pair_sum(index, counts, size):
+    """Integer ``counts`` summed per ``index`` (np.add.at's answer; bincount
+    is many times faster, exact for counts below 2**53)."""
+    return np.bincount(index, weights=counts, minlength=size).astype(np.int64)
+
+
 def _neighbour_any(prev, flag):
     """(N, F): ``flag`` of the point before or after each point in its row
     (``prev`` links the sweep order; -1 starts a row)."""
     out = np.zeros_like(flag)
     has = np.flatnonzero(prev >= 0)
-    np.logical_or.at(out, has, flag[prev[has]])
-    np.logical_or.at(out, prev[has], flag[has])
+    out[has] = flag[prev[has]]  # each point has one predecessor
+    r, c = np.nonzero(flag[has])
+    out[prev[has][r], c] = True  # a predecessor may have several successors: set, never accumulate
     return out
 
 
@@ -378,12 +386,13 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FA
     P = polys[faces_of]  # (M, K, 3)
     cell = np.arange(g * g)
     ci, cj = cell // g, cell % g
+    key = rng.hash_keys(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED))  # common to every draw
     for t in range(1, k_max - 1):
         ok = t + 1 < kf[faces_of]
         a, b, c = P[:, 0], P[:, t], P[:, t + 1]
         step = (t - 1) * g * g + cell
-        ju = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None])
-        jv = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None] + 1)
+        ju = rng.uniform_after(key, 2 * step[None])
+        jv = rng.uniform_after(key, 2 * step[None] + 1)
         su = np.sqrt((ci[None] + ju) / g)
         v = (cj[None] + jv) / g
         x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None]
@@ -457,7 +466,10 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     tests += ld.tests
     dom = ld.domains
     f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
-    np.add.at(sh, (ld.pair_point, ld.pair_face), f_pair)
+    # Summed per (point, face) in pair order, as np.add.at would: the pairs
+    # lie on run entries, where ``sh`` is still 0.
+    pair_flat = ld.pair_point * n_faces + ld.pair_face
+    sh.reshape(-1)[pair_flat] = np.bincount(pair_flat, weights=f_pair, minlength=n * n_faces)[pair_flat]
     sh = np.clip(sh, 0.0, un)
     if settings.max_depth <= 0:
         return FaceShading(un, sh, tests, flags, ld, counts)
@@ -478,16 +490,13 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     last = depth >= settings.max_depth
     kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None)
     wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, kp)
-    np.add.at(tests, ld.pair_point, v_tests)
-    key = (ld.pair_point, ld.pair_face)
-    f_wrong = np.zeros((n, n_faces), np.int64)
-    f_checked = np.zeros((n, n_faces), np.int64)
+    tests += _pair_sum(ld.pair_point, v_tests, n)
+    f_wrong = _pair_sum(pair_flat, wrong, n * n_faces).reshape(n, n_faces)
+    f_checked = _pair_sum(pair_flat, v_tests, n * n_faces).reshape(n, n_faces)
     f_disc = np.zeros((n, n_faces), bool)
     f_blind = np.zeros((n, n_faces), bool)
-    np.add.at(f_wrong, key, wrong)
-    np.add.at(f_checked, key, v_tests)
-    np.logical_or.at(f_disc, key, disc)
-    np.logical_or.at(f_blind, key, blind)
+    f_disc.reshape(-1)[pair_flat[disc]] = True
+    f_blind.reshape(-1)[pair_flat[blind]] = True
     f_bad = (f_wrong > 0) & run
     if NEIGHBOUR_EVIDENCE:
         # A face that failed at the point before or after this one in the
