@@ -116,6 +116,8 @@ def _clip(points, normals, polygons, counts):
     new_counts = counts.copy()
     new_counts[cut] = cut_counts
     m = max(k + 1, int(cut_counts.max()) if cut.size else 0)
+    if not cut.size:  # nothing to clip (the common case): no row gathers
+        return take_slots(polygons, np.minimum(np.arange(m)[None, :], (counts - 1)[:, None])), new_counts
     out = np.empty((n_rows, m, 3))
     w = np.flatnonzero(whole)
     if w.size:
@@ -134,19 +136,24 @@ def _clip(points, normals, polygons, counts):
 
 
 def _lambert_sum(points, normals_unit, polygons, counts):
-    """Unclipped signed Lambert sum (see ``form_factor`` for the sign)."""
+    """Unclipped signed Lambert sum (see ``form_factor`` for the sign).
+    Worked on per coordinate ((N, K) arrays, contiguous: several times
+    faster than strided (N, K, 3) views) with the operations, and their
+    order, of ``vec3.cross``, ``norm`` and ``dot``."""
     k = polygons.shape[1]
     nxt, real = _next_index(k, counts)
-    r0 = polygons - points[:, None, :]
-    r1 = take_slots(r0, nxt)
+    flat = nxt + (np.arange(len(polygons), dtype=np.intp) * k)[:, None]
+    r0 = [polygons[:, :, j] - points[:, j, None] for j in range(3)]
+    r1 = [np.take(z, flat) for z in r0]
     # r_{i+1} x r_i (not r_i x r_{i+1}): makes a polygon that is
     # counter-clockwise seen from P (Newell normal towards P) positive.
-    c = cross(r1, r0)
-    c_len = norm(c)
+    c = [r1[1] * r0[2] - r1[2] * r0[1], r1[2] * r0[0] - r1[0] * r0[2], r1[0] * r0[1] - r1[1] * r0[0]]
+    c_len = np.sqrt((c[0] * c[0] + c[1] * c[1]) + c[2] * c[2])
     # atan2 of |cross| and dot stays accurate for tiny and near-pi angles.
-    theta = np.arctan2(c_len, dot(r0, r1))
+    theta = np.arctan2(c_len, (r0[0] * r1[0] + r0[2] * r1[2]) + r0[1] * r1[1])
     ok = real & (c_len > 0.0)
-    cos_u = dot(c, normals_unit[:, None, :]) / np.where(ok, c_len, 1.0)
+    n = normals_unit
+    cos_u = ((c[0] * n[:, 0, None] + c[2] * n[:, 2, None]) + c[1] * n[:, 1, None]) / np.where(ok, c_len, 1.0)
     f = np.where(ok, theta * cos_u, 0.0).sum(axis=1) * _INV_2PI
     return np.where(counts >= 3, f, 0.0)
 
