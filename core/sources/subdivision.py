@@ -163,17 +163,23 @@ def face_geometry(points, normals, light):
     n = len(points)
     n_faces = len(light.faces)
     side = np.stack([(points - X[f[0]]) @ light.normals[fi] for fi, f in enumerate(light.faces)], axis=1)
-    above = np.stack([((X[f] @ normals.T).T - np.einsum("ij,ij->i", points, normals)[:, None] > 0.0).any(axis=1)
-                      for f in light.faces], axis=1)
+    height = np.einsum("ij,ij->i", points, normals)[:, None]
+    above = np.stack([((X[f] @ normals.T).T - height > 0.0).any(axis=1) for f in light.faces], axis=1)
     facing = side > 0.0 if light.one_sided else side != 0.0
     active = above & facing
     sign = np.where(side > 0.0, 1.0, -1.0)
     un = np.zeros((n, n_faces))
-    for fi, f in enumerate(light.faces):
-        r = np.flatnonzero(active[:, fi])
+    # One form-factor call for all faces with as many vertices: the faces
+    # are convex, so every row clips to at most k + 1 vertices and gets the
+    # arithmetic a call per face would give it.
+    sizes = np.array([len(f) for f in light.faces])
+    for k in np.unique(sizes):
+        fk = np.flatnonzero(sizes == k)
+        r, j = np.nonzero(active[:, fk])
         if r.size:
-            poly = np.broadcast_to(X[f], (r.size, len(f), 3))
-            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], poly, np.full(r.size, len(f)))
+            fi = fk[j]
+            polys = X[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
+            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], polys, np.full(r.size, k))
     return active, sign, np.maximum(un, 0.0)
 
 
