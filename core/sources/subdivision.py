@@ -271,6 +271,21 @@ def _winding_and_distance(x, y, u0, v0, u1, v1):
     return wind, xr.min(axis=0)
 
 
+def _near_box(x, y, u, v, row, margin):
+    """Whether each point (x[e], y[e]) lies within ``margin[e]`` (plus a
+    relative slack) of the bounding box of its polygon's vertices
+    (u, v)[row[e]]. A point farther out is outside the polygon (winding 0)
+    and farther than the margin from every edge, and the edge tests would
+    compute exactly that: their rounding errors (~1e-16 of the coordinates)
+    lie far below the 1e-6 slack, so the sign of every cross product and
+    each distance's side of the margin come out as in exact arithmetic."""
+    u_lo, u_hi, v_lo, v_hi = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
+    scale = np.maximum(np.maximum(np.abs(u_lo), np.abs(u_hi)), np.maximum(np.abs(v_lo), np.abs(v_hi)))[row]
+    pad = margin + 1e-6 * (margin + scale + np.abs(x) + np.abs(y))
+    far = (x < u_lo[row] - pad) | (x > u_hi[row] + pad) | (y < v_lo[row] - pad) | (y > v_hi[row] + pad)
+    return ~far  # NaN anywhere: near (the edge tests decide, as they always did)
+
+
 def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     """Section 3's prediction checked at well-spread points of each triangle:
     (wrong (P,) int: tests that disagree, tests (P,)). ``kp`` (P,): points
@@ -320,20 +335,21 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     weight = dom.base_visible[rows].astype(np.int64)[er]
     margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
+    margin = VALIDATION_MARGIN * size
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
         # Rows grouped by their polygon's vertex count (no padding edges):
         # the edges are set up per row, then gathered for the entries still
-        # in use, a block at a time.
+        # in use that are near the polygon, a block at a time.
         for k in np.unique(cnt[cnt >= 3]):
             rb = np.flatnonzero(cnt == k)
-            ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
-            eb = first[rb][ix] + j
-            keep = use[eb]  # ... still in use
-            ix, eb = ix[keep], eb[keep]
             poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
             u0 = np.einsum("rkj,rj->rk", poly, e1[rb])  # (Rb, k): edge e -> e+1, the last wraps to 0
             v0 = np.einsum("rkj,rj->rk", poly, e2[rb])
+            ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
+            eb = first[rb][ix] + j
+            near = use[eb] & _near_box(xu[eb], xv[eb], u0, v0, ix, margin[rb][ix])  # ... still in use, near
+            ix, eb = ix[near], eb[near]
             edges = [np.ascontiguousarray(z.T) for z in (u0, v0, np.roll(u0, -1, axis=1), np.roll(v0, -1, axis=1))]
             for b0 in range(0, eb.size, VALIDATION_BLOCK):
                 ib, e_b = ix[b0:b0 + VALIDATION_BLOCK], eb[b0:b0 + VALIDATION_BLOCK]
