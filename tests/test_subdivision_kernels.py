@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from penumbra.core import rng
-from penumbra.core.sources.subdivision import (_near_box, _neighbour_any, _pair_sum, _used_entries,
-                                               _winding_and_distance)
+from penumbra.core.sources.subdivision import _near_box, _neighbour_any, _pair_sum, _used_entries, _winding_and_distance
 
 
 def _edges(polys):

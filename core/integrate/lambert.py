@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import cross, dot, norm, take_slots
+from ..vec3 import dot, norm, take_slots
 
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
