@@ -53,7 +53,7 @@ def test_points_far_from_the_box_have_the_answer_the_edge_tests_give(seed):
     polys[::3] = polys[::3, ::-1]  # both orientations
     x, y = r.uniform(-3, 3, n), r.uniform(-3, 3, n)
     margin = r.choice([0.0, 0.01, 0.3], n)
-    near = _near_box(x, y, polys[..., 0], polys[..., 1], np.arange(n), margin)
+    near = _near_box(x, y, polys[..., 0], polys[..., 1], np.arange(n), margin, np.abs(x) + np.abs(y))
     wind, d2 = _winding_and_distance(x, y, *_edges(polys))
     far = ~near
     assert 0.2 < far.mean() < 0.95  # the shortcut is exercised both ways
@@ -61,10 +61,21 @@ def test_points_far_from_the_box_have_the_answer_the_edge_tests_give(seed):
     assert np.all(d2[far] > margin[far] ** 2)
     # Points just outside a box edge (within the margin) stay near.
     lo = polys[:, :, 0].min(axis=1)
-    assert np.all(_near_box(lo - 0.5 * margin, polys[:, 0, 1], polys[..., 0], polys[..., 1], np.arange(n), margin))
-    # NaN is never skipped: the edge tests decide.
-    assert _near_box(np.array([np.nan]), np.array([9.0]), polys[:1, :, 0], polys[:1, :, 1], np.zeros(1, int),
-                     np.array([0.1]))[0]
+    x_in, y_in = lo - 0.5 * margin, polys[:, 0, 1]
+    reach = np.abs(x_in) + np.abs(y_in)
+    assert np.all(_near_box(x_in, y_in, polys[..., 0], polys[..., 1], np.arange(n), margin, reach))
+    # Non-finite coordinates are never skipped: the edge tests decide. (A
+    # point's coordinates are finite unless its triangle's are, and then
+    # the caller's reach is not finite either.)
+    one = np.zeros(1, int)
+    nan_poly = polys[:1].copy()
+    nan_poly[0, 2, 1] = np.nan
+    assert _near_box(np.array([0.0]), np.array([9.0]), nan_poly[..., 0], nan_poly[..., 1], one, np.array([0.1]),
+                     np.array([9.0]))[0]
+    assert _near_box(np.array([np.nan]), np.array([9.0]), polys[:1, :, 0], polys[:1, :, 1], one, np.array([0.1]),
+                     np.array([np.nan]))[0]
+    assert _near_box(np.array([np.inf]), np.array([9.0]), polys[:1, :, 0], polys[:1, :, 1], one, np.array([0.1]),
+                     np.array([np.inf]))[0]
 
 
 def test_used_entries_lists_each_rows_points_in_order():

@@ -271,18 +271,19 @@ def _winding_and_distance(x, y, u0, v0, u1, v1):
     return wind, xr.min(axis=0)
 
 
-def _near_box(x, y, u, v, row, margin):
-    """Whether each point (x[e], y[e]) lies within ``margin[e]`` (plus a
+def _near_box(x, y, u, v, row, margin, reach):
+    """Whether each point (x[e], y[e]) lies within ``margin`` (plus a
     relative slack) of the bounding box of its polygon's vertices
-    (u, v)[row[e]]. A point farther out is outside the polygon (winding 0)
-    and farther than the margin from every edge, and the edge tests would
+    (u, v)[row[e]]; ``margin`` and ``reach`` (a bound on |x| and |y|) per
+    polygon. A point farther out is outside the polygon (winding 0) and
+    farther than the margin from every edge, and the edge tests would
     compute exactly that: their rounding errors (~1e-16 of the coordinates)
     lie far below the 1e-6 slack, so the sign of every cross product and
     each distance's side of the margin come out as in exact arithmetic."""
     u_lo, u_hi, v_lo, v_hi = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
-    scale = np.maximum(np.maximum(np.abs(u_lo), np.abs(u_hi)), np.maximum(np.abs(v_lo), np.abs(v_hi)))[row]
-    pad = margin + 1e-6 * (margin + scale + np.abs(x) + np.abs(y))
-    far = (x < u_lo[row] - pad) | (x > u_hi[row] + pad) | (y < v_lo[row] - pad) | (y > v_hi[row] + pad)
+    scale = np.maximum(np.maximum(np.abs(u_lo), np.abs(u_hi)), np.maximum(np.abs(v_lo), np.abs(v_hi)))
+    pad = margin + 1e-6 * (margin + scale + reach)
+    far = (x < (u_lo - pad)[row]) | (x > (u_hi + pad)[row]) | (y < (v_lo - pad)[row]) | (y > (v_hi + pad)[row])
     return ~far  # NaN anywhere: near (the edge tests decide, as they always did)
 
 
@@ -336,6 +337,7 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     margin2 = (VALIDATION_MARGIN * size) ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
     margin = VALIDATION_MARGIN * size
+    reach = 2.0 * np.maximum(np.maximum(np.abs(bu), np.abs(cu)), np.maximum(np.abs(bv), np.abs(cv)))  # >= |xu| + |xv|
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
         # Rows grouped by their polygon's vertex count (no padding edges):
@@ -348,7 +350,7 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
             v0 = np.einsum("rkj,rj->rk", poly, e2[rb])
             ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
             eb = first[rb][ix] + j
-            near = use[eb] & _near_box(xu[eb], xv[eb], u0, v0, ix, margin[rb][ix])  # ... still in use, near
+            near = use[eb] & _near_box(xu[eb], xv[eb], u0, v0, ix, margin[rb], reach[rb])  # ... in use, near
             ix, eb = ix[near], eb[near]
             edges = [np.ascontiguousarray(z.T) for z in (u0, v0, np.roll(u0, -1, axis=1), np.roll(v0, -1, axis=1))]
             for b0 in range(0, eb.size, VALIDATION_BLOCK):
@@ -363,7 +365,9 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     if not e.size:
         return np.zeros(p, np.int64), np.zeros(p, np.int64)
     r = er[e]
-    x = a[r] + s[e, None] * (b - a)[r] + t[e, None] * (c - a)[r]
+    x = np.empty((e.size, 3))
+    for j in range(3):  # per coordinate: contiguous operands, the same sums
+        x[:, j] = (a[:, j][r] + s[e] * (b - a)[:, j][r]) + t[e] * (c - a)[:, j][r]
     seen = ~visibility.occluded(points[pp[r]], x)
     bad = seen != (weight[e] > 0)
     return (np.bincount(rows[r[bad]], minlength=p).astype(np.int64),
