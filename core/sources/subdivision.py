@@ -413,6 +413,11 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FA
     cell = np.arange(g * g)
     ci, cj = cell // g, cell % g
     key = rng.hash_keys(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED))  # common to every draw
+    # Per coordinate, (M, samples) arrays: contiguous operands. The dot
+    # products sum as np.einsum does over a length-3 axis, (p0 + p2) + p1.
+    pc = [points[:, j, None] for j in range(3)]
+    nr = [normals[:, j, None] for j in range(3)]
+    ne = [light.normals[faces_of][:, j, None] for j in range(3)]
     for t in range(1, k_max - 1):
         ok = t + 1 < kf[faces_of]
         a, b, c = P[:, 0], P[:, t], P[:, t + 1]
@@ -421,19 +426,19 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FA
         jv = rng.uniform_after(key, 2 * step[None] + 1)
         su = np.sqrt((ci[None] + ju) / g)
         v = (cj[None] + jv) / g
-        x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None]
-             + (su * v)[..., None] * c[:, None])
-        r = x - points[:, None]
-        r2 = np.einsum("mbj,mbj->mb", r, r)
-        cos_r = np.maximum(np.einsum("mbj,mj->mb", r, normals), 0.0)
-        cos_e = np.abs(np.einsum("mbj,mj->mb", r, light.normals[faces_of]))
+        wa, wb, wc = 1 - su, su * (1 - v), su * v
+        x = [(wa * a[:, j, None] + wb * b[:, j, None]) + wc * c[:, j, None] for j in range(3)]
+        r = [x[j] - pc[j] for j in range(3)]
+        r2 = (r[0] * r[0] + r[2] * r[2]) + r[1] * r[1]
+        cos_r = np.maximum((r[0] * nr[0] + r[2] * nr[2]) + r[1] * nr[1], 0.0)
+        cos_e = np.abs((r[0] * ne[0] + r[2] * ne[2]) + r[1] * ne[1])
         area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         w = cos_r * cos_e / np.maximum(r2, 1e-300) ** 2 * (area * ok)[:, None]
         need = w > 0
         vis = np.ones(w.shape, bool)
         rr, cc = np.nonzero(need)
         if rr.size:
-            vis[rr, cc] = ~visibility.occluded(points[rr], x[rr, cc])
+            vis[rr, cc] = ~visibility.occluded(points[rr], np.stack([z[rr, cc] for z in x], axis=1))
         tests += need.sum(axis=1)
         num += (w * vis).sum(axis=1)
         den += w.sum(axis=1)
