@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import dot, norm, take_slots
+from ..vec3 import norm, take_slots
 
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
@@ -89,7 +89,10 @@ def _clip(points, normals, polygons, counts):
     """``clip_to_hemisphere`` on checked arrays."""
     n_rows, k = polygons.shape[:2]
     nxt, real = _next_index(k, counts)
-    d_cur = dot(polygons - points[:, None, :], normals[:, None, :])
+    # Signed heights above the horizon, per coordinate (contiguous (N, K)
+    # operands) in ``vec3.dot``'s order.
+    r = [polygons[:, :, j] - points[:, j, None] for j in range(3)]
+    d_cur = (r[0] * normals[:, 0, None] + r[2] * normals[:, 2, None]) + r[1] * normals[:, 1, None]
     in_cur = d_cur >= 0.0
     # Rows wholly above the horizon (most of them) come out as they went in,
     # padded with their last vertex: only the others are clipped.
