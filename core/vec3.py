@@ -33,8 +33,17 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a . b over the last axis (broadcast), as ``einsum("...i,...i->...")`` sums it."""
-    p = a * b
-    return (p[..., 0] + p[..., 2]) + p[..., 1]
+    if a.shape == b.shape:
+        p = a * b
+        out = p[..., 0] + p[..., 2]
+        out += p[..., 1]
+        return out
+    # One operand broadcast: products per coordinate, without the (..., 3)
+    # temporary whose broadcast inner loop of 3 is slow (~3x on (N, 3) . (1, 3)).
+    out = a[..., 0] * b[..., 0]
+    out += a[..., 2] * b[..., 2]
+    out += a[..., 1] * b[..., 1]
+    return out
 
 
 def take_slots(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
