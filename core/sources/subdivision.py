@@ -334,9 +334,9 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     xv = s * bv[er] + t * cv[er]
     use = np.ones(er.size, bool)
     weight = dom.base_visible[rows].astype(np.int64)[er]
-    margin2 = (VALIDATION_MARGIN * size) ** 2
-    sign = np.where(dom.minority_visible[rows], 1, -1)
     margin = VALIDATION_MARGIN * size
+    margin2 = margin ** 2
+    sign = np.where(dom.minority_visible[rows], 1, -1)
     reach = 2.0 * np.maximum(np.maximum(np.abs(bu), np.abs(cu)), np.maximum(np.abs(bv), np.abs(cv)))  # >= |xu| + |xv|
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
