@@ -95,7 +95,7 @@ from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
 FALLBACK_GRID = 4  # jittered g x g samples per fan triangle of a fallen-back child at the depth limit
-FALLBACK_BLOCK = 1 << 18  # fallback samples per batch (bounds its memory)
+FALLBACK_BLOCK = 1 << 15  # fallback samples per batch (small temporaries: fewer page faults)
 BOUNDS_PAIR_BLOCK = 1 << 20  # (point, face) pairs per occluder-bounds call (bounds its memory)
 CLUTTER_MIN = 2  # a face is cluttered when at least this many validation tests disagree ...
 CLUTTER_FRACTION = 0.15  # ... and at least this fraction of them
@@ -106,6 +106,7 @@ VALIDATION_MIN = 4  # at least this many on a triangle that is validated at all
 VALIDATION_OCCLUDED = 3  # at most this many on a fully occluded C000 triangle
 NEIGHBOUR_EVIDENCE = True  # a face failed at a row neighbour counts as failed here (shade_faces)
 VALIDATION_MARGIN = 0.03  # skip points this close (x triangle size) to a minority polygon's edge
+VALIDATION_BLOCK = 2048  # validation points per batch of edge tests: small temporaries stay in cache
 
 
 @dataclass
@@ -162,17 +163,23 @@ def face_geometry(points, normals, light):
     n = len(points)
     n_faces = len(light.faces)
     side = np.stack([(points - X[f[0]]) @ light.normals[fi] for fi, f in enumerate(light.faces)], axis=1)
-    above = np.stack([((X[f] @ normals.T).T - np.einsum("ij,ij->i", points, normals)[:, None] > 0.0).any(axis=1)
-                      for f in light.faces], axis=1)
+    height = np.einsum("ij,ij->i", points, normals)[:, None]
+    above = np.stack([((X[f] @ normals.T).T - height > 0.0).any(axis=1) for f in light.faces], axis=1)
     facing = side > 0.0 if light.one_sided else side != 0.0
     active = above & facing
     sign = np.where(side > 0.0, 1.0, -1.0)
     un = np.zeros((n, n_faces))
-    for fi, f in enumerate(light.faces):
-        r = np.flatnonzero(active[:, fi])
+    # One form-factor call for all faces with as many vertices: the faces
+    # are convex, so every row clips to at most k + 1 vertices and gets the
+    # arithmetic a call per face would give it.
+    sizes = np.array([len(f) for f in light.faces])
+    for k in np.unique(sizes):
+        fk = np.flatnonzero(sizes == k)
+        r, j = np.nonzero(active[:, fk])
         if r.size:
-            poly = np.broadcast_to(X[f], (r.size, len(f), 3))
-            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], poly, np.full(r.size, len(f)))
+            fi = fk[j]
+            polys = X[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
+            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], polys, np.full(r.size, k))
     return active, sign, np.maximum(un, 0.0)
 
 
@@ -222,6 +229,64 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check):
     return np.where(disc | lit, k, np.where(occ, np.minimum(k, VALIDATION_OCCLUDED), 0))
 
 
+def _used_entries(kr: np.ndarray):
+    """The used (row, point) entries of rows holding ``kr`` points each,
+    flattened row by row: (row (E,), point number (E,), first entry of
+    each row (R,))."""
+    row = np.repeat(np.arange(kr.size), kr)
+    start = np.cumsum(kr) - kr
+    return row, np.arange(row.size) - start[row], start
+
+
+def _winding_and_distance(x, y, u0, v0, u1, v1):
+    """Winding number of a polygon about each point (x[e], y[e]) and the
+    squared distance to its nearest edge: (wind (E,), d2 (E,)). The polygon
+    of point e has edges (u0, v0)[:, e] -> (u1, v1)[:, e], arrays (k, E)
+    (points innermost: every operation runs over long contiguous rows; the
+    temporaries are reused in place, E is kept small by the caller)."""
+    du, dv = u1 - u0, v1 - v0
+    xr, yr = x - u0, y - v0
+    left = du * yr
+    left -= xr * dv
+    # Upward edges with the point on their left count +1, downward ones
+    # with the point on their right -1.
+    below0, below1 = v0 <= y, v1 <= y
+    up = (below0 > below1) & (left > 0)
+    down = (below1 > below0) & (left < 0)
+    wind = np.add.reduce(np.subtract(up.view(np.int8), down.view(np.int8)), axis=0, dtype=np.int32)
+    # Nearest point of each edge: the projection clamped to the segment.
+    dd = du * du
+    dd += dv * dv
+    h = xr * du
+    h += yr * dv
+    h /= np.where(dd > 0, dd, 1.0)
+    np.clip(h, 0.0, 1.0, out=h)
+    du *= h
+    dv *= h
+    xr -= du
+    yr -= dv
+    xr *= xr
+    yr *= yr
+    xr += yr
+    return wind, xr.min(axis=0)
+
+
+def _near_box(x, y, u, v, row, margin, reach):
+    """Whether each point (x[e], y[e]) lies within ``margin`` (plus a
+    relative slack) of the bounding box of its polygon's vertices
+    (u, v)[row[e]]; ``margin`` and ``reach`` (a bound on |x| and |y|) per
+    polygon. A point farther out is outside the polygon (winding 0) and
+    farther than the margin from every edge, and the edge tests would
+    compute exactly that: their rounding errors (~1e-16 of the coordinates)
+    lie far below the 1e-6 slack, so the sign of every cross product and
+    each distance's side of the margin come out as in exact arithmetic."""
+    u_lo, u_hi, v_lo, v_hi = u.min(axis=1), u.max(axis=1), v.min(axis=1), v.max(axis=1)
+    scale = np.maximum(np.maximum(np.abs(u_lo), np.abs(u_hi)), np.maximum(np.abs(v_lo), np.abs(v_hi)))
+    pad = margin + 1e-6 * (margin + scale + reach)
+    far = (x < (u_lo - pad)[row]) | (x > (u_hi + pad)[row]) | (y < (v_lo - pad)[row]) | (y > (v_hi + pad)[row])
+    return ~far  # NaN anywhere: near (the edge tests decide, as they always did)
+
+
 def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     """Section 3's prediction checked at well-spread points of each triangle:
     (wrong (P,) int: tests that disagree, tests (P,)). ``kp`` (P,): points
@@ -237,20 +302,22 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     points and periodic occluders (slats aliasing VS's regular probes)."""
     dom = ld.domains
     p = len(ld.pair_point)
-    wrong = np.zeros(p, np.int64)
-    tests = np.zeros(p, np.int64)
     rows = np.flatnonzero(kp > 0)
     if not rows.size:
-        return wrong, tests
-    L = int(kp[rows].max())
-    lat = _lattice(L)
+        return np.zeros(p, np.int64), np.zeros(p, np.int64)
+    # Most rows use a few of the VALIDATION_POINTS points: every per-point
+    # array holds only the used entries (row er[e], point ej[e]).
+    kr = kp[rows]
+    er, ej, first = _used_entries(kr)
+    lat = _lattice(int(kr.max()))
     pp = ld.pair_point[rows]
-    q = query[pp][:, None]
-    slot = ld.pair_slot[rows][:, None]
-    du = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 0)
-    dv = rng.uniform(seed, q, slot, -1, int(rng.Stream.SUBDIVISION), 1)
-    s = (lat[None, :, 0] + du) % 1.0  # (R, L); the first k(p) are used
-    t = (lat[None, :, 1] + dv) % 1.0
+    q = query[pp]
+    slot = ld.pair_slot[rows]
+    key = rng.hash_keys(seed, q, slot, -1, int(rng.Stream.SUBDIVISION))  # the two shifts' common keys, hashed once
+    du = rng.uniform_after(key, 0)[er]
+    dv = rng.uniform_after(key, 1)[er]
+    s = (lat[ej, 0] + du) % 1.0
+    t = (lat[ej, 1] + dv) % 1.0
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
     tri = dom.triangles[rows]
@@ -263,42 +330,54 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     e2 = np.cross(nrm_u, e1)
     bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
     bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
-    xu = s * bu[:, None] + t * cu[:, None]
-    xv = s * bv[:, None] + t * cv[:, None]
-    use = np.arange(L)[None, :] < kp[rows][:, None]
-    weight = np.repeat(dom.base_visible[rows][:, None].astype(np.int64), L, axis=1)
-    margin2 = (VALIDATION_MARGIN * size) ** 2
+    xu = s * bu[er] + t * cu[er]
+    xv = s * bv[er] + t * cv[er]
+    use = np.ones(er.size, bool)
+    weight = dom.base_visible[rows].astype(np.int64)[er]
+    margin = VALIDATION_MARGIN * size
+    margin2 = margin ** 2
     sign = np.where(dom.minority_visible[rows], 1, -1)
+    reach = 2.0 * np.maximum(np.maximum(np.abs(bu), np.abs(cu)), np.maximum(np.abs(bv), np.abs(cv)))  # >= |xu| + |xv|
     for sl in range(2):
         cnt = dom.minority_counts[rows, sl]
-        # Rows grouped by their polygon's vertex count: every array is
-        # (rows, points, edges) with no padding edges.
+        # Rows grouped by their polygon's vertex count (no padding edges):
+        # the edges are set up per row, then gathered for the entries still
+        # in use that are near the polygon, a block at a time.
         for k in np.unique(cnt[cnt >= 3]):
             rb = np.flatnonzero(cnt == k)
             poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
-            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])[:, None, :]  # (Rb, 1, k): edge e -> e+1, the last wraps to 0
-            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])[:, None, :]
-            u1, v1 = np.roll(u0, -1, axis=2), np.roll(v0, -1, axis=2)
-            X, Y = xu[rb][:, :, None], xv[rb][:, :, None]
-            du_, dv_ = u1 - u0, v1 - v0
-            left = du_ * (Y - v0) - (X - u0) * dv_
-            wind = (((v0 <= Y) & (Y < v1) & (left > 0)).sum(axis=2)
-                    - ((v1 <= Y) & (Y < v0) & (left < 0)).sum(axis=2))
-            dd = du_ * du_ + dv_ * dv_
-            h = np.clip(((X - u0) * du_ + (Y - v0) * dv_) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-            ex, ey = X - u0 - h * du_, Y - v0 - h * dv_
-            d2 = (ex * ex + ey * ey).min(axis=2)
-            weight[rb] += sign[rb, None] * wind
-            use[rb] &= d2 > margin2[rb, None]
+            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])  # (Rb, k): edge e -> e+1, the last wraps to 0
+            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])
+            ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
+            eb = first[rb][ix] + j
+            near = use[eb] & _near_box(xu[eb], xv[eb], u0, v0, ix, margin[rb], reach[rb])  # ... in use, near
+            ix, eb = ix[near], eb[near]
+            edges = [np.ascontiguousarray(z.T) for z in (u0, v0, np.roll(u0, -1, axis=1), np.roll(v0, -1, axis=1))]
+            for b0 in range(0, eb.size, VALIDATION_BLOCK):
+                ib, e_b = ix[b0:b0 + VALIDATION_BLOCK], eb[b0:b0 + VALIDATION_BLOCK]
+                wind, d2 = _winding_and_distance(xu[e_b], xv[e_b], *(z[:, ib] for z in edges))
+                rows_b = er[e_b]
+                weight[e_b] += sign[rows_b] * wind
+                use[e_b] = d2 > margin2[rows_b]
     # The predicted domain counts each point weight times (0 or 1 when the
     # prediction is a valid domain): it expects visibility where weight > 0.
-    rr, ll = np.nonzero(use)
-    if rr.size:
-        x = a[rr] + s[rr, ll, None] * (b - a)[rr] + t[rr, ll, None] * (c - a)[rr]
-        seen = ~visibility.occluded(points[pp[rr]], x)
-        np.add.at(wrong, rows[rr], seen != (weight[rr, ll] > 0))
-        np.add.at(tests, rows[rr], 1)
-    return wrong, tests
+    e = np.flatnonzero(use)
+    if not e.size:
+        return np.zeros(p, np.int64), np.zeros(p, np.int64)
+    r = er[e]
+    x = np.empty((e.size, 3))
+    for j in range(3):  # per coordinate: contiguous operands, the same sums
+        x[:, j] = (a[:, j][r] + s[e] * (b - a)[:, j][r]) + t[e] * (c - a)[:, j][r]
+    seen = ~visibility.occluded(points[pp[r]], x)
+    bad = seen != (weight[e] > 0)
+    return (np.bincount(rows[r[bad]], minlength=p).astype(np.int64),
+            np.bincount(rows[r], minlength=p).astype(np.int64))
+
+
+def _pair_sum(index, counts, size):
+    """Integer ``counts`` summed per ``index`` (np.add.at's answer; bincount
+    is many times faster, exact for counts below 2**53)."""
+    return np.bincount(index, weights=counts, minlength=size).astype(np.int64)
 
 
 def _neighbour_any(prev, flag):
@@ -306,8 +385,9 @@ def _neighbour_any(prev, flag):
     (``prev`` links the sweep order; -1 starts a row)."""
     out = np.zeros_like(flag)
     has = np.flatnonzero(prev >= 0)
-    np.logical_or.at(out, has, flag[prev[has]])
-    np.logical_or.at(out, prev[has], flag[has])
+    out[has] = flag[prev[has]]  # each point has one predecessor
+    r, c = np.nonzero(flag[has])
+    out[prev[has][r], c] = True  # a predecessor may have several successors: set, never accumulate
     return out
 
 
@@ -332,27 +412,33 @@ def _fallback(points, normals, light, faces_of, visibility, query, seed, grid=FA
     P = polys[faces_of]  # (M, K, 3)
     cell = np.arange(g * g)
     ci, cj = cell // g, cell % g
+    key = rng.hash_keys(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED))  # common to every draw
+    # Per coordinate, (M, samples) arrays: contiguous operands. The dot
+    # products sum as np.einsum does over a length-3 axis, (p0 + p2) + p1.
+    pc = [points[:, j, None] for j in range(3)]
+    nr = [normals[:, j, None] for j in range(3)]
+    ne = [light.normals[faces_of][:, j, None] for j in range(3)]
     for t in range(1, k_max - 1):
         ok = t + 1 < kf[faces_of]
         a, b, c = P[:, 0], P[:, t], P[:, t + 1]
         step = (t - 1) * g * g + cell
-        ju = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None])
-        jv = rng.uniform(seed, query[:, None], faces_of[:, None], 0, int(rng.Stream.STRATIFIED), 2 * step[None] + 1)
+        ju = rng.uniform_after(key, 2 * step[None])
+        jv = rng.uniform_after(key, 2 * step[None] + 1)
         su = np.sqrt((ci[None] + ju) / g)
         v = (cj[None] + jv) / g
-        x = ((1 - su)[..., None] * a[:, None] + (su * (1 - v))[..., None] * b[:, None]
-             + (su * v)[..., None] * c[:, None])
-        r = x - points[:, None]
-        r2 = np.einsum("mbj,mbj->mb", r, r)
-        cos_r = np.maximum(np.einsum("mbj,mj->mb", r, normals), 0.0)
-        cos_e = np.abs(np.einsum("mbj,mj->mb", r, light.normals[faces_of]))
+        wa, wb, wc = 1 - su, su * (1 - v), su * v
+        x = [(wa * a[:, j, None] + wb * b[:, j, None]) + wc * c[:, j, None] for j in range(3)]
+        r = [x[j] - pc[j] for j in range(3)]
+        r2 = (r[0] * r[0] + r[2] * r[2]) + r[1] * r[1]
+        cos_r = np.maximum((r[0] * nr[0] + r[2] * nr[2]) + r[1] * nr[1], 0.0)
+        cos_e = np.abs((r[0] * ne[0] + r[2] * ne[2]) + r[1] * ne[1])
         area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
         w = cos_r * cos_e / np.maximum(r2, 1e-300) ** 2 * (area * ok)[:, None]
         need = w > 0
         vis = np.ones(w.shape, bool)
         rr, cc = np.nonzero(need)
         if rr.size:
-            vis[rr, cc] = ~visibility.occluded(points[rr], x[rr, cc])
+            vis[rr, cc] = ~visibility.occluded(points[rr], np.stack([z[rr, cc] for z in x], axis=1))
         tests += need.sum(axis=1)
         num += (w * vis).sum(axis=1)
         den += w.sum(axis=1)
@@ -411,7 +497,10 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     tests += ld.tests
     dom = ld.domains
     f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
-    np.add.at(sh, (ld.pair_point, ld.pair_face), f_pair)
+    # Summed per (point, face) in pair order, as np.add.at would: the pairs
+    # lie on run entries, where ``sh`` is still 0.
+    pair_flat = ld.pair_point * n_faces + ld.pair_face
+    sh.reshape(-1)[pair_flat] = np.bincount(pair_flat, weights=f_pair, minlength=n * n_faces)[pair_flat]
     sh = np.clip(sh, 0.0, un)
     if settings.max_depth <= 0:
         return FaceShading(un, sh, tests, flags, ld, counts)
@@ -432,16 +521,13 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
     last = depth >= settings.max_depth
     kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None)
     wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, kp)
-    np.add.at(tests, ld.pair_point, v_tests)
-    key = (ld.pair_point, ld.pair_face)
-    f_wrong = np.zeros((n, n_faces), np.int64)
-    f_checked = np.zeros((n, n_faces), np.int64)
+    tests += _pair_sum(ld.pair_point, v_tests, n)
+    f_wrong = _pair_sum(pair_flat, wrong, n * n_faces).reshape(n, n_faces)
+    f_checked = _pair_sum(pair_flat, v_tests, n * n_faces).reshape(n, n_faces)
     f_disc = np.zeros((n, n_faces), bool)
     f_blind = np.zeros((n, n_faces), bool)
-    np.add.at(f_wrong, key, wrong)
-    np.add.at(f_checked, key, v_tests)
-    np.logical_or.at(f_disc, key, disc)
-    np.logical_or.at(f_blind, key, blind)
+    f_disc.reshape(-1)[pair_flat[disc]] = True
+    f_blind.reshape(-1)[pair_flat[blind]] = True
     f_bad = (f_wrong > 0) & run
     if NEIGHBOUR_EVIDENCE:
         # A face that failed at the point before or after this one in the
