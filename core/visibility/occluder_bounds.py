@@ -59,6 +59,54 @@ _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
 
 
+# numpy's reductions (np.all, np.any, max, min, sum) over an axis of a few
+# entries cost about ten times an elementwise operation per entry; the
+# tests below reduce over such axes (3 coordinates or vertices, K planes),
+# so they chain elementwise operations over the axis's slices instead. Each
+# gives exactly the reduction's answer (max and min are exact; ``_norm3``
+# adds in numpy's order).
+def _slices(a, axis):
+    pre = (slice(None),) * (axis % a.ndim)
+    return [a[pre + (i,)] for i in range(a.shape[axis])]
+
+
+def _all(b, axis=-1):
+    s = _slices(b, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = out & x
+    return out
+
+
+def _any(b, axis=-1):
+    s = _slices(b, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = out | x
+    return out
+
+
+def _max(a, axis=-1):
+    s = _slices(a, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = np.maximum(out, x)
+    return out
+
+
+def _min(a, axis=-1):
+    s = _slices(a, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = np.minimum(out, x)
+    return out
+
+
+def _norm3(v):
+    """``np.linalg.norm(v, axis=-1)`` for 3-vectors, summed in its order."""
+    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+
+
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
@@ -281,13 +329,17 @@ class OccluderBounds:
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
                 ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
-                # Bounding spheres first, the frustum's planes broadcast over
-                # the leaf's triangles; the exact test on what is left.
-                near = fr.spheres_maybe(ps, self.leaf_centre[bs], self.leaf_radius[bs]) & self.leaf_real[bs]
-                m, slot = np.nonzero(near)
-                ps = ps[m]
-                hit = fr.triangle_meets(ps, self.leaf_corners[bs[m], slot])
-                out[ps[hit]] = True
+                # The frustum's planes against every vertex of the leaf at
+                # once (a vertex inside settles the frustum); the remaining
+                # axes only for the triangles no plane separated, of the
+                # frusta still unsettled.
+                corners = self.leaf_corners[bs]
+                inside, undecided = fr.vertices_meet(ps, corners)
+                out[ps[inside.any(axis=1)]] = True
+                m, slot = np.nonzero(undecided & self.leaf_real[bs])
+                m, slot = m[~out[ps[m]]], slot[~out[ps[m]]]
+                q = ps[m]
+                out[q[fr.axes_meet(q, corners[m, slot])]] = True
         return out
 
     def _walk(self, fr, pi):
@@ -358,6 +410,7 @@ class _Frusta:
         self.abs_side = np.abs(self.side)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
+        self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
         self.apex_c = self.apex_h = self.apex_frame = None  # the apex points' oriented box (``hug``)
@@ -392,7 +445,7 @@ class _Frusta:
     def box_maybe(self, pi, lo, hi) -> np.ndarray:
         """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
         polygon's plane and the side planes (a subset: conservative)."""
-        keep = np.all((self.lo[pi] <= hi) & (self.hi[pi] >= lo), axis=1)
+        keep = _all((self.lo[pi] <= hi) & (self.hi[pi] >= lo))
         idx = np.flatnonzero(keep)
         if idx.size:
             q = pi[idx]
@@ -402,8 +455,11 @@ class _Frusta:
             br = np.einsum("ij,ij->i", h, np.abs(nrm))
             ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
             side = self.side[q]
-            box_min = (np.matmul(side, c[:, :, None]) - np.matmul(self.abs_side[q], h[:, :, None]))[..., 0]
-            ok &= ~np.any(box_min > self.top[q], axis=1)
+            # Row vector times the transposed planes: the same sums as planes
+            # times a column, faster.
+            box_min = (np.matmul(c[:, None], side.transpose(0, 2, 1))
+                       - np.matmul(h[:, None], self.abs_side[q].transpose(0, 2, 1)))[:, 0]
+            ok &= ~_any(box_min > self.top[q])
             keep[idx] = ok
         return keep
 
@@ -416,7 +472,7 @@ class _Frusta:
         br = r * self.nrm_len[pi][:, None]
         keep = (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
         d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
-        return keep & ~np.any(d > self.top[pi][:, None, :], axis=2)
+        return keep & ~_any(d > self.top[pi][:, None, :])
 
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
         """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
@@ -445,43 +501,77 @@ class _Frusta:
         cross products of every frustum edge with every triangle edge. Cheap
         axes first (and a triangle vertex inside the frustum settles a pair
         at once); each stage runs only on what the last left undecided."""
-        keep = np.zeros(len(pi), bool)
-        tc = np.einsum("mvj,mj->mv", tri, self.nrm[pi])
-        in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
-        alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
-        q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
-        below = np.matmul(self.side[q], t.transpose(0, 2, 1)) <= self.top[q][:, :, None]  # (M, K, 3)
-        # A vertex inside the frustum settles the pair (most pairs in shadow).
-        inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
-        keep[alive[inside]] = True
-        ok = ~inside & ~np.any(~np.any(below, axis=2), axis=1)
-        alive, q, t = alive[ok], q[ok], t[ok]
+        inside, undecided = self.vertices_meet(pi, tri[:, None])
+        keep = inside[:, 0]
+        alive = np.flatnonzero(undecided[:, 0])
+        keep[alive[self.axes_meet(pi[alive], tri[alive])]] = True
+        return keep
+
+    def vertices_meet(self, pi, corners):
+        """(inside, undecided), (M, L) bool each, for the L triangles
+        corners[m] (L, 3, 3) against frustum pi[m]: the frustum's face
+        normals (the polygon's plane, the side planes) projected on every
+        vertex in one product. ``inside``: a vertex lies in the frustum
+        (the pair meets); ``undecided``: no face normal separates the
+        triangle and no vertex is inside (``axes_meet`` decides)."""
+        m, n_tri = corners.shape[:2]
+        v = corners.reshape(m, 3 * n_tri, 3)
+        tc = np.einsum("mvj,mj->mv", v, self.nrm[pi]).reshape(m, n_tri, 3)
+        s_lo, s_hi = self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
+        in_slab = (tc >= s_lo[..., None]) & (tc <= s_hi[..., None])  # (M, L, 3)
+        slab_ok = (_max(tc) >= s_lo) & (_min(tc) <= s_hi)
+        below = np.matmul(v, self.side[pi].transpose(0, 2, 1)).reshape(m, n_tri, 3, -1)
+        below = below <= self.top[pi][:, None, None, :]  # (M, L, 3, K)
+        inside = _any(_all(below) & in_slab)
+        undecided = slab_ok & ~inside & _all(_any(below, axis=2))
+        return inside, undecided
+
+    def axes_meet(self, q, t) -> np.ndarray:
+        """(M,) bool: does triangle t[m] meet frustum q[m], given that no
+        face normal of the frustum separates them (``vertices_meet``)? The
+        rest of the complete test: the triangle's plane, then the edge x
+        edge axes."""
+        keep = np.zeros(len(q), bool)
+        alive = np.arange(len(q))
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         off = np.einsum("mj,mj->m", t[:, 0], tn)
         d = np.einsum("mvj,mj->mv", self.verts[q], tn) - off[:, None]
-        tn_len = np.linalg.norm(tn, axis=1)
+        tn_len = _norm3(tn)
         eps = 1e-9 * tn_len * self.scale[q]
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
-        d_min = np.minimum(d[:, 1:].min(axis=1), a_lo)
-        d_max = np.maximum(d[:, 1:].max(axis=1), a_hi)
+        d_min = np.minimum(_min(d[:, 1:]), a_lo)
+        d_max = np.maximum(_max(d[:, 1:]), a_hi)
         ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
-        if alive.size:
-            # Edge x edge axes (2K frustum edges x 3 triangle edges).
-            te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
-            fe = self.edges[q][:, :, None]  # (M, 2K, 1, 3)
-            ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
-                           fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
-                           fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
-            fp = np.matmul(ax, self.verts[q].transpose(0, 2, 1))  # (M, 6K, K + 1)
-            tp = np.matmul(ax, t.transpose(0, 2, 1))  # (M, 6K, 3)
-            ax_len = np.linalg.norm(ax, axis=2)
-            eps = 1e-9 * ax_len * self.scale[q][:, None]
-            a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
-            f_max = np.maximum(fp[..., 1:].max(axis=2), a_hi)
-            f_min = np.minimum(fp[..., 1:].min(axis=2), a_lo)
-            sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
-            keep[alive[~np.any(sep, axis=1)]] = True
+        # Edge x edge axes (2K frustum edges x 3 triangle edges): the apex's
+        # edges first (they separate nearly every pair that is separated),
+        # the polygon's edges only for what they leave.
+        k = self.side.shape[1]
+        for edges in (slice(0, k), slice(k, 2 * k)):
+            if not alive.size:
+                break
+            ok = ~self._edges_separate(q, t, self.edges[q][:, edges])
+            alive, q, t = alive[ok], q[ok], t[ok]
+        keep[alive] = True
         return keep
 
+    def _edges_separate(self, q, t, fe) -> np.ndarray:
+        """(M,) bool: does an axis fe[m, i] x (a triangle t[m] edge)
+        separate frustum q[m] from the triangle (fe (M, E, 3) frustum
+        edges)? Round-off errs towards "no"."""
+        te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
+        fe = fe[:, :, None]  # (M, E, 1, 3)
+        ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
+                       fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
+                       fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
+        # Contiguous right-hand factors: the same products, faster.
+        fp = np.matmul(ax, self.verts_t[q])  # (M, 3E, K + 1)
+        tp = np.matmul(ax, np.ascontiguousarray(t.transpose(0, 2, 1)))  # (M, 3E, 3)
+        ax_len = _norm3(ax)
+        eps = 1e-9 * ax_len * self.scale[q][:, None]
+        a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
+        f_max = np.maximum(_max(fp[..., 1:]), a_hi)
+        f_min = np.minimum(_min(fp[..., 1:]), a_lo)
+        sep = (f_max < _min(tp) - eps) | (_max(tp) < f_min - eps)
+        return np.any(sep, axis=1)
