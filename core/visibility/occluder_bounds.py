@@ -57,6 +57,7 @@ _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / thi
 # Fig. 7 floor's 2.3 k triangles: 1 024 and 256 leaves).
 _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
+_FAN = 4  # children per box of the hierarchy
 
 
 # numpy's reductions (np.all, np.any, max, min, sum) over an axis of a few
@@ -194,19 +195,30 @@ class OccluderBounds:
         self._build_levels()
 
     def _build_levels(self):
-        """A box hierarchy over the leaves, bottom-up by pairing neighbours
-        (neighbours in the median split's order are near in space).
-        ``levels`` runs from the root down to the leaves; each entry is
-        (lo, hi, child_start, child_count), children indexing the next level
-        (None for the leaves)."""
+        """A box hierarchy over the leaves, bottom-up by grouping ``_FAN``
+        neighbours (neighbours in the median split's order are near in
+        space). ``levels`` runs from the root down to the leaves; each entry
+        is (lo, hi, child_start, child_count), children indexing the next
+        level (None for the leaves). ``_fans``, for the walk, holds per
+        level above each node's children's boxes at once (padded by
+        repeating the last child, ``valid`` False there), starting from a
+        node above the root whose one child is the root."""
         levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
-        while len(levels[-1][0]) > 1:
+        fans = []
+        while True:
             lo, hi = levels[-1][0], levels[-1][1]
-            start = np.arange(0, len(lo), 2)
-            count = np.minimum(2, len(lo) - start)
-            last = start + count - 1
-            levels.append((np.minimum(lo[start], lo[last]), np.maximum(hi[start], hi[last]), start, count))
+            n = len(lo)
+            width = _FAN if n > 1 else 1
+            start = np.arange(0, n, width)
+            slot = start[:, None] + np.arange(width)
+            child = np.minimum(slot, n - 1)
+            c_lo, c_hi = lo[child], hi[child]
+            fans.append((child, slot < n, c_lo, c_hi, 0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)))
+            if n == 1:
+                break
+            levels.append((c_lo.min(axis=1), c_hi.max(axis=1), start, np.minimum(width, n - start)))
         self.levels = levels[::-1]
+        self._fans = fans[::-1]
 
     @property
     def params(self) -> dict:
@@ -294,7 +306,7 @@ class OccluderBounds:
                 out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], poly, triangles)
             return out
         fr = _Frusta(points, polys, self.segment_epsilon)
-        pi, bi = self._walk(fr, np.arange(n))
+        pi, bi = self._walk(fr, np.arange(n), slab=not triangles)
         if not pi.size:
             return out
         if not triangles:
@@ -342,24 +354,19 @@ class OccluderBounds:
                 out[q[fr.axes_meet(q, corners[m, slot])]] = True
         return out
 
-    def _walk(self, fr, pi):
+    def _walk(self, fr, pi, slab: bool = False):
         """(point, leaf) pairs no box of the hierarchy separates: the walk
         from the root, a pair expanding into the box's children while no
-        frustum axis separates them."""
+        frustum axis separates them, all children of a box tested at once.
+        ``slab``: test the polygon's plane too (see ``boxes_maybe``)."""
         bi = np.zeros(len(pi), dtype=np.int64)
-        for lo, hi, child_start, child_count in self.levels:
-            keep = fr.box_maybe(pi, lo[bi], hi[bi])
-            pi, bi = pi[keep], bi[keep]
+        for child, valid, lo, hi, c, h in self._fans:
+            keep = fr.boxes_maybe(pi, lo[bi], hi[bi], c[bi], h[bi], slab) & valid[bi]
+            m, g = np.nonzero(keep)
+            pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
                 break
-            if child_start is not None:  # expand each surviving box into its children
-                num = child_count[bi]
-                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
-                bi = np.repeat(child_start[bi], num) + offset
-                pi = np.repeat(pi, num)
         return pi, bi
-
-
 
 
 class _Frusta:
@@ -442,26 +449,23 @@ class _Frusta:
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
         self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
 
-    def box_maybe(self, pi, lo, hi) -> np.ndarray:
-        """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
-        polygon's plane and the side planes (a subset: conservative)."""
-        keep = _all((self.lo[pi] <= hi) & (self.hi[pi] >= lo))
-        idx = np.flatnonzero(keep)
-        if idx.size:
-            q = pi[idx]
-            c, h = 0.5 * (lo[idx] + hi[idx]), 0.5 * (hi[idx] - lo[idx])
-            nrm = self.nrm[q]
-            bc = np.einsum("ij,ij->i", c, nrm)
-            br = np.einsum("ij,ij->i", h, np.abs(nrm))
-            ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
-            side = self.side[q]
-            # Row vector times the transposed planes: the same sums as planes
-            # times a column, faster.
-            box_min = (np.matmul(c[:, None], side.transpose(0, 2, 1))
-                       - np.matmul(h[:, None], self.abs_side[q].transpose(0, 2, 1)))[:, 0]
-            ok &= ~_any(box_min > self.top[q])
-            keep[idx] = ok
-        return keep
+    def boxes_maybe(self, pi, lo, hi, c, h, slab: bool = False) -> np.ndarray:
+        """(M, G) bool: may box [lo[m, g], hi[m, g]] (centre c, half
+        extent h) meet frustum pi[m]? Axes x, y, z and the side planes (a
+        subset: conservative), the frustum's planes broadcast over its G
+        boxes. ``slab``: also the polygon's plane, which rarely separates a
+        box the others do not; a triangle the boxes pass still gets it
+        (``vertices_meet``), so it only matters for the boxes' own answer
+        (``frustum_maybe(..., triangles=False)``)."""
+        keep = _all((self.lo[pi][:, None] <= hi) & (self.hi[pi][:, None] >= lo))
+        if slab:
+            nrm = self.nrm[pi]
+            bc = np.einsum("mgj,mj->mg", c, nrm)
+            br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
+            keep &= (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
+        box_min = (np.matmul(c, self.side[pi].transpose(0, 2, 1))
+                   - np.matmul(h, self.abs_side[pi].transpose(0, 2, 1)))  # (M, G, K)
+        return keep & ~_any(box_min > self.top[pi][:, None])
 
     def spheres_maybe(self, pi, c, r) -> np.ndarray:
         """(M, L) bool: may the ball (c[m, l], r[m, l]) meet frustum pi[m]?
