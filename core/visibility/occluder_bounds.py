@@ -151,6 +151,8 @@ class OccluderBounds:
             self.leaf_real = np.zeros((0, 1), dtype=bool)
             self.leaf_corners = np.zeros((0, 1, 3, 3))
             self.leaf_centre, self.leaf_radius = np.zeros((0, 1, 3)), np.zeros((0, 1))
+            self.leaf_vert, self.leaf_vid = np.zeros((0, 1, 3)), np.zeros((0, 1, 3), dtype=np.int64)
+            self.leaf_vert_t = np.zeros((0, 3, 1))
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
@@ -187,12 +189,29 @@ class OccluderBounds:
         self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
         self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
         self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
+        self._leaf_vertex_tables(tris[self.leaf_tri], verts)
         lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
         hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
         p = pad * max(extent, 1e-12)
         self.lo, self.hi = lo - p, hi + p
         self._build_levels()
+
+    def _leaf_vertex_tables(self, ids, verts):
+        """``leaf_vert`` (B, U, 3): each leaf's distinct vertices (padded by
+        repeating its last), ``leaf_vid`` (B, L, 3): its triangles' corners
+        as indices into them. Neighbouring triangles share vertices (a
+        leaf's 3 L corners are about 2.5x its distinct vertices), so the
+        frustum's planes are evaluated once per vertex (``vertices_meet``)."""
+        n_leaves = len(ids)
+        key = np.arange(n_leaves)[:, None] * len(verts) + ids.reshape(n_leaves, -1)
+        uniq, inv = np.unique(key, return_inverse=True)
+        first = np.searchsorted(uniq // len(verts), np.arange(n_leaves))
+        count = np.diff(np.r_[first, len(uniq)])
+        slot = first[:, None] + np.minimum(np.arange(count.max()), count[:, None] - 1)
+        self.leaf_vert = verts[uniq[slot] % len(verts)]  # (B, U, 3)
+        self.leaf_vert_t = np.ascontiguousarray(self.leaf_vert.transpose(0, 2, 1))  # (B, 3, U)
+        self.leaf_vid = (inv.reshape(n_leaves, -1) - first[:, None]).reshape(ids.shape)  # (B, L, 3)
 
     def _build_levels(self):
         """A box hierarchy over the leaves, bottom-up by grouping ``_FAN``
@@ -345,13 +364,14 @@ class OccluderBounds:
                 # once (a vertex inside settles the frustum); the remaining
                 # axes only for the triangles no plane separated, of the
                 # frusta still unsettled.
-                corners = self.leaf_corners[bs]
-                inside, undecided = fr.vertices_meet(ps, corners)
+                vert, vid = self.leaf_vert[bs], self.leaf_vid[bs]
+                inside, undecided = fr.vertices_meet(ps, vert, self.leaf_vert_t[bs], vid)
                 out[ps[inside.any(axis=1)]] = True
                 m, slot = np.nonzero(undecided & self.leaf_real[bs])
-                m, slot = m[~out[ps[m]]], slot[~out[ps[m]]]
+                live = ~out[ps[m]]
+                m, slot = m[live], slot[live]
                 q = ps[m]
-                out[q[fr.axes_meet(q, corners[m, slot])]] = True
+                out[q[fr.axes_meet(q, vert[m[:, None], vid[m, slot]])]] = True
         return out
 
     def _walk(self, fr, pi, slab: bool = False):
@@ -467,17 +487,6 @@ class _Frusta:
                    - np.matmul(h, self.abs_side[pi].transpose(0, 2, 1)))  # (M, G, K)
         return keep & ~_any(box_min > self.top[pi][:, None])
 
-    def spheres_maybe(self, pi, c, r) -> np.ndarray:
-        """(M, L) bool: may the ball (c[m, l], r[m, l]) meet frustum pi[m]?
-        The polygon's plane and the side planes (conservative), gathered
-        once per frustum and broadcast over its L balls (a leaf's
-        triangles)."""
-        bc = np.einsum("mlj,mj->ml", c, self.nrm[pi])
-        br = r * self.nrm_len[pi][:, None]
-        keep = (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
-        d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
-        return keep & ~_any(d > self.top[pi][:, None, :])
-
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
         """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
         q, less ``off``: f0 (its centre's) widened by the ball, clipped to
@@ -498,37 +507,45 @@ class _Frusta:
             lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
         return lo, hi
 
-    def triangle_meets(self, pi, tri) -> np.ndarray:
-        """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
-        complete separating-axis test for two convex polytopes: the face
-        normals of both (polygon plane, side planes, triangle plane) and the
-        cross products of every frustum edge with every triangle edge. Cheap
-        axes first (and a triangle vertex inside the frustum settles a pair
-        at once); each stage runs only on what the last left undecided."""
-        inside, undecided = self.vertices_meet(pi, tri[:, None])
-        keep = inside[:, 0]
-        alive = np.flatnonzero(undecided[:, 0])
-        keep[alive[self.axes_meet(pi[alive], tri[alive])]] = True
-        return keep
-
-    def vertices_meet(self, pi, corners):
-        """(inside, undecided), (M, L) bool each, for the L triangles
-        corners[m] (L, 3, 3) against frustum pi[m]: the frustum's face
-        normals (the polygon's plane, the side planes) projected on every
-        vertex in one product. ``inside``: a vertex lies in the frustum
-        (the pair meets); ``undecided``: no face normal separates the
-        triangle and no vertex is inside (``axes_meet`` decides)."""
-        m, n_tri = corners.shape[:2]
-        v = corners.reshape(m, 3 * n_tri, 3)
-        tc = np.einsum("mvj,mj->mv", v, self.nrm[pi]).reshape(m, n_tri, 3)
-        s_lo, s_hi = self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
-        in_slab = (tc >= s_lo[..., None]) & (tc <= s_hi[..., None])  # (M, L, 3)
-        slab_ok = (_max(tc) >= s_lo) & (_min(tc) <= s_hi)
-        below = np.matmul(v, self.side[pi].transpose(0, 2, 1)).reshape(m, n_tri, 3, -1)
-        below = below <= self.top[pi][:, None, None, :]  # (M, L, 3, K)
-        inside = _any(_all(below) & in_slab)
-        undecided = slab_ok & ~inside & _all(_any(below, axis=2))
-        return inside, undecided
+    def vertices_meet(self, pi, vert, vert_t, vid):
+        """(inside, undecided), (M, L) bool each, for the L triangles with
+        corners vert[m, vid[m, l]] ((M, U, 3) vertices, ``vert_t`` the same
+        as (M, 3, U), (M, L, 3) indices) against frustum pi[m]: the
+        frustum's face normals (the K side planes, the polygon's plane on
+        both sides) tested once per vertex. ``inside``: a corner lies in
+        the frustum (the pair meets); ``undecided``: no face normal
+        separates the triangle and no corner is inside (``axes_meet``
+        decides). Each vertex's outside half-spaces are bits of an integer,
+        so a triangle's three corners combine by bitwise and: a face normal
+        separates it where all three are outside one."""
+        m, u = vert.shape[:2]
+        k = self.side.shape[1]
+        val = np.matmul(self.side[pi], vert_t)  # (M, K, U)
+        tc = np.einsum("mvj,mj->mv", vert, self.nrm[pi])
+        top, s_lo, s_hi = self.top[pi], self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
+        within = np.empty((m, u), bool)
+        flat = vid + (u * np.arange(m))[:, None, None]  # (M, L, 3) into the (M * U) vertices
+        inside_v = separated = None
+        for w0 in range(0, k + 2, 64):  # 64 half-spaces a word
+            n_bits = min(64, k + 2 - w0)
+            word = np.dtype(f"uint{max(8, 1 << (n_bits - 1).bit_length())}")
+            mask = np.zeros((m, u), word)
+            for i in range(w0, w0 + n_bits):
+                if i < k:
+                    np.less_equal(val[:, i], top[:, i, None], out=within)
+                elif i == k:
+                    np.less_equal(tc, s_hi, out=within)
+                else:
+                    np.greater_equal(tc, s_lo, out=within)
+                mask |= within.view(np.uint8).astype(word, copy=False) << word.type(i - w0)
+            mask ^= word.type((1 << n_bits) - 1)  # set bits: outside that half-space
+            c = mask.reshape(-1)[flat]
+            zero = c == 0
+            common = (c[..., 0] & c[..., 1] & c[..., 2]) != 0
+            inside_v = zero if inside_v is None else inside_v & zero
+            separated = common if separated is None else separated | common
+        inside = inside_v[..., 0] | inside_v[..., 1] | inside_v[..., 2]
+        return inside, ~inside & ~separated
 
     def axes_meet(self, q, t) -> np.ndarray:
         """(M,) bool: does triangle t[m] meet frustum q[m], given that no
