@@ -18,7 +18,7 @@ def test_frustum_test_is_conservative_against_segment_sampling():
     rng = np.random.default_rng(7)
     v, t = _random_boxes(rng)
     vis, _ = make_visibility(v, t, "embree")
-    for max_leaves in (1, 16, 256):
+    for max_leaves in (1, 8, 16, 256, 512):  # 8, 512: boxes with fewer children than the hierarchy's fan
         ob = OccluderBounds(v, t, max_leaves=max_leaves)
         n = 300
         pts = rng.uniform(-1.5, 1.5, (n, 3))
@@ -122,6 +122,33 @@ def test_triangle_level_test_is_exact_against_clipping():
         near_misses += int(np.count_nonzero(boxes & ~ref))
     assert disagree == 0
     assert near_misses > 50  # the boxes alone would have said "maybe" there
+
+
+def test_many_sided_polygons_are_exact_against_clipping():
+    # A light face of many vertices: its side planes and the polygon's
+    # plane are more half-spaces than one 64-bit word of the vertex test
+    # holds (K = 70), or one word past a byte (K = 16).
+    rng = np.random.default_rng(12)
+    for k in (16, 70):
+        ang = 2 * np.pi * np.arange(k) / k
+        counts = np.zeros(2, int)
+        for trial in range(12):
+            tri = rng.uniform(-0.5, 0.5, (3, 3))
+            ob = OccluderBounds(tri, np.array([[0, 1, 2]]))
+            n = 40
+            pts = rng.uniform(-1.5, 1.5, (n, 3))
+            c = rng.uniform(-1.0, 1.0, (n, 3))
+            a1 = rng.normal(size=(n, 3))
+            a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
+            a2 = np.cross(a1, rng.normal(size=(n, 3)))
+            a2 /= np.linalg.norm(a2, axis=1, keepdims=True)
+            rad = rng.uniform(0.1, 0.8, (n, 1, 1))
+            poly = c[:, None] + rad * (np.cos(ang)[None, :, None] * a1[:, None] + np.sin(ang)[None, :, None] * a2[:, None])
+            exact = ob.frustum_maybe(pts, poly)
+            ref = np.array([_clip_meets(pts[i], poly[i], tri) for i in range(n)])
+            assert np.array_equal(exact, ref), k
+            counts += np.bincount(ref.astype(int), minlength=2)
+        assert counts.min() > 20  # both answers, often
 
 
 def test_a_glowing_mesh_never_blocks_its_own_frustum():
