@@ -15,26 +15,31 @@ Bounds: the occluder triangles are clustered by a fixed-depth median split
 of their centroids along the longest axis (numpy only) into at most
 ``max_leaves`` leaves (default: about ``_TRIANGLES_PER_LEAF`` triangles a
 leaf, 256 to 4096 leaves); each leaf keeps the AABB of its triangles'
-vertices (slightly padded).
+vertices (slightly padded), and the leaves are grouped ``_FAN`` at a time
+into a box hierarchy.
 
 Test (separating-axis theorem): boxes are culled with a subset of the axes
 (conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
 the box's axes x, y, z (the frustum's AABB misses the box), (2) the
-polygon's plane normal, (3) the outward normals of the frustum's side
-planes (through the point and one polygon edge). The triangles of the
-surviving leaves then get the complete test for two convex polytopes: also
-(4) the triangle's own plane and (5) the cross product of every frustum
-edge (point to vertex, polygon edge) with every triangle edge. With all
-axes the test is exact (up to a round-off margin that errs towards
-"maybe"): "maybe" then means an occluder triangle really meets the
-frustum, i.e. blocks some segment from the point to the polygon, so points
-next to a shadow are not sent to the ray tracer (or subdivided) for
-nothing. The per-point axes are computed once per call (``_Frusta``); a
-leaf's triangles are first culled by their bounding spheres, the frustum's
-planes broadcast over the whole leaf, and a frustum drops out at the first
-triangle it meets. ``tiles_maybe`` runs the same test once for a tile of
-neighbouring points (the hull of the tile's points as the apex, bounded by
-their oriented box): a clear tile settles them all.
+outward normals of the frustum's side planes (through the point and one
+polygon edge), and (3) the polygon's plane normal only where the boxes
+answer alone. The triangles of the surviving leaves then get the complete
+test for two convex polytopes: the frustum's face normals (2, 3), then (4)
+the triangle's own plane and (5) the cross product of every frustum edge
+(point to vertex, polygon edge) with every triangle edge. With all axes
+the test is exact (up to a round-off margin that errs towards "maybe"):
+"maybe" then means an occluder triangle really meets the frustum, i.e.
+blocks some segment from the point to the polygon, so points next to a
+shadow are not sent to the ray tracer (or subdivided) for nothing. Since
+the boxes hold their triangles with a margin far above round-off, which
+boxes are culled never changes an answer, only its cost. The per-point
+axes are computed once per call (``_Frusta``); the walk tests all children
+of a box at once; the face normals are evaluated once per distinct vertex
+of a leaf, as bit masks that a triangle's three corners combine; the
+remaining axes run only on the undecided triangles, and a frustum drops
+out at the first triangle it meets. ``tiles_maybe`` runs the same test
+once for a tile of neighbouring points (the hull of the tile's points as
+the apex, bounded by their oriented box): a clear tile settles them all.
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
 no occluder is fully lit -- its shadowed value is the unshadowed one, after
