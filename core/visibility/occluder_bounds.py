@@ -352,15 +352,15 @@ class OccluderBounds:
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        # Rounds of leaves per frustum, 1, 1, 2, 4, ... (ranks [0], [1], [2, 3],
-        # [4, 7], ...): a frustum that meets a triangle is settled and drops
-        # out (shadowed points meet one in their first leaves), while the
-        # near misses, which must see every leaf, take few rounds.
+        # Rounds of leaves per frustum, ranks [0, 2), [2, 8), [8, 32), ...: a
+        # frustum that meets a triangle is settled and drops out (shadowed
+        # points meet one in their first leaves), while the near misses,
+        # which must see every leaf, take few rounds (few numpy calls).
         top = int(rank.max()) + 1
-        edges = [0, 1] + [1 << k for k in range(1, max(1, top - 1).bit_length() + 1)]
+        edges = [0, 2]
+        while edges[-1] < top:
+            edges.append(4 * edges[-1])
         for r0, r1 in zip(edges[:-1], edges[1:]):
-            if r0 >= top:
-                break
             sel = np.flatnonzero((rank >= r0) & (rank < r1))
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
