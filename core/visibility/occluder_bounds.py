@@ -237,7 +237,7 @@ class OccluderBounds:
             slot = start[:, None] + np.arange(width)
             child = np.minimum(slot, n - 1)
             c_lo, c_hi = lo[child], hi[child]
-            fans.append((child, slot < n, c_lo, c_hi, 0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)))
+            fans.append((child, slot < n, c_lo, c_hi, np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=1)))
             if n == 1:
                 break
             levels.append((c_lo.min(axis=1), c_hi.max(axis=1), start, np.minimum(width, n - start)))
@@ -385,8 +385,8 @@ class OccluderBounds:
         frustum axis separates them, all children of a box tested at once.
         ``slab``: test the polygon's plane too (see ``boxes_maybe``)."""
         bi = np.zeros(len(pi), dtype=np.int64)
-        for child, valid, lo, hi, c, h in self._fans:
-            keep = fr.boxes_maybe(pi, lo[bi], hi[bi], c[bi], h[bi], slab) & valid[bi]
+        for child, valid, lo, hi, ch in self._fans:
+            keep = fr.boxes_maybe(pi, lo[bi], hi[bi], ch[bi], slab) & valid[bi]
             m, g = np.nonzero(keep)
             pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
@@ -440,6 +440,7 @@ class _Frusta:
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = np.linalg.norm(self.side, axis=2)
         self.abs_side = np.abs(self.side)
+        self._box_planes = np.ascontiguousarray(np.concatenate([self.side, self.abs_side], axis=1).transpose(0, 2, 1))  # (N, 3, 2K)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
@@ -474,22 +475,28 @@ class _Frusta:
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
         self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
 
-    def boxes_maybe(self, pi, lo, hi, c, h, slab: bool = False) -> np.ndarray:
-        """(M, G) bool: may box [lo[m, g], hi[m, g]] (centre c, half
-        extent h) meet frustum pi[m]? Axes x, y, z and the side planes (a
-        subset: conservative), the frustum's planes broadcast over its G
-        boxes. ``slab``: also the polygon's plane, which rarely separates a
-        box the others do not; a triangle the boxes pass still gets it
-        (``vertices_meet``), so it only matters for the boxes' own answer
+    def boxes_maybe(self, pi, lo, hi, ch, slab: bool = False) -> np.ndarray:
+        """(M, G) bool: may box [lo[m, g], hi[m, g]] meet frustum pi[m]
+        (``ch`` (M, 2G, 3): the boxes' centres, then their half extents)?
+        Axes x, y, z and the side planes (a subset: conservative), the
+        frustum's planes broadcast over its G boxes. ``slab``: also the
+        polygon's plane, which rarely separates a box the others do not; a
+        triangle the boxes pass still gets it (``vertices_meet``), so it
+        only matters for the boxes' own answer
         (``frustum_maybe(..., triangles=False)``)."""
+        g = lo.shape[1]
         keep = _all((self.lo[pi][:, None] <= hi) & (self.hi[pi][:, None] >= lo))
+        c, h = ch[:, :g], ch[:, g:]
         if slab:
             nrm = self.nrm[pi]
             bc = np.einsum("mgj,mj->mg", c, nrm)
             br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
             keep &= (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
-        box_min = (np.matmul(c, self.side[pi].transpose(0, 2, 1))
-                   - np.matmul(h, self.abs_side[pi].transpose(0, 2, 1)))  # (M, G, K)
+        # One product for centres and half extents against the planes and
+        # their absolute values: c . n - h . |n| is the box's lowest point.
+        k = self.side.shape[1]
+        prod = np.matmul(ch, self._box_planes[pi])  # (M, 2G, 2K)
+        box_min = prod[:, :g, :k] - prod[:, g:, k:]
         return keep & ~_any(box_min > self.top[pi][:, None])
 
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
