@@ -132,7 +132,7 @@ def test_many_sided_polygons_are_exact_against_clipping():
     for k in (16, 70):
         ang = 2 * np.pi * np.arange(k) / k
         counts = np.zeros(2, int)
-        for trial in range(12):
+        for _ in range(12):
             tri = rng.uniform(-0.5, 0.5, (3, 3))
             ob = OccluderBounds(tri, np.array([[0, 1, 2]]))
             n = 40
@@ -143,7 +143,8 @@ def test_many_sided_polygons_are_exact_against_clipping():
             a2 = np.cross(a1, rng.normal(size=(n, 3)))
             a2 /= np.linalg.norm(a2, axis=1, keepdims=True)
             rad = rng.uniform(0.1, 0.8, (n, 1, 1))
-            poly = c[:, None] + rad * (np.cos(ang)[None, :, None] * a1[:, None] + np.sin(ang)[None, :, None] * a2[:, None])
+            ring = np.cos(ang)[None, :, None] * a1[:, None] + np.sin(ang)[None, :, None] * a2[:, None]
+            poly = c[:, None] + rad * ring
             exact = ob.frustum_maybe(pts, poly)
             ref = np.array([_clip_meets(pts[i], poly[i], tri) for i in range(n)])
             assert np.array_equal(exact, ref), k

@@ -224,9 +224,11 @@ class OccluderBounds:
         space). ``levels`` runs from the root down to the leaves; each entry
         is (lo, hi, child_start, child_count), children indexing the next
         level (None for the leaves). ``_fans``, for the walk, holds per
-        level above each node's children's boxes at once (padded by
-        repeating the last child, ``valid`` False there), starting from a
-        node above the root whose one child is the root."""
+        level each node's children at once, (child, valid, lo, hi,
+        centre_half): (n, fan) ids (padded by repeating the last child,
+        ``valid`` False there), their boxes (n, fan, 3) and their centres
+        then half extents (n, 2 fan, 3); it starts from a node above the
+        root whose one child is the root."""
         levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
         fans = []
         while True:
@@ -237,7 +239,8 @@ class OccluderBounds:
             slot = start[:, None] + np.arange(width)
             child = np.minimum(slot, n - 1)
             c_lo, c_hi = lo[child], hi[child]
-            fans.append((child, slot < n, c_lo, c_hi, np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=1)))
+            centre_half = np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=1)  # (n, 2 fan, 3)
+            fans.append((child, slot < n, c_lo, c_hi, centre_half))
             if n == 1:
                 break
             levels.append((c_lo.min(axis=1), c_hi.max(axis=1), start, np.minimum(width, n - start)))
@@ -295,7 +298,7 @@ class OccluderBounds:
             local = np.repeat(np.arange(c.size), count[c])
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
-            radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
+            radius = np.maximum.reduceat(_norm3(p - centre[local]), st)
             tile_poly = poly[order[starts[c]]] if poly.ndim == 3 else np.broadcast_to(poly, (c.size,) + poly.shape)
             tf = _Frusta(centre, tile_poly, self.segment_epsilon,
                          radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
@@ -420,7 +423,7 @@ class _Frusta:
         self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
         self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
         nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
-        self.nrm_len = np.linalg.norm(nrm, axis=1)
+        self.nrm_len = _norm3(nrm)
         pc = np.einsum("ij,ij->i", p, nrm)
         vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
         # A segment point's height over the polygon's plane is (1 - t) d, with
@@ -438,9 +441,10 @@ class _Frusta:
         side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
-        self.side_len = np.linalg.norm(self.side, axis=2)
+        self.side_len = _norm3(self.side)
         self.abs_side = np.abs(self.side)
-        self._box_planes = np.ascontiguousarray(np.concatenate([self.side, self.abs_side], axis=1).transpose(0, 2, 1))  # (N, 3, 2K)
+        # The planes and their absolute values side by side, (N, 3, 2K) (``boxes_maybe``).
+        self._box_planes = np.ascontiguousarray(np.concatenate([self.side, self.abs_side], axis=1).transpose(0, 2, 1))
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
