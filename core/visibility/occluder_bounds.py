@@ -113,6 +113,27 @@ def _norm3(v):
     return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
 
+def _median_split(cent, depth):
+    """(order, start, count): the fixed-depth median split of the centroids
+    ``cent`` (T, 3), each node's run of ``order`` cut at its middle after a
+    stable sort along the axis its centroids spread most over (a node of
+    one triangle stays whole); the leaves are the runs
+    ``order[start[i]:start[i] + count[i]]``. All nodes of a level at once."""
+    order = np.arange(len(cent))
+    start, count = np.zeros(1, np.int64), np.array([len(cent)])
+    for _ in range(depth):
+        node = np.repeat(np.arange(len(start)), count)
+        c = cent[order]
+        spread = np.maximum.reduceat(c, start, axis=0) - np.minimum.reduceat(c, start, axis=0)
+        axis = np.argmax(spread, axis=1)
+        order = order[np.lexsort((c[np.arange(len(c)), axis[node]], node))]  # stable within a node
+        half = count // 2  # the first child's size: (a + b) // 2 - a
+        split = count >= 2
+        start = np.stack([start, start + half], axis=1)[np.c_[np.ones_like(split), split]]
+        count = np.stack([np.where(split, half, count), count - half], axis=1)[np.c_[np.ones_like(split), split]]
+    return order, start, count
+
+
 class OccluderBounds:
     """Leaf AABBs over occluder triangles; ``frustum_maybe`` tests frusta."""
 
@@ -166,37 +187,22 @@ class OccluderBounds:
         cent = corners.mean(axis=1)
         depth = int(np.clip(np.floor(np.log2(max_leaves)), 0, 16))
         depth = min(depth, int(np.ceil(np.log2(max(len(tris), 1)))))
-        # Fixed-depth median split: a node is a contiguous run of ``order``.
-        order = np.arange(len(tris))
-        bounds = [(0, len(tris))]
-        for _ in range(depth):
-            nxt = []
-            for a, b in bounds:
-                if b - a < 2:
-                    nxt.append((a, b))
-                    continue
-                idx = order[a:b]
-                c = cent[idx]
-                axis = int(np.argmax(np.ptp(c, axis=0)))
-                idx = idx[np.argsort(c[:, axis], kind="stable")]
-                order[a:b] = idx
-                mid = (a + b) // 2
-                nxt += [(a, mid), (mid, b)]
-            bounds = nxt
-        # Per leaf its triangles, padded to the largest leaf by repeating one.
-        size = max(b - a for a, b in bounds)
+        order, start, count = _median_split(cent, depth)
+        # Per leaf its triangles, padded to the largest leaf by repeating them.
+        size = int(count.max())
+        slot = np.arange(size)
         self.corners = corners  # (T, 3, 3)
         self.centre = corners.mean(axis=1)
         self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
-        self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
+        self.leaf_tri = order[start[:, None] + slot % count[:, None]]  # (B, L) triangle ids
         # The same per leaf slot (the tests gather a leaf's triangles at once); padding slots are not real.
-        self.leaf_real = np.array([np.arange(size) < b - a for a, b in bounds])  # (B, L)
+        self.leaf_real = slot < count[:, None]  # (B, L)
         self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
         self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
         self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
         self._leaf_vertex_tables(tris[self.leaf_tri], verts)
-        lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
-        hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
+        lo = np.minimum.reduceat(tlo[order], start, axis=0)
+        hi = np.maximum.reduceat(thi[order], start, axis=0)
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
         p = pad * max(extent, 1e-12)
         self.lo, self.hi = lo - p, hi + p
