@@ -230,11 +230,10 @@ class OccluderBounds:
         space). ``levels`` runs from the root down to the leaves; each entry
         is (lo, hi, child_start, child_count), children indexing the next
         level (None for the leaves). ``_fans``, for the walk, holds per
-        level each node's children at once, (child, valid, lo, hi,
-        centre_half): (n, fan) ids (padded by repeating the last child,
-        ``valid`` False there), their boxes (n, fan, 3) and their centres
-        then half extents (n, 2 fan, 3); it starts from a node above the
-        root whose one child is the root."""
+        level each node's children at once, (child, valid, box): (n, fan)
+        ids (padded by repeating the last child, ``valid`` False there) and
+        their boxes as centre and half extent (n, fan, 6); it starts from a
+        node above the root whose one child is the root."""
         levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
         fans = []
         while True:
@@ -245,8 +244,7 @@ class OccluderBounds:
             slot = start[:, None] + np.arange(width)
             child = np.minimum(slot, n - 1)
             c_lo, c_hi = lo[child], hi[child]
-            centre_half = np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=1)  # (n, 2 fan, 3)
-            fans.append((child, slot < n, c_lo, c_hi, centre_half))
+            fans.append((child, slot < n, np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=2)))
             if n == 1:
                 break
             levels.append((c_lo.min(axis=1), c_hi.max(axis=1), start, np.minimum(width, n - start)))
@@ -394,8 +392,8 @@ class OccluderBounds:
         frustum axis separates them, all children of a box tested at once.
         ``slab``: test the polygon's plane too (see ``boxes_maybe``)."""
         bi = np.zeros(len(pi), dtype=np.int64)
-        for child, valid, lo, hi, ch in self._fans:
-            keep = fr.boxes_maybe(pi, lo[bi], hi[bi], ch[bi], slab) & valid[bi]
+        for child, valid, box in self._fans:
+            keep = fr.boxes_maybe(pi, box[bi], slab) & valid[bi]
             m, g = np.nonzero(keep)
             pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
@@ -448,9 +446,7 @@ class _Frusta:
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = _norm3(self.side)
-        self.abs_side = np.abs(self.side)
-        # The planes and their absolute values side by side, (N, 3, 2K) (``boxes_maybe``).
-        self._box_planes = np.ascontiguousarray(np.concatenate([self.side, self.abs_side], axis=1).transpose(0, 2, 1))
+        self._box = None  # the box test's planes (``_box_axes``)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
@@ -478,6 +474,7 @@ class _Frusta:
         self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
         self.lo = np.minimum(box_lo, self._poly_lo)
         self.hi = np.maximum(box_hi, self._poly_hi)
+        self._box = None
         pc = np.einsum("mj,mj->m", pts, self.nrm[group])
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
@@ -485,29 +482,36 @@ class _Frusta:
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
         self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
 
-    def boxes_maybe(self, pi, lo, hi, ch, slab: bool = False) -> np.ndarray:
-        """(M, G) bool: may box [lo[m, g], hi[m, g]] meet frustum pi[m]
-        (``ch`` (M, 2G, 3): the boxes' centres, then their half extents)?
-        Axes x, y, z and the side planes (a subset: conservative), the
-        frustum's planes broadcast over its G boxes. ``slab``: also the
-        polygon's plane, which rarely separates a box the others do not; a
-        triangle the boxes pass still gets it (``vertices_meet``), so it
-        only matters for the boxes' own answer
+    def _box_axes(self):
+        """(planes (N, 6, K + 6), top (N, K + 6)) for ``boxes_maybe``: the
+        side planes and the AABB's six faces, each normal n as (n, -|n|),
+        so a box's centre and half extent (c, h) times it is the box's
+        lowest point along n, c . n - h . |n|; the box lies outside where
+        that exceeds the plane's top."""
+        if self._box is None:
+            n = len(self.r)
+            axes = np.broadcast_to(np.r_[np.eye(3), -np.eye(3)], (n, 6, 3))
+            normals = np.concatenate([self.side, axes], axis=1)  # (N, K + 6, 3)
+            planes = np.concatenate([normals, -np.abs(normals)], axis=2).transpose(0, 2, 1)
+            self._box = np.ascontiguousarray(planes), np.concatenate([self.top, self.hi, -self.lo], axis=1)
+        return self._box
+
+    def boxes_maybe(self, pi, box, slab: bool = False) -> np.ndarray:
+        """(M, G) bool: may box[m, g] (centre, half extent: (M, G, 6))
+        meet frustum pi[m]? Axes x, y, z and the side planes (a subset:
+        conservative), all in one product per frustum and its G boxes.
+        ``slab``: also the polygon's plane, which rarely separates a box
+        the others do not; a triangle the boxes pass still gets it
+        (``vertices_meet``), so it only matters for the boxes' own answer
         (``frustum_maybe(..., triangles=False)``)."""
-        g = lo.shape[1]
-        keep = _all((self.lo[pi][:, None] <= hi) & (self.hi[pi][:, None] >= lo))
-        c, h = ch[:, :g], ch[:, g:]
+        planes, top = self._box_axes()
+        keep = ~_any(np.matmul(box, planes[pi]) > top[pi][:, None])
         if slab:
-            nrm = self.nrm[pi]
+            c, h, nrm = box[..., :3], box[..., 3:], self.nrm[pi]
             bc = np.einsum("mgj,mj->mg", c, nrm)
             br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
             keep &= (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
-        # One product for centres and half extents against the planes and
-        # their absolute values: c . n - h . |n| is the box's lowest point.
-        k = self.side.shape[1]
-        prod = np.matmul(ch, self._box_planes[pi])  # (M, 2G, 2K)
-        box_min = prod[:, :g, :k] - prod[:, g:, k:]
-        return keep & ~_any(box_min > self.top[pi][:, None])
+        return keep
 
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
         """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
