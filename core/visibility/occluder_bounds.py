@@ -337,7 +337,8 @@ class OccluderBounds:
                 out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], poly, triangles)
             return out
         fr = _Frusta(points, polys, self.segment_epsilon)
-        pi, bi = self._walk(fr, np.arange(n), slab=not triangles)
+        fr.boxes_alone = not triangles
+        pi, bi = self._walk(fr, np.arange(n))
         if not pi.size:
             return out
         if not triangles:
@@ -386,14 +387,13 @@ class OccluderBounds:
                 out[q[fr.axes_meet(q, vert[m[:, None], vid[m, slot]])]] = True
         return out
 
-    def _walk(self, fr, pi, slab: bool = False):
+    def _walk(self, fr, pi):
         """(point, leaf) pairs no box of the hierarchy separates: the walk
         from the root, a pair expanding into the box's children while no
-        frustum axis separates them, all children of a box tested at once.
-        ``slab``: test the polygon's plane too (see ``boxes_maybe``)."""
+        frustum axis separates them, all children of a box tested at once."""
         bi = np.zeros(len(pi), dtype=np.int64)
         for child, valid, box in self._fans:
-            keep = fr.boxes_maybe(pi, box[bi], slab) & valid[bi]
+            keep = fr.boxes_maybe(pi, box[bi]) & valid[bi]
             m, g = np.nonzero(keep)
             pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
@@ -447,6 +447,7 @@ class _Frusta:
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = _norm3(self.side)
         self._box = None  # the box test's planes (``_box_axes``)
+        self.boxes_alone = False  # no triangle test follows the boxes' (``boxes_maybe``)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
@@ -496,17 +497,17 @@ class _Frusta:
             self._box = np.ascontiguousarray(planes), np.concatenate([self.top, self.hi, -self.lo], axis=1)
         return self._box
 
-    def boxes_maybe(self, pi, box, slab: bool = False) -> np.ndarray:
+    def boxes_maybe(self, pi, box) -> np.ndarray:
         """(M, G) bool: may box[m, g] (centre, half extent: (M, G, 6))
         meet frustum pi[m]? Axes x, y, z and the side planes (a subset:
         conservative), all in one product per frustum and its G boxes.
-        ``slab``: also the polygon's plane, which rarely separates a box
-        the others do not; a triangle the boxes pass still gets it
-        (``vertices_meet``), so it only matters for the boxes' own answer
-        (``frustum_maybe(..., triangles=False)``)."""
+        The polygon's plane rarely separates a box the others do not, and
+        a triangle the boxes pass still gets it (``vertices_meet``): it is
+        tested only where the boxes answer alone (``boxes_alone``,
+        ``frustum_maybe(..., triangles=False)``)."""
         planes, top = self._box_axes()
         keep = ~_any(np.matmul(box, planes[pi]) > top[pi][:, None])
-        if slab:
+        if self.boxes_alone:
             c, h, nrm = box[..., :3], box[..., 3:], self.nrm[pi]
             bc = np.einsum("mgj,mj->mg", c, nrm)
             br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
