@@ -58,8 +58,8 @@ _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
 # Default leaf size: smaller leaves cost more box tests on the walk, larger
-# ones more sphere tests per leaf (measured best on the room's 18 k and the
-# Fig. 7 floor's 2.3 k triangles: 1 024 and 256 leaves).
+# ones more vertex tests per leaf (on the room's 18 k and the Fig. 7 floor's
+# 2.3 k triangles 8 and 16 a leaf cost the same; 1 024 and 256 leaves).
 _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
 _FAN = 4  # children per box of the hierarchy
@@ -197,6 +197,8 @@ class OccluderBounds:
         self.leaf_tri = order[start[:, None] + slot % count[:, None]]  # (B, L) triangle ids
         # The same per leaf slot (the tests gather a leaf's triangles at once); padding slots are not real.
         self.leaf_real = slot < count[:, None]  # (B, L)
+        # A leaf's triangles' corners and bounding spheres: what the
+        # measurement kernel of bench/numba_bounds.py reads.
         self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
         self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
         self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
