@@ -251,6 +251,20 @@ def test_tiles_of_several_polygons_in_one_call_are_each_polygons_own():
         ob.tiles_maybe(pts, polys[which])
 
 
+def test_tile_keys_group_and_order_points_as_rows_do():
+    # The tiles' cells are numbered as numpy's unique rows number them, also
+    # where the cells span more than one 64-bit number holds.
+    from penumbra.core.visibility.occluder_bounds import _row_keys
+
+    rng = np.random.default_rng(4)
+    for span in (3, 40, 10**15):
+        key = rng.integers(-span, span, (500, 4))
+        key[250:] = key[:250]  # repeated rows
+        want = np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
+        got = np.unique(_row_keys(key), return_inverse=True)[1]
+        assert np.array_equal(got, want)
+
+
 def test_chunking_changes_neither_pixels_nor_tests():
     sc = fig7_scene("square")
     pts, nrm, q, prev = sc.floor_grid(40)

@@ -113,6 +113,17 @@ def _norm3(v):
     return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
 
+def _row_keys(key):
+    """(N,) int64 in the lexicographic order of the integer rows ``key``
+    (N, D), equal where the rows are: one sort of numbers groups them,
+    where ``np.unique(key, axis=0)`` sorts rows (several times slower)."""
+    k = key - key.min(axis=0)
+    dims = k.max(axis=0) + 1
+    if math.prod(int(d) for d in dims) >= 1 << 62:  # a span too wide for one number
+        return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
+    return np.ravel_multi_index(tuple(k.T), tuple(int(d) for d in dims))
+
+
 def _median_split(cent, depth):
     """(order, start, count): the fixed-depth median split of the centroids
     ``cent`` (T, 3), each node's run of ``order`` cut at its middle after a
@@ -290,8 +301,7 @@ class OccluderBounds:
         key = np.floor(points / self.tile_size).astype(np.int64)
         if poly.ndim == 3:
             key = np.c_[np.asarray(polygon_id, dtype=np.int64), key]
-        cell = np.unique(key, axis=0, return_inverse=True)[1]
-        cell = cell.reshape(-1)
+        cell = _row_keys(key)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
         pts = points[order]
