@@ -18,7 +18,7 @@ def test_frustum_test_is_conservative_against_segment_sampling():
     rng = np.random.default_rng(7)
     v, t = _random_boxes(rng)
     vis, _ = make_visibility(v, t, "embree")
-    for max_leaves in (1, 16, 256):
+    for max_leaves in (1, 8, 16, 256, 512):  # 8, 512: boxes with fewer children than the hierarchy's fan
         ob = OccluderBounds(v, t, max_leaves=max_leaves)
         n = 300
         pts = rng.uniform(-1.5, 1.5, (n, 3))
@@ -124,6 +124,34 @@ def test_triangle_level_test_is_exact_against_clipping():
     assert near_misses > 50  # the boxes alone would have said "maybe" there
 
 
+def test_many_sided_polygons_are_exact_against_clipping():
+    # A light face of many vertices: its side planes and the polygon's
+    # plane are more half-spaces than one 64-bit word of the vertex test
+    # holds (K = 70), or one word past a byte (K = 16).
+    rng = np.random.default_rng(12)
+    for k in (16, 70):
+        ang = 2 * np.pi * np.arange(k) / k
+        counts = np.zeros(2, int)
+        for _ in range(12):
+            tri = rng.uniform(-0.5, 0.5, (3, 3))
+            ob = OccluderBounds(tri, np.array([[0, 1, 2]]))
+            n = 40
+            pts = rng.uniform(-1.5, 1.5, (n, 3))
+            c = rng.uniform(-1.0, 1.0, (n, 3))
+            a1 = rng.normal(size=(n, 3))
+            a1 /= np.linalg.norm(a1, axis=1, keepdims=True)
+            a2 = np.cross(a1, rng.normal(size=(n, 3)))
+            a2 /= np.linalg.norm(a2, axis=1, keepdims=True)
+            rad = rng.uniform(0.1, 0.8, (n, 1, 1))
+            ring = np.cos(ang)[None, :, None] * a1[:, None] + np.sin(ang)[None, :, None] * a2[:, None]
+            poly = c[:, None] + rad * ring
+            exact = ob.frustum_maybe(pts, poly)
+            ref = np.array([_clip_meets(pts[i], poly[i], tri) for i in range(n)])
+            assert np.array_equal(exact, ref), k
+            counts += np.bincount(ref.astype(int), minlength=2)
+        assert counts.min() > 20  # both answers, often
+
+
 def test_a_glowing_mesh_never_blocks_its_own_frustum():
     # Blender's default: a glowing mesh keeps casting shadows, so its faces
     # are in the occluder set. The frusta are trimmed like the rays
@@ -221,6 +249,20 @@ def test_tiles_of_several_polygons_in_one_call_are_each_polygons_own():
     assert together.any() and not together.all()
     with pytest.raises(ValueError, match="polygon_id"):
         ob.tiles_maybe(pts, polys[which])
+
+
+def test_tile_keys_group_and_order_points_as_rows_do():
+    # The tiles' cells are numbered as numpy's unique rows number them, also
+    # where the cells span more than one 64-bit number holds.
+    from penumbra.core.visibility.occluder_bounds import _row_keys
+
+    rng = np.random.default_rng(4)
+    for span in (3, 40, 10**15):
+        key = rng.integers(-span, span, (500, 4))
+        key[250:] = key[:250]  # repeated rows
+        want = np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
+        got = np.unique(_row_keys(key), return_inverse=True)[1]
+        assert np.array_equal(got, want)
 
 
 def test_chunking_changes_neither_pixels_nor_tests():

@@ -15,26 +15,31 @@ Bounds: the occluder triangles are clustered by a fixed-depth median split
 of their centroids along the longest axis (numpy only) into at most
 ``max_leaves`` leaves (default: about ``_TRIANGLES_PER_LEAF`` triangles a
 leaf, 256 to 4096 leaves); each leaf keeps the AABB of its triangles'
-vertices (slightly padded).
+vertices (slightly padded), and the leaves are grouped ``_FAN`` at a time
+into a box hierarchy.
 
 Test (separating-axis theorem): boxes are culled with a subset of the axes
 (conservative: skipping an axis can only turn a "no" into a "maybe"): (1)
 the box's axes x, y, z (the frustum's AABB misses the box), (2) the
-polygon's plane normal, (3) the outward normals of the frustum's side
-planes (through the point and one polygon edge). The triangles of the
-surviving leaves then get the complete test for two convex polytopes: also
-(4) the triangle's own plane and (5) the cross product of every frustum
-edge (point to vertex, polygon edge) with every triangle edge. With all
-axes the test is exact (up to a round-off margin that errs towards
-"maybe"): "maybe" then means an occluder triangle really meets the
-frustum, i.e. blocks some segment from the point to the polygon, so points
-next to a shadow are not sent to the ray tracer (or subdivided) for
-nothing. The per-point axes are computed once per call (``_Frusta``); a
-leaf's triangles are first culled by their bounding spheres, the frustum's
-planes broadcast over the whole leaf, and a frustum drops out at the first
-triangle it meets. ``tiles_maybe`` runs the same test once for a tile of
-neighbouring points (the hull of the tile's points as the apex, bounded by
-their oriented box): a clear tile settles them all.
+outward normals of the frustum's side planes (through the point and one
+polygon edge), and (3) the polygon's plane normal only where the boxes
+answer alone. The triangles of the surviving leaves then get the complete
+test for two convex polytopes: the frustum's face normals (2, 3), then (4)
+the triangle's own plane and (5) the cross product of every frustum edge
+(point to vertex, polygon edge) with every triangle edge. With all axes
+the test is exact (up to a round-off margin that errs towards "maybe"):
+"maybe" then means an occluder triangle really meets the frustum, i.e.
+blocks some segment from the point to the polygon, so points next to a
+shadow are not sent to the ray tracer (or subdivided) for nothing. Since
+the boxes hold their triangles with a margin far above round-off, which
+boxes are culled never changes an answer, only its cost. The per-point
+axes are computed once per call (``_Frusta``); the walk tests all children
+of a box at once; the face normals are evaluated once per distinct vertex
+of a leaf, as bit masks that a triangle's three corners combine; the
+remaining axes run only on the undecided triangles, and a frustum drops
+out at the first triangle it meets. ``tiles_maybe`` runs the same test
+once for a tile of neighbouring points (the hull of the tile's points as
+the apex, bounded by their oriented box): a clear tile settles them all.
 
 Uses (``subdivision.shade_faces``): a (point, face) pair whose frustum meets
 no occluder is fully lit -- its shadowed value is the unshadowed one, after
@@ -53,10 +58,91 @@ _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
 # Default leaf size: smaller leaves cost more box tests on the walk, larger
-# ones more sphere tests per leaf (measured best on the room's 18 k and the
-# Fig. 7 floor's 2.3 k triangles: 1 024 and 256 leaves).
+# ones more vertex tests per leaf (on the room's 18 k and the Fig. 7 floor's
+# 2.3 k triangles 8 and 16 a leaf cost the same; 1 024 and 256 leaves).
 _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
+_FAN = 4  # children per box of the hierarchy
+
+
+# numpy's reductions (np.all, np.any, max, min, sum) over an axis of a few
+# entries cost about ten times an elementwise operation per entry; the
+# tests below reduce over such axes (3 coordinates or vertices, K planes),
+# so they chain elementwise operations over the axis's slices instead. Each
+# gives exactly the reduction's answer (max and min are exact; ``_norm3``
+# adds in numpy's order).
+def _slices(a, axis):
+    pre = (slice(None),) * (axis % a.ndim)
+    return [a[pre + (i,)] for i in range(a.shape[axis])]
+
+
+def _all(b, axis=-1):
+    s = _slices(b, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = out & x
+    return out
+
+
+def _any(b, axis=-1):
+    s = _slices(b, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = out | x
+    return out
+
+
+def _max(a, axis=-1):
+    s = _slices(a, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = np.maximum(out, x)
+    return out
+
+
+def _min(a, axis=-1):
+    s = _slices(a, axis)
+    out = s[0]
+    for x in s[1:]:
+        out = np.minimum(out, x)
+    return out
+
+
+def _norm3(v):
+    """``np.linalg.norm(v, axis=-1)`` for 3-vectors, summed in its order."""
+    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
+
+
+def _row_keys(key):
+    """(N,) int64 in the lexicographic order of the integer rows ``key``
+    (N, D), equal where the rows are: one sort of numbers groups them,
+    where ``np.unique(key, axis=0)`` sorts rows (several times slower)."""
+    k = key - key.min(axis=0)
+    dims = k.max(axis=0) + 1
+    if math.prod(int(d) for d in dims) >= 1 << 62:  # a span too wide for one number
+        return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
+    return np.ravel_multi_index(tuple(k.T), tuple(int(d) for d in dims))
+
+
+def _median_split(cent, depth):
+    """(order, start, count): the fixed-depth median split of the centroids
+    ``cent`` (T, 3), each node's run of ``order`` cut at its middle after a
+    stable sort along the axis its centroids spread most over (a node of
+    one triangle stays whole); the leaves are the runs
+    ``order[start[i]:start[i] + count[i]]``. All nodes of a level at once."""
+    order = np.arange(len(cent))
+    start, count = np.zeros(1, np.int64), np.array([len(cent)])
+    for _ in range(depth):
+        node = np.repeat(np.arange(len(start)), count)
+        c = cent[order]
+        spread = np.maximum.reduceat(c, start, axis=0) - np.minimum.reduceat(c, start, axis=0)
+        axis = np.argmax(spread, axis=1)
+        order = order[np.lexsort((c[np.arange(len(c)), axis[node]], node))]  # stable within a node
+        half = count // 2  # the first child's size: (a + b) // 2 - a
+        split = count >= 2
+        start = np.stack([start, start + half], axis=1)[np.c_[np.ones_like(split), split]]
+        count = np.stack([np.where(split, half, count), count - half], axis=1)[np.c_[np.ones_like(split), split]]
+    return order, start, count
 
 
 class OccluderBounds:
@@ -102,6 +188,8 @@ class OccluderBounds:
             self.leaf_real = np.zeros((0, 1), dtype=bool)
             self.leaf_corners = np.zeros((0, 1, 3, 3))
             self.leaf_centre, self.leaf_radius = np.zeros((0, 1, 3)), np.zeros((0, 1))
+            self.leaf_vert, self.leaf_vid = np.zeros((0, 1, 3)), np.zeros((0, 1, 3), dtype=np.int64)
+            self.leaf_vert_t = np.zeros((0, 3, 1))
             self.lo = np.zeros((0, 3))
             self.hi = np.zeros((0, 3))
             return
@@ -110,55 +198,71 @@ class OccluderBounds:
         cent = corners.mean(axis=1)
         depth = int(np.clip(np.floor(np.log2(max_leaves)), 0, 16))
         depth = min(depth, int(np.ceil(np.log2(max(len(tris), 1)))))
-        # Fixed-depth median split: a node is a contiguous run of ``order``.
-        order = np.arange(len(tris))
-        bounds = [(0, len(tris))]
-        for _ in range(depth):
-            nxt = []
-            for a, b in bounds:
-                if b - a < 2:
-                    nxt.append((a, b))
-                    continue
-                idx = order[a:b]
-                c = cent[idx]
-                axis = int(np.argmax(np.ptp(c, axis=0)))
-                idx = idx[np.argsort(c[:, axis], kind="stable")]
-                order[a:b] = idx
-                mid = (a + b) // 2
-                nxt += [(a, mid), (mid, b)]
-            bounds = nxt
-        # Per leaf its triangles, padded to the largest leaf by repeating one.
-        size = max(b - a for a, b in bounds)
+        order, start, count = _median_split(cent, depth)
+        # Per leaf its triangles, padded to the largest leaf by repeating them.
+        size = int(count.max())
+        slot = np.arange(size)
         self.corners = corners  # (T, 3, 3)
         self.centre = corners.mean(axis=1)
         self.radius = np.linalg.norm(corners - self.centre[:, None], axis=2).max(axis=1) * (1 + 1e-9)
-        self.leaf_tri = np.array([np.resize(order[a:b], size) for a, b in bounds])  # (B, L) triangle ids
+        self.leaf_tri = order[start[:, None] + slot % count[:, None]]  # (B, L) triangle ids
         # The same per leaf slot (the tests gather a leaf's triangles at once); padding slots are not real.
-        self.leaf_real = np.array([np.arange(size) < b - a for a, b in bounds])  # (B, L)
+        self.leaf_real = slot < count[:, None]  # (B, L)
+        # A leaf's triangles' corners and bounding spheres: what the
+        # measurement kernel of bench/numba_bounds.py reads.
         self.leaf_corners = self.corners[self.leaf_tri]  # (B, L, 3, 3)
         self.leaf_centre = self.centre[self.leaf_tri]  # (B, L, 3)
         self.leaf_radius = self.radius[self.leaf_tri]  # (B, L)
-        lo = np.array([tlo[order[a:b]].min(axis=0) for a, b in bounds])
-        hi = np.array([thi[order[a:b]].max(axis=0) for a, b in bounds])
+        self._leaf_vertex_tables(tris[self.leaf_tri], verts)
+        lo = np.minimum.reduceat(tlo[order], start, axis=0)
+        hi = np.maximum.reduceat(thi[order], start, axis=0)
         extent = float(np.max(hi.max(axis=0) - lo.min(axis=0))) if len(lo) else 1.0
         p = pad * max(extent, 1e-12)
         self.lo, self.hi = lo - p, hi + p
         self._build_levels()
 
+    def _leaf_vertex_tables(self, ids, verts):
+        """``leaf_vert`` (B, U, 3): each leaf's distinct vertices (padded by
+        repeating its last), ``leaf_vid`` (B, L, 3): its triangles' corners
+        as indices into them. Neighbouring triangles share vertices (a
+        leaf's 3 L corners are about 2.5x its distinct vertices), so the
+        frustum's planes are evaluated once per vertex (``vertices_meet``)."""
+        n_leaves = len(ids)
+        key = np.arange(n_leaves)[:, None] * len(verts) + ids.reshape(n_leaves, -1)
+        uniq, inv = np.unique(key, return_inverse=True)
+        first = np.searchsorted(uniq // len(verts), np.arange(n_leaves))
+        count = np.diff(np.r_[first, len(uniq)])
+        slot = first[:, None] + np.minimum(np.arange(count.max()), count[:, None] - 1)
+        self.leaf_vert = verts[uniq[slot] % len(verts)]  # (B, U, 3)
+        self.leaf_vert_t = np.ascontiguousarray(self.leaf_vert.transpose(0, 2, 1))  # (B, 3, U)
+        self.leaf_vid = (inv.reshape(n_leaves, -1) - first[:, None]).reshape(ids.shape)  # (B, L, 3)
+
     def _build_levels(self):
-        """A box hierarchy over the leaves, bottom-up by pairing neighbours
-        (neighbours in the median split's order are near in space).
-        ``levels`` runs from the root down to the leaves; each entry is
-        (lo, hi, child_start, child_count), children indexing the next level
-        (None for the leaves)."""
+        """A box hierarchy over the leaves, bottom-up by grouping ``_FAN``
+        neighbours (neighbours in the median split's order are near in
+        space). ``levels`` runs from the root down to the leaves; each entry
+        is (lo, hi, child_start, child_count), children indexing the next
+        level (None for the leaves). ``_fans``, for the walk, holds per
+        level each node's children at once, (child, valid, box): (n, fan)
+        ids (padded by repeating the last child, ``valid`` False there) and
+        their boxes as centre and half extent (n, fan, 6); it starts from a
+        node above the root whose one child is the root."""
         levels = [(self.lo, self.hi, None, None)]  # leaves first, root last
-        while len(levels[-1][0]) > 1:
+        fans = []
+        while True:
             lo, hi = levels[-1][0], levels[-1][1]
-            start = np.arange(0, len(lo), 2)
-            count = np.minimum(2, len(lo) - start)
-            last = start + count - 1
-            levels.append((np.minimum(lo[start], lo[last]), np.maximum(hi[start], hi[last]), start, count))
+            n = len(lo)
+            width = _FAN if n > 1 else 1
+            start = np.arange(0, n, width)
+            slot = start[:, None] + np.arange(width)
+            child = np.minimum(slot, n - 1)
+            c_lo, c_hi = lo[child], hi[child]
+            fans.append((child, slot < n, np.concatenate([0.5 * (c_lo + c_hi), 0.5 * (c_hi - c_lo)], axis=2)))
+            if n == 1:
+                break
+            levels.append((c_lo.min(axis=1), c_hi.max(axis=1), start, np.minimum(width, n - start)))
         self.levels = levels[::-1]
+        self._fans = fans[::-1]
 
     @property
     def params(self) -> dict:
@@ -197,8 +301,7 @@ class OccluderBounds:
         key = np.floor(points / self.tile_size).astype(np.int64)
         if poly.ndim == 3:
             key = np.c_[np.asarray(polygon_id, dtype=np.int64), key]
-        cell = np.unique(key, axis=0, return_inverse=True)[1]
-        cell = cell.reshape(-1)
+        cell = _row_keys(key)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
         pts = points[order]
@@ -211,7 +314,7 @@ class OccluderBounds:
             local = np.repeat(np.arange(c.size), count[c])
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
-            radius = np.maximum.reduceat(np.linalg.norm(p - centre[local], axis=1), st)
+            radius = np.maximum.reduceat(_norm3(p - centre[local]), st)
             tile_poly = poly[order[starts[c]]] if poly.ndim == 3 else np.broadcast_to(poly, (c.size,) + poly.shape)
             tf = _Frusta(centre, tile_poly, self.segment_epsilon,
                          radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
@@ -246,6 +349,7 @@ class OccluderBounds:
                 out[i:i + _POINT_BLOCK] = self.frustum_maybe(points[i:i + _POINT_BLOCK], poly, triangles)
             return out
         fr = _Frusta(points, polys, self.segment_epsilon)
+        fr.boxes_alone = not triangles
         pi, bi = self._walk(fr, np.arange(n))
         if not pi.size:
             return out
@@ -268,46 +372,45 @@ class OccluderBounds:
         rank = np.arange(pi.size) - np.repeat(run_start, np.diff(np.r_[run_start, pi.size]))
         per_leaf = self.leaf_tri.shape[1]
         sub = max(1, _CHUNK // (8 * per_leaf))
-        # Rounds of leaves per frustum, 1, 1, 2, 4, ... (ranks [0], [1], [2, 3],
-        # [4, 7], ...): a frustum that meets a triangle is settled and drops
-        # out (shadowed points meet one in their first leaves), while the
-        # near misses, which must see every leaf, take few rounds.
+        # Rounds of leaves per frustum, ranks [0, 2), [2, 8), [8, 32), ...: a
+        # frustum that meets a triangle is settled and drops out (shadowed
+        # points meet one in their first leaves), while the near misses,
+        # which must see every leaf, take few rounds (few numpy calls).
         top = int(rank.max()) + 1
-        edges = [0, 1] + [1 << k for k in range(1, max(1, top - 1).bit_length() + 1)]
+        edges = [0, 2]
+        while edges[-1] < top:
+            edges.append(4 * edges[-1])
         for r0, r1 in zip(edges[:-1], edges[1:]):
-            if r0 >= top:
-                break
             sel = np.flatnonzero((rank >= r0) & (rank < r1))
             sel = sel[~out[pi[sel]]]
             for t in range(0, sel.size, sub):
                 ps, bs = pi[sel[t:t + sub]], bi[sel[t:t + sub]]
-                # Bounding spheres first, the frustum's planes broadcast over
-                # the leaf's triangles; the exact test on what is left.
-                near = fr.spheres_maybe(ps, self.leaf_centre[bs], self.leaf_radius[bs]) & self.leaf_real[bs]
-                m, slot = np.nonzero(near)
-                ps = ps[m]
-                hit = fr.triangle_meets(ps, self.leaf_corners[bs[m], slot])
-                out[ps[hit]] = True
+                # The frustum's planes against every vertex of the leaf at
+                # once (a vertex inside settles the frustum); the remaining
+                # axes only for the triangles no plane separated, of the
+                # frusta still unsettled.
+                vert, vid = self.leaf_vert[bs], self.leaf_vid[bs]
+                inside, undecided = fr.vertices_meet(ps, vert, self.leaf_vert_t[bs], vid)
+                out[ps[inside.any(axis=1)]] = True
+                m, slot = np.nonzero(undecided & self.leaf_real[bs])
+                live = ~out[ps[m]]
+                m, slot = m[live], slot[live]
+                q = ps[m]
+                out[q[fr.axes_meet(q, vert[m[:, None], vid[m, slot]])]] = True
         return out
 
     def _walk(self, fr, pi):
         """(point, leaf) pairs no box of the hierarchy separates: the walk
         from the root, a pair expanding into the box's children while no
-        frustum axis separates them."""
+        frustum axis separates them, all children of a box tested at once."""
         bi = np.zeros(len(pi), dtype=np.int64)
-        for lo, hi, child_start, child_count in self.levels:
-            keep = fr.box_maybe(pi, lo[bi], hi[bi])
-            pi, bi = pi[keep], bi[keep]
+        for child, valid, box in self._fans:
+            keep = fr.boxes_maybe(pi, box[bi]) & valid[bi]
+            m, g = np.nonzero(keep)
+            pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
                 break
-            if child_start is not None:  # expand each surviving box into its children
-                num = child_count[bi]
-                offset = np.arange(num.sum()) - np.repeat(np.cumsum(num) - num, num)
-                bi = np.repeat(child_start[bi], num) + offset
-                pi = np.repeat(pi, num)
         return pi, bi
-
-
 
 
 class _Frusta:
@@ -336,7 +439,7 @@ class _Frusta:
         self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
         self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
         nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
-        self.nrm_len = np.linalg.norm(nrm, axis=1)
+        self.nrm_len = _norm3(nrm)
         pc = np.einsum("ij,ij->i", p, nrm)
         vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
         # A segment point's height over the polygon's plane is (1 - t) d, with
@@ -354,10 +457,12 @@ class _Frusta:
         side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
         inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
-        self.side_len = np.linalg.norm(self.side, axis=2)
-        self.abs_side = np.abs(self.side)
+        self.side_len = _norm3(self.side)
+        self._box = None  # the box test's planes (``_box_axes``)
+        self.boxes_alone = False  # no triangle test follows the boxes' (``boxes_maybe``)
         self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
+        self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
         self.scale = np.abs(self.verts).max(axis=(1, 2)) + r + 1.0  # for round-off margins
         self.apex_c = self.apex_h = self.apex_frame = None  # the apex points' oriented box (``hug``)
@@ -382,6 +487,7 @@ class _Frusta:
         self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
         self.lo = np.minimum(box_lo, self._poly_lo)
         self.hi = np.maximum(box_hi, self._poly_hi)
+        self._box = None
         pc = np.einsum("mj,mj->m", pts, self.nrm[group])
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
@@ -389,34 +495,36 @@ class _Frusta:
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
         self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
 
-    def box_maybe(self, pi, lo, hi) -> np.ndarray:
-        """(M,) bool: may box [lo, hi] meet frustum pi? Axes x, y, z, the
-        polygon's plane and the side planes (a subset: conservative)."""
-        keep = np.all((self.lo[pi] <= hi) & (self.hi[pi] >= lo), axis=1)
-        idx = np.flatnonzero(keep)
-        if idx.size:
-            q = pi[idx]
-            c, h = 0.5 * (lo[idx] + hi[idx]), 0.5 * (hi[idx] - lo[idx])
-            nrm = self.nrm[q]
-            bc = np.einsum("ij,ij->i", c, nrm)
-            br = np.einsum("ij,ij->i", h, np.abs(nrm))
-            ok = (bc + br >= self.slab_lo[q]) & (bc - br <= self.slab_hi[q])
-            side = self.side[q]
-            box_min = (np.matmul(side, c[:, :, None]) - np.matmul(self.abs_side[q], h[:, :, None]))[..., 0]
-            ok &= ~np.any(box_min > self.top[q], axis=1)
-            keep[idx] = ok
-        return keep
+    def _box_axes(self):
+        """(planes (N, 6, K + 6), top (N, K + 6)) for ``boxes_maybe``: the
+        side planes and the AABB's six faces, each normal n as (n, -|n|),
+        so a box's centre and half extent (c, h) times it is the box's
+        lowest point along n, c . n - h . |n|; the box lies outside where
+        that exceeds the plane's top."""
+        if self._box is None:
+            n = len(self.r)
+            axes = np.broadcast_to(np.r_[np.eye(3), -np.eye(3)], (n, 6, 3))
+            normals = np.concatenate([self.side, axes], axis=1)  # (N, K + 6, 3)
+            planes = np.concatenate([normals, -np.abs(normals)], axis=2).transpose(0, 2, 1)
+            self._box = np.ascontiguousarray(planes), np.concatenate([self.top, self.hi, -self.lo], axis=1)
+        return self._box
 
-    def spheres_maybe(self, pi, c, r) -> np.ndarray:
-        """(M, L) bool: may the ball (c[m, l], r[m, l]) meet frustum pi[m]?
-        The polygon's plane and the side planes (conservative), gathered
-        once per frustum and broadcast over its L balls (a leaf's
-        triangles)."""
-        bc = np.einsum("mlj,mj->ml", c, self.nrm[pi])
-        br = r * self.nrm_len[pi][:, None]
-        keep = (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
-        d = np.matmul(c, self.side[pi].transpose(0, 2, 1)) - r[:, :, None] * self.side_len[pi][:, None, :]
-        return keep & ~np.any(d > self.top[pi][:, None, :], axis=2)
+    def boxes_maybe(self, pi, box) -> np.ndarray:
+        """(M, G) bool: may box[m, g] (centre, half extent: (M, G, 6))
+        meet frustum pi[m]? Axes x, y, z and the side planes (a subset:
+        conservative), all in one product per frustum and its G boxes.
+        The polygon's plane rarely separates a box the others do not, and
+        a triangle the boxes pass still gets it (``vertices_meet``): it is
+        tested only where the boxes answer alone (``boxes_alone``,
+        ``frustum_maybe(..., triangles=False)``)."""
+        planes, top = self._box_axes()
+        keep = ~_any(np.matmul(box, planes[pi]) > top[pi][:, None])
+        if self.boxes_alone:
+            c, h, nrm = box[..., :3], box[..., 3:], self.nrm[pi]
+            bc = np.einsum("mgj,mj->mg", c, nrm)
+            br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
+            keep &= (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
+        return keep
 
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
         """(lo, hi): the apex's projection onto ``axis`` (..., 3) of frusta
@@ -438,50 +546,92 @@ class _Frusta:
             lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
         return lo, hi
 
-    def triangle_meets(self, pi, tri) -> np.ndarray:
-        """(M,) bool: does triangle tri[m] (3, 3) meet frustum pi[m]? The
-        complete separating-axis test for two convex polytopes: the face
-        normals of both (polygon plane, side planes, triangle plane) and the
-        cross products of every frustum edge with every triangle edge. Cheap
-        axes first (and a triangle vertex inside the frustum settles a pair
-        at once); each stage runs only on what the last left undecided."""
-        keep = np.zeros(len(pi), bool)
-        tc = np.einsum("mvj,mj->mv", tri, self.nrm[pi])
-        in_slab = (tc >= self.slab_lo[pi][:, None]) & (tc <= self.slab_hi[pi][:, None])  # (M, 3)
-        alive = np.flatnonzero((tc.max(axis=1) >= self.slab_lo[pi]) & (tc.min(axis=1) <= self.slab_hi[pi]))
-        q, t, in_slab = pi[alive], tri[alive], in_slab[alive]
-        below = np.matmul(self.side[q], t.transpose(0, 2, 1)) <= self.top[q][:, :, None]  # (M, K, 3)
-        # A vertex inside the frustum settles the pair (most pairs in shadow).
-        inside = np.any(np.all(below, axis=1) & in_slab, axis=1)
-        keep[alive[inside]] = True
-        ok = ~inside & ~np.any(~np.any(below, axis=2), axis=1)
-        alive, q, t = alive[ok], q[ok], t[ok]
+    def vertices_meet(self, pi, vert, vert_t, vid):
+        """(inside, undecided), (M, L) bool each, for the L triangles with
+        corners vert[m, vid[m, l]] ((M, U, 3) vertices, ``vert_t`` the same
+        as (M, 3, U), (M, L, 3) indices) against frustum pi[m]: the
+        frustum's face normals (the K side planes, the polygon's plane on
+        both sides) tested once per vertex. ``inside``: a corner lies in
+        the frustum (the pair meets); ``undecided``: no face normal
+        separates the triangle and no corner is inside (``axes_meet``
+        decides). Each vertex's outside half-spaces are bits of an integer,
+        so a triangle's three corners combine by bitwise and: a face normal
+        separates it where all three are outside one."""
+        m, u = vert.shape[:2]
+        k = self.side.shape[1]
+        val = np.matmul(self.side[pi], vert_t)  # (M, K, U)
+        tc = np.einsum("mvj,mj->mv", vert, self.nrm[pi])
+        top, s_lo, s_hi = self.top[pi], self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
+        within = np.empty((m, u), bool)
+        flat = vid + (u * np.arange(m))[:, None, None]  # (M, L, 3) into the (M * U) vertices
+        inside_v = separated = None
+        for w0 in range(0, k + 2, 64):  # 64 half-spaces a word
+            n_bits = min(64, k + 2 - w0)
+            word = np.dtype(f"uint{max(8, 1 << (n_bits - 1).bit_length())}")
+            mask = np.zeros((m, u), word)
+            for i in range(w0, w0 + n_bits):
+                if i < k:
+                    np.less_equal(val[:, i], top[:, i, None], out=within)
+                elif i == k:
+                    np.less_equal(tc, s_hi, out=within)
+                else:
+                    np.greater_equal(tc, s_lo, out=within)
+                mask |= within.view(np.uint8).astype(word, copy=False) << word.type(i - w0)
+            mask ^= word.type((1 << n_bits) - 1)  # set bits: outside that half-space
+            c = mask.reshape(-1)[flat]
+            zero = c == 0
+            common = (c[..., 0] & c[..., 1] & c[..., 2]) != 0
+            inside_v = zero if inside_v is None else inside_v & zero
+            separated = common if separated is None else separated | common
+        inside = inside_v[..., 0] | inside_v[..., 1] | inside_v[..., 2]
+        return inside, ~inside & ~separated
+
+    def axes_meet(self, q, t) -> np.ndarray:
+        """(M,) bool: does triangle t[m] meet frustum q[m], given that no
+        face normal of the frustum separates them (``vertices_meet``)? The
+        rest of the complete test: the triangle's plane, then the edge x
+        edge axes."""
+        keep = np.zeros(len(q), bool)
+        alive = np.arange(len(q))
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         off = np.einsum("mj,mj->m", t[:, 0], tn)
         d = np.einsum("mvj,mj->mv", self.verts[q], tn) - off[:, None]
-        tn_len = np.linalg.norm(tn, axis=1)
+        tn_len = _norm3(tn)
         eps = 1e-9 * tn_len * self.scale[q]
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
-        d_min = np.minimum(d[:, 1:].min(axis=1), a_lo)
-        d_max = np.maximum(d[:, 1:].max(axis=1), a_hi)
+        d_min = np.minimum(_min(d[:, 1:]), a_lo)
+        d_max = np.maximum(_max(d[:, 1:]), a_hi)
         ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
-        if alive.size:
-            # Edge x edge axes (2K frustum edges x 3 triangle edges).
-            te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
-            fe = self.edges[q][:, :, None]  # (M, 2K, 1, 3)
-            ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
-                           fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
-                           fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
-            fp = np.matmul(ax, self.verts[q].transpose(0, 2, 1))  # (M, 6K, K + 1)
-            tp = np.matmul(ax, t.transpose(0, 2, 1))  # (M, 6K, 3)
-            ax_len = np.linalg.norm(ax, axis=2)
-            eps = 1e-9 * ax_len * self.scale[q][:, None]
-            a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
-            f_max = np.maximum(fp[..., 1:].max(axis=2), a_hi)
-            f_min = np.minimum(fp[..., 1:].min(axis=2), a_lo)
-            sep = (f_max < tp.min(axis=2) - eps) | (tp.max(axis=2) < f_min - eps)
-            keep[alive[~np.any(sep, axis=1)]] = True
+        # Edge x edge axes (2K frustum edges x 3 triangle edges): the apex's
+        # edges first (they separate nearly every pair that is separated),
+        # the polygon's edges only for what they leave.
+        k = self.side.shape[1]
+        for edges in (slice(0, k), slice(k, 2 * k)):
+            if not alive.size:
+                break
+            ok = ~self._edges_separate(q, t, self.edges[q][:, edges])
+            alive, q, t = alive[ok], q[ok], t[ok]
+        keep[alive] = True
         return keep
 
+    def _edges_separate(self, q, t, fe) -> np.ndarray:
+        """(M,) bool: does an axis fe[m, i] x (a triangle t[m] edge)
+        separate frustum q[m] from the triangle (fe (M, E, 3) frustum
+        edges)? Round-off errs towards "no"."""
+        te = (t[:, [1, 2, 0]] - t)[:, None]  # (M, 1, 3, 3)
+        fe = fe[:, :, None]  # (M, E, 1, 3)
+        ax = np.stack([fe[..., 1] * te[..., 2] - fe[..., 2] * te[..., 1],
+                       fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
+                       fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
+        # Contiguous right-hand factors: the same products, faster.
+        fp = np.matmul(ax, self.verts_t[q])  # (M, 3E, K + 1)
+        tp = np.matmul(ax, np.ascontiguousarray(t.transpose(0, 2, 1)))  # (M, 3E, 3)
+        ax_len = _norm3(ax)
+        eps = 1e-9 * ax_len * self.scale[q][:, None]
+        a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
+        f_max = np.maximum(_max(fp[..., 1:]), a_hi)
+        f_min = np.minimum(_min(fp[..., 1:]), a_lo)
+        sep = (f_max < _min(tp) - eps) | (_max(tp) < f_min - eps)
+        return np.any(sep, axis=1)
