@@ -16,22 +16,27 @@ from .visibility.interface import SEGMENT_EPSILON
 # the command line (ui/cli.py) and the API derive their choices from
 # this table. "paper" is the paper's algorithm and nothing else (Fig. 7's
 # tolerances, no outline refinement, no validation, subdivision or
-# fallback); "standard", the default everywhere, adds those repairs.
+# fallback); "standard", the default everywhere, adds those repairs and
+# locates shadow edges five times as precisely (RSB epsilon 0.01 for the
+# paper's 0.05): where an edge lies is most of the error left once the
+# repairs are on, and each halving of epsilon costs one test per edge found
+# (Fig. 7 floor: RMSE 0.0074 -> 0.0043 for 18.1 -> 20.4 tests per texel;
+# the room of bench/room.py: 0.0042 -> 0.0031 for 421 -> 449).
 QUALITY_PRESETS = ("draft", "paper", "standard", "high")
 DEFAULT_QUALITY = "standard"
 PRESET_DESCRIPTIONS = {
     "draft": "Fast preview: coarser tolerances, no outline refinement, visibly rougher penumbrae",
     "paper": "The paper's algorithm exactly (RSB eps 0.05, VS nu 0.25, MF mu 0.333), with no repairs: "
              "for comparisons with the paper",
-    "standard": "The paper's tolerances plus outline refinement and source subdivision with validation: "
-                "the default",
+    "standard": "Five times the paper's edge precision (RSB eps 0.01) plus outline refinement and source "
+                "subdivision with validation: the default",
     "high": "Finest tolerances plus adaptive light subdivision: slowest, for final bakes",
 }
 
 
 @dataclass(frozen=True)
 class Settings:
-    epsilon: float = 0.05  # RSB tolerance (paper Section 2.1)
+    epsilon: float = 0.01  # RSB tolerance (paper Section 2.1; the paper's Fig. 7 used 0.05)
     nu: float = 0.25  # Voronoi Search gap (Section 2.2)
     mu: float = 0.333  # Minimum Finding tolerance (Section 3.3)
     mf_inner_ratio: float = 0.1  # RSB inside MF is ten times finer than mu
@@ -74,15 +79,15 @@ class Settings:
         """draft: cheaper than the paper; paper: the paper's algorithm and
         nothing else (Fig. 7's tolerances; exact frustum culling may still
         be passed to shade_light, it changes no answer); standard: the
-        paper's tolerances with the repairs on (outline refinement,
-        validation, subdivision to depth 2, stratified fallback); high:
-        finer tolerances plus adaptive source subdivision."""
+        repairs on (outline refinement, validation, subdivision to depth 2,
+        stratified fallback) and RSB five times as precise as the paper's;
+        high: finer tolerances plus adaptive source subdivision."""
         table = {
             "draft": dict(epsilon=0.1, nu=0.34, mu=0.5, chord_refinement=0, max_depth=0),
             "paper": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=0, max_depth=0,
                           subdivision_tolerance=0.0),
-            "standard": dict(epsilon=0.05, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),
-            "high": dict(epsilon=0.02, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.1),
+            "standard": dict(epsilon=0.01, nu=0.25, mu=0.333, chord_refinement=2, max_depth=2),
+            "high": dict(epsilon=0.005, nu=0.125, mu=0.2, chord_refinement=3, max_depth=3, subdivision_tolerance=0.1),
         }
         if quality not in table:
             raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY_PRESETS)}")
@@ -96,7 +101,7 @@ class Settings:
             if "max_depth" not in overrides:
                 values["max_depth"] = int(np.clip(3 + np.ceil(np.log2(1.0 / ratio)), 3, 6))
             if "epsilon" not in overrides:
-                values["epsilon"] = float(np.clip(table["high"]["epsilon"] * np.sqrt(ratio), 0.004, 0.02))
+                values["epsilon"] = float(np.clip(table["high"]["epsilon"] * np.sqrt(ratio), 0.001, 0.005))
         return cls(**values)
 
     def with_(self, **changes) -> "Settings":

@@ -71,7 +71,7 @@ def test_defaults_come_from_scene(scene):
     assert [o for o in r.objects if o.startswith("Cli")] == ["CliFloor", "CliWall"]  # "Lightmap" UV map
     assert "CliPlain" not in r.objects
     assert r.lights is None and r.mode == "shadow" and r.quality == "standard"
-    assert (r.epsilon, r.nu, r.mu) == (0.05, 0.25, 0.333)
+    assert (r.epsilon, r.nu, r.mu) == (0.01, 0.25, 0.333)
     plain = req(scene, "--uv-map", "UVMap").objects
     assert "CliPlain" in plain and "CliFloor" not in plain
     coll = bpy.data.collections.new("CliColl")

@@ -80,11 +80,11 @@ def test_repaired_lamps_beat_a_256_sample_estimator_and_the_paper_alone(case):
 def test_repair_and_fallback_do_not_depend_on_chunking():
     light, occluders, (xr, yr) = CASES["spot through slats"]
     vis = occluders()
-    pts, nrm, q, prev = _floor(10, xr, yr)
+    pts, nrm, q, prev = _floor(14, xr, yr)
     s = Settings.preset("standard")
     whole = shade_light(pts, nrm, light, vis, s, q, prev)
     assert whole.config_counts["fallback"] > 0
-    cut = 40  # a row start
+    cut = 42  # a row start
     a = shade_light(pts[:cut], nrm[:cut], light, vis, s, q[:cut], prev[:cut])
     b = shade_light(pts[cut:], nrm[cut:], light, vis, s, q[cut:], np.where(prev[cut:] >= 0, prev[cut:] - cut, -1))
     assert np.array_equal(np.concatenate([a.shadowed, b.shadowed]), whole.shadowed)

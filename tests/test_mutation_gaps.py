@@ -167,16 +167,16 @@ def test_high_preset_follows_one_knob():
 
     base = Settings.preset("high")
     quarter = Settings.preset("high", subdivision_tolerance=0.025)
-    assert (base.max_depth, base.epsilon) == (3, 0.02)
+    assert (base.max_depth, base.epsilon) == (3, 0.005)
     assert quarter.max_depth == base.max_depth + 2
     assert quarter.epsilon == pytest.approx(base.epsilon / 2)
     tiny = Settings.preset("high", subdivision_tolerance=1e-9)
-    assert (tiny.max_depth, tiny.epsilon) == (6, 0.004)
+    assert (tiny.max_depth, tiny.epsilon) == (6, 0.001)
     coarse = Settings.preset("high", subdivision_tolerance=0.4)
-    assert (coarse.max_depth, coarse.epsilon) == (3, 0.02)
+    assert (coarse.max_depth, coarse.epsilon) == (3, 0.005)
     # Only the high preset has the knob: elsewhere the override is just a field.
     std = Settings.preset("standard", subdivision_tolerance=0.025)
-    assert (std.max_depth, std.epsilon, std.subdivision_tolerance) == (2, 0.05, 0.025)
+    assert (std.max_depth, std.epsilon, std.subdivision_tolerance) == (2, 0.01, 0.025)
 
 
 @pytest.mark.parametrize("res", [(65537, 4), (4, 65537), (0, 4), (4.5, 4)])

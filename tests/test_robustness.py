@@ -66,15 +66,15 @@ def test_light_is_in_the_occluder_set(make):
 @pytest.mark.parametrize("make", (thin_sheet, instances, louvre_open_tilted), ids=lambda m: m.__name__)
 def test_a_planar_glowing_mesh_never_shadows_itself(make):
     # A segment from a point to a planar light meets the light's plane only
-    # at its end, so with the light in the occluder set or not, every
-    # visibility test and so every byte of the answer is the same.
+    # at its end, so with the light's triangles in the occluder set or not,
+    # every visibility test and so every byte of the answer is the same. The
+    # vertices stay: Embree's float32 coordinates are centred on their
+    # bounding box, and another centre rounds a segment grazing an
+    # occluder's edge (where RSB's probes converge) the other way.
     sc = make()
     n_light = len(light_mesh(sc.light)[1])
-    used = np.unique(sc.triangles[:-n_light])
-    remap = np.full(len(sc.vertices), -1)
-    remap[used] = np.arange(used.size)
     sf_with, _, r_with = _run(sc, DEFAULT)
-    sf_without, _, r_without = _run(sc, DEFAULT, vertices=sc.vertices[used], triangles=remap[sc.triangles[:-n_light]])
+    sf_without, _, r_without = _run(sc, DEFAULT, triangles=sc.triangles[:-n_light])
     np.testing.assert_array_equal(sf_with, sf_without)
     np.testing.assert_array_equal(r_with.tests, r_without.tests)
 
@@ -181,5 +181,6 @@ def test_tests_per_texel_pinned(make):
 
 
 # Decision: standard preset, embree, seed 0, neighbour evidence and the
-# detection-count rule on (576 / 784 / 784 texels).
-PINNED = {"louvre_open_tilted": 243781, "thin_sheet": 144162, "instances": 83918}
+# detection-count rule on (576 / 784 / 784 texels); RSB epsilon 0.01 (at
+# the paper's 0.05: 243781 / 144162 / 83918).
+PINNED = {"louvre_open_tilted": 258590, "thin_sheet": 161218, "instances": 95011}

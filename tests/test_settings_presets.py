@@ -20,7 +20,8 @@ def test_paper_preset_is_the_papers_algorithm():
 def test_standard_is_the_repaired_default():
     assert DEFAULT_QUALITY == "standard"
     s = Settings.preset("standard")
-    assert (s.epsilon, s.nu, s.mu, s.chord_refinement, s.max_depth) == (0.05, 0.25, 0.333, 2, 2)
+    # The paper's nu and mu; RSB five times as precise (core/settings.py says why).
+    assert (s.epsilon, s.nu, s.mu, s.chord_refinement, s.max_depth) == (0.01, 0.25, 0.333, 2, 2)
     assert Settings() == s  # the field defaults are the default preset's
     assert BakeRequest().quality == "standard"
     from penumbra.api import BakeSettings

@@ -77,7 +77,8 @@ def test_uniform_polygon_lights_give_the_same_bytes_as_before(key):
     pts, nrm, q, prev = sc.floor_grid(20)
     verts, tris = sc.occluder_mesh()
     vis = TriangleSoup(verts, tris)
-    r = shade_light(pts, nrm, sc.light, vis, Settings.preset(preset), q, prev,
+    # The pins were taken when the standard preset's RSB epsilon was the paper's 0.05.
+    r = shade_light(pts, nrm, sc.light, vis, Settings.preset(preset, epsilon=0.05), q, prev,
                     occluder_bounds=OccluderBounds(verts, tris) if with_bounds else None)
     h = hashlib.sha256(r.shadowed.tobytes() + r.unshadowed.tobytes() + r.tests.tobytes()
                        + r.config.tobytes()).hexdigest()

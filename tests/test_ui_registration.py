@@ -24,7 +24,7 @@ def test_scene_settings_defaults(registered):
     s = bpy.context.scene.penumbra
     assert isinstance(s, properties.PenumbraSceneSettings)
     assert s.quality == "STANDARD"
-    assert s.epsilon == pytest.approx(0.05) and s.nu == pytest.approx(0.25) and s.mu == pytest.approx(0.333)
+    assert s.epsilon == pytest.approx(0.01) and s.nu == pytest.approx(0.25) and s.mu == pytest.approx(0.333)
     assert s.mode == "shadow" and s.file_format == "EXR" and s.resolution == 512
     assert s.output_dir == "//lightmaps/"
     assert s.bl_rna.properties["output_dir"].subtype == "DIR_PATH"
@@ -45,8 +45,8 @@ def test_quality_preset_sets_tolerances(registered):
     try:
         # The enum is derived from core.settings' one table of presets.
         assert [i[0] for i in properties.QUALITY_ITEMS] == ["DRAFT", "PAPER", "STANDARD", "HIGH", "CUSTOM"]
-        for name, expected in (("HIGH", (0.02, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)),
-                               ("PAPER", (0.05, 0.25, 0.333)), ("STANDARD", (0.05, 0.25, 0.333))):
+        for name, expected in (("HIGH", (0.005, 0.125, 0.2)), ("DRAFT", (0.1, 0.34, 0.5)),
+                               ("PAPER", (0.05, 0.25, 0.333)), ("STANDARD", (0.01, 0.25, 0.333))):
             s.quality = name
             assert (s.epsilon, s.nu, s.mu) == pytest.approx(expected, abs=1e-6)
             assert s.quality == name
@@ -60,7 +60,7 @@ def test_quality_preset_sets_tolerances(registered):
         s.quality = "STANDARD"
     req = properties.request_from_scene(bpy.context.scene)
     # float32 storage is rounded away: the same values the CLI passes.
-    assert (req.epsilon, req.nu, req.mu) == (0.05, 0.25, 0.333)
+    assert (req.epsilon, req.nu, req.mu) == (0.01, 0.25, 0.333)
 
 
 def test_request_from_scene_maps_settings(registered, tmp_path):

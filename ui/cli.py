@@ -166,13 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
                         f"is the default), high is finest")
     g.add_argument("--epsilon", type=_open_unit, metavar="E",
                    help=f"edge tolerance in (0, 1), overrides the preset "
-                        f"(paper and standard: {DEFAULT_TOLERANCES.epsilon:g})")
+                        f"(default: {DEFAULT_TOLERANCES.epsilon:g}, the {DEFAULT_QUALITY} preset's)")
     g.add_argument("--nu", type=_open_unit, metavar="V",
                    help=f"gap tolerance in (0, 1), overrides the preset "
-                        f"(paper and standard: {DEFAULT_TOLERANCES.nu:g})")
+                        f"(default: {DEFAULT_TOLERANCES.nu:g}, the {DEFAULT_QUALITY} preset's)")
     g.add_argument("--mu", type=_open_unit, metavar="M",
                    help=f"minimum-finding tolerance in (0, 1), overrides the preset "
-                        f"(paper and standard: {DEFAULT_TOLERANCES.mu:g})")
+                        f"(default: {DEFAULT_TOLERANCES.mu:g}, the {DEFAULT_QUALITY} preset's)")
     g.add_argument("--seed", type=_int_range(0, 2**64 - 1, "seed"), metavar="N",
                    help="random seed; the same seed gives the same pixels (default 0)")
     g.add_argument("--light-threshold", type=_fraction, metavar="F",

@@ -4,7 +4,7 @@
 ``bpy.types.Scene.penumbra`` by ``ui.register``); ``request_from_scene``
 turns it into the plain-values ``BakeRequest`` that the panel's Bake button,
 the headless command and the Python API all hand to a job. The quality
-presets are the paper's tolerances (RSB epsilon, Voronoi Search nu, Minimum
+presets set the tolerances (RSB epsilon, Voronoi Search nu, Minimum
 Finding mu; Sections 2.1, 2.2 and 3.3), read from ``core.settings``.
 """
 from __future__ import annotations
