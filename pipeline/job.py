@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.parallel.batches import BatchRouter
 from ..core.parallel.point_baker import PointBaker
 from ..core.sources.configurations import CONFIG_MASK, CONFIG_NAMES
 from ..core.visibility.backends import make_visibility
@@ -122,15 +123,7 @@ class Job:
     # much as baking this many points.
     PROCESS_MIN_POINTS = 16384
     _pool = None  # the job's worker processes, started by the first band that needs them
-    # Tests per point the next band's chunks are sized for (a chunk's working
-    # set grows with its tests): the heaviest chunk baked so far
-    # (``PointBaker.heaviest_chunk_tests``), so a heavy band after light
-    # ones cannot come in large chunks once heavy work has been seen; before
-    # any band it is unknown and taken as heavy (the smallest chunks).
-    # Tests per point are the same however the points are chunked, so with
-    # the same worker count a rerun cuts the same chunks; with another the
-    # chunks differ and the pixels do not.
-    _heaviest_tests = math.inf
+    _router = None  # the bands' channels over _pool (core/parallel/batches.py)
 
     def __init__(self, context_or_scene, request: BakeRequest):
         t0 = time.perf_counter()
@@ -198,6 +191,18 @@ class Job:
         self.done_steps = 0
         self._baker = None
         self._band_state = None
+        self._ahead = None  # (baker, state) of the next band, sent while this one finishes
+        # Band k's chunks are sized for the tests per point of the heaviest
+        # chunk of the bands before it (``PointBaker.heaviest_chunk_tests``;
+        # a chunk's working set grows with its tests), so a heavy band after
+        # light ones cannot come in large chunks once heavy work has been
+        # seen; with none seen the work is taken as heavy (the smallest
+        # chunks). On worker processes band k is sent while band k - 1 still
+        # bakes, so there only the bands before k - 1 count, whenever it was
+        # sent. Tests per point are the same however the points are chunked,
+        # so with the same worker count a rerun cuts the same chunks; with
+        # another the chunks differ and the pixels do not.
+        self._band_heaviest: dict = {}  # band number -> its heaviest chunk's tests per point
         self._t_start = time.perf_counter()
         self._t_init = self._t_start - t0
 
@@ -340,24 +345,36 @@ class Job:
             return True
         target, band = self.bands[self.done_steps]
         if self._baker is None:
-            pointset, self._band_state = self._start_band(target, band)
-            self._baker = self._band_baker(pointset)
+            self._baker, self._band_state = self._prepare_band(self.done_steps)
         if self._baker_step(self._baker):
             baker, state = self._baker, self._band_state
             self._baker = self._band_state = None
             if not isinstance(baker, EmptyBaker):
-                heaviest = baker.heaviest_chunk_tests()
-                self._heaviest_tests = (heaviest if self._heaviest_tests == math.inf
-                                        else max(self._heaviest_tests, heaviest))
+                self._band_heaviest[self.done_steps] = baker.heaviest_chunk_tests()
                 result = baker.result()
                 self._scatter(target, band, state, result)
                 self.tallies.setdefault(target, Tally()).add(result)
                 self.seconds["shade"] = self.seconds.get("shade", 0.0) + result.seconds.get("shade", 0.0)
             self.done_steps += 1
+            if self._ahead is not None:
+                (self._baker, self._band_state), self._ahead = self._ahead, None
+        elif (self._ahead is None and self._router is not None and self.done_steps + 1 < self.total_steps
+              and self._router.idle_workers > 0):
+            # A worker is free while this band's last chunks bake: send it the next band's.
+            self._ahead = self._prepare_band(self.done_steps + 1)
         return self.done_steps >= self.total_steps
 
-    def _band_baker(self, pointset):
-        """The baker of one band: a PointBaker on the job's worker processes
+    def _prepare_band(self, k: int):
+        """(baker, state) of band k, its chunks already sent to the workers."""
+        target, band = self.bands[k]
+        pointset, state = self._start_band(target, band)
+        baker = self._band_baker(pointset, k)
+        if isinstance(baker, PointBaker) and baker.pool is not None:
+            baker.submit_all()
+        return baker, state
+
+    def _band_baker(self, pointset, k: int):
+        """The baker of band k: a PointBaker on the job's worker processes
         (started by the first band, shared by every band and target, so each
         worker builds the scene once), or in this process; an EmptyBaker for a
         band with nothing in it (it still takes one step)."""
@@ -365,8 +382,13 @@ class Job:
             return EmptyBaker()
         if self._use_pool and self._pool is None:
             self._pool = self._start_pool()
+        if self._pool is not None and self._router is None:
+            self._router = BatchRouter(self._pool)
+        seen = [v for j, v in self._band_heaviest.items() if j < (k - 1 if self._router is not None else k)]
         return PointBaker(pointset, self.lights, self.visibility, self.settings, self.request.chunk_points,
-                          occluder_bounds=self.occluder_bounds, pool=self._pool, tests_per_point=self._heaviest_tests)
+                          occluder_bounds=self.occluder_bounds,
+                          pool=None if self._router is None else self._router.channel(),
+                          tests_per_point=max(seen) if seen else math.inf, last=k == self.total_steps - 1)
 
     def _start_pool(self):
         from ..core.parallel import tasks
@@ -398,11 +420,12 @@ class Job:
         if self._pool is not None:
             self._pool.close()
             self._pool = None
+        self._router = None
 
     def cancel(self) -> None:
         """Drop the work: nothing has been written and no image was touched."""
         self.cancelled = True
-        self._baker = self._band_state = None
+        self._baker = self._band_state = self._ahead = None
         self._stop_pool()
 
     def run(self, report=None) -> BakeOutcome:

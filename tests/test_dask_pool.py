@@ -241,7 +241,7 @@ def test_a_worker_killed_half_way_gives_the_same_maps(cluster):
 
     address, _ = cluster
     demo.build_fig7_scene("triangle")
-    # 192²: nine tasks of 4096 texels (the pool's smallest) for three workers.
+    # 192²: one band, the job's last, in its smallest tasks (about 1024 texels) for three workers.
     req = BakeRequest(objects=["Floor"], resolution=192, write_images=False, seed=2, chunk_points=4096)
     local = LightmapJob(bpy.context, dataclasses.replace(req, workers=1)).run()
     extra = start_worker(address, "doomed")

@@ -386,6 +386,15 @@ class DaskPool:
             pass
         if not done or self._closing:
             return []
+        # A result held by a worker that died before it was gathered is
+        # "lost" (or "pending" again): the scheduler computes it anew, so
+        # wait for it again rather than call it a failure.
+        again = [f for f in done if f.status in ("lost", "pending")]
+        for f in again:
+            f.add_done_callback(self._finished.put)
+        done = [f for f in done if f.status not in ("lost", "pending")]
+        if not done:
+            return []
         failed = [f for f in done if f.status != "finished"]
         if failed:
             f = failed[0]

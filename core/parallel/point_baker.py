@@ -108,6 +108,9 @@ class PointBaker:
     # ... but no smaller than this: every chunk pays the pipeline's fixed
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
     MIN_TASK_POINTS = 4096
+    # ... except in a job's last point set, whose last chunk nothing follows:
+    # finer chunks there, so the workers finish together.
+    LAST_MIN_TASK_POINTS = 1024
     # A chunk's working set grows with its visibility tests, not its points
     # (the validation and subdivision arrays are per test: about 50 bytes
     # per test measured on the room, 180 MiB for 4 096 texels at 860 tests
@@ -118,7 +121,7 @@ class PointBaker:
     POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None, pool=None, tests_per_point: float | None = None):
+                 occluder_bounds=None, pool=None, tests_per_point: float | None = None, last: bool = False):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
         no tests; needed for the C000 blind-spot repair). ``pool``: a
@@ -127,7 +130,8 @@ class PointBaker:
         bakes in this process. ``tests_per_point``: the expected tests per
         point (e.g. the heaviest chunk of the points baked before,
         ``heaviest_chunk_tests``): chunks are cut to about ``TASK_TESTS``
-        tests, never below ``MIN_TASK_POINTS`` nor above ``chunk_points``.
+        tests, never below ``MIN_TASK_POINTS`` (``LAST_MIN_TASK_POINTS`` with
+        ``last``, the job's last point set, on a pool) nor above ``chunk_points``.
         None of these changes the answer, only the chunks."""
         if not lights:
             raise ValueError("no lights to bake")
@@ -137,8 +141,10 @@ class PointBaker:
         self.settings = settings
         self.occluder_bounds = occluder_bounds
         self.pool = pool
+        workers = None if pool is None else pool.workers
+        floor = self.LAST_MIN_TASK_POINTS if last and pool is not None else None
         self.chunks = chunk_bounds(pointset.prev, self.task_points(len(pointset), chunk_points, tests_per_point,
-                                                                   None if pool is None else pool.workers))
+                                                                   workers, floor))
         self.next_chunk = 0  # chunks before it are merged into the result
         self._submitted = 0
         self._arrived = {}  # chunk index -> result waiting for its predecessors
@@ -155,17 +161,19 @@ class PointBaker:
 
     @classmethod
     def task_points(cls, points: int, chunk_points: int, tests_per_point: float | None = None,
-                    workers: int | None = None) -> int:
+                    workers: int | None = None, min_points: int | None = None) -> int:
         """Points per chunk for ``points`` points: at most ``chunk_points``;
         on ``workers`` processes, no more than an equal share of
         ``TASKS_PER_WORKER`` tasks each; with ``tests_per_point`` known, no
-        more than ``TASK_TESTS`` tests; neither bound below ``MIN_TASK_POINTS``."""
+        more than ``TASK_TESTS`` tests; neither bound below ``min_points``
+        (default ``MIN_TASK_POINTS``)."""
+        floor = cls.MIN_TASK_POINTS if min_points is None else min_points
         bound = chunk_points
         if workers is not None:
             share = -(-points // (workers * cls.TASKS_PER_WORKER))
-            bound = min(bound, max(cls.MIN_TASK_POINTS, share))
+            bound = min(bound, max(floor, share))
         if tests_per_point is not None and tests_per_point > 0:
-            bound = min(bound, max(cls.MIN_TASK_POINTS, int(cls.TASK_TESTS / tests_per_point)))
+            bound = min(bound, max(floor, int(cls.TASK_TESTS / tests_per_point)))
         return bound
 
     def heaviest_chunk_tests(self) -> float:
@@ -205,15 +213,21 @@ class PointBaker:
             self._merge(shade_chunk(self.task(self.next_chunk), self.lights, self.visibility, self.settings,
                                     self.occluder_bounds))
         else:
-            while self._submitted < len(self.chunks):
-                self.pool.submit(self.task(self._submitted))
-                self._submitted += 1
+            self.submit_all()
             for res in self.pool.poll(self.POLL_SECONDS):
                 self._arrived[res["index"]] = res
             while self.next_chunk in self._arrived:  # in chunk order: deterministic stats
                 self._merge(self._arrived.pop(self.next_chunk))
         self._result.seconds["shade"] += time.perf_counter() - t0
         return self.done
+
+    def submit_all(self) -> None:
+        """Queue every chunk not yet queued on the pool (never blocks): the
+        job sends a band's chunks before the band is stepped, so workers
+        freed by the band before it start on them at once."""
+        while self._submitted < len(self.chunks):
+            self.pool.submit(self.task(self._submitted))
+            self._submitted += 1
 
     def _merge(self, res: dict) -> None:
         if res["index"] != self.next_chunk:
