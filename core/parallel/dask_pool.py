@@ -40,7 +40,7 @@ import tempfile
 import threading
 import zipfile
 
-from .process_pool import WorkerError
+from .process_pool import ONE_BLAS_THREAD, WorkerError
 
 CONNECT_TIMEOUT = 10.0  # seconds to reach the scheduler before giving up
 WORKER_WAIT = 30.0  # seconds to wait for the first worker of a cluster that has none yet
@@ -201,7 +201,7 @@ class LocalProcesses:
         except OSError as exc:
             self.close()
             raise DaskUnavailable(f"cannot start a local Dask cluster: {exc}; {LOCAL_HINT}") from None
-        env = dict(os.environ)
+        env = {**os.environ, **ONE_BLAS_THREAD}  # each worker process is one core's worth of work
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)
         info = os.path.join(self.folder, "scheduler.json")

@@ -34,6 +34,10 @@ import sys
 import threading
 
 _CHILD_PACKAGE = "_penumbra_worker_core"  # private: never the add-on's own name
+# Each worker is one core's worth of work: BLAS thread pools in every worker
+# oversubscribe the cores (measured: the Fig. 7 floor at 512 x 512, two
+# workers 2.31 s with numpy's default threads, 2.02 s with one each).
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the scene
 
 
@@ -90,7 +94,8 @@ class ProcessPool:
         try:
             for i in range(workers):
                 proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                        stderr=None if _has_stderr() else subprocess.DEVNULL, creationflags=flags)
+                                        stderr=None if _has_stderr() else subprocess.DEVNULL, creationflags=flags,
+                                        env={**os.environ, **ONE_BLAS_THREAD})
                 self.processes.append(proc)
                 t = threading.Thread(target=self._feed, args=(proc, boot + payload), daemon=True,
                                      name=f"penumbra-worker-{i}")
