@@ -66,3 +66,29 @@ def write_doc_section(path, name, lines):
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     path.write_text(text)
+
+
+def commit_of_code():
+    """The commit measured (``-dirty``: code outside docs/ changed since)."""
+    import subprocess
+
+    try:
+        r = lambda *a: subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True,  # noqa: E731
+                                      check=True).stdout.strip()
+        dirty = r("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs")
+        return r("rev-parse", "--short=12", "HEAD") + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write_benchmark_section(name, title, lines):
+    """Lines a script printed, as its own marked section of docs/benchmark.md
+    under ``title``, stamped with the command, the date and the commit."""
+    import datetime
+    import shlex
+
+    command = " ".join([".venv/bin/python", *map(shlex.quote, sys.argv)])
+    stamp = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+    write_doc_section(ROOT / "docs" / "benchmark.md", name,
+                      [f"## {title}", "", f"Run by `{command}` on {stamp} at commit `{commit_of_code()}`:", "",
+                       "```", *lines, "```"])

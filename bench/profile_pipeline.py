@@ -24,7 +24,7 @@ import sys
 import time
 
 import numpy as np
-from _common import penumbra  # noqa: F401  (loads the package)
+from _common import penumbra, write_benchmark_section  # noqa: F401  (loads the package)
 
 
 def _profiled(fn, top):
@@ -89,15 +89,21 @@ def fig7(args):
 
     res, sec = _profiled(bake, args.profile)
     tests = int(res.tests.sum())
-    print(f"fig7 {args.light} {args.n}^2 {args.quality}: bake {sec:.3f} CPU s, {tests} tests "
-          f"({tests / len(pts):.2f} per point)")
+    lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {sec:.3f} CPU s, {tests} tests "
+             f"({tests / len(pts):.2f} per point)"]
+    print(lines[-1])
     if not args.profile:
         # A second, recorded bake (not timed) collects the segments it traces.
         rec = _Recorder(vis)
         bake()
         rec.restore()
         n_seg, bsec = rec.backend_seconds()
-        print(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s; bake / backend = {sec / bsec:.1f}")
+        lines.append(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s; "
+                     f"bake / backend = {sec / bsec:.1f}")
+        print(lines[-1])
+        if args.doc:
+            write_benchmark_section("cost-per-test",
+                                    "Whole bake against the ray cost alone (`bench/profile_pipeline.py`)", lines)
     if args.save:
         np.savez(args.save, shadowed=res.shadowed, unshadowed=res.unshadowed, tests=res.tests,
                  config=res.config if hasattr(res, "config") else np.zeros(0))
@@ -148,6 +154,7 @@ def main():
     for p in (f, r):
         p.add_argument("--profile", type=int, default=0, help="print the top K of a cProfile run")
         p.add_argument("--save", default="")
+        p.add_argument("--doc", action="store_true", help="write the figures as a section of docs/benchmark.md")
     c = sub.add_parser("compare")
     c.add_argument("a")
     c.add_argument("b")

@@ -19,7 +19,7 @@ import sys
 import time
 
 import numpy as np
-from _common import penumbra  # noqa: F401  (loads the package)
+from _common import penumbra, write_benchmark_section  # noqa: F401  (loads the package)
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
 from penumbra.core.parallel.process_pool import ProcessPool
@@ -87,6 +87,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--chunk", type=int, default=8192, help="points per chunk (= per task)")
     ap.add_argument("--quality", default="standard")
+    ap.add_argument("--doc", action="store_true", help="write the figures as a section of docs/benchmark.md")
     ap.add_argument("--job", action="store_true",
                     help="also bake the floor of the demo's Blender scene through BakeJob (the panel's, the "
                          "command line's and the API's path: bands, rasterising, default chunks)")
@@ -164,24 +165,28 @@ def main():
                 while not res:
                     res = pool.poll(1.0)
                 trips.append(time.perf_counter() - t0 - res[0]["seconds"])
-    print(f"Fig. 7 {args.n}², {type(vis).__name__}, {args.quality}, chunks of <= {args.chunk} points "
+    report = []
+    say = lambda line: (report.append(line), print(line))  # noqa: E731
+    say(f"Fig. 7 {args.n}², {type(vis).__name__}, {args.quality}, chunks of <= {args.chunk} points "
           f"({n_tasks} in 1 process, {n_pool_tasks} tasks for {w} workers): "
           f"1 process {t1:.2f} s, {w} workers {tw:.2f} s, speed-up x{t1 / tw:.2f}, bit-identical: {same}")
-    print(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
+    say(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
           f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle)")
-    print(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
+    say(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
           f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work; "
           f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_children + cpu_parent):.2f})")
     start_cpu = min(start_cpus)
-    print(f"on {w} idle cores (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s start-up "
+    say(f"on {w} idle cores (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s start-up "
           f"per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
           f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}; tasks "
           f"{' '.join(f'{c:.2f}' for c in task_cpu)} s")
     if args.job:
         _job(args)
-    print(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
+    say(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")
+    if args.doc:
+        write_benchmark_section("workers", "Two worker processes against one (`bench/workers.py`)", report)
 
 
 if __name__ == "__main__":
