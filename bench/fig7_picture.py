@@ -91,8 +91,7 @@ def main():
         print(f"{label:28s} tests {t:6.1f}  RMSE {s['rmse']:.5f}  max {s['max_error']:.4f}  "
               f"Laplacian RMSE {s['laplacian_rmse']:.5f}", flush=True)
     rs, cs = _crop(ref_img)
-    width = max(plots.text_size(t, 2)[0] for t in short) + 16
-    scale = max(1, int(np.ceil(width / (cs.stop - cs.start))))
+    scale = max(1, int(np.ceil(160 / (cs.stop - cs.start))))  # panels at least 160 pixels wide
     top = [plots.gray_panel(sf.reshape(n, n)[rs, cs], scale) for _, sf, _ in methods]
     top.append(plots.gray_panel(ref_img[rs, cs], scale))
     err = [plots.diverging_panel((sf.reshape(n, n) - ref_img)[rs, cs], ERROR_LIMIT, scale) for _, sf, _ in methods]
@@ -112,7 +111,7 @@ def main():
           "banding is noticeable in the penumbra of all objects, especially in the shadow cast by the sphere and by "
           "the tip of the cone\". Our copy of the paper is its text only, so its images cannot be shown; the picture "
           "puts our bakes in the figure's layout: (a) is the `paper` preset (the paper's algorithm, no repairs), then "
-          "the `standard` preset (the default: the paper's tolerances plus the repairs), (b) regular-grid "
+          "the `standard` preset (the default: the repairs, and RSB's ε at 0.01), (b) regular-grid "
           "super-sampling with 28 samples requested (cell centres, the paper's baseline; the fan triangle takes a "
           "g x g grid, so 5 x 5 = 25 are drawn), then regular grid and jittered sampling at (a)'s own tests per "
           "texel, and the exact answer. Bottom row: error against the "
