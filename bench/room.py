@@ -46,7 +46,7 @@ import time
 
 import numpy as np
 import room_scene
-from _common import ROOT, write_doc_section
+from _common import ROOT, commit_of_code, write_doc_section
 
 OUT = ROOT / "out" / "bench"
 CACHE = OUT / "cache"
@@ -312,7 +312,7 @@ def run(args):
         f"peak RSS {pstats['peak_rss_mib']:.0f} MiB (process tree {pstats['peak_tree_rss_mib']:.0f} MiB; "
         f"bake process {pstats['peak_main_rss_mib']:.0f} MiB, workers "
         f"{', '.join(f'{w:.0f}' for w in pstats['peak_worker_rss_mib']) or 'none'} MiB)")
-    data = dict(meta=dict(res=res, command=args.command, commit=commit(),
+    data = dict(meta=dict(res=res, command=args.command, commit=commit_of_code(),
                           date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
                           contact_texels=args.contact, ref_samples=args.ref_samples),
                 penumbra=dict(seconds=pstats["wall_seconds"], tests_per_texel=pstats["tests_per_texel_mean"],
@@ -379,16 +379,6 @@ def run(args):
 def save(data, res, suffix=""):
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / f"room_{res}{suffix}.json").write_text(json.dumps(data, indent=1))
-
-
-def commit():
-    try:
-        r = lambda *a: subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True,  # noqa: E731
-                                      check=True).stdout.strip()
-        dirty = r("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs")
-        return r("rev-parse", "--short=12", "HEAD") + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 # ----------------------------------------------------------------- report
