@@ -21,6 +21,18 @@ from penumbra.dev import cycles_bake  # noqa: E402
 from penumbra.pipeline import blender_compat, gather  # noqa: E402
 
 
+def _emission_material(name, strength):
+    """(material, node tree, Emission node): a material holding only its
+    output and an Emission shader of ``strength`` (not yet linked)."""
+    mat = bpy.data.materials.new(name)
+    nt = blender_compat.ensure_material_nodes(mat)
+    for n in list(nt.nodes):
+        if n.type != "OUTPUT_MATERIAL":
+            nt.nodes.remove(n)
+    em = nt.nodes.new("ShaderNodeEmission")
+    em.inputs["Strength"].default_value = strength
+    return mat, nt, em
+
 def _gradient_panel(scene):
     bpy.ops.mesh.primitive_plane_add(size=1.2, location=(0.0, 0.0, 0.7))
     panel = bpy.context.active_object
@@ -32,13 +44,7 @@ def _gradient_panel(scene):
     for i, v in enumerate(co):
         t = (v[0] + 0.6) / 1.2  # 0 at x = -0.6, 1 at x = +0.6
         attr.data[i].color = (t, 0.2, 1.0 - t, 1.0)
-    mat = bpy.data.materials.new("Gradient")
-    nt = blender_compat.ensure_material_nodes(mat)
-    for n in list(nt.nodes):
-        if n.type != "OUTPUT_MATERIAL":
-            nt.nodes.remove(n)
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = 3.0
+    mat, nt, em = _emission_material("Gradient", 3.0)
     ca = nt.nodes.new("ShaderNodeVertexColor")
     ca.layer_name = "Glow"
     nt.links.new(ca.outputs["Color"], em.inputs["Color"])
@@ -142,13 +148,7 @@ def _screen(image, interpolation="Linear", extension="REPEAT", uv_node=False):
     screen.name = "Screen"
     screen.scale = (1.3, 0.65, 1.0)
     screen.rotation_euler = (np.pi, 0.0, 0.15)  # faces the floor, turned a little
-    mat = bpy.data.materials.new("ScreenMat")
-    nt = blender_compat.ensure_material_nodes(mat)
-    for n in list(nt.nodes):
-        if n.type != "OUTPUT_MATERIAL":
-            nt.nodes.remove(n)
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = 4.0
+    mat, nt, em = _emission_material("ScreenMat", 4.0)
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = image
     tex.interpolation = interpolation
@@ -333,13 +333,7 @@ def _graph_screen():
     screen.name = "Screen"
     screen.scale = (1.3, 0.65, 1.0)
     screen.rotation_euler = (np.pi, 0.0, 0.15)
-    mat = bpy.data.materials.new("GraphMat")
-    nt = blender_compat.ensure_material_nodes(mat)
-    for n in list(nt.nodes):
-        if n.type != "OUTPUT_MATERIAL":
-            nt.nodes.remove(n)
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = 4.0
+    mat, nt, em = _emission_material("GraphMat", 4.0)
     grad = nt.nodes.new("ShaderNodeTexGradient")
     mix = nt.nodes.new("ShaderNodeMix")
     mix.data_type = "RGBA"
