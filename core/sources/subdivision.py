@@ -91,6 +91,7 @@ import numpy as np
 from .. import rng
 from ..integrate.lambert import form_factor
 from ..light import PolygonLight
+from ..vec3 import dot
 from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
@@ -162,9 +163,12 @@ def face_geometry(points, normals, light):
     X = light.vertices
     n = len(points)
     n_faces = len(light.faces)
-    side = np.stack([(points - X[f[0]]) @ light.normals[fi] for fi, f in enumerate(light.faces)], axis=1)
-    height = np.einsum("ij,ij->i", points, normals)[:, None]
-    above = np.stack([((X[f] @ normals.T).T - height > 0.0).any(axis=1) for f in light.faces], axis=1)
+    # Per-coordinate dots, not ``@``: an (N, 3) matrix-vector product goes to
+    # BLAS, whose threads then spin on the cores the bake's workers use.
+    side = np.stack([dot(points - X[f[0]], light.normals[fi]) for fi, f in enumerate(light.faces)], axis=1)
+    height = dot(points, normals)
+    above = np.stack([np.logical_or.reduce([dot(normals, X[v]) - height > 0.0 for v in f]) for f in light.faces],
+                     axis=1)
     facing = side > 0.0 if light.one_sided else side != 0.0
     active = above & facing
     sign = np.where(side > 0.0, 1.0, -1.0)
