@@ -10,10 +10,12 @@ lights are pinned bit for bit to the code path before these lamps existed.
 """
 import hashlib
 import math
+import platform
 
 import numpy as np
 import pytest
 
+from penumbra.core.parallel.dask_pool import simd_features
 from penumbra.core.settings import Settings
 from penumbra.core.shade import shade_light, unshadowed_light
 from penumbra.core.soft_lights import (
@@ -55,23 +57,35 @@ def _lights():
 # sha256 (first 16 hex digits) of shadowed, unshadowed, tests and config bytes, and the total test
 # count, of the Fig. 7 floor at 20^2 computed with main's code before point, spot and sun lamps existed
 # (commit 6a989f0; the paper preset's also at 19c0529, before main's change of the subdivision rule),
-# per numpy version: numpy's vectorised maths differ in the last bit between releases (the old code
-# gives these same hashes under each).
+# per SIMD path: numpy's AVX-512 loops (SVML arctan2, ...) round differently in the last bit, and
+# differently per numpy release; its AVX2 and SSE loops gave the same bytes under numpy 1.26 and 2.5
+# (old and new code alike, on an AMD EPYC without AVX-512, and with AVX2 disabled by NPY_DISABLE_CPU_FEATURES).
 FIG7_PINNED = {
-    "1.26": {("triangle", "standard", True): ("85940f455a6f82f9", 6838),
-             ("square", "paper", False): ("0f68523ba24d2c7a", 11960),
-             ("square", "standard", True): ("6292a4f59cb6737d", 14689)},
-    "2.5": {("triangle", "standard", True): ("6a341fd83e8b8f33", 6838),
-            ("square", "paper", False): ("2dfc92e24a7a03e6", 11960),
-            ("square", "standard", True): ("124c2a523f6b4c1f", 14689)},
+    "AVX-512, numpy 1.26": {("triangle", "standard", True): ("85940f455a6f82f9", 6838),
+                            ("square", "paper", False): ("0f68523ba24d2c7a", 11960),
+                            ("square", "standard", True): ("6292a4f59cb6737d", 14689)},
+    "AVX-512, numpy 2.5": {("triangle", "standard", True): ("6a341fd83e8b8f33", 6838),
+                           ("square", "paper", False): ("2dfc92e24a7a03e6", 11960),
+                           ("square", "standard", True): ("124c2a523f6b4c1f", 14689)},
+    "x86-64 without AVX-512": {("triangle", "standard", True): ("7ca29e07698ed218", 6838),
+                               ("square", "paper", False): ("be1f48653b210c5d", 11960),
+                               ("square", "standard", True): ("3cb55e5e526ec2b2", 14689)},
 }
-NUMPY = ".".join(np.__version__.split(".")[:2])
 
 
-@pytest.mark.parametrize("key", sorted(FIG7_PINNED["1.26"]))
+def _simd_path() -> str:
+    if any(t.startswith(("AVX512", "X86_V4")) for t in simd_features()):
+        return "AVX-512, numpy " + ".".join(np.__version__.split(".")[:2])
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        return "x86-64 without AVX-512"
+    return platform.machine()
+
+
+@pytest.mark.parametrize("key", sorted(FIG7_PINNED["x86-64 without AVX-512"]))
 def test_uniform_polygon_lights_give_the_same_bytes_as_before(key):
-    if NUMPY not in FIG7_PINNED:
-        pytest.skip(f"no bytes pinned for numpy {NUMPY} (pinned: {', '.join(FIG7_PINNED)})")
+    path = _simd_path()
+    if path not in FIG7_PINNED:
+        pytest.skip(f"no bytes pinned for {path} (pinned: {'; '.join(FIG7_PINNED)})")
     light, preset, with_bounds = key
     sc = fig7_scene(light)
     pts, nrm, q, prev = sc.floor_grid(20)
@@ -82,7 +96,7 @@ def test_uniform_polygon_lights_give_the_same_bytes_as_before(key):
                     occluder_bounds=OccluderBounds(verts, tris) if with_bounds else None)
     h = hashlib.sha256(r.shadowed.tobytes() + r.unshadowed.tobytes() + r.tests.tobytes()
                        + r.config.tobytes()).hexdigest()
-    assert (h[:16], int(r.tests.sum())) == FIG7_PINNED[NUMPY][key]
+    assert (h[:16], int(r.tests.sum())) == FIG7_PINNED[path][key]
 
 
 # --- Unoccluded: exact.
