@@ -39,8 +39,9 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_FILES = ["core/finders/minimum_finding.py", "core/finders/tdf.py", "core/sources/configurations.py"]
 # The paper-algorithm tests first: they kill most mutants, and -x stops there.
+# tests/test_mutation_gaps.py: the tests earlier runs' survivors asked for, over several files (2 s).
 FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", "tests/test_finders.py",
-              "tests/test_triangle_source.py", "tests/test_polygon_source.py"]
+              "tests/test_triangle_source.py", "tests/test_polygon_source.py", "tests/test_mutation_gaps.py"]
 # The tests whose subject is a file (first), beside FAST_TESTS; a file not
 # listed gets FAST_TESTS only.
 SUBJECT_TESTS = {
