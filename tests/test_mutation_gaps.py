@@ -281,7 +281,7 @@ def test_c022_curved_outline_under_each_vertex_labelling(rot):
     assert err_no > 0.3 and err < 0.5 * err_no
 
 
-def _fallback_scene(n=48):
+def _fallback_scene(n=48, angle_z=0.0, normal=(0.0, 0.0, 1.0)):
     from penumbra.core.light import PolygonLight
     from penumbra.core.visibility.backends import make_visibility
     from penumbra.dev.procedural_scenes import box
@@ -291,11 +291,11 @@ def _fallback_scene(n=48):
     # light's near half from most of them.
     c = np.array([[0.0, 0.0, 0.6], [0.0, 1.0, 0.6], [1.0, 1.0, 0.6], [1.0, 0.0, 0.6]])  # normal -z
     light = PolygonLight("quad", c, ([0, 1, 2, 3],), np.ones(3), one_sided=True)
-    occ = box((-0.15, 0.5, 0.35), (0.3, 1.6, 0.05))
+    occ = box((-0.15, 0.5, 0.35), (0.3, 1.6, 0.05), angle_z)
     vis, _ = make_visibility(*occ, "embree")
     x = np.linspace(-0.9, -0.3, n)
     pts = np.stack([x, np.full(n, 0.5), np.zeros(n)], axis=1)
-    nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+    nrm = np.tile(np.asarray(normal) / np.linalg.norm(normal), (n, 1))
     return light, occ, vis, pts, nrm
 
 
@@ -315,6 +315,23 @@ def test_fallback_estimates_the_exact_visible_fraction():
     err = np.abs(ratio - exact)
     assert err.mean() < 0.01 and err.max() < 0.04
     assert np.all(tests == 2 * 16 * 16)  # every sample above the horizon is tested
+
+
+def test_fallback_weighs_samples_by_a_tilted_receivers_cosine():
+    # A receiver tilted in x and y and a box edge across the light's y axis:
+    # every coordinate of the receiver's cosine changes which samples weigh
+    # most (with +z receivers and an edge along y, a wrong y term cancels).
+    from penumbra.core.sources.subdivision import _fallback
+    from penumbra.dev.reference import exact_form_factor
+
+    light, occ, vis, pts, nrm = _fallback_scene(angle_z=0.6, normal=(0.35, -0.5, 1.0))
+    n = len(pts)
+    ratio, tests = _fallback(pts, nrm, light, np.zeros(n, np.int64), vis, np.arange(n), 7, grid=16)
+    un, sh = exact_form_factor(pts, nrm, light, [occ[0]])
+    exact = sh / un
+    assert 0.2 < exact.min() and exact.max() < 0.5
+    err = np.abs(ratio - exact)
+    assert err.mean() < 0.01 and err.max() < 0.04
 
 
 def test_fallback_is_the_same_however_its_points_are_batched(monkeypatch):
