@@ -86,6 +86,35 @@ def test_chunking_is_bit_identical_with_subdivision():
         assert o.config_counts == outs[0].config_counts
 
 
+def test_bounds_face_blocks_do_not_change_the_bake(monkeypatch):
+    # The occluder bounds are asked a block of faces at a time (memory): a
+    # light of four quads, one face per block, gives the same bake.
+    import penumbra.core.sources.subdivision as subdivision
+
+    sc = fig7_scene("square")
+    pts, nrm, q, prev = sc.floor_grid(16)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    ob = OccluderBounds(v, t)
+    x0, x1, y0, y1, z = -0.6, 0.6, 0.55, 1.75, 2.4
+    xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    grid = np.array([[x, y, z] for y in (y0, ym, y1) for x in (x0, xm, x1)])
+    faces = tuple([r * 3 + c, (r + 1) * 3 + c, (r + 1) * 3 + c + 1, r * 3 + c + 1] for r in range(2) for c in range(2))
+    light = PolygonLight("four quads", grid, faces, np.full(3, 10.0), one_sided=True)
+    s = Settings.preset("standard")
+
+    def bake():
+        return shade_light(pts, nrm, light, vis, s, q, prev, occluder_bounds=ob)
+
+    whole = bake()
+    monkeypatch.setattr(subdivision, "BOUNDS_PAIR_BLOCK", len(pts))  # one face per block
+    blocked = bake()
+    assert 0 < whole.tests.sum()
+    assert np.array_equal(whole.tests, blocked.tests) and np.array_equal(whole.shadowed, blocked.shadowed)
+    # Without the bounds every pair is traced: the bounds settle pairs in every face.
+    assert whole.tests.sum() < shade_light(pts, nrm, light, vis, s, q, prev).tests.sum()
+
+
 def test_depth_zero_is_the_papers_algorithm():
     # The paper preset (max_depth 0, no chord refinement) is Sections 2-4
     # and nothing else: shade_light's answer and tests are exactly those of
