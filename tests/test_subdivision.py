@@ -111,7 +111,7 @@ def test_bounds_face_blocks_do_not_change_the_bake(monkeypatch):
     blocked = bake()
     assert 0 < whole.tests.sum()
     assert np.array_equal(whole.tests, blocked.tests) and np.array_equal(whole.shadowed, blocked.shadowed)
-    # Without the bounds every pair is traced: the bounds settle pairs in every face.
+    # The bounds do settle pairs here (without them every active pair is traced).
     assert whole.tests.sum() < shade_light(pts, nrm, light, vis, s, q, prev).tests.sum()
 
 
