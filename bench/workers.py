@@ -5,8 +5,10 @@
 Chunks of rows are independent, so worker processes (``core/parallel/process_pool.py``)
 bake them at once; the answer is bit-identical (checked here). Prints, for
 the Embree backend and the paper preset, the best of ``--repeats`` wall
-times of each, interleaved (1, W, 1, W, ...) so drift in the machine's load
-hits both, their ratio, what ``--workers`` processes of pure Python gain
+times of each, interleaved (1, W cold, W warm, 1, ...) so drift in the
+machine's load hits all, their ratios -- *cold*: the session's first bake,
+which starts the workers; *warm*: the next bake, which takes the workers the
+last one parked -- what ``--workers`` processes of pure Python gain
 on the machine meanwhile (its ceiling under the current load), the CPU seconds of each (which the load of other
 programs does not change), and the cost of the processes themselves:
 starting the pool (interpreters, numpy, the scene) and the round trip of a
@@ -22,7 +24,7 @@ import numpy as np
 from _common import penumbra, write_benchmark_section  # noqa: F401  (loads the package)
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
-from penumbra.core.parallel.process_pool import ProcessPool
+from penumbra.core.parallel.process_pool import ProcessPool, release_idle_workers
 from penumbra.core.parallel.tasks import make_task
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
@@ -56,6 +58,19 @@ def _cpu():
     """CPU seconds of this process and of its finished (waited-for) children."""
     t = os.times()
     return t.user + t.system, t.children_user + t.children_system
+
+
+def _workers_cpu() -> float:
+    """CPU seconds the parked workers have used in their lives (Linux
+    /proc): parked, they are not reaped, so ``os.times`` does not see them."""
+    from penumbra.core.parallel.process_pool import parked_worker_pids
+
+    total = 0.0
+    for pid in parked_worker_pids():
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def _job(args):
@@ -101,22 +116,30 @@ def main():
     s = Settings.preset(args.quality)
     lights = [scene.light]
     w = args.workers
-    times, cpu, results, ceilings = {1: [], w: []}, {1: [], w: []}, {}, []
+    runs = (1, "cold", "warm")
+    times, cpu, results, ceilings = {k: [] for k in runs}, {k: [] for k in runs}, {}, []
     for _ in range(args.repeats):
         ceilings.append(_ceiling(w))
-        for k in (1, w):  # the pool's start-up is in W's time: a bake pays it too
-            c0 = _cpu()
-            results[k], sec = _wall(lambda k=k: bake_points(ps, lights, vis, s, args.chunk, bounds, k))
-            c1 = _cpu()
+        release_idle_workers()
+        for k in runs:  # the pool's start-up is in cold W's time: a first bake pays it too
+            c0, before = _cpu()[0], _workers_cpu()
+            results[k], sec = _wall(lambda k=k: bake_points(ps, lights, vis, s, args.chunk, bounds,
+                                                            1 if k == 1 else w))
             times[k].append(sec)
-            cpu[k].append((c1[0] - c0[0], c1[1] - c0[1]))
-    t1, tw = min(times[1]), min(times[w])
+            cpu[k].append((_cpu()[0] - c0, _workers_cpu() - before))
+        release_idle_workers()
+    t1, tc, tw = min(times[1]), min(times["cold"]), min(times["warm"])
     cpu1 = min(a + b for a, b in cpu[1])
-    cpu_parent, cpu_children = min(cpu[w], key=sum)
-    a, b = results[1], results[w]
-    same = (np.array_equal(a.shadowed, b.shadowed) and np.array_equal(a.unshadowed, b.unshadowed)
-            and np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)
-            and list(a.config_counts.items()) == list(b.config_counts.items()))
+    cpu_parent, cpu_children = min(cpu["cold"], key=sum)  # cold: the whole life of the workers so far
+    cpu_warm_parent, cpu_warm_children = min(cpu["warm"], key=sum)
+    t1, tc, tw = min(times[1]), min(times["cold"]), min(times["warm"])
+    cpu1 = min(a + b for a, b in cpu[1])
+    cpu_parent, cpu_children = min(cpu["cold"], key=sum)  # cold: the whole life of the workers
+    a = results[1]
+    same = all(np.array_equal(a.shadowed, b.shadowed) and np.array_equal(a.unshadowed, b.unshadowed)
+               and np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)
+               and list(a.config_counts.items()) == list(b.config_counts.items())
+               for b in (results["cold"], results["warm"]))
     n_tasks = len(PointBaker(ps, lights, vis, s, args.chunk, bounds).chunks)
     with ProcessPool(w, scene_payload_for(vis, lights, s, bounds)) as pool:
         pool_chunks = PointBaker(ps, lights, vis, s, args.chunk, bounds, pool).chunks
@@ -143,17 +166,19 @@ def main():
     # warm worker minus the time the worker spent baking it.
     payload = scene_payload_for(vis, lights, s, bounds)
     one_point = make_task(0, pts[:1], nrm[:1], qid[:1], np.full(1, -1))
-    starts, start_cpus, trips = [], [], []
+    starts, start_cpus, trips = {"cold": [], "warm": []}, {"cold": [], "warm": []}, []
     for _ in range(args.repeats):
-        t0, c0 = time.perf_counter(), _cpu()[1]
-        with ProcessPool(w, payload) as pool:
-            for i in range(w):
-                pool.submit(dict(one_point, index=i))
-            got = 0
-            while got < w:
-                got += len(pool.poll(1.0))
-            starts.append(time.perf_counter() - t0)
-        start_cpus.append((_cpu()[1] - c0) / w)  # the children are reaped on leaving the block
+        release_idle_workers()
+        for kind in ("cold", "warm"):  # warm: the workers the cold pool parked
+            t0, before = time.perf_counter(), _workers_cpu()
+            with ProcessPool(w, payload) as pool:
+                for i in range(w):
+                    pool.submit(dict(one_point, index=i))
+                got = 0
+                while got < w:
+                    got += len(pool.poll(1.0))
+                starts[kind].append(time.perf_counter() - t0)
+            start_cpus[kind].append((_workers_cpu() - before) / w)
         with ProcessPool(1, payload) as pool:
             pool.submit(one_point)
             pool.poll(60.0)  # warm
@@ -165,24 +190,28 @@ def main():
                 while not res:
                     res = pool.poll(1.0)
                 trips.append(time.perf_counter() - t0 - res[0]["seconds"])
+    release_idle_workers()
     report = []
     say = lambda line: (report.append(line), print(line))  # noqa: E731
     say(f"Fig. 7 {args.n}², {type(vis).__name__}, {args.quality}, chunks of <= {args.chunk} points "
           f"({n_tasks} in 1 process, {n_pool_tasks} tasks for {w} workers): "
-          f"1 process {t1:.2f} s, {w} workers {tw:.2f} s, speed-up x{t1 / tw:.2f}, bit-identical: {same}")
+          f"1 process {t1:.2f} s; {w} workers, warm (parked by the last bake) {tw:.2f} s, speed-up "
+          f"x{t1 / tw:.2f}; cold (started by this bake) {tc:.2f} s, x{t1 / tc:.2f}; bit-identical: {same}")
     say(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
           f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle)")
-    say(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers {cpu_children:.2f} "
-          f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work; "
-          f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_children + cpu_parent):.2f})")
-    start_cpu = min(start_cpus)
-    say(f"on {w} idle cores (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s start-up "
-          f"per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
-          f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}; tasks "
-          f"{' '.join(f'{c:.2f}' for c in task_cpu)} s")
+    say(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers cold {cpu_children:.2f} "
+          f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work), "
+          f"warm {cpu_warm_children:.2f} + {cpu_warm_parent:.2f} (x{(cpu_warm_children + cpu_warm_parent) / cpu1:.2f}; "
+          f"on {w} idle cores the speed-up would be at most x{w * cpu1 / (cpu_warm_children + cpu_warm_parent):.2f})")
+    for kind in ("cold", "warm"):
+        start_cpu = min(start_cpus[kind])
+        say(f"on {w} idle cores, {kind} (task CPU seconds scheduled as the pool does, plus {start_cpu:.2f} s "
+            f"start-up per worker): {sum(task_cpu):.2f} s of tasks in {makespan:.2f} s, "
+            f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}")
+    say(f"tasks {' '.join(f'{c:.2f}' for c in task_cpu)} s")
     if args.job:
         _job(args)
-    say(f"process cost: pool start {min(starts):.2f} s ({w} workers), "
+    say(f"process cost: pool start {min(starts['cold']):.2f} s cold, {min(starts['warm']):.2f} s warm ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")
     if args.doc:

@@ -415,10 +415,12 @@ class Job:
         except WorkerError as exc:
             raise BakeError(str(exc)) from None
 
-    def _stop_pool(self) -> None:
-        """Kill the worker processes (finish, cancel or error): none is left running."""
+    def _stop_pool(self, park: bool = False) -> None:
+        """Stop the worker processes: killed on a cancel or an error (none is
+        left running); ``park`` (a finished bake): the idle ones wait for
+        the next bake (``process_pool``), which then skips their start-up."""
         if self._pool is not None:
-            self._pool.close()
+            self._pool.close(park=park)
             self._pool = None
         self._router = None
 
@@ -443,7 +445,7 @@ class Job:
 
     # -- results ----------------------------------------------------------
     def finish(self) -> BakeOutcome:
-        self._stop_pool()
+        self._stop_pool(park=not self.cancelled)
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:

@@ -164,7 +164,7 @@ class TileJob(LightmapJob):
         return f"tile {self.tile}/{self.count}: {super().message}"
 
     def finish(self) -> BakeOutcome:
-        self._stop_pool()
+        self._stop_pool(park=not self.cancelled)
         if self.cancelled:
             raise BakeError("the bake was cancelled")
         if self.done_steps < self.total_steps:

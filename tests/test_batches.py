@@ -33,7 +33,7 @@ class OneAtATime:
         self.events.append(("answered", task["index"]))
         return [self.run(task) if self.run else {"index": task["index"]}]
 
-    def close(self):
+    def close(self, park=False):
         pass
 
 

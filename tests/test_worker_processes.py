@@ -4,6 +4,8 @@ The answer must not depend on who bakes a chunk: the same arrays and stats
 for 1 and 2 workers, through the core, a real BakeJob, the camera pass and
 the Python API. A cancel kills the workers at once; a worker that dies is a
 clear BakeError, not a hang; a task runs in a bare interpreter without bpy.
+A finished bake parks its workers for the next one, which bakes its own
+scene with them bit for bit; parked workers leave after their idle time.
 """
 import os
 import pickle
@@ -15,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from penumbra.core.parallel import tasks
+from penumbra.core.parallel import process_pool, tasks
 from penumbra.core.parallel.point_baker import PointSet, bake_points
 from penumbra.core.parallel.process_pool import ProcessPool, WorkerError
 from penumbra.core.settings import Settings
@@ -26,8 +28,16 @@ from penumbra.dev.procedural_scenes import fig7_scene
 pytest.importorskip("embreex")
 
 
-def _fig7_points(n):
-    sc = fig7_scene("triangle")
+@pytest.fixture(autouse=True)
+def no_parked_workers():
+    """Each test starts and ends with no workers parked by another."""
+    process_pool.release_idle_workers()
+    yield
+    process_pool.release_idle_workers()
+
+
+def _fig7_points(n, light="triangle"):
+    sc = fig7_scene(light)
     verts, tris = sc.occluder_mesh()
     vis, _ = make_visibility(verts, tris, backend="embree")
     return sc, vis, OccluderBounds(verts, tris), PointSet(*sc.floor_grid(n))
@@ -45,6 +55,90 @@ def test_two_workers_give_the_same_bits_through_the_core():
     one = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds)
     two = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds, workers=2)
     _same(one, two)
+
+
+def _pool_pids(pool):
+    return sorted(p.pid for p in pool.processes)
+
+
+def test_the_next_bake_takes_the_parked_workers_and_bakes_its_own_scene():
+    """A finished pool parks its workers; the next pool (another scene:
+    the square light, other occluder bounds) takes them, and its bytes are
+    those of a bake in this process, not of the scene they baked before."""
+    s = Settings.preset("standard")
+    first = []
+    for light in ("triangle", "square"):
+        sc, vis, bounds, ps = _fig7_points(24, light)
+        one = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds)
+        payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], s, bounds=bounds.params)
+        with process_pool.ProcessPool(2, payload) as pool:
+            from penumbra.core.parallel.point_baker import PointBaker
+
+            two = PointBaker(ps, [sc.light], vis, s, 96, bounds, pool).run()
+        _same(one, two)
+        assert sorted(process_pool.parked_worker_pids()) == _pool_pids(pool)
+        first.append((pool.reused, _pool_pids(pool)))
+    assert first[0][0] == 0 and first[1] == (2, first[0][1])
+    process_pool.release_idle_workers()
+    assert _children() == [] and pool.alive() == []
+
+
+def test_a_pool_closed_without_parking_kills_its_workers():
+    sc, vis, bounds, ps = _fig7_points(8)
+    payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], Settings.preset("standard"))
+    pool = process_pool.ProcessPool(2, payload)
+    pool.submit(tasks.make_task(0, ps.points, ps.normals, ps.query_ids, ps.prev))
+    pool.close()
+    assert pool.alive() == [] and process_pool.parked_worker_pids() == [] and _children() == []
+
+
+def test_parked_workers_leave_after_their_idle_time(monkeypatch):
+    """Both workers park (one still starting when the tiny bake ends parks
+    once it is ready), then leave on their own."""
+    monkeypatch.setattr(process_pool, "IDLE_SECONDS", 0.5)
+    sc, vis, bounds, ps = _fig7_points(8)
+    bake_points(ps, [sc.light], vis, Settings.preset("standard"), chunk_points=32, workers=2)
+    seen, t0 = set(), time.perf_counter()
+    while time.perf_counter() - t0 < 20.0:
+        now = process_pool.parked_worker_pids()
+        seen |= set(now)
+        if len(seen) == 2 and not now:
+            break
+        time.sleep(0.02)
+    assert len(seen) == 2 and process_pool.parked_worker_pids() == [] and _children() == []
+
+
+def test_a_parked_worker_that_died_is_replaced():
+    """One parked worker dies while idle, another dies after it was handed
+    out (the pool learns it only when the scene cannot be sent): the bake
+    starts fresh ones and gives the same bytes."""
+    s = Settings.preset("standard")
+    sc, vis, bounds, ps = _fig7_points(16)
+    one = bake_points(ps, [sc.light], vis, s, chunk_points=64, occluder_bounds=bounds)
+    bake_points(ps, [sc.light], vis, s, chunk_points=64, occluder_bounds=bounds, workers=2)
+    parked = process_pool.parked_worker_pids()
+    os.kill(parked[0], signal.SIGKILL)
+    time.sleep(0.2)
+    take = process_pool._parked.take
+
+    def take_then_kill(kind, n):
+        got = take(kind, n)
+        for p in got:
+            p.kill()
+            p.wait()
+        return got
+
+    process_pool._parked.take = take_then_kill
+    try:
+        payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], s, bounds=bounds.params)
+        with process_pool.ProcessPool(2, payload) as pool:
+            from penumbra.core.parallel.point_baker import PointBaker
+
+            two = PointBaker(ps, [sc.light], vis, s, 64, bounds, pool).run()
+    finally:
+        process_pool._parked.take = take
+    _same(one, two)
+    assert pool.reused == 1 and not set(_pool_pids(pool)) & set(parked)
 
 
 def test_a_task_runs_in_a_bare_interpreter_without_bpy(tmp_path):
@@ -164,7 +258,9 @@ def test_two_workers_give_the_same_lightmap_and_stats(fig7):
     assert one_job._use_pool is False and two_job._use_pool is True and two_job.workers == 2
     assert np.array_equal(one.arrays["Floor/shadow"], two.arrays["Floor/shadow"])
     assert _stats(one.stats) == _stats(two.stats)
-    assert _children() == []
+    # Finished: the workers are parked for the next bake, none is baking.
+    assert len(process_pool.parked_worker_pids()) == 2
+    assert sorted(_children()) == sorted(process_pool.parked_worker_pids())
 
 
 def test_two_workers_give_the_same_camera_pass(fig7):

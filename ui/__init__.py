@@ -23,6 +23,9 @@ def register():
 
 
 def unregister():
+    from ..core.parallel import process_pool
+
+    process_pool.release_idle_workers()  # workers parked for the next bake
     cli.unregister()
     precheck_cache.remove_handlers()
     properties.detach()

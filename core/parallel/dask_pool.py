@@ -30,7 +30,6 @@ and the core run without it.
 """
 from __future__ import annotations
 
-import hashlib
 import importlib
 import importlib.util
 import os
@@ -40,6 +39,7 @@ import tempfile
 import threading
 import zipfile
 
+from .core_sources import core_digest, core_dir, core_files
 from .process_pool import ONE_BLAS_THREAD, WorkerError
 
 CONNECT_TIMEOUT = 10.0  # seconds to reach the scheduler before giving up
@@ -86,28 +86,10 @@ def _import_distributed():
 
 # -- the core as a package a worker can import --------------------------------
 
-def core_dir() -> str:
-    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _core_files(root: str) -> list:
-    out = []
-    for folder, dirs, files in os.walk(root):
-        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
-        out += [os.path.join(folder, f) for f in sorted(files) if f.endswith(".py")]
-    return out
-
-
 def core_package_name(root: str | None = None) -> str:
     """``_penumbra_core_<digest>``: the name the core travels under, a digest
     of its sources so different versions never collide on a worker."""
-    root = root or core_dir()
-    h = hashlib.sha256()
-    for path in _core_files(root):
-        h.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
-        with open(path, "rb") as f:
-            h.update(f.read())
-    return f"_penumbra_core_{h.hexdigest()[:16]}"
+    return f"_penumbra_core_{core_digest(root)[:16]}"
 
 
 def write_core_zip(folder: str, root: str | None = None) -> tuple:
@@ -117,7 +99,7 @@ def write_core_zip(folder: str, root: str | None = None) -> tuple:
     name = core_package_name(root)
     path = os.path.join(folder, f"{name}.zip")
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        for f in _core_files(root):
+        for f in core_files(root):
             z.write(f, f"{name}/{os.path.relpath(f, root).replace(os.sep, '/')}")
     return path, name
 
@@ -416,9 +398,10 @@ class DaskPool:
             return []
         return sorted(self.client.scheduler_info().get("workers", {}))
 
-    def close(self) -> None:
+    def close(self, park: bool = False) -> None:
         """Cancel every queued task and disconnect (a local cluster is shut
-        down); idempotent."""
+        down); idempotent. ``park`` is the local pool's (a cluster's workers
+        outlive a bake anyway): nothing is kept here."""
         self._closing = True
         client, cluster = self.client, self.cluster
         self.client = self.cluster = None

@@ -8,8 +8,8 @@ variables, no user site, not this folder on its path, no site module)
 running this very file. The
 child gets the parent's ``sys.path`` (where the extension's wheels such as
 embreex are) and loads ``core/`` by file path under a private package name,
-so it never imports bpy or the add-on's ``__init__``; then it receives the
-scene payload once, builds the backend, and answers tasks until its input
+so it never imports bpy or the add-on's ``__init__``; then it receives a
+scene payload, builds the backend, and answers tasks until its input
 closes.
 
 Messages are pickles of plain data (``tasks``' payload, tasks and results)
@@ -23,15 +23,25 @@ the children (the work is disposable: nothing is written by them), so a
 cancel stops within milliseconds and leaves nothing running. A child that
 dies or raises turns into ``WorkerError`` with its exit status or error
 (the child prints the traceback on its stderr: Blender's console).
+
+Start-up (an interpreter, numpy, the core: about 0.17 s of CPU per worker)
+is paid once per session, not once per bake: a pool that finished its work
+``close(park=True)``s its idle workers, which drop their scene and wait for
+the next pool's payload (as loky's reusable executor does for joblib).
+Parked workers exit after ``IDLE_SECONDS`` without a bake, when the add-on
+is disabled (``release_idle_workers``), or when this process ends (their
+input closes). A cancel or an error never parks: those workers are killed.
 """
 from __future__ import annotations
 
+import atexit
 import os
 import pickle
 import queue
 import subprocess
 import sys
 import threading
+import time
 
 _CHILD_PACKAGE = "_penumbra_worker_core"  # private: never the add-on's own name
 # Each worker is one core's worth of work: BLAS thread pools in every worker
@@ -39,6 +49,10 @@ _CHILD_PACKAGE = "_penumbra_worker_core"  # private: never the add-on's own name
 # workers 2.31 s with numpy's default threads, 2.02 s with one each).
 ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the scene
+# How long a parked worker waits for the next bake: an artist's
+# bake-tweak-bake loop, with a bound on the memory idle workers hold (each
+# about 40 MB once its scene is dropped). loky's reusable executor uses 300 s.
+IDLE_SECONDS = 300.0
 
 
 class WorkerError(RuntimeError):
@@ -71,33 +85,140 @@ def _send(stream, obj) -> None:
     stream.flush()
 
 
+def _worker_kind(exe: str) -> tuple:
+    """What a worker was started with: a parked worker serves a new pool only
+    if the interpreter, the path and the core's sources are still the same
+    (an add-on reloaded from changed files gets fresh workers)."""
+    from .core_sources import core_digest, core_dir  # here: this file also runs as a script, in the child
+
+    return exe, tuple(sys.path), core_dir(), core_digest()
+
+
+def _kill(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+    for p in procs:
+        try:
+            p.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a kill is not refused
+            pass
+        for s in (p.stdin, p.stdout):
+            try:
+                s.close()
+            except (OSError, ValueError, AttributeError):
+                pass
+
+
+class _Parked:
+    """Idle workers between bakes: (kind, process, parked since), and a
+    timer that kills those idle for ``IDLE_SECONDS``."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._items = []
+        self._timer = None
+
+    def take(self, kind, n: int) -> list:
+        """Up to ``n`` live parked workers of this kind (the others are
+        killed: nothing could use them again)."""
+        with self._lock:
+            items, self._items = self._items, []
+        got, drop = [], []
+        for k, proc, since in items:
+            if k == kind and proc.poll() is None and len(got) < n:
+                got.append(proc)
+            elif k == kind and proc.poll() is None:
+                with self._lock:
+                    self._items.append((k, proc, since))
+            else:
+                drop.append(proc)
+        _kill(drop)
+        return got
+
+    def put(self, kind, procs) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self._items += [(kind, p, now) for p in procs]
+            if self._timer is None and self._items:
+                self._schedule(IDLE_SECONDS)
+
+    def _schedule(self, delay: float) -> None:
+        self._timer = threading.Timer(delay, self._expire)
+        self._timer.daemon = True
+        self._timer.name = "penumbra-idle-workers"
+        self._timer.start()
+
+    def _expire(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            old = [p for _, p, since in self._items if now - since >= IDLE_SECONDS]
+            self._items = [it for it in self._items if now - it[2] < IDLE_SECONDS]
+            self._timer = None
+            if self._items:
+                self._schedule(max(0.05, min(since for _, _, since in self._items) + IDLE_SECONDS - now))
+        _kill(old)
+
+    def release(self) -> None:
+        with self._lock:
+            items, self._items = self._items, []
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+        _kill([p for _, p, _ in items])
+
+    def pids(self) -> list:
+        with self._lock:
+            return [p.pid for _, p, _ in self._items]
+
+
+_parked = _Parked()
+atexit.register(_parked.release)  # their input would close anyway; this waits for them
+
+
+def release_idle_workers() -> None:
+    """Kill the parked workers now (the add-on's ``unregister``, tests)."""
+    _parked.release()
+
+
+def parked_worker_pids() -> list:
+    """The process ids of the workers parked for the next bake."""
+    return _parked.pids()
+
+
 class ProcessPool:
-    """``workers`` child processes baking tasks of one scene payload."""
+    """``workers`` child processes baking tasks of one scene payload:
+    parked workers of an earlier pool first, fresh ones for the rest."""
 
     def __init__(self, workers: int, scene_payload: dict):
         if not (isinstance(workers, int) and 1 <= workers <= 64):
             raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
+        exe = python_executable()
         self.workers = workers
         self.processes = []
+        self.reused = 0  # how many of them were parked workers
+        self._kind = _worker_kind(exe)
         self._threads = []
+        self._state = []  # per worker: "starting", "idle" or "busy" (a task sent, not answered)
+        self._park = False  # close(park=True) was called
+        self._lock = threading.Lock()
         self._tasks: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._closing = False
-        boot = pickle.dumps({"sys_path": list(sys.path),
-                             "core_dir": os.path.dirname(os.path.dirname(os.path.abspath(__file__)))},
-                            protocol=pickle.HIGHEST_PROTOCOL)
-        payload = pickle.dumps(scene_payload, protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
-        flags = getattr(subprocess, "CREATE_NO_WINDOW", 0)  # Windows: no console window pops up
+        self._boot = pickle.dumps({"sys_path": list(sys.path), "core_dir": self._kind[2]},
+                                  protocol=pickle.HIGHEST_PROTOCOL)
+        scene = pickle.dumps(("scene", scene_payload), protocol=pickle.HIGHEST_PROTOCOL)  # once, for every child
         # -I: no PYTHON* variables, user site or script folder on the path; -S:
         # no site (its .pth files cost start-up time): the path is the parent's.
-        command = [python_executable(), "-I", "-S", os.path.abspath(__file__)]
+        self._command = [exe, "-I", "-S", os.path.abspath(__file__)]
         try:
+            parked = _parked.take(self._kind, workers)
+            self.reused = len(parked)
             for i in range(workers):
-                proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                        stderr=None if _has_stderr() else subprocess.DEVNULL, creationflags=flags,
-                                        env={**os.environ, **ONE_BLAS_THREAD})
+                proc = parked[i] if i < len(parked) else self._start_child()
                 self.processes.append(proc)
-                t = threading.Thread(target=self._feed, args=(proc, boot + payload), daemon=True,
+                self._state.append("starting")
+                t = threading.Thread(target=self._feed, args=(i, scene, i < len(parked)), daemon=True,
                                      name=f"penumbra-worker-{i}")
                 t.start()
                 self._threads.append(t)
@@ -105,29 +226,65 @@ class ProcessPool:
             self.close()
             raise
 
+    def _start_child(self):
+        proc = subprocess.Popen(self._command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=None if _has_stderr() else subprocess.DEVNULL,
+                                creationflags=getattr(subprocess, "CREATE_NO_WINDOW", 0),  # Windows: no console
+                                env={**os.environ, **ONE_BLAS_THREAD})
+        _send_raw(proc, self._boot)
+        return proc
+
     # -- parent side ------------------------------------------------------
-    def _feed(self, proc, hello: bytes) -> None:
-        """Feeder thread of one child: the payload once, then task after task."""
-        task = None
+    def _hello(self, i: int, scene: bytes, parked: bool):
+        """Send worker ``i`` the scene and wait until it has built it. A
+        parked worker that died while idle is replaced by a fresh one."""
+        proc = self.processes[i]
         try:
-            proc.stdin.write(hello)
-            proc.stdin.flush()
-            ready = pickle.load(proc.stdout)
+            _send_raw(proc, scene)
+            return proc, pickle.load(proc.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            if not parked or self._closing:
+                raise
+        _kill([proc])
+        with self._lock:
+            if self._closing:
+                raise EOFError("the pool was closed")
+            proc = self.processes[i] = self._start_child()
+        _send_raw(proc, scene)
+        return proc, pickle.load(proc.stdout)
+
+    def _feed(self, i: int, scene: bytes, parked: bool) -> None:
+        """Feeder thread of worker ``i``: the scene once, then task after task."""
+        task = None
+        proc = self.processes[i]
+        try:
+            proc, ready = self._hello(i, scene, parked)
             if "error" in ready:
                 raise WorkerError(f"Penumbra worker process {proc.pid} could not load the scene: {ready['error']}")
+            with self._lock:
+                late = self._closing  # closed while this worker started: close() left it to this thread
+                self._state[i] = "idle"
+            if late:
+                self._retire(proc, self._park)
+                return
             while True:
                 task = self._tasks.get()
-                if task is None:
-                    return
-                _send(proc.stdin, task)
+                with self._lock:  # no task starts once close() has decided whom to park
+                    if task is None or self._closing:
+                        return
+                    self._state[i] = "busy"
+                _send(proc.stdin, ("task", task))
                 result = pickle.load(proc.stdout)
                 if "error" in result:
                     raise WorkerError(f"Penumbra worker process {proc.pid} failed on chunk {task['index']}: "
                                       f"{result['error']}")
+                with self._lock:  # before the result is seen: a close() right after may park this worker
+                    self._state[i] = "idle"
                 self._results.put(result)
                 task = None
         except BaseException as exc:
             if self._closing:
+                _kill([proc])  # a busy worker (killed by close) or a starting one that failed
                 return
             if not isinstance(exc, WorkerError):
                 try:
@@ -163,41 +320,58 @@ class ProcessPool:
         return out
 
     def alive(self) -> list:
-        """The child processes still running."""
+        """The child processes still running (parked ones included)."""
         return [p for p in self.processes if p.poll() is None]
 
-    def close(self) -> None:
+    def close(self, park: bool = False) -> None:
         """Kill every child and wait for them: their work is disposable (a
-        cancel must stop at once); idempotent."""
-        self._closing = True
+        cancel must stop at once). ``park``: hand the idle ones (none
+        baking) to the next pool instead, scene dropped; one still starting
+        is parked by its feeder once it is ready. Idempotent."""
+        with self._lock:
+            if self._closing:
+                return
+            self._closing, self._park = True, park
+            keep = [p for p, st in zip(self.processes, self._state) if park and st == "idle"]
+            starting = [p for p, st in zip(self.processes, self._state) if park and st == "starting"]
+        kill = [p for p in self.processes if not any(p is k for k in keep + starting)]
         for _ in self._threads:
             self._tasks.put(None)
-        for p in self.processes:
+        for p in kill:
             if p.poll() is None:
                 p.kill()
-        for p in self.processes:
+        for t, p in zip(self._threads, self.processes):  # idle feeders take their None; the others' pipes broke
+            if not any(p is s for s in starting):
+                t.join(timeout=1.0)
+        _kill(kill)
+        for p in keep:
+            self._retire(p, True)
+
+    def _retire(self, proc, park: bool) -> None:
+        """Park an idle worker (it drops its scene while it waits), or kill it."""
+        if park:
             try:
-                p.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:  # pragma: no cover - a kill is not refused
+                _send(proc.stdin, ("release",))
+                _parked.put(self._kind, [proc])
+                return
+            except (OSError, ValueError):
                 pass
-        for t in self._threads:  # their pipes broke with the children: they return
-            t.join(timeout=1.0)
-        for p in self.processes:
-            for s in (p.stdin, p.stdout):
-                try:
-                    s.close()
-                except (OSError, ValueError):
-                    pass
+        _kill([proc])
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        self.close(park=exc_type is None)
 
     def __del__(self):
         if not getattr(self, "_closing", True):
             self.close()
+
+
+def _send_raw(proc, data: bytes) -> None:
+    proc.stdin.write(data)
+    proc.stdin.flush()
 
 
 # -- child side -------------------------------------------------------------
@@ -226,6 +400,10 @@ def _error(exc: BaseException) -> dict:
 
 
 def _child_main() -> int:
+    """Messages in: the boot (path, core folder), then ("scene", payload),
+    ("task", task) and ("release",), in any number; out: "ready" per scene
+    and a result per task."""
+    import gc
     import signal
 
     # Ctrl+C in a terminal reaches the whole process group; the parent
@@ -236,24 +414,37 @@ def _child_main() -> int:
     os.dup2(2, 1)  # prints go to stderr, never into the message stream
     boot = pickle.load(inp)
     sys.path[:] = boot["sys_path"]
-    payload = pickle.load(inp)
-    try:
-        tasks = _load_core(boot["core_dir"])
-        tasks.prepare(payload)
+    try:  # numpy and the core load while the parent is still sending the scene
+        tasks, failed = _load_core(boot["core_dir"]), None
     except BaseException as exc:
-        _send(out, _error(exc))
-        return 1
-    _send(out, {"ready": os.getpid()})
+        tasks, failed = None, exc
+    payload = None
     while True:
         try:
-            task = pickle.load(inp)
+            message = pickle.load(inp)
         except EOFError:
             return 0
-        try:
-            result = tasks.run_task(payload, task)
-        except Exception as exc:
-            result = {"index": task.get("index"), **_error(exc)}
-        _send(out, result)
+        if message[0] == "scene":
+            payload = message[1]
+            try:
+                if failed is not None:
+                    raise failed
+                tasks.prepare(payload)
+            except BaseException as exc:
+                _send(out, _error(exc))
+                return 1
+            _send(out, {"ready": os.getpid()})
+        elif message[0] == "release":  # parked: hold no scene while idle
+            payload = None
+            tasks.release()
+            gc.collect()
+        else:
+            task = message[1]
+            try:
+                result = tasks.run_task(payload, task)
+            except Exception as exc:
+                result = {"index": task.get("index"), **_error(exc)}
+            _send(out, result)
 
 
 if __name__ == "__main__":

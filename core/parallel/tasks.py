@@ -8,7 +8,7 @@ later -- can bake it. Everything crossing a process boundary is plain data
 importing anything of the add-on: under Blender the package is
 ``bl_ext.<repo>.penumbra``, a name a child process cannot import.
 
-- The *scene payload* (``scene_payload``), sent once per process: occluder
+- The *scene payload* (``scene_payload``), sent once per process and bake: occluder
   ``vertices`` (V, 3) and ``triangles`` (T, 3), ``lights`` (a list of
   ``light_to_dict``), ``settings`` (``Settings`` fields), ``backend``
   ("embree"), ``segment_epsilon`` and ``bounds`` (None, or the
@@ -155,6 +155,11 @@ def prepare(scene_payload: dict):
         _scenes.clear()  # one scene at a time: a worker serves one job
         _scenes[key] = ([light_from_dict(d) for d in p["lights"]], vis, Settings(**p["settings"]), bounds)
     return _scenes[key]
+
+
+def release() -> None:
+    """Forget the cached scene (a worker parked between bakes holds none)."""
+    _scenes.clear()
 
 
 def run_task(scene_payload: dict, task: dict) -> dict:
