@@ -82,17 +82,21 @@ def _job(args):
     from penumbra.pipeline.request import BakeRequest
 
     demo.build_fig7_scene("triangle")
-    times, out = {1: [], args.workers: []}, {}
+    runs = (1, "cold", "warm")
+    times, out = {k: [] for k in runs}, {}
     for _ in range(args.repeats):
-        for k in times:
+        release_idle_workers()
+        for k in runs:
             req = BakeRequest(objects=["Floor"], resolution=args.n, quality=args.quality, write_images=False,
-                              workers=k, backend="embree")
+                              workers=1 if k == 1 else args.workers, backend="embree")
             out[k], sec = _wall(lambda req=req: BakeJob(bpy.context, req).run())
             times[k].append(sec)
-    t1, tw = min(times[1]), min(times[args.workers])
-    same = np.array_equal(out[1].arrays["Floor/shadow"], out[args.workers].arrays["Floor/shadow"])
-    print(f"BakeJob, demo floor {args.n}², {args.quality}: 1 process {t1:.2f} s, {args.workers} workers {tw:.2f} s, "
-          f"speed-up x{t1 / tw:.2f}, bit-identical: {same}")
+        release_idle_workers()
+    t1, tc, tw = min(times[1]), min(times["cold"]), min(times["warm"])
+    same = all(np.array_equal(out[1].arrays["Floor/shadow"], out[k].arrays["Floor/shadow"]) for k in runs)
+    return (f"BakeJob (the panel's, the command line's and the API's path), demo floor {args.n}², {args.quality}: "
+            f"1 process {t1:.2f} s; {args.workers} workers warm {tw:.2f} s, x{t1 / tw:.2f}; cold {tc:.2f} s, "
+            f"x{t1 / tc:.2f}; bit-identical: {same}")
 
 
 def main():
@@ -210,7 +214,7 @@ def main():
             f"speed-up about x{sum(task_cpu) / (makespan + start_cpu):.2f}")
     say(f"tasks {' '.join(f'{c:.2f}' for c in task_cpu)} s")
     if args.job:
-        _job(args)
+        say(_job(args))
     say(f"process cost: pool start {min(starts['cold']):.2f} s cold, {min(starts['warm']):.2f} s warm ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")

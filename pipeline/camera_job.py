@@ -50,7 +50,7 @@ from ..core.points import raster
 from ..core.points.camera_rays import MAX_RESOLUTION, CameraModel, primary_rays, ray_limits, scanline_prev
 from ..core.sources.configurations import CONFIG_MASK, CONFIG_NAMES, FULLY_OCCLUDED, MF_USED
 from . import blender_compat, outputs
-from .job import TESTS_HISTOGRAM_EDGES, BakeOutcome, Job
+from .job import TESTS_HISTOGRAM_EDGES, BakeOutcome, Job, row_bands
 from .validation import BakeError
 
 MISS_DEPTH = 1.0e10  # Blender's depth pass value where nothing is hit
@@ -228,7 +228,6 @@ class CameraJob(Job):
         # at any render size (the passes themselves are the only whole-frame
         # arrays); pixel-index random keys make the bands invisible.
         w, h = self.camera.resolution
-        rows = max(1, self.band_points // w)
         nl = len(self.lights)
         miss = 65504.0 if self.request.half_float else MISS_DEPTH  # half floats top out at 65504
         self._frame = {  # (H*W, C) float32 passes, filled band by band
@@ -242,7 +241,7 @@ class CameraJob(Job):
         }
         self.seconds["primary_rays"] = 0.0
         self.seconds["shade"] = 0.0
-        return [(self.camera_name, (r0, min(h, r0 + rows))) for r0 in range(0, h, rows)]
+        return [(self.camera_name, b) for b in row_bands(h, w, self.band_points, self.first_band_points)]
 
     def _outputs(self):
         stem = outputs.sanitize_name(self.scene.name)

@@ -97,6 +97,16 @@ def scene_and_depsgraph(context_or_scene):
     return scene, view_layer, depsgraph
 
 
+def row_bands(rows: int, width: int, band_points: int, first_points: int | None = None) -> list:
+    """[(r0, r1)] covering ``rows`` rows of ``width`` points in bands of
+    about ``band_points`` points (at least a row each); the first of about
+    ``first_points`` when given."""
+    step = max(1, band_points // width)
+    first = step if first_points is None else max(1, min(step, first_points // width))
+    cuts = [0, *range(min(first, rows), rows, step)] if rows else [0]
+    return [(a, b) for a, b in zip(cuts, [*cuts[1:], rows]) if b > a]
+
+
 def worker_count(request: BakeRequest, visibility) -> int:
     """Worker processes for the bake (1: it runs in this process alone):
     ``request.workers``, or all cores (up to 8) for 0. Only with Embree: a
@@ -122,7 +132,7 @@ class Job:
     # starting a worker (an interpreter, numpy, the scene) costs about as
     # much as baking this many points.
     PROCESS_MIN_POINTS = 16384
-    _pool = None  # the job's worker processes, started by the first band that needs them
+    _pool = None  # the job's worker processes, started while the job is planned
     _router = None  # the bands' channels over _pool (core/parallel/batches.py)
 
     def __init__(self, context_or_scene, request: BakeRequest):
@@ -263,13 +273,21 @@ class Job:
 
             self._pool = connect(self, vertices, triangles)
             self.workers, self._use_pool = self._pool.workers, True
+        elif self._use_pool:
+            # Started now, they load numpy and build the scene on the other
+            # cores while this one plans the bands and rasterises the first.
+            self._pool = self._start_pool()
         if not self._use_pool:
             self.workers = 1  # what the stats report: the processes that bake
         # Points per band: a chunk each in this process; with workers, several
         # tasks each, so a band's last task idles the others only briefly
-        # and the band changes (rasterised here, workers waiting) are few.
+        # and the band changes are few. On workers the job's first band is
+        # a chunk per worker: they start on it while this process
+        # rasterises the rest (each next band goes out before the last
+        # chunks of the one before are back).
         self.band_points = self.request.chunk_points * self.workers * (
             PointBaker.TASKS_PER_WORKER if self._use_pool else 1)
+        self.first_band_points = self.request.chunk_points * self.workers
 
     def _plan_writes(self) -> None:
         """Refuse, before any work, every write that would lose something:
@@ -359,8 +377,9 @@ class Job:
             if self._ahead is not None:
                 (self._baker, self._band_state), self._ahead = self._ahead, None
         elif (self._ahead is None and self._router is not None and self.done_steps + 1 < self.total_steps
-              and self._router.idle_workers > 0):
-            # A worker is free while this band's last chunks bake: send it the next band's.
+              and getattr(self._baker, "all_sent", True)):
+            # Every chunk of this band is out: send the next band's, so the
+            # workers find them queued as this band's last chunks finish.
             self._ahead = self._prepare_band(self.done_steps + 1)
         return self.done_steps >= self.total_steps
 
@@ -370,18 +389,16 @@ class Job:
         pointset, state = self._start_band(target, band)
         baker = self._band_baker(pointset, k)
         if isinstance(baker, PointBaker) and baker.pool is not None:
-            baker.submit_all()
+            baker.send()
         return baker, state
 
     def _band_baker(self, pointset, k: int):
         """The baker of band k: a PointBaker on the job's worker processes
-        (started by the first band, shared by every band and target, so each
-        worker builds the scene once), or in this process; an EmptyBaker for a
-        band with nothing in it (it still takes one step)."""
+        (shared by every band and target, so each worker builds the scene
+        once), or in this process; an EmptyBaker for a band with nothing in
+        it (it still takes one step)."""
         if not len(pointset):
             return EmptyBaker()
-        if self._use_pool and self._pool is None:
-            self._pool = self._start_pool()
         if self._pool is not None and self._router is None:
             self._router = BatchRouter(self._pool)
         seen = [v for j, v in self._band_heaviest.items() if j < (k - 1 if self._router is not None else k)]

@@ -21,7 +21,7 @@ import numpy as np
 from ..core.parallel.point_baker import PointSet
 from ..core.points import raster
 from . import bake_digest, gather, lightmap_uvs, outputs, scene_lightmaps, validation
-from .job import BakeOutcome, Job, scene_and_depsgraph
+from .job import BakeOutcome, Job, row_bands, scene_and_depsgraph
 from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
 
@@ -155,8 +155,8 @@ class LightmapJob(Job):
                 validation.raise_errors(validation.uv_problems(t.name, rm.uv_map, rm.uv,
                                                                raster.uv_overlap_fraction(rm.uv, (grid, grid))),
                                         self.warnings)
-            rows = max(1, self.band_points // res)
-            bands += [(t.name, (r0, min(res, r0 + rows))) for r0 in range(0, res, rows)]
+            bands += [(t.name, b) for b in row_bands(res, res, self.band_points,
+                                                     None if bands else self.first_band_points)]
             outs = [(key, chans, f"{stem}.{request.file_format}", f"Penumbra {key.replace('/', ' ')}")
                     for key, chans, stem in scene_lightmaps.channel_outputs(
                         t, _channel_outputs(request, t.base_name, self.light_names), self.scene.name)]

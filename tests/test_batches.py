@@ -45,12 +45,11 @@ def test_each_channel_gets_its_own_results_with_its_own_indices():
         a.submit({"index": i})
     b.submit({"index": 0})
     b.submit({"index": 1})
-    assert router.outstanding == 5 and router.idle_workers == 0
     assert len(set(pool.sent)) == 5  # the batch rides in the index: no two tasks alike on the pool
     got_b = []
     while len(got_b) < 2:
         got_b += [r["index"] for r in b.poll()]  # a's results arrive first and are held for it
-    assert got_b == [0, 1] and router.outstanding == 0
+    assert got_b == [0, 1]
     assert [r["index"] for r in a.poll()] == [0, 1, 2]
     assert a.poll() == [] and b.poll() == []
     with pytest.raises(ValueError, match="out of range"):
@@ -89,12 +88,12 @@ def test_the_next_band_goes_out_while_the_last_chunks_bake_and_changes_nothing(m
     assert np.array_equal(one.arrays["Floor/shadow"], two.arrays["Floor/shadow"])
     assert one.stats["tests_per_texel_histogram"] == two.stats["tests_per_texel_histogram"]
     assert one.stats["configuration_counts"] == two.stats["configuration_counts"]
-    # Each band's chunks went out while the band before it still had one
-    # baking (a worker was free), not after its last result.
+    # Each band's chunks went out once the band before it had sent its
+    # last chunk, before that band's last result came back.
     events = [(what, i >> 32) for what, i in pools[0].events]
     sizes = {b: sum(1 for what, c in events if what == "sent" and c == b) for _, b in events}
     assert sorted(sizes) == list(range(1, job.total_steps + 1))
     for b in sorted(sizes)[1:]:
         first = events.index(("sent", b))
-        answered = sum(1 for what, c in events[:first] if what == "answered" and c == b - 1)
-        assert answered == sizes[b - 1] - 1
+        assert sum(1 for what, c in events[:first] if what == "sent" and c == b - 1) == sizes[b - 1]
+        assert sum(1 for what, c in events[:first] if what == "answered" and c == b - 1) < sizes[b - 1]

@@ -94,12 +94,13 @@ def test_stats_count_every_texel_once(baked):
 
 
 def test_chunks_follow_the_work_and_keep_the_pixels(baked, monkeypatch):
-    """A chunk's working set grows with its tests: the first band (work
-    unknown) goes in the smallest chunks, each later band in chunks of about
-    ``TASK_TESTS`` tests at the heaviest chunk's tests per point so far, so
-    light rows go in large chunks until heavy ones have been seen, and then
-    none comes in a large chunk; the pixels and the stats stay those of the
-    512-point chunks."""
+    """A chunk's working set grows with its tests: each chunk is cut when
+    it is baked, to about ``TASK_TESTS`` tests at the heaviest chunk's
+    tests per point so far (this band's and the bands' before), the job's
+    first in the smallest chunk (nothing known yet), so light rows go in
+    large chunks until heavy ones have been seen, and then none comes in a
+    large chunk; the pixels and the stats stay those of the 512-point
+    chunks."""
     from penumbra.core.parallel.point_baker import PointBaker
 
     job0, outcome = baked
@@ -122,13 +123,17 @@ def test_chunks_follow_the_work_and_keep_the_pixels(baked, monkeypatch):
     assert out.stats["tests_per_texel_histogram"] == outcome.stats["tests_per_texel_histogram"]
     assert out.stats["configuration_counts"] == outcome.stats["configuration_counts"]
     assert len(bands) == 4
-    assert all(p <= 2 * RES for p, _ in bands[0])  # no estimate yet: the smallest chunks
-    heaviest, sizes = 0.0, []
-    for before, band in zip(bands, bands[1:]):
-        heaviest = max(heaviest, max(t / p for p, t in before))
-        bound = max(2 * RES, PointBaker.TASK_TESTS / heaviest)
-        assert all(p <= bound + RES for p, _ in band[:-1])  # cut at the first row start past the bound
-        sizes.append(max(p for p, _ in band))
-    # This floor's second band is its heaviest: light rows before it go in
-    # one chunk, every row after it in small ones.
-    assert sizes[0] == RES * RES // 4 and max(sizes[1:]) < RES * RES // 8
+    assert bands[0][0][0] <= 2 * RES  # no estimate yet: the smallest chunk
+    heaviest, seen = 0.0, []  # (heaviest before it, points) of every chunk cut with an estimate
+    for band in bands:
+        for i, (p, t) in enumerate(band):
+            if heaviest > 0 and i < len(band) - 1:  # a band's last chunk ends with the band
+                assert p <= max(2 * RES, PointBaker.TASK_TESTS / heaviest) + RES  # cut at a row start past it
+            if i or heaviest:
+                seen.append((heaviest, p))
+            heaviest = max(heaviest, t / p)
+    # This floor's light rows come first, in large chunks; once its
+    # heaviest rows have been seen, only small ones follow.
+    light = max(p for h, p in seen if h < heaviest)
+    heavy = max(p for h, p in seen if h == heaviest)
+    assert light == RES * RES // 4 and heavy < RES * RES // 8

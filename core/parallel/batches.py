@@ -4,8 +4,8 @@ A job bakes its points band by band (a receiver, or a slice of a large
 one). Waiting for a band's last chunk before sending the next band's would
 leave every other worker idle for up to a chunk's time at every band
 change, which on a scene of many small receivers is most of the wall time;
-so the job sends the next band's chunks as soon as a worker is free
-(``pipeline/job.py``), and each band's ``PointBaker`` talks to the pool
+so the job sends the next band's chunks as soon as the band before it has
+sent its last (``pipeline/job.py``), and each band's ``PointBaker`` talks to the pool
 through its own ``Channel``. A channel's tasks carry its batch number in
 the high bits of their ``index``, which every pool echoes in the result
 (``tasks.shade_chunk``); results that arrive for another channel are held
@@ -22,14 +22,8 @@ class BatchRouter:
 
     def __init__(self, pool):
         self.pool = pool
-        self.outstanding = 0  # tasks submitted whose results have not arrived
         self._held: dict = {}  # batch -> results that arrived for it
         self._batches = 0
-
-    @property
-    def idle_workers(self) -> int:
-        """Workers with nothing queued for them (a free worker)."""
-        return max(self.pool.workers - self.outstanding, 0)
 
     def channel(self) -> "Channel":
         self._batches += 1
@@ -40,14 +34,12 @@ class BatchRouter:
         if not 0 <= index < 1 << _INDEX_BITS:
             raise ValueError(f"chunk index {index} out of range")
         self.pool.submit(dict(task, index=(batch << _INDEX_BITS) | index))
-        self.outstanding += 1
 
     def _poll(self, batch: int, timeout: float) -> list:
         """The results for ``batch``: those held, else what arrives within
         ``timeout`` (others' results are held for them)."""
         if not self._held.get(batch):
             for res in self.pool.poll(timeout):
-                self.outstanding -= 1
                 index = int(res["index"])
                 res["index"] = index & ((1 << _INDEX_BITS) - 1)
                 self._held.setdefault(index >> _INDEX_BITS, []).append(res)

@@ -43,6 +43,22 @@ class PointSet:
         return len(self.points)
 
 
+def row_starts(prev: np.ndarray) -> np.ndarray:
+    """The indices where a chunk may begin: no point at or after one refers
+    back past it (0 included when there are points)."""
+    n = len(prev)
+    refs = np.where(prev >= 0, prev, np.arange(n))
+    reach = np.minimum.accumulate(refs[::-1])[::-1]  # smallest index referenced from i onwards
+    return np.flatnonzero(reach == np.arange(n))
+
+
+def next_cut(starts: np.ndarray, start: int, size: int, n: int) -> int:
+    """The end of the chunk from ``start``: the first row start at or past
+    ``start + size``, or ``n``."""
+    j = np.searchsorted(starts, start + size)
+    return int(starts[j]) if j < len(starts) else n
+
+
 def chunk_bounds(prev: np.ndarray, chunk_points: int) -> list:
     """[(start, stop)] covering all points, cut only where a row starts."""
     n = len(prev)
@@ -50,21 +66,9 @@ def chunk_bounds(prev: np.ndarray, chunk_points: int) -> list:
         return []
     if chunk_points < 1:
         raise ValueError(f"chunk_points must be >= 1, got {chunk_points}")
-    # A cut before point i is legal iff no point at or after i refers back past it.
-    refs = np.where(prev >= 0, prev, np.arange(n))
-    reach = np.minimum.accumulate(refs[::-1])[::-1]  # smallest index referenced from i onwards
-    legal = np.flatnonzero(reach == np.arange(n))
-    cuts, start = [0], 0
-    while True:
-        j = np.searchsorted(legal, start + chunk_points)
-        if j >= len(legal):
-            break
-        nxt = legal[j] if legal[j] > start else None
-        if nxt is None:
-            break
-        cuts.append(int(nxt))
-        start = int(nxt)
-    cuts.append(n)
+    starts, cuts = row_starts(prev), [0]
+    while cuts[-1] < n:
+        cuts.append(next_cut(starts, cuts[-1], chunk_points, n))
     return list(zip(cuts[:-1], cuts[1:]))
 
 
@@ -102,8 +106,8 @@ class PointBaker:
     here, or with a ``pool`` hands every chunk to the worker processes and
     collects what came back."""
 
-    # Tasks a pool's worker should get per point set at least, so the last
-    # chunk of a band does not leave the other workers idle for long ...
+    # Tasks a pool's worker should get of a job's last point set at least,
+    # so its last chunk does not leave the other workers idle for long ...
     TASKS_PER_WORKER = 8
     # ... but no smaller than this: every chunk pays the pipeline's fixed
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
@@ -111,6 +115,10 @@ class PointBaker:
     # ... except in a job's last point set, whose last chunk nothing follows:
     # finer chunks there, so the workers finish together.
     LAST_MIN_TASK_POINTS = 1024
+    # Sized by the work seen, a pool's chunks are cut as they are sent, this
+    # many per worker ahead: one baking and one queued behind it, so a
+    # worker never waits for the next step to get work.
+    IN_FLIGHT_PER_WORKER = 2
     # A chunk's working set grows with its visibility tests, not its points
     # (the validation and subdivision arrays are per test: about 50 bytes
     # per test measured on the room, 180 MiB for 4 096 texels at 860 tests
@@ -129,10 +137,14 @@ class PointBaker:
         to bake the chunks in, left running for the next point set; None
         bakes in this process. ``tests_per_point``: the expected tests per
         point (e.g. the heaviest chunk of the points baked before,
-        ``heaviest_chunk_tests``): chunks are cut to about ``TASK_TESTS``
-        tests, never below ``MIN_TASK_POINTS`` (``LAST_MIN_TASK_POINTS`` with
-        ``last``, the job's last point set, on a pool) nor above ``chunk_points``.
-        None of these changes the answer, only the chunks."""
+        ``heaviest_chunk_tests``; ``math.inf``: unknown): each chunk is
+        then cut when it is sent, to about ``TASK_TESTS`` tests at the
+        heaviest tests per point known by then (this one, and that of this
+        set's chunks already back), never below ``MIN_TASK_POINTS``
+        (``LAST_MIN_TASK_POINTS`` with ``last``, the job's last point set,
+        on a pool) nor above ``chunk_points``; None: all chunks of
+        ``chunk_points`` (a pool's share), cut at once. None of these
+        changes the answer, only the chunks."""
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -141,14 +153,22 @@ class PointBaker:
         self.settings = settings
         self.occluder_bounds = occluder_bounds
         self.pool = pool
-        workers = None if pool is None else pool.workers
+        n, nl = len(pointset), len(self.lights)
+        # The share bound and the finer floor only where nothing follows: a
+        # band that is not the job's last has the next one queued behind it.
+        workers = pool.workers if pool is not None and last else None
         floor = self.LAST_MIN_TASK_POINTS if last and pool is not None else None
-        self.chunks = chunk_bounds(pointset.prev, self.task_points(len(pointset), chunk_points, tests_per_point,
-                                                                   workers, floor))
+        self._sizing = (n, chunk_points, workers, floor)
+        self._expected = tests_per_point  # None: fixed chunks; inf: nothing known yet
+        self._heaviest = 0.0  # tests per point of the heaviest chunk back so far
+        self._starts = row_starts(pointset.prev)
+        self.chunks = []  # [(start, stop)], cut so far
+        if tests_per_point is None:
+            self.chunks = chunk_bounds(pointset.prev, self.task_points(n, chunk_points, None, workers, floor))
         self.next_chunk = 0  # chunks before it are merged into the result
+        self._merged_points = 0
         self._submitted = 0
         self._arrived = {}  # chunk index -> result waiting for its predecessors
-        n, nl = len(pointset), len(self.lights)
         self._result = PointBakeResult(
             light_names=[l.name for l in self.lights],
             unshadowed=np.zeros((nl, n, 3)),
@@ -177,22 +197,23 @@ class PointBaker:
         return bound
 
     def heaviest_chunk_tests(self) -> float:
-        """The largest mean of tests per point over the merged chunks (0.0
-        for none): the next points' expected work, for ``tests_per_point``."""
-        if not self.next_chunk:
-            return 0.0
-        starts = np.array([a for a, _ in self.chunks[:self.next_chunk]], dtype=np.int64)
-        sizes = np.array([b - a for a, b in self.chunks[:self.next_chunk]], dtype=np.float64)
-        sums = np.add.reduceat(self._result.tests[:self.chunks[self.next_chunk - 1][1]], starts)
-        return float((sums / sizes).max())
+        """The largest mean of tests per point over the chunks back so far
+        (0.0 for none): the next points' expected work, for ``tests_per_point``."""
+        return self._heaviest
 
     @property
     def done(self) -> bool:
-        return self.next_chunk >= len(self.chunks)
+        return self._merged_points >= len(self.pointset)
+
+    @property
+    def all_sent(self) -> bool:
+        """Every point is in a chunk sent to the pool."""
+        return self._submitted == len(self.chunks) and (not self.chunks or self.chunks[-1][1] >= len(self.pointset))
 
     @property
     def progress(self) -> float:
-        return 1.0 if not self.chunks else self.next_chunk / len(self.chunks)
+        n = len(self.pointset)
+        return 1.0 if not n else self._merged_points / n
 
     def task(self, index: int) -> dict:
         """The self-contained task of chunk ``index`` (``tasks.make_task``)."""
@@ -202,30 +223,55 @@ class PointBaker:
         return make_task(index, ps.points[start:stop], ps.normals[start:stop], ps.query_ids[start:stop],
                          np.where(prev >= 0, prev - start, -1))
 
+    def _cut(self) -> bool:
+        """Cut the next chunk if points are left (sized by the work known
+        now); False when every point is in a chunk."""
+        n, chunk_points, workers, floor = self._sizing
+        start = self.chunks[-1][1] if self.chunks else 0
+        if start >= n:
+            return False
+        expected = self._expected
+        if expected is not None and (self.next_chunk or self._arrived):  # something came back
+            expected = max(self._heaviest, expected if np.isfinite(expected) else 0.0)
+        size = self.task_points(n, chunk_points, expected, workers, floor)
+        self.chunks.append((start, next_cut(self._starts, start, size, n)))
+        return True
+
+    def _has_chunk(self, index: int) -> bool:
+        return index < len(self.chunks) or (self._expected is not None and self._cut())
+
     def step(self) -> bool:
-        """Bake the next chunk (in-process), or queue every chunk on the pool
-        and merge the results that arrive within ``POLL_SECONDS``; True once
-        every chunk is done."""
+        """Bake the next chunk (in-process), or top up the pool's queue
+        (``send``) and merge the results that arrive within
+        ``POLL_SECONDS``; True once every chunk is done."""
         if self.done:
             return True
         t0 = time.perf_counter()
         if self.pool is None:
+            self._has_chunk(self.next_chunk)
             self._merge(shade_chunk(self.task(self.next_chunk), self.lights, self.visibility, self.settings,
                                     self.occluder_bounds))
         else:
-            self.submit_all()
+            self.send()
             for res in self.pool.poll(self.POLL_SECONDS):
                 self._arrived[res["index"]] = res
+                self._heaviest = max(self._heaviest, _tests_per_point(res))
             while self.next_chunk in self._arrived:  # in chunk order: deterministic stats
                 self._merge(self._arrived.pop(self.next_chunk))
+            self.send()
         self._result.seconds["shade"] += time.perf_counter() - t0
         return self.done
 
-    def submit_all(self) -> None:
-        """Queue every chunk not yet queued on the pool (never blocks): the
-        job sends a band's chunks before the band is stepped, so workers
-        freed by the band before it start on them at once."""
-        while self._submitted < len(self.chunks):
+    def send(self) -> None:
+        """Queue chunks on the pool (never blocks): fixed chunks all at once;
+        chunks sized by the work, up to ``IN_FLIGHT_PER_WORKER`` per worker
+        beyond those back. The job sends a band's first chunks before the
+        band is stepped, so workers freed by the band before it start on
+        them at once."""
+        limit = None if self._expected is None else self.IN_FLIGHT_PER_WORKER * self.pool.workers
+        while limit is None or self._submitted - self.next_chunk - len(self._arrived) < limit:
+            if not self._has_chunk(self._submitted):
+                return
             self.pool.submit(self.task(self._submitted))
             self._submitted += 1
 
@@ -238,6 +284,8 @@ class PointBaker:
         r.shadowed[:, start:stop] = res["shadowed"]
         r.tests[start:stop] = res["tests"]
         r.config[start:stop] = res["config"]
+        self._merged_points = stop
+        self._heaviest = max(self._heaviest, _tests_per_point(res))
         for k, v in res["config_counts"].items():
             r.config_counts[k] = r.config_counts.get(k, 0) + v
         self.next_chunk += 1
@@ -251,6 +299,11 @@ class PointBaker:
         if not self.done:
             raise RuntimeError("the bake has chunks left; call step() until it returns True")
         return self._result
+
+
+def _tests_per_point(res: dict) -> float:
+    tests = res["tests"]
+    return float(tests.sum() / len(tests)) if len(tests) else 0.0
 
 
 def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
@@ -267,7 +320,8 @@ def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: 
 
     payload = scene_payload_for(visibility, lights, settings, occluder_bounds)
     with ProcessPool(workers, payload) as pool:
-        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, pool).run()
+        return PointBaker(pointset, lights, visibility, settings, chunk_points, occluder_bounds, pool,
+                          last=True).run()
 
 
 def scene_payload_for(visibility, lights, settings, occluder_bounds=None) -> dict:
