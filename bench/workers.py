@@ -24,7 +24,7 @@ import numpy as np
 from _common import penumbra, write_benchmark_section  # noqa: F401  (loads the package)
 
 from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
-from penumbra.core.parallel.process_pool import ProcessPool, release_idle_workers
+from penumbra.core.parallel.process_pool import ProcessPool, parked_worker_pids, release_idle_workers
 from penumbra.core.parallel.tasks import make_task
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
@@ -63,8 +63,6 @@ def _cpu():
 def _workers_cpu() -> float:
     """CPU seconds the parked workers have used in their lives (Linux
     /proc): parked, they are not reaped, so ``os.times`` does not see them."""
-    from penumbra.core.parallel.process_pool import parked_worker_pids
-
     total = 0.0
     for pid in parked_worker_pids():
         with open(f"/proc/{pid}/stat") as f:
@@ -182,6 +180,9 @@ def main():
                 while got < w:
                     got += len(pool.poll(1.0))
                 starts[kind].append(time.perf_counter() - t0)
+            deadline = time.monotonic() + 30.0  # one still starting when both answers came parks once ready
+            while len(parked_worker_pids()) < w and time.monotonic() < deadline:
+                time.sleep(0.01)
             start_cpus[kind].append((_workers_cpu() - before) / w)
         with ProcessPool(1, payload) as pool:
             pool.submit(one_point)

@@ -24,7 +24,6 @@ pixels. ``cancel()`` at any point drops the work with nothing written.
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -32,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.parallel.batches import BatchRouter
-from ..core.parallel.point_baker import PointBaker
+from ..core.parallel.point_baker import PointBaker, WorkSeen
 from ..core.sources.configurations import CONFIG_MASK, CONFIG_NAMES
 from ..core.visibility.backends import make_visibility
 from ..core.visibility.occluder_bounds import OccluderBounds
@@ -202,17 +201,13 @@ class Job:
         self._baker = None
         self._band_state = None
         self._ahead = None  # (baker, state) of the next band, sent while this one finishes
-        # Band k's chunks are sized for the tests per point of the heaviest
-        # chunk of the bands before it (``PointBaker.heaviest_chunk_tests``;
-        # a chunk's working set grows with its tests), so a heavy band after
-        # light ones cannot come in large chunks once heavy work has been
-        # seen; with none seen the work is taken as heavy (the smallest
-        # chunks). On worker processes band k is sent while band k - 1 still
-        # bakes, so there only the bands before k - 1 count, whenever it was
-        # sent. Tests per point are the same however the points are chunked,
-        # so with the same worker count a rerun cuts the same chunks; with
-        # another the chunks differ and the pixels do not.
-        self._band_heaviest: dict = {}  # band number -> its heaviest chunk's tests per point
+        # Each chunk is cut for the heaviest tests per point of any chunk
+        # back so far (a chunk's working set grows with its tests), so a
+        # heavy band after light ones cannot come in large chunks once heavy
+        # work has been seen; with none seen the work is taken as heavy (the
+        # smallest chunks). When results come back decides the chunks, not
+        # the pixels.
+        self._work = WorkSeen()
         self._t_start = time.perf_counter()
         self._t_init = self._t_start - t0
 
@@ -368,7 +363,6 @@ class Job:
             baker, state = self._baker, self._band_state
             self._baker = self._band_state = None
             if not isinstance(baker, EmptyBaker):
-                self._band_heaviest[self.done_steps] = baker.heaviest_chunk_tests()
                 result = baker.result()
                 self._scatter(target, band, state, result)
                 self.tallies.setdefault(target, Tally()).add(result)
@@ -401,11 +395,10 @@ class Job:
             return EmptyBaker()
         if self._pool is not None and self._router is None:
             self._router = BatchRouter(self._pool)
-        seen = [v for j, v in self._band_heaviest.items() if j < (k - 1 if self._router is not None else k)]
         return PointBaker(pointset, self.lights, self.visibility, self.settings, self.request.chunk_points,
                           occluder_bounds=self.occluder_bounds,
                           pool=None if self._router is None else self._router.channel(),
-                          tests_per_point=max(seen) if seen else math.inf, last=k == self.total_steps - 1)
+                          work=self._work, last=k == self.total_steps - 1)
 
     def _start_pool(self):
         from ..core.parallel import tasks

@@ -72,6 +72,22 @@ def chunk_bounds(prev: np.ndarray, chunk_points: int) -> list:
     return list(zip(cuts[:-1], cuts[1:]))
 
 
+class WorkSeen:
+    """The heaviest tests per point of any chunk back so far, shared by the
+    point sets of one job: each cuts its next chunk by it (a chunk's working
+    set grows with its tests), so once heavy work has been seen no chunk
+    comes large."""
+
+    def __init__(self):
+        self.heaviest = None  # tests per point; None: nothing back yet
+
+    def add(self, result: dict) -> None:
+        tests = result["tests"]
+        if len(tests):
+            value = float(tests.sum() / len(tests))
+            self.heaviest = value if self.heaviest is None else max(self.heaviest, value)
+
+
 @dataclass
 class PointBakeResult:
     light_names: list
@@ -129,22 +145,20 @@ class PointBaker:
     POLL_SECONDS = 0.05  # a pooled step waits at most this long: the UI stays live
 
     def __init__(self, pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
-                 occluder_bounds=None, pool=None, tests_per_point: float | None = None, last: bool = False):
+                 occluder_bounds=None, pool=None, work: WorkSeen | None = None, last: bool = False):
         """``occluder_bounds``: optional ``occluder_bounds.OccluderBounds``
         over the occluders behind ``visibility`` (fully lit points then cost
         no tests; needed for the C000 blind-spot repair). ``pool``: a
         ``process_pool.ProcessPool`` over the same scene (``tasks.scene_payload``)
         to bake the chunks in, left running for the next point set; None
-        bakes in this process. ``tests_per_point``: the expected tests per
-        point (e.g. the heaviest chunk of the points baked before,
-        ``heaviest_chunk_tests``; ``math.inf``: unknown): each chunk is
-        then cut when it is sent, to about ``TASK_TESTS`` tests at the
-        heaviest tests per point known by then (this one, and that of this
-        set's chunks already back), never below ``MIN_TASK_POINTS``
-        (``LAST_MIN_TASK_POINTS`` with ``last``, the job's last point set,
-        on a pool) nor above ``chunk_points``; None: all chunks of
-        ``chunk_points`` (a pool's share), cut at once. None of these
-        changes the answer, only the chunks."""
+        bakes in this process. ``work``: the work seen so far (``WorkSeen``,
+        which this baker adds its chunks to): each chunk is then cut when it
+        is sent, to about ``TASK_TESTS`` tests at the heaviest tests per
+        point seen by then (none seen: the smallest), never below
+        ``MIN_TASK_POINTS`` (``LAST_MIN_TASK_POINTS`` with ``last``, the
+        job's last point set, on a pool) nor above ``chunk_points``; None:
+        all chunks of ``chunk_points`` (a pool's share), cut at once. None
+        of these changes the answer, only the chunks."""
         if not lights:
             raise ValueError("no lights to bake")
         self.pointset = pointset
@@ -159,11 +173,10 @@ class PointBaker:
         workers = pool.workers if pool is not None and last else None
         floor = self.LAST_MIN_TASK_POINTS if last and pool is not None else None
         self._sizing = (n, chunk_points, workers, floor)
-        self._expected = tests_per_point  # None: fixed chunks; inf: nothing known yet
-        self._heaviest = 0.0  # tests per point of the heaviest chunk back so far
+        self.work = work
         self._starts = row_starts(pointset.prev)
         self.chunks = []  # [(start, stop)], cut so far
-        if tests_per_point is None:
+        if work is None:
             self.chunks = chunk_bounds(pointset.prev, self.task_points(n, chunk_points, None, workers, floor))
         self.next_chunk = 0  # chunks before it are merged into the result
         self._merged_points = 0
@@ -196,11 +209,6 @@ class PointBaker:
             bound = min(bound, max(floor, int(cls.TASK_TESTS / tests_per_point)))
         return bound
 
-    def heaviest_chunk_tests(self) -> float:
-        """The largest mean of tests per point over the chunks back so far
-        (0.0 for none): the next points' expected work, for ``tests_per_point``."""
-        return self._heaviest
-
     @property
     def done(self) -> bool:
         return self._merged_points >= len(self.pointset)
@@ -230,15 +238,13 @@ class PointBaker:
         start = self.chunks[-1][1] if self.chunks else 0
         if start >= n:
             return False
-        expected = self._expected
-        if expected is not None and (self.next_chunk or self._arrived):  # something came back
-            expected = max(self._heaviest, expected if np.isfinite(expected) else 0.0)
-        size = self.task_points(n, chunk_points, expected, workers, floor)
+        seen = self.work.heaviest
+        size = self.task_points(n, chunk_points, np.inf if seen is None else seen, workers, floor)
         self.chunks.append((start, next_cut(self._starts, start, size, n)))
         return True
 
     def _has_chunk(self, index: int) -> bool:
-        return index < len(self.chunks) or (self._expected is not None and self._cut())
+        return index < len(self.chunks) or (self.work is not None and self._cut())
 
     def step(self) -> bool:
         """Bake the next chunk (in-process), or top up the pool's queue
@@ -255,7 +261,8 @@ class PointBaker:
             self.send()
             for res in self.pool.poll(self.POLL_SECONDS):
                 self._arrived[res["index"]] = res
-                self._heaviest = max(self._heaviest, _tests_per_point(res))
+                if self.work is not None:
+                    self.work.add(res)
             while self.next_chunk in self._arrived:  # in chunk order: deterministic stats
                 self._merge(self._arrived.pop(self.next_chunk))
             self.send()
@@ -268,7 +275,7 @@ class PointBaker:
         beyond those back. The job sends a band's first chunks before the
         band is stepped, so workers freed by the band before it start on
         them at once."""
-        limit = None if self._expected is None else self.IN_FLIGHT_PER_WORKER * self.pool.workers
+        limit = None if self.work is None else self.IN_FLIGHT_PER_WORKER * self.pool.workers
         while limit is None or self._submitted - self.next_chunk - len(self._arrived) < limit:
             if not self._has_chunk(self._submitted):
                 return
@@ -285,7 +292,8 @@ class PointBaker:
         r.tests[start:stop] = res["tests"]
         r.config[start:stop] = res["config"]
         self._merged_points = stop
-        self._heaviest = max(self._heaviest, _tests_per_point(res))
+        if self.work is not None and self.pool is None:  # a pool's results count as they arrive
+            self.work.add(res)
         for k, v in res["config_counts"].items():
             r.config_counts[k] = r.config_counts.get(k, 0) + v
         self.next_chunk += 1
@@ -299,11 +307,6 @@ class PointBaker:
         if not self.done:
             raise RuntimeError("the bake has chunks left; call step() until it returns True")
         return self._result
-
-
-def _tests_per_point(res: dict) -> float:
-    tests = res["tests"]
-    return float(tests.sum() / len(tests)) if len(tests) else 0.0
 
 
 def bake_points(pointset: PointSet, lights, visibility, settings, chunk_points: int = 32768,
