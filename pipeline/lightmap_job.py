@@ -26,10 +26,12 @@ from .request import MAX_RESOLUTION, BakeRequest
 from .validation import BakeError  # noqa: F401  (what a lightmap bake raises)
 
 # Texels per side for the overlapping-UV estimate. It rasterises the whole
-# map at once, so its candidate arrays are the job's largest in this process
-# before the bake (about 280 MiB at 1024²); at 512² an estimate for the
-# warning costs a quarter of that (precheck's uses 96²).
-OVERLAP_GRID_MAX = 512
+# map at once, before any texel is baked, so it is time no worker can share:
+# at 512² as long as rasterising a 512² bake (0.18 s measured), at 256² a
+# quarter, with candidate arrays of about 17 MiB (280 MiB at 1024²). A
+# fraction of 0.1 % (the warning's threshold) is 65 texels at 256²
+# (precheck's uses 96²).
+OVERLAP_GRID_MAX = 256
 
 
 @dataclass
