@@ -97,3 +97,54 @@ def test_the_next_band_goes_out_while_the_last_chunks_bake_and_changes_nothing(m
         first = events.index(("sent", b))
         assert sum(1 for what, c in events[:first] if what == "sent" and c == b - 1) == sizes[b - 1]
         assert sum(1 for what, c in events[:first] if what == "answered" and c == b - 1) < sizes[b - 1]
+
+
+def test_a_pools_chunks_are_cut_as_sent_by_the_work_seen(monkeypatch):
+    """On a pool, a point set's chunks are cut as they are sent, at most
+    ``IN_FLIGHT_PER_WORKER`` per worker ahead of the results: the first
+    ones (nothing seen) at the floor, each later one to about
+    ``TASK_TESTS`` tests at the heaviest tests per point back when it was
+    cut; the bytes are those of fixed chunks in this process."""
+    from penumbra.core.parallel.point_baker import PointBaker, PointSet, WorkSeen
+    from penumbra.core.settings import Settings
+    from penumbra.core.visibility.backends import make_visibility
+    from penumbra.core.visibility.occluder_bounds import OccluderBounds
+    from penumbra.dev.procedural_scenes import fig7_scene
+
+    sc = fig7_scene("triangle")
+    verts, tris = sc.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    bounds = OccluderBounds(verts, tris)
+    ps = PointSet(*sc.floor_grid(64))
+    s = Settings.preset("standard")
+    fixed = PointBaker(ps, [sc.light], vis, s, 512, bounds).run()
+    monkeypatch.setattr(PointBaker, "MIN_TASK_POINTS", 128)
+    monkeypatch.setattr(PointBaker, "TASK_TESTS", 2048)
+    pool = OneAtATime(2, lambda t: tasks.shade_chunk(t, [sc.light], vis, s, bounds))
+    cuts = []  # (heaviest seen when cut, points, tasks in flight then)
+    cut = PointBaker._cut
+
+    def recording(self):
+        seen, before = self.work.heaviest, len(self.chunks)
+        made = cut(self)
+        if made:
+            a, b = self.chunks[-1]
+            cuts.append((seen, b - a, before - self.next_chunk - len(self._arrived)))
+        return made
+
+    monkeypatch.setattr(PointBaker, "_cut", recording)
+    work = WorkSeen()
+    baker = PointBaker(ps, [sc.light], vis, s, 4096, bounds, pool, work=work)
+    lazy = baker.run()
+    for name in ("unshadowed", "shadowed", "tests", "config"):
+        assert np.array_equal(getattr(fixed, name), getattr(lazy, name)), name
+    assert max(n for _, _, n in cuts) <= PointBaker.IN_FLIGHT_PER_WORKER * pool.workers - 1
+    assert [p for h, p, _ in cuts[:4]] == [128] * 4 and all(h is None for h, _, _ in cuts[:4])
+    for heaviest, points, _ in cuts[4:-1]:  # the last one ends with the points
+        bound = 4096 if heaviest == 0 else max(128, int(PointBaker.TASK_TESTS / heaviest))
+        assert points <= bound + 64  # cut at the first row start past the bound
+    # Light rows first, in large chunks; once heavy rows are back, small ones.
+    light = max(p for h, p, _ in cuts[4:] if h < 5)
+    heavy = max(p for h, p, _ in cuts[4:] if h > 50)
+    assert light >= 512 and heavy == 128
+    assert work.heaviest == max(float(lazy.tests[a:b].mean()) for a, b in baker.chunks)
