@@ -51,7 +51,8 @@ ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the scene
 # How long a parked worker waits for the next bake: an artist's
 # bake-tweak-bake loop, with a bound on the memory idle workers hold (each
-# about 40 MB once its scene is dropped). loky's reusable executor uses 300 s.
+# about 48 MB once its scene is dropped, measured on Linux after a 512² bake
+# that peaked at 106 MB). loky's reusable executor uses 300 s.
 IDLE_SECONDS = 300.0
 
 
@@ -399,6 +400,18 @@ def _error(exc: BaseException) -> dict:
     return {"error": f"{type(exc).__name__}: {exc}"}
 
 
+def _return_free_memory() -> None:
+    """Hand the heap freed by the last scene back to the system (glibc keeps
+    it otherwise: a parked worker stayed at its bake's peak)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc (musl has no malloc_trim)
+            pass
+
+
 def _child_main() -> int:
     """Messages in: the boot (path, core folder), then ("scene", payload),
     ("task", task) and ("release",), in any number; out: "ready" per scene
@@ -438,6 +451,7 @@ def _child_main() -> int:
             payload = None
             tasks.release()
             gc.collect()
+            _return_free_memory()
         else:
             task = message[1]
             try:
