@@ -123,17 +123,17 @@ class _Parked:
     def take(self, kind, n: int) -> list:
         """Up to ``n`` live parked workers of this kind (the others are
         killed: nothing could use them again)."""
+        got, keep, drop = [], [], []
         with self._lock:
-            items, self._items = self._items, []
-        got, drop = [], []
-        for k, proc, since in items:
-            if k == kind and proc.poll() is None and len(got) < n:
-                got.append(proc)
-            elif k == kind and proc.poll() is None:
-                with self._lock:
-                    self._items.append((k, proc, since))
-            else:
-                drop.append(proc)
+            for item in self._items:
+                k, proc, _ = item
+                if k != kind or proc.poll() is not None:
+                    drop.append(proc)
+                elif len(got) < n:
+                    got.append(proc)
+                else:
+                    keep.append(item)
+            self._items = keep
         _kill(drop)
         return got
 
