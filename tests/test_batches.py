@@ -148,3 +148,14 @@ def test_a_pools_chunks_are_cut_as_sent_by_the_work_seen(monkeypatch):
     heavy = max(p for h, p, _ in cuts[4:] if h > 50)
     assert light >= 512 and heavy == 128
     assert work.heaviest == max(float(lazy.tests[a:b].mean()) for a, b in baker.chunks)
+    # A job's last point set: each chunk also at most a share of the points
+    # not yet cut (guided), so they shrink to the floor by the end.
+    monkeypatch.setattr(PointBaker, "LAST_MIN_TASK_POINTS", 64)
+    monkeypatch.setattr(PointBaker, "TASK_TESTS", 1 << 22)  # the guided share alone
+    baker = PointBaker(ps, [sc.light], vis, s, 4096, bounds, OneAtATime(2, pool.run), work=WorkSeen(), last=True)
+    assert np.array_equal(baker.run().shadowed, fixed.shadowed)
+    n, share = len(ps), PointBaker.TAIL_SHARE * 2
+    sizes = [b - a for a, b in baker.chunks]
+    for (a, b), size in zip(baker.chunks[4:-1], sizes[4:-1]):  # after the first ones, at the floor
+        assert size <= max(64, -(-(n - a) // share)) + 64
+    assert max(sizes) >= 512 and sizes[-2] <= 128  # large ones first, the floor by the end

@@ -122,8 +122,9 @@ class PointBaker:
     here, or with a ``pool`` hands every chunk to the worker processes and
     collects what came back."""
 
-    # Tasks a pool's worker should get of a job's last point set at least,
-    # so its last chunk does not leave the other workers idle for long ...
+    # Tasks a pool's worker should get of a point set cut at once (no
+    # ``work``) at least, so its last chunk does not leave the other workers
+    # idle for long ...
     TASKS_PER_WORKER = 8
     # ... but no smaller than this: every chunk pays the pipeline's fixed
     # Python cost (about 20 ms measured) and, in a pool, a round trip (~10 ms).
@@ -131,6 +132,10 @@ class PointBaker:
     # ... except in a job's last point set, whose last chunk nothing follows:
     # finer chunks there, so the workers finish together.
     LAST_MIN_TASK_POINTS = 1024
+    # Cut as they are sent, the chunks of a job's last point set on a pool
+    # are each at most 1 / (this x workers) of the points not yet cut
+    # (guided self-scheduling): large first, at the floor by the end.
+    TAIL_SHARE = 2
     # Sized by the work seen, a pool's chunks are cut as they are sent, this
     # many per worker ahead: one baking and one queued behind it, so a
     # worker never waits for the next step to get work.
@@ -239,7 +244,9 @@ class PointBaker:
         if start >= n:
             return False
         seen = self.work.heaviest
-        size = self.task_points(n, chunk_points, np.inf if seen is None else seen, workers, floor)
+        size = self.task_points(n, chunk_points, np.inf if seen is None else seen, None, floor)
+        if workers is not None:  # guided: a share of what is left, so the chunks shrink to the end
+            size = min(size, max(floor, -(-(n - start) // (self.TAIL_SHARE * workers))))
         self.chunks.append((start, next_cut(self._starts, start, size, n)))
         return True
 
