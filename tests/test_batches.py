@@ -156,6 +156,6 @@ def test_a_pools_chunks_are_cut_as_sent_by_the_work_seen(monkeypatch):
     assert np.array_equal(baker.run().shadowed, fixed.shadowed)
     n, share = len(ps), PointBaker.TAIL_SHARE * 2
     sizes = [b - a for a, b in baker.chunks]
-    for (a, b), size in zip(baker.chunks[4:-1], sizes[4:-1]):  # after the first ones, at the floor
-        assert size <= max(64, -(-(n - a) // share)) + 64
+    for (a, b) in baker.chunks[4:-1]:  # after the first ones, at the floor
+        assert b - a <= max(64, -(-(n - a) // share)) + 64
     assert max(sizes) >= 512 and sizes[-2] <= 128  # large ones first, the floor by the end
