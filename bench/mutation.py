@@ -60,7 +60,9 @@ SUBJECT_TESTS = {
     "core/visibility/occluder_bounds.py": ["tests/test_occluder_bounds.py"],
     "core/points/raster.py": ["tests/test_raster.py"],
     "core/points/camera_rays.py": ["tests/test_camera_rays.py"],
-    "core/parallel/point_baker.py": ["tests/test_worker_processes.py"],
+    "core/parallel/point_baker.py": ["tests/test_batches.py", "tests/test_worker_processes.py"],
+    "core/parallel/batches.py": ["tests/test_batches.py"],
+    "core/parallel/core_sources.py": ["tests/test_worker_processes.py", "tests/test_dask_pool.py"],
     "core/parallel/process_pool.py": ["tests/test_worker_processes.py"],
     "core/parallel/tasks.py": ["tests/test_worker_processes.py"],
 }

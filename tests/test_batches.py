@@ -135,7 +135,11 @@ def test_a_pools_chunks_are_cut_as_sent_by_the_work_seen(monkeypatch):
     monkeypatch.setattr(PointBaker, "_cut", recording)
     work = WorkSeen()
     baker = PointBaker(ps, [sc.light], vis, s, 4096, bounds, pool, work=work)
-    lazy = baker.run()
+    progress = [baker.progress]
+    while not baker.step():
+        progress.append(baker.progress)
+    lazy = baker.result()
+    assert progress[0] == 0.0 and baker.progress == 1.0 and progress == sorted(progress) and 0 < progress[-1] < 1
     for name in ("unshadowed", "shadowed", "tests", "config"):
         assert np.array_equal(getattr(fixed, name), getattr(lazy, name)), name
     assert max(n for _, _, n in cuts) <= PointBaker.IN_FLIGHT_PER_WORKER * pool.workers - 1
@@ -156,6 +160,19 @@ def test_a_pools_chunks_are_cut_as_sent_by_the_work_seen(monkeypatch):
     assert np.array_equal(baker.run().shadowed, fixed.shadowed)
     n, share = len(ps), PointBaker.TAIL_SHARE * 2
     sizes = [b - a for a, b in baker.chunks]
+    assert len(sizes) >= 12  # 4 at the floor, then shrinking shares of what is left
     for (a, b) in baker.chunks[4:-1]:  # after the first ones, at the floor
         assert b - a <= max(64, -(-(n - a) // share)) + 64
     assert max(sizes) >= 512 and sizes[-2] <= 128  # large ones first, the floor by the end
+
+
+def test_a_point_set_refuses_a_sweep_order_that_is_not_one():
+    """``prev`` must name an earlier point of the row or be -1: anything
+    else would chain TDF's coherence to a point not yet baked."""
+    from penumbra.core.parallel.point_baker import PointSet
+
+    pts, nrm, q = np.zeros((3, 3)), np.tile([0.0, 0.0, 1.0], (3, 1)), np.arange(3)
+    PointSet(pts, nrm, q, np.array([-1, 0, 1]))
+    for prev in ([-1, 0, -2], [-1, 2, 1], [0, 0, 1]):
+        with pytest.raises(ValueError, match="earlier point"):
+            PointSet(pts, nrm, q, np.array(prev))

@@ -108,6 +108,20 @@ def test_parked_workers_leave_after_their_idle_time(monkeypatch):
     assert len(seen) == 2 and process_pool.parked_worker_pids() == [] and _children() == []
 
 
+def test_workers_still_starting_when_a_pool_closes_park_once_ready():
+    """A bake that ends before its workers have started (closed at once
+    here) keeps them: each parks itself when it is ready, none is killed."""
+    sc, vis, bounds, ps = _fig7_points(8)
+    payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], Settings.preset("standard"))
+    pool = process_pool.ProcessPool(2, payload)
+    pids = _pool_pids(pool)
+    pool.close(park=True)
+    t0 = time.perf_counter()
+    while len(process_pool.parked_worker_pids()) < 2 and time.perf_counter() - t0 < 30.0:
+        time.sleep(0.02)
+    assert sorted(process_pool.parked_worker_pids()) == pids == sorted(_children())
+
+
 def test_a_parked_worker_that_died_is_replaced():
     """One parked worker dies while idle, another dies after it was handed
     out (the pool learns it only when the scene cannot be sent): the bake
