@@ -166,6 +166,8 @@ class PointBaker:
         of these changes the answer, only the chunks."""
         if not lights:
             raise ValueError("no lights to bake")
+        if chunk_points < 1:
+            raise ValueError(f"chunk_points must be >= 1, got {chunk_points}")
         self.pointset = pointset
         self.lights = list(lights)
         self.visibility = visibility
