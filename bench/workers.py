@@ -134,9 +134,6 @@ def main():
     cpu1 = min(a + b for a, b in cpu[1])
     cpu_parent, cpu_children = min(cpu["cold"], key=sum)  # cold: the whole life of the workers so far
     cpu_warm_parent, cpu_warm_children = min(cpu["warm"], key=sum)
-    t1, tc, tw = min(times[1]), min(times["cold"]), min(times["warm"])
-    cpu1 = min(a + b for a, b in cpu[1])
-    cpu_parent, cpu_children = min(cpu["cold"], key=sum)  # cold: the whole life of the workers
     a = results[1]
     same = all(np.array_equal(a.shadowed, b.shadowed) and np.array_equal(a.unshadowed, b.unshadowed)
                and np.array_equal(a.tests, b.tests) and np.array_equal(a.config, b.config)

@@ -78,6 +78,7 @@ class EmptyBaker:
     done after one step."""
 
     progress = 1.0
+    all_sent = True  # nothing to send: the next band may go out
 
     def step(self) -> bool:
         return True
@@ -371,7 +372,7 @@ class Job:
             if self._ahead is not None:
                 (self._baker, self._band_state), self._ahead = self._ahead, None
         elif (self._ahead is None and self._router is not None and self.done_steps + 1 < self.total_steps
-              and getattr(self._baker, "all_sent", True)):
+              and self._baker.all_sent):
             # Every chunk of this band is out: send the next band's, so the
             # workers find them queued as this band's last chunks finish.
             self._ahead = self._prepare_band(self.done_steps + 1)

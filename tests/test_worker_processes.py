@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from penumbra.core.parallel import process_pool, tasks
-from penumbra.core.parallel.point_baker import PointSet, bake_points
+from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points
 from penumbra.core.parallel.process_pool import ProcessPool, WorkerError
 from penumbra.core.settings import Settings
 from penumbra.core.visibility.backends import make_visibility
@@ -72,8 +72,6 @@ def test_the_next_bake_takes_the_parked_workers_and_bakes_its_own_scene():
         one = bake_points(ps, [sc.light], vis, s, chunk_points=96, occluder_bounds=bounds)
         payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], s, bounds=bounds.params)
         with process_pool.ProcessPool(2, payload) as pool:
-            from penumbra.core.parallel.point_baker import PointBaker
-
             two = PointBaker(ps, [sc.light], vis, s, 96, bounds, pool).run()
         _same(one, two)
         assert sorted(process_pool.parked_worker_pids()) == _pool_pids(pool)
@@ -146,8 +144,6 @@ def test_a_parked_worker_that_died_is_replaced():
     try:
         payload = tasks.scene_payload(vis.vertices, vis.triangles, [sc.light], s, bounds=bounds.params)
         with process_pool.ProcessPool(2, payload) as pool:
-            from penumbra.core.parallel.point_baker import PointBaker
-
             two = PointBaker(ps, [sc.light], vis, s, 64, bounds, pool).run()
     finally:
         process_pool._parked.take = take
