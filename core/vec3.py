@@ -12,7 +12,12 @@ same order as the calls they replace, so results are bit-identical:
 - ``dot``: ``einsum("...i,...i->...")`` over a length-3 axis sums the
   products as (p0 + p2) + p1 (checked for the contiguous, strided and
   broadcast operands the pipeline uses); writing that order out keeps the
-  bakes' bytes and makes it independent of einsum's SIMD kernels.
+  bakes' bytes and makes it independent of einsum's SIMD kernels;
+- ``all_last``, ``any_last``, ``max_last``, ``min_last``: numpy's reductions
+  over a short axis (3 coordinates, a polygon's K slots) cost about ten
+  times an elementwise operation per entry; these chain elementwise
+  operations over the last axis's entries instead (exact operations: the
+  reduction's answer, NaN propagating as in ``max`` and ``min``).
 """
 from __future__ import annotations
 
@@ -55,8 +60,61 @@ def take_slots(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.take(a.reshape((n * k,) + a.shape[2:]), flat, axis=0)
 
 
+def kept_first(keep: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per row of ``keep`` (N, K) bool, the slots where it holds, in order,
+    then the others, in order (``counts`` (N,): the row's True entries):
+    what ``np.argsort(~keep, axis=1, kind="stable")`` gives, by one scatter
+    of each slot to its place instead of a sort."""
+    n, k = keep.shape
+    kept_before = np.cumsum(keep, axis=1) - keep  # kept slots before each slot
+    place = np.where(keep, kept_before, counts[:, None] + np.arange(k)[None, :] - kept_before)
+    order = np.empty((n, k), dtype=np.intp)
+    np.put_along_axis(order, place, np.broadcast_to(np.arange(k, dtype=np.intp), (n, k)), axis=1)
+    return order
+
+
 def norm(a: np.ndarray) -> np.ndarray:
     """|a| over the last axis, as ``np.linalg.norm(a, axis=-1)`` computes it
     for float64 (sqrt of the squares summed in order), ~10x faster on (..., 3)."""
     q = a * a
     return np.sqrt((q[..., 0] + q[..., 1]) + q[..., 2])
+
+
+def _last_entries(a):
+    return [a[..., i] for i in range(a.shape[-1])]
+
+
+def all_last(b: np.ndarray) -> np.ndarray:
+    """``np.all(b, axis=-1)`` for a short last axis."""
+    s = _last_entries(b)
+    out = s[0]
+    for x in s[1:]:
+        out = out & x
+    return out
+
+
+def any_last(b: np.ndarray) -> np.ndarray:
+    """``np.any(b, axis=-1)`` for a short last axis."""
+    s = _last_entries(b)
+    out = s[0]
+    for x in s[1:]:
+        out = out | x
+    return out
+
+
+def max_last(a: np.ndarray) -> np.ndarray:
+    """``a.max(axis=-1)`` for a short last axis."""
+    s = _last_entries(a)
+    out = s[0]
+    for x in s[1:]:
+        out = np.maximum(out, x)
+    return out
+
+
+def min_last(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=-1)`` for a short last axis."""
+    s = _last_entries(a)
+    out = s[0]
+    for x in s[1:]:
+        out = np.minimum(out, x)
+    return out

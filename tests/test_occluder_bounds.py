@@ -231,6 +231,27 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     assert not slope.tiles_maybe(on_slope, tilted).any()
 
 
+def test_finer_tiles_settle_lit_points_next_to_a_shadow(monkeypatch):
+    # A tile that grazes an occluder is split: its halves and quarters that
+    # miss it settle their points, which the whole tile could not. Still
+    # conservative: no point whose own frustum meets an occluder is settled.
+    from penumbra.core.visibility import occluder_bounds
+
+    rng = np.random.default_rng(12)
+    v, t = _random_boxes(rng, 12)
+    ob = OccluderBounds(v, t, tile_size=0.4)
+    g = np.linspace(-1.8, 1.8, 90)
+    pts = np.c_[np.repeat(g, g.size), np.tile(g, g.size), np.full(g.size ** 2, -1.5)]
+    poly = np.array([[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]])
+    exact = ob.frustum_maybe(pts, poly)
+    finer = ob.tiles_maybe(pts, poly)
+    monkeypatch.setattr(occluder_bounds, "_TILE_LEVELS", 1)
+    coarse = ob.tiles_maybe(pts, poly)
+    assert not np.any(exact & ~finer)
+    assert not np.any(~coarse & finer)  # the finer levels only settle more
+    assert (coarse & ~finer).sum() > 0.2 * (coarse & ~exact).sum() > 50
+
+
 def test_tiles_of_several_polygons_in_one_call_are_each_polygons_own():
     # shade_faces asks about every face of a light at once: the tiles are
     # keyed by polygon as well as by cell, so each point gets the answer it

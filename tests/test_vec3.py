@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from penumbra.core import rng
-from penumbra.core.vec3 import cross, dot, norm, take_slots
+from penumbra.core.vec3 import all_last, any_last, cross, dot, kept_first, max_last, min_last, norm, take_slots
 
 SHAPES = [((1000, 3), (1000, 3)), ((50, 7, 3), (50, 1, 3)), ((40, 9, 3), (40, 9, 3)), ((5, 3), (3,)),
           ((30, 3, 3), (30, 3, 3)), ((0, 3), (0, 3))]
@@ -46,6 +46,27 @@ def test_take_slots_is_take_along_axis():
         idx = g.integers(0, shape[1], size=(shape[0], 5))
         ref = np.take_along_axis(a, idx.reshape(idx.shape + (1,) * (a.ndim - 2)), axis=1)
         assert np.array_equal(take_slots(a, idx), ref)
+
+
+def test_short_axis_reductions_are_numpys():
+    g = np.random.default_rng(8)
+    for shape in ((500, 1), (500, 3), (40, 7, 9), (0, 4)):
+        b = g.random(shape) < 0.6
+        assert np.array_equal(all_last(b), np.all(b, axis=-1))
+        assert np.array_equal(any_last(b), np.any(b, axis=-1))
+        a = g.normal(size=shape)
+        if a.size:
+            a.reshape(-1)[::17] = np.nan  # NaN propagates as in max and min
+            a.reshape(-1)[5::23] = -0.0
+        assert np.array_equal(max_last(a), a.max(axis=-1), equal_nan=True)
+        assert np.array_equal(min_last(a), a.min(axis=-1), equal_nan=True)
+
+
+def test_kept_first_is_a_stable_sort_of_the_kept_slots_first():
+    g = np.random.default_rng(3)
+    for n, k in ((300, 1), (300, 5), (300, 32), (0, 4)):
+        keep = g.random((n, k)) < g.uniform(0, 1, (n, 1))
+        assert np.array_equal(kept_first(keep, keep.sum(axis=1)), np.argsort(~keep, axis=1, kind="stable"))
 
 
 _M = (1 << 64) - 1

@@ -52,60 +52,22 @@ import math
 
 import numpy as np
 
+from ..vec3 import any_last, max_last, min_last
 from .interface import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
 _POINT_BLOCK = 4096  # points per walk of the box hierarchy
 _TILES_PER_EXTENT = 32  # default tile size: the occluders' largest extent / this
+_TILE_LEVELS = 3  # tile sides tested: tile_size, its half and its quarter (``tiles_maybe``)
+# A finer tile is tested when it holds this many points: its test costs about
+# two points' exact tests, so it pays when it clears one time in four.
+_TILE_MIN_POINTS = 8
 # Default leaf size: smaller leaves cost more box tests on the walk, larger
 # ones more vertex tests per leaf (on the room's 18 k and the Fig. 7 floor's
 # 2.3 k triangles 8 and 16 a leaf cost the same; 1 024 and 256 leaves).
 _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
 _FAN = 4  # children per box of the hierarchy
-
-
-# numpy's reductions (np.all, np.any, max, min, sum) over an axis of a few
-# entries cost about ten times an elementwise operation per entry; the
-# tests below reduce over such axes (3 coordinates or vertices, K planes),
-# so they chain elementwise operations over the axis's slices instead. Each
-# gives exactly the reduction's answer (max and min are exact; ``_norm3``
-# adds in numpy's order).
-def _slices(a, axis):
-    pre = (slice(None),) * (axis % a.ndim)
-    return [a[pre + (i,)] for i in range(a.shape[axis])]
-
-
-def _all(b, axis=-1):
-    s = _slices(b, axis)
-    out = s[0]
-    for x in s[1:]:
-        out = out & x
-    return out
-
-
-def _any(b, axis=-1):
-    s = _slices(b, axis)
-    out = s[0]
-    for x in s[1:]:
-        out = out | x
-    return out
-
-
-def _max(a, axis=-1):
-    s = _slices(a, axis)
-    out = s[0]
-    for x in s[1:]:
-        out = np.maximum(out, x)
-    return out
-
-
-def _min(a, axis=-1):
-    s = _slices(a, axis)
-    out = s[0]
-    for x in s[1:]:
-        out = np.minimum(out, x)
-    return out
 
 
 def _norm3(v):
@@ -122,6 +84,13 @@ def _row_keys(key):
     if math.prod(int(d) for d in dims) >= 1 << 62:  # a span too wide for one number
         return np.unique(key, axis=0, return_inverse=True)[1].reshape(-1)
     return np.ravel_multi_index(tuple(k.T), tuple(int(d) for d in dims))
+
+
+def _groups(key):
+    """(group (N,), count (G,)): which group of equal ``key`` rows each row
+    is in, and each group's size."""
+    inv = np.unique(_row_keys(key), return_inverse=True)[1].reshape(-1)
+    return inv, np.bincount(inv)
 
 
 def _median_split(cent, depth):
@@ -284,12 +253,16 @@ class OccluderBounds:
         a cube of a fixed world grid (side ``tile_size``); its frustum is
         the hull of those points and the polygon, so it holds every point's
         frustum and False settles them all at once (no occluder meets their
-        frusta); True says nothing. A tile hugs its points (a patch of a
-        receiver never meets the receiver's own surface), so it depends on
-        which points are asked together: use it only to skip work whose
-        answer is the same either way (``subdivision.shade_faces``).
-        Several polygons in one call cost what one does: the work is per
-        tile, the numpy calls per call."""
+        frusta); True says nothing. A tile that may meet one is split into
+        the cubes of half its side, down to ``_TILE_LEVELS`` levels, and
+        those holding at least ``_TILE_MIN_POINTS`` of its points are
+        tested again: next to a shadow most points are lit, and a smaller
+        tile's frustum misses the occluder a big one grazes. A tile hugs
+        its points (a patch of a receiver never meets the receiver's own
+        surface), so it depends on which points are asked together: use it
+        only to skip work whose answer is the same either way
+        (``subdivision.shade_faces``). Several polygons in one call cost
+        what one does: the work is per tile, the numpy calls per call."""
         points = as_points("points", points)
         poly = np.asarray(polygon, dtype=np.float64)
         n = len(points)
@@ -298,9 +271,34 @@ class OccluderBounds:
                              f"{np.shape(polygon_id)} for {n} points")
         if not n or self.n_boxes == 0:
             return np.zeros(n, dtype=bool)
-        key = np.floor(points / self.tile_size).astype(np.int64)
-        if poly.ndim == 3:
-            key = np.c_[np.asarray(polygon_id, dtype=np.int64), key]
+        pid = None if poly.ndim == 2 else np.asarray(polygon_id, dtype=np.int64)
+        # Grid coordinates in tile units; a level's cubes are floor(2^level x),
+        # so each nests in the one above it (doubling is exact).
+        grid = points / self.tile_size
+        maybe = np.ones(n, dtype=bool)
+        sel = np.arange(n)
+        for level in range(_TILE_LEVELS):
+            if not sel.size:
+                break
+            key = np.floor(grid[sel] * float(1 << level)).astype(np.int64)
+            if pid is not None:
+                key = np.c_[pid[sel], key]
+            if level:
+                tile, count = _groups(key)
+                tested = count[tile] >= _TILE_MIN_POINTS
+                sub, key = sel[tested], key[tested]
+            else:
+                sub = sel
+            if not sub.size:
+                break
+            maybe[sub] = self._tiles_maybe(points[sub], poly if pid is None else poly[sub], key)
+            sel = sub[maybe[sub]]
+        return maybe
+
+    def _tiles_maybe(self, points, poly, key) -> np.ndarray:
+        """``tiles_maybe`` for one level: the tiles are the points of equal
+        ``key`` rows (which share a polygon)."""
+        n = len(points)
         cell = _row_keys(key)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
@@ -391,7 +389,7 @@ class OccluderBounds:
                 # frusta still unsettled.
                 vert, vid = self.leaf_vert[bs], self.leaf_vid[bs]
                 inside, undecided = fr.vertices_meet(ps, vert, self.leaf_vert_t[bs], vid)
-                out[ps[inside.any(axis=1)]] = True
+                out[ps[any_last(inside)]] = True
                 m, slot = np.nonzero(undecided & self.leaf_real[bs])
                 live = ~out[ps[m]]
                 m, slot = m[live], slot[live]
@@ -518,7 +516,7 @@ class _Frusta:
         tested only where the boxes answer alone (``boxes_alone``,
         ``frustum_maybe(..., triangles=False)``)."""
         planes, top = self._box_axes()
-        keep = ~_any(np.matmul(box, planes[pi]) > top[pi][:, None])
+        keep = ~any_last(np.matmul(box, planes[pi]) > top[pi][:, None])
         if self.boxes_alone:
             c, h, nrm = box[..., :3], box[..., 3:], self.nrm[pi]
             bc = np.einsum("mgj,mj->mg", c, nrm)
@@ -600,8 +598,8 @@ class _Frusta:
         tn_len = _norm3(tn)
         eps = 1e-9 * tn_len * self.scale[q]
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
-        d_min = np.minimum(_min(d[:, 1:]), a_lo)
-        d_max = np.maximum(_max(d[:, 1:]), a_hi)
+        d_min = np.minimum(min_last(d[:, 1:]), a_lo)
+        d_max = np.maximum(max_last(d[:, 1:]), a_hi)
         ok = ~((d_min > eps) | (d_max < -eps))
         alive, q, t = alive[ok], q[ok], t[ok]
         # Edge x edge axes (2K frustum edges x 3 triangle edges): the apex's
@@ -631,7 +629,7 @@ class _Frusta:
         ax_len = _norm3(ax)
         eps = 1e-9 * ax_len * self.scale[q][:, None]
         a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
-        f_max = np.maximum(_max(fp[..., 1:]), a_hi)
-        f_min = np.minimum(_min(fp[..., 1:]), a_lo)
-        sep = (f_max < _min(tp) - eps) | (_max(tp) < f_min - eps)
-        return np.any(sep, axis=1)
+        f_max = np.maximum(max_last(fp[..., 1:]), a_hi)
+        f_min = np.minimum(min_last(fp[..., 1:]), a_lo)
+        sep = (f_max < min_last(tp) - eps) | (max_last(tp) < f_min - eps)
+        return any_last(sep)
