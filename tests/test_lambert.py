@@ -121,6 +121,34 @@ def test_padded_polygons_match_unpadded():
     assert f == pytest.approx([ref, ref], abs=1e-15)
 
 
+def test_a_rows_bits_do_not_depend_on_the_other_rows_of_its_batch():
+    # A bake is chunked and batched in many ways, so a polygon's form factor
+    # must come out bit for bit the same whichever rows share its call: cut
+    # or not (the cut ones are clipped, and a batch with one keeps a padding
+    # slot), of its own size or padded to a larger capacity.
+    g = np.random.default_rng(11)
+    for k in (3, 4, 7, 16):
+        n = 200
+        centre = np.c_[g.uniform(-1, 1, (n, 2)), g.uniform(0.2, 1.5, n)]
+        ang = np.sort(g.uniform(0, 2 * np.pi, (n, k)), axis=1)
+        polys = centre[:, None] + 0.4 * np.stack([np.cos(ang), np.sin(ang), 0.3 * np.sin(2 * ang)], axis=2)
+        polys[:, :, 2] *= -1 if k == 4 else 1  # some rows end up straddling the horizon
+        pts = np.c_[g.uniform(-1, 1, (n, 2)), np.zeros(n)]
+        nrm = np.c_[g.normal(0, 0.4, (n, 2)), np.ones(n)]
+        counts = np.full(n, k)
+        whole = lambert.form_factor(pts, nrm, polys, counts)
+        for i in range(0, n, 37):
+            alone = lambert.form_factor(pts[i:i + 1], nrm[i:i + 1], polys[i:i + 1], counts[i:i + 1])
+            assert alone.tobytes() == whole[i:i + 1].tobytes(), (k, i)
+        # Rows that are cut and rows that are not, in one batch and apart.
+        d = (polys - pts[:, None]) @ np.array([0, 0, 1.0])
+        cut = np.flatnonzero((d < 0).any(axis=1))
+        if cut.size:
+            kept = np.flatnonzero(~(d < 0).any(axis=1))
+            apart = lambert.form_factor(pts[kept], nrm[kept], polys[kept], counts[kept])
+            assert apart.tobytes() == whole[kept].tobytes(), k
+
+
 def test_clip_to_hemisphere():
     p, n = np.zeros(3), np.array([1.0, 0.0, 0.0])
     sq = square([0.2, 0.0, 1.0], 0.8)

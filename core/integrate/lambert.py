@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import norm, take_slots
+from ..vec3 import all_last, norm, take_slots
 
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
@@ -56,12 +56,17 @@ def _check(points, normals, polygons, counts):
     return points, normals, polygons, counts_arr
 
 
-def _next_index(k: int, counts: np.ndarray):
-    """Per-slot index of the next vertex along each polygon (wrapping at the
-    row's own count), and the mask of slots that start a real edge."""
-    slot = np.arange(k)[None, :]
-    nxt = np.where(slot + 1 < counts[:, None], slot + 1, 0)
-    return nxt, slot < counts[:, None]
+def _next_slots(z: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``z[n, next(j)]`` for per-slot values z (N, K), next(j) the slot of
+    the vertex after slot j along polygon n: j + 1, wrapping to 0 at the
+    row's own count; slots at or beyond the count get some other row
+    entry (callers mask them). A shifted copy and one wrap per row, not a
+    gather through an (N, K) index array."""
+    out = np.empty_like(z)
+    out[:, :-1] = z[:, 1:]
+    out[:, -1] = z[:, 0]
+    out[np.arange(len(z)), counts - 1] = z[:, 0]  # a row of count 0 writes its last slot: masked
+    return out
 
 
 def _pad_with_last(polygons: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -76,19 +81,31 @@ def clip_to_hemisphere(points, normals, polygons, counts):
     n . (x - P) >= 0 of its point (vectorised over N and over the slots).
 
     Returns ``(clipped (N, M, 3), counts (N,))`` with M = K + 1, enough for
-    any convex input. A non-convex polygon can cross the plane more than
+    any convex input (M = K where no row is cut and K <=
+    ``_UNPADDED_MAX``). A non-convex polygon can cross the plane more than
     twice; then M grows to the largest clipped count so nothing is lost.
     Unused slots repeat the row's last real vertex (rows with no vertex left
     repeat P), so padded edges have zero length and contribute nothing.
     The normals need not be unit length.
     """
-    return _clip(*_check(points, normals, polygons, counts))
+    clipped, clipped_counts, _ = _clip(*_check(points, normals, polygons, counts))
+    return clipped, clipped_counts
+
+
+# Polygons of at most this many vertices, none of them cut, keep their K
+# slots (no padding slot): a sum of at most 7 terms runs in order in numpy,
+# so one trailing zero term more or less leaves every row's bits as they are
+# and a batch's answer does not depend on whether another row was cut.
+_UNPADDED_MAX = 6
 
 
 def _clip(points, normals, polygons, counts):
-    """``clip_to_hemisphere`` on checked arrays."""
+    """``clip_to_hemisphere`` on checked arrays, plus the per-coordinate
+    vectors P -> vertex of the result when it is ``polygons`` itself
+    (else None), which ``_lambert_sum`` would compute again."""
     n_rows, k = polygons.shape[:2]
-    nxt, real = _next_index(k, counts)
+    slot = np.arange(k)[None, :]
+    real = slot < counts[:, None]
     # Signed heights above the horizon, per coordinate (contiguous (N, K)
     # operands) in ``vec3.dot``'s order.
     r = [polygons[:, :, j] - points[:, j, None] for j in range(3)]
@@ -96,11 +113,11 @@ def _clip(points, normals, polygons, counts):
     in_cur = d_cur >= 0.0
     # Rows wholly above the horizon (most of them) come out as they went in,
     # padded with their last vertex: only the others are clipped.
-    whole = np.all(in_cur | ~real, axis=1) & (counts > 0)
+    whole = all_last(in_cur | ~real) & (counts > 0)
     cut = np.flatnonzero(~whole)
     if cut.size:
         c_pts, c_cur, c_real, c_d = points[cut], polygons[cut], real[cut], d_cur[cut]
-        c_nxt = nxt[cut]
+        c_nxt = np.where(slot + 1 < counts[cut][:, None], slot + 1, 0)
         nex = take_slots(c_cur, c_nxt)
         d_nex = take_slots(c_d, c_nxt)
         c_in = in_cur[cut]
@@ -120,7 +137,11 @@ def _clip(points, normals, polygons, counts):
     new_counts[cut] = cut_counts
     m = max(k + 1, int(cut_counts.max()) if cut.size else 0)
     if not cut.size:  # nothing to clip (the common case): no row gathers
-        return take_slots(polygons, np.minimum(np.arange(m)[None, :], (counts - 1)[:, None])), new_counts
+        if k <= _UNPADDED_MAX:
+            if np.all(counts == k):
+                return polygons, new_counts, r
+            m = k
+        return take_slots(polygons, np.minimum(np.arange(m)[None, :], (counts - 1)[:, None])), new_counts, None
     out = np.empty((n_rows, m, 3))
     w = np.flatnonzero(whole)
     if w.size:
@@ -135,19 +156,18 @@ def _clip(points, normals, polygons, counts):
         has = cut_counts > 0
         sub[has] = _pad_with_last(sub[has], cut_counts[has])
         out[cut] = sub
-    return out, new_counts
+    return out, new_counts, None
 
 
-def _lambert_sum(points, normals_unit, polygons, counts):
+def _lambert_sum(points, normals_unit, polygons, counts, rel=None):
     """Unclipped signed Lambert sum (see ``form_factor`` for the sign).
     Worked on per coordinate ((N, K) arrays, contiguous: several times
     faster than strided (N, K, 3) views) with the operations, and their
     order, of ``vec3.cross``, ``norm`` and ``dot``."""
     k = polygons.shape[1]
-    nxt, real = _next_index(k, counts)
-    flat = nxt + (np.arange(len(polygons), dtype=np.intp) * k)[:, None]
-    r0 = [polygons[:, :, j] - points[:, j, None] for j in range(3)]
-    r1 = [np.take(z, flat) for z in r0]
+    real = np.arange(k)[None, :] < counts[:, None]
+    r0 = [polygons[:, :, j] - points[:, j, None] for j in range(3)] if rel is None else rel
+    r1 = [_next_slots(z, counts) for z in r0]
     # r_{i+1} x r_i (not r_i x r_{i+1}): makes a polygon that is
     # counter-clockwise seen from P (Newell normal towards P) positive.
     c = [r1[1] * r0[2] - r1[2] * r0[1], r1[2] * r0[0] - r1[0] * r0[2], r1[0] * r0[1] - r1[1] * r0[0]]
@@ -182,8 +202,8 @@ def form_factor(points, normals, polygons, counts) -> np.ndarray:
         raise ValueError("normals contain zero-length vectors")
     if len(points) == 0:
         return np.zeros(0)
-    clipped, clipped_counts = _clip(points, normals, polygons, counts)
-    return _lambert_sum(points, normals / length[:, None], clipped, clipped_counts)
+    clipped, clipped_counts, rel = _clip(points, normals, polygons, counts)
+    return _lambert_sum(points, normals / length[:, None], clipped, clipped_counts, rel)
 
 
 def polygon_form_factor(point, normal, polygon) -> float:
