@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..vec3 import all_last
 from .rsb import rsb
 from .tdf import NO_STATE, tdf
 
@@ -94,7 +95,7 @@ def sweep_edges(probe, v0, v1, prev, eps: float, nu: float):
         c = count[pv]
         now_zero = c <= 0
         used_zero = used_count[seg] <= 0
-        same_p = np.all((p[pv] == used_p[seg]) | (np.isnan(p[pv]) & np.isnan(used_p[seg])), axis=1)
+        same_p = all_last((p[pv] == used_p[seg]) | (np.isnan(p[pv]) & np.isnan(used_p[seg])))
         same = np.where(now_zero, used_zero, (c == used_count[seg]) & same_p & ((c != 1) | (v0[pv] == used_v0[seg])))
         return ~same
 
@@ -102,6 +103,8 @@ def sweep_edges(probe, v0, v1, prev, eps: float, nu: float):
     evaluate(double, prev[double] >= 0)
     chained = double[parent[double] >= 0]
     dirty = chained[stale(chained)]
+    succ_of = np.full(m, -1, dtype=np.int64)  # each chained segment's successor in its chain
+    succ_of[parent[chained]] = chained
     while dirty.size:
         order = np.lexsort((depth[dirty], root[dirty]))
         d = dirty[order]
@@ -109,8 +112,6 @@ def sweep_edges(probe, v0, v1, prev, eps: float, nu: float):
         evaluate(first, np.ones(first.size, dtype=bool))
         # The successors of the repaired segments may now be stale; segments
         # farther down a chain wait for their own turn.
-        succ_of = np.full(m, -1, dtype=np.int64)
-        succ_of[parent[chained]] = chained
         nxt = succ_of[first]
         nxt = nxt[nxt >= 0]
         rest = np.setdiff1d(dirty, first, assume_unique=True)

@@ -51,8 +51,8 @@ def rsb(probe, idx, lo, hi, v_lo, eps: float, salt=0) -> np.ndarray:
     while pos.size:
         step += 1
         left = probe.trace_rows(rows, a_m) != a_v  # the change of visibility lies in [lo, m]
-        np.copyto(a_hi, a_m, where=left)
-        np.copyto(a_lo, a_m, where=~left)
+        # np.where, not np.copyto(..., where=): a masked copy costs twice as much.
+        a_lo, a_hi = np.where(left, a_lo, a_m), np.where(left, a_m, a_hi)
         a_m = 0.5 * (a_lo + a_hi)
         go = (a_hi - a_lo) >= 2.0 * eps
         if not go.all():

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rng import Stream
-from ..vec3 import take_slots
+from ..vec3 import max_last, take_slots
 
 
 def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
@@ -63,7 +63,7 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         # Largest gap between the sorted known points.
         gaps = pts[:, 1:] - pts[:, :-1]
         gaps[~np.isfinite(gaps)] = -1.0
-        gmax = gaps.max(axis=1)
+        gmax = max_last(gaps)
         stay = ~hit & (gmax >= nu)
         if not stay.all():
             steps[active[~stay]] = step

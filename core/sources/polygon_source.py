@@ -240,9 +240,9 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
         for c in range(2):
             need_e[:, layout.quad_diagonals[qi, c]] |= quad_active[:, qi] & ~case_d[:, qi] & (quad_choice[:, qi] == c)
     seg_index = np.full((n, n_e), -1, dtype=np.int64)
-    sp, se = np.nonzero(need_e.T)[::-1]  # edge-major order: (point, slot) sorted by slot then point
-    order = np.lexsort((sp, se))
-    sp, se = sp[order], se[order]
+    # Edge-major order, (point, slot) sorted by slot then point: np.nonzero
+    # lists the transposed table's entries row by row, i.e. in that order.
+    sp, se = np.nonzero(need_e.T)[::-1]
     n_full = sp.size
     seg_index[sp, se] = np.arange(n_full)
     ea, eb = layout.edges[se, 0], layout.edges[se, 1]
