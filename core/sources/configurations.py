@@ -25,7 +25,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from ..vec3 import take_slots
+from ..vec3 import kept_first, take_slots
 
 
 class Config(IntEnum):
@@ -145,7 +145,7 @@ def assemble_minority(verts, odd_apex, edge_counts, edge_points, mf_point, mf_va
     counts = valid.sum(axis=1).astype(np.int64)
     if np.any(counts > capacity):
         raise ValueError("minority polygon exceeds its capacity")
-    order = np.argsort(~valid, axis=1, kind="stable")[:, :capacity]
+    order = kept_first(valid, counts)[:, :capacity]
     last = np.maximum(counts - 1, 0)
     order = np.where(np.arange(capacity)[None, :] < counts[:, None], order, order[np.arange(len(order)), last][:, None])
     polys = take_slots(cand, order)

@@ -27,41 +27,44 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import cross, dot, norm, take_slots
+from ..vec3 import cross, dot, kept_first, min_last, norm, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
 
 
-def _on_edge(x, a, b, tol):
-    """(…) bool: x lies on segment a-b (within tol, relative to |ab|)."""
-    ab = b - a
-    L2 = dot(ab, ab)
-    xa = x - a
+def chord_mask(polys, counts, tri):
+    """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
+    return _chords(_vertices_on_edges(polys, counts, _triangle_edges(tri)), counts)
+
+
+def _triangle_edges(tri):
+    """Each triangle's edges e, tri[e] -> tri[e + 1]: (start (U, 3, 3),
+    direction (U, 3, 3), squared length (U, 3)), made once per batch."""
+    ab = tri[:, [1, 2, 0]] - tri
+    return tri, ab, dot(ab, ab)
+
+
+def _on_triangle_edges(x, edges, rows, tol=1e-7):
+    """(R, 3) bool: point x[r] (R, 3) lies on edge e of triangle rows[r]
+    (``_triangle_edges``), within ``tol`` relative to the edge's length."""
+    a, ab, L2 = (z[rows] for z in edges)
+    xa = x[:, None, :] - a
     t = dot(xa, ab) / np.maximum(L2, 1e-300)
     off = xa - t[..., None] * ab
     dist2 = dot(off, off)
     return (dist2 <= (tol * tol) * L2) & (t >= -tol) & (t <= 1 + tol)
 
 
-def chord_mask(polys, counts, tri):
-    """(U, K) bool: polygon edge k -> k+1 is a chord (not along a triangle edge)."""
-    return _chords(_vertices_on_edges(polys, counts, tri), counts)
-
-
-def _on_triangle_edges(x, tri):
-    """(R, 3) bool: points x (R, 3) on each edge of their triangles tri (R, 3, 3)."""
-    return _on_edge(x[:, None, :], tri, tri[:, [1, 2, 0]], 1e-7)
-
-
-def _vertices_on_edges(polys, counts, tri):
-    """(U, K, 3) bool: real vertex k of polygon u lies on triangle edge e
-    (False on padding and on polygons of fewer than 3 vertices)."""
+def _vertices_on_edges(polys, counts, edges):
+    """(U, K, 3) bool: real vertex k of polygon u lies on edge e of its
+    triangle (``_triangle_edges``; False on padding and on polygons of
+    fewer than 3 vertices)."""
     u, k = polys.shape[:2]
     real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
     ru, rk = np.nonzero(real)
     on = np.zeros((u, k, 3), dtype=bool)
-    on[ru, rk] = _on_triangle_edges(polys[ru, rk], tri[ru])
+    on[ru, rk] = _on_triangle_edges(polys[ru, rk], edges, ru)
     return on
 
 
@@ -73,26 +76,27 @@ def _chords(on, counts):
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
     real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
     ru, rk = np.nonzero(real)
-    along = np.any(on[ru, rk] & on[ru, nxt[ru, rk]], axis=1)
+    both = on[ru, rk] & on[ru, nxt[ru, rk]]
+    along = both[:, 0] | both[:, 1] | both[:, 2]  # np.any over 3 entries costs several times more
     out = np.zeros((u, k), dtype=bool)
     out[ru, rk] = ~along
     return out
 
 
-def _exit_point(c, n, tri):
-    """Where the ray c + s n (s > 0) leaves the triangle (c inside it)."""
-    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, None, :]
+def _exit_point(c, n, edges, rows, normal):
+    """Where the ray c + s n (s > 0) leaves triangle rows[i] (c inside it;
+    ``edges`` from ``_triangle_edges``, ``normal`` its (U, 3) normals)."""
     # The three edges at once (C, 3, 3): edge e runs p = tri[e] -> q = tri[e + 1].
-    p = tri
-    pq = tri[:, [1, 2, 0]] - p
-    den = dot(cross(n[:, None, :], pq), normal)
+    p, pq = edges[0][rows], edges[1][rows]
+    nrm = normal[rows][:, None, :]
+    den = dot(cross(n[:, None, :], pq), nrm)
     ok = np.abs(den) > 1e-300
     den = np.where(ok, den, 1.0)
     pc = p - c[:, None, :]
-    s = dot(cross(pc, pq), normal) / den
-    w = dot(cross(pc, n[:, None, :]), normal) / den
+    s = dot(cross(pc, pq), nrm) / den
+    w = dot(cross(pc, n[:, None, :]), nrm) / den
     hit = ok & (s > 1e-12) & (w >= -1e-9) & (w <= 1 + 1e-9)
-    best = np.where(hit, s, np.inf).min(axis=1)
+    best = min_last(np.where(hit, s, np.inf))
     best = np.where(np.isfinite(best), best, 0.0)
     return c + best[:, None] * n
 
@@ -101,7 +105,7 @@ def _compact(polys, keep, capacity, *more):
     """Drop vertices where ``keep`` is False, pad with the last kept vertex;
     arrays ``more`` (U, K, ...) aligned with ``polys`` are compacted alike."""
     counts = keep.sum(axis=1)
-    order = np.argsort(~keep, axis=1, kind="stable")
+    order = kept_first(keep, counts)
     last = np.maximum(counts - 1, 0)
     slots = np.arange(capacity)[None, :]
     order = (order[:, :capacity] if order.shape[1] >= capacity
@@ -125,11 +129,12 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
     tests = np.zeros(u, dtype=np.int64)
     minority_visible = np.asarray(minority_visible, dtype=bool)
     odd_apex = np.asarray(odd_apex, dtype=bool)
-    normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal /= np.maximum(norm(normal), 1e-300)[:, None]
+    tri_normal = cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal = tri_normal / np.maximum(norm(tri_normal), 1e-300)[:, None]
     # Which triangle edges each vertex lies on: kept along with the polygon
     # (a vertex never moves), so each level tests only the points it adds.
-    on = _vertices_on_edges(polys, counts, tri)
+    edges = _triangle_edges(tri)
+    on = _vertices_on_edges(polys, counts, edges)
     for level in range(levels):
         k = polys.shape[1]
         chords = _chords(on, counts)
@@ -153,7 +158,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         target = np.empty_like(c)
         o = np.flatnonzero(out)
         if o.size:
-            target[o] = _exit_point(c[o], cross(b[o] - a[o], normal[cu[o]]), tri[cu[o]])
+            target[o] = _exit_point(c[o], cross(b[o] - a[o], normal[cu[o]]), edges, cu[o], tri_normal)
         ia = np.flatnonzero(~out & apex)
         target[ia] = tri[cu[ia], 0]
         ok = out | apex  # the odd vertex needs no test
@@ -181,7 +186,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         keep[:, 1::2] = False
         gu, gk = cu[go], 2 * ck[go] + 1
         wide[gu, gk] = found[go]
-        wide_on[gu, gk] = _on_triangle_edges(found[go], tri[gu])
+        wide_on[gu, gk] = _on_triangle_edges(found[go], edges, gu)
         keep[gu, gk] = True
         # A fixed capacity (never the batch's largest count), so padding and
         # hence Lambert's summation order do not depend on the chunk.
