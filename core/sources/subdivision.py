@@ -213,15 +213,24 @@ def detection_count(share, guard=None, miss=None):
     return k
 
 
-def _validation_counts(ld, points, normals, total, suspect, lit_check):
+def _validation_counts(ld, points, normals, total, suspect, lit_check, face_un=None, light=None):
     """Validation points per pair: ``detection_count`` of the triangle's
     share of the point's whole light (a miss costs at most that share),
     clipped to [VALIDATION_MIN, VALIDATION_POINTS]; VALIDATION_POINTS for
     suspect points; at most VALIDATION_OCCLUDED for fully occluded C000;
-    none for a C000-lit triangle unless ``lit_check`` asks for it."""
+    none for a C000-lit triangle unless ``lit_check`` asks for it.
+    ``face_un`` (N, F), ``light``: the faces' unshadowed form factors
+    (``face_geometry``), read for the pairs whose triangle is a whole
+    triangular face instead of integrating it again."""
     dom = ld.domains
     pp = ld.pair_point
-    f_tri = np.abs(form_factor(points[pp], normals[pp], dom.triangles, np.full(len(pp), 3)))
+    f_tri = np.empty(len(pp))
+    own = np.zeros(len(pp), bool)
+    if face_un is not None:
+        own = np.array([len(f) == 3 for f in light.faces])[ld.pair_face]
+        f_tri[own] = face_un[pp[own], ld.pair_face[own]]
+    rest = np.flatnonzero(~own)
+    f_tri[rest] = np.abs(form_factor(points[pp[rest]], normals[pp[rest]], dom.triangles[rest], np.full(rest.size, 3)))
     share = f_tri / np.where(total[pp] > 0, total[pp], 1.0)
     k = np.clip(detection_count(share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
     if suspect is not None:
@@ -523,7 +532,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         if lit.size:
             blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
     last = depth >= settings.max_depth
-    kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None)
+    kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None, un, light)
     wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, kp)
     tests += _pair_sum(ld.pair_point, v_tests, n)
     f_wrong = _pair_sum(pair_flat, wrong, n * n_faces).reshape(n, n_faces)
