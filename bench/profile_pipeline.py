@@ -9,7 +9,10 @@ as the product bakes). Prints the whole bake's CPU seconds
 (``time.process_time``), its visibility tests, and the CPU seconds Embree
 alone takes for the same segments: every segment the bake traced is
 recorded and traced again in ONE ``EmbreeVisibility.occluded`` call, so the
-ratio bake / backend is the bookkeeping overhead per test.
+ratio bake / backend is the bookkeeping overhead per test. Both are timed
+alike, best of ``--repeats`` runs in this process (the first bake of a
+process also pays for growing its heap -- tens of thousands of page faults
+-- and is printed on its own).
 ``room``: the room benchmark's scene (``room_scene.build_room``) through
 ``api.bake_lightmaps`` at ``--res``, one worker, irradiance.
 ``--profile K`` runs the bake under cProfile and prints the top K functions
@@ -87,19 +90,22 @@ def fig7(args):
     def bake():
         return bake_points(PointSet(pts, nrm, qid, prev), [scene.light], vis, settings, occluder_bounds=bounds)
 
-    res, sec = _profiled(bake, args.profile)
+    res, first = _profiled(bake, args.profile)
     tests = int(res.tests.sum())
-    lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {sec:.3f} CPU s, {tests} tests "
-             f"({tests / len(pts):.2f} per point)"]
-    print(lines[-1])
-    if not args.profile:
-        # A second, recorded bake (not timed) collects the segments it traces.
+    if args.profile:
+        print(f"fig7 {args.light} {args.n}^2 {args.quality}: bake {first:.3f} CPU s (profiled), {tests} tests")
+    else:
+        best = min(_profiled(bake, 0)[1] for _ in range(args.repeats))
+        lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {best:.3f} CPU s (best of {args.repeats}; "
+                 f"the process's first bake {first:.3f}), {tests} tests ({tests / len(pts):.2f} per point)"]
+        print(lines[-1])
+        # One more, recorded bake (not timed) collects the segments it traces.
         rec = _Recorder(vis)
         bake()
         rec.restore()
-        n_seg, bsec = rec.backend_seconds()
-        lines.append(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s; "
-                     f"bake / backend = {sec / bsec:.1f}")
+        n_seg, bsec = rec.backend_seconds(args.repeats)
+        lines.append(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s (best of {args.repeats}); "
+                     f"bake / backend = {best / bsec:.2f} (first bake / backend = {first / bsec:.2f})")
         print(lines[-1])
         if args.doc:
             write_benchmark_section("cost-per-test",
@@ -149,6 +155,7 @@ def main():
     f.add_argument("--light", default="triangle", choices=("triangle", "square"))
     f.add_argument("--quality", default="standard")
     f.add_argument("--resting", action="store_true", help="occluders resting on the floor")
+    f.add_argument("--repeats", type=int, default=3, help="bakes and backend runs timed (the best is kept)")
     r = sub.add_parser("room")
     r.add_argument("--res", type=int, default=64)
     for p in (f, r):
