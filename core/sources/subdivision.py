@@ -91,7 +91,7 @@ import numpy as np
 from .. import rng
 from ..integrate.lambert import form_factor
 from ..light import PolygonLight
-from ..vec3 import dot
+from ..vec3 import cross, dot, norm
 from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
@@ -336,13 +336,15 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     tri = dom.triangles[rows]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     # The points in the triangle's own 2-D frame (counter-clockwise about its normal).
-    nrm = np.cross(b - a, c - a)
-    size = np.sqrt(0.5 * np.linalg.norm(nrm, axis=1))
-    nrm_u = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    e1 = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1), 1e-300)[:, None]
-    e2 = np.cross(nrm_u, e1)
-    bu, cu = np.einsum("rj,rj->r", b - a, e1), np.einsum("rj,rj->r", c - a, e1)
-    bv, cv = np.einsum("rj,rj->r", b - a, e2), np.einsum("rj,rj->r", c - a, e2)
+    ba, ca = b - a, c - a
+    nrm = cross(ba, ca)
+    nrm_len = norm(nrm)
+    size = np.sqrt(0.5 * nrm_len)
+    nrm_u = nrm / np.maximum(nrm_len, 1e-300)[:, None]
+    e1 = ba / np.maximum(norm(ba), 1e-300)[:, None]
+    e2 = cross(nrm_u, e1)
+    bu, cu = dot(ba, e1), dot(ca, e1)
+    bv, cv = dot(ba, e2), dot(ca, e2)
     xu = s * bu[er] + t * cu[er]
     xv = s * bv[er] + t * cv[er]
     use = np.ones(er.size, bool)
@@ -359,8 +361,8 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
         for k in np.unique(cnt[cnt >= 3]):
             rb = np.flatnonzero(cnt == k)
             poly = dom.minority[rows[rb], sl, :k] - a[rb, None]
-            u0 = np.einsum("rkj,rj->rk", poly, e1[rb])  # (Rb, k): edge e -> e+1, the last wraps to 0
-            v0 = np.einsum("rkj,rj->rk", poly, e2[rb])
+            u0 = dot(poly, e1[rb][:, None, :])  # (Rb, k): edge e -> e+1, the last wraps to 0
+            v0 = dot(poly, e2[rb][:, None, :])
             ix, j, _ = _used_entries(kr[rb])  # the entries of rows rb (ix: position in rb) ...
             eb = first[rb][ix] + j
             near = use[eb] & _near_box(xu[eb], xv[eb], u0, v0, ix, margin[rb], reach[rb])  # ... in use, near

@@ -52,7 +52,7 @@ import math
 
 import numpy as np
 
-from ..vec3 import any_last, max_last, min_last
+from ..vec3 import any_last, cross, dot, max_last, min_last
 from .interface import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
@@ -436,10 +436,10 @@ class _Frusta:
         self.r = r
         self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
         self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
-        nrm = np.cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
+        nrm = cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
         self.nrm_len = _norm3(nrm)
-        pc = np.einsum("ij,ij->i", p, nrm)
-        vc = np.einsum("ikj,ij->ik", poly, nrm).mean(axis=1)  # the polygon's plane (planar)
+        pc = dot(p, nrm)
+        vc = dot(poly, nrm[:, None, :]).mean(axis=1)  # the polygon's plane (planar)
         # A segment point's height over the polygon's plane is (1 - t) d, with
         # t in [trim, 1 - trim] and d the apex's height: the extremes lie at
         # the corners of that box.
@@ -452,13 +452,13 @@ class _Frusta:
         self.slab_lo = vc + ends.min(axis=0) - margin
         self.slab_hi = vc + ends.max(axis=0) + margin
         a = poly - p[:, None]
-        side = np.cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
-        inward = np.einsum("ikj,ij->ik", side, poly.mean(axis=1) - p)
+        side = cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
+        inward = dot(side, (poly.mean(axis=1) - p)[:, None, :])
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
         self.side_len = _norm3(self.side)
         self._box = None  # the box test's planes (``_box_axes``)
         self.boxes_alone = False  # no triangle test follows the boxes' (``boxes_maybe``)
-        self.top = np.einsum("ikj,ij->ik", self.side, p) + r[:, None] * self.side_len
+        self.top = dot(self.side, p[:, None, :]) + r[:, None] * self.side_len
         self.verts = np.concatenate([p[:, None], poly], axis=1)  # (N, K+1, 3); vertex 0 is the apex
         self.verts_t = np.ascontiguousarray(self.verts.transpose(0, 2, 1))  # (N, 3, K+1)
         self.edges = np.concatenate([a, np.roll(poly, -1, axis=1) - poly], axis=1)  # (N, 2K, 3)
@@ -479,19 +479,19 @@ class _Frusta:
         dev = pts - self.verts[group, 0]
         cov = np.add.reduceat(dev[:, :, None] * dev[:, None, :], starts, axis=0)
         frame = np.linalg.eigh(cov)[1].transpose(0, 2, 1)  # (T, 3, 3), rows: the principal axes
-        u = np.einsum("mkj,mj->mk", frame[group], dev)
+        u = dot(frame[group], dev[:, None, :])
         u_lo, u_hi = np.minimum.reduceat(u, starts, axis=0), np.maximum.reduceat(u, starts, axis=0)
         self.apex_c = self.verts[:, 0] + np.einsum("tkj,tk->tj", frame, 0.5 * (u_lo + u_hi))
         self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
         self.lo = np.minimum(box_lo, self._poly_lo)
         self.hi = np.maximum(box_hi, self._poly_hi)
         self._box = None
-        pc = np.einsum("mj,mj->m", pts, self.nrm[group])
+        pc = dot(pts, self.nrm[group])
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
         self.slab_lo = self._vc + ends.min(axis=0) - self._margin
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
-        self.top = np.maximum.reduceat(np.einsum("mkj,mj->mk", self.side[group], pts), starts, axis=0)
+        self.top = np.maximum.reduceat(dot(self.side[group], pts[:, None, :]), starts, axis=0)
 
     def _box_axes(self):
         """(planes (N, 6, K + 6), top (N, K + 6)) for ``boxes_maybe``: the
@@ -534,13 +534,11 @@ class _Frusta:
         lo, hi = f0 - ball, f0 + ball
         if self.apex_h is not None:
             if f0.ndim == 1:
-                c = np.einsum("mj,mj->m", axis, self.apex_c[q]) - off
-                reach = np.einsum("mk,mk->m", np.abs(np.einsum("mkj,mj->mk", self.apex_frame[q], axis)),
-                                  self.apex_h[q])
+                c = dot(axis, self.apex_c[q]) - off
+                reach = dot(np.abs(dot(self.apex_frame[q], axis[:, None, :])), self.apex_h[q])
             else:
-                c = np.einsum("maj,mj->ma", axis, self.apex_c[q])
-                reach = np.einsum("mak,mk->ma", np.abs(np.einsum("mkj,maj->mak", self.apex_frame[q], axis)),
-                                  self.apex_h[q])
+                c = dot(axis, self.apex_c[q][:, None, :])
+                reach = dot(np.abs(dot(self.apex_frame[q][:, None], axis[:, :, None, :])), self.apex_h[q][:, None, :])
             lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
         return lo, hi
 
@@ -558,7 +556,7 @@ class _Frusta:
         m, u = vert.shape[:2]
         k = self.side.shape[1]
         val = np.matmul(self.side[pi], vert_t)  # (M, K, U)
-        tc = np.einsum("mvj,mj->mv", vert, self.nrm[pi])
+        tc = dot(vert, self.nrm[pi][:, None, :])
         top, s_lo, s_hi = self.top[pi], self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
         within = np.empty((m, u), bool)
         flat = vid + (u * np.arange(m))[:, None, None]  # (M, L, 3) into the (M * U) vertices
@@ -592,9 +590,9 @@ class _Frusta:
         keep = np.zeros(len(q), bool)
         alive = np.arange(len(q))
         # The triangle's plane: every frustum vertex strictly on one side.
-        tn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        off = np.einsum("mj,mj->m", t[:, 0], tn)
-        d = np.einsum("mvj,mj->mv", self.verts[q], tn) - off[:, None]
+        tn = cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        off = dot(t[:, 0], tn)
+        d = dot(self.verts[q], tn[:, None, :]) - off[:, None]
         tn_len = _norm3(tn)
         eps = 1e-9 * tn_len * self.scale[q]
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
