@@ -13,6 +13,12 @@ same order as the calls they replace, so results are bit-identical:
   products as (p0 + p2) + p1 (checked for the contiguous, strided and
   broadcast operands the pipeline uses); writing that order out keeps the
   bakes' bytes and makes it independent of einsum's SIMD kernels;
+- ``gather``: rows ``a[idx]`` by ``np.take``, which copies whole rows where
+  fancy indexing of an (N, ...) array goes element by element (3-7x slower
+  on (N, 2) to (N, 7, 3) arrays);
+- ``along``: a + t b for (N, 3) rows and (N,) factors; numpy runs a
+  broadcast (N, 1) x (N, 3) product as N inner loops of 3, several times
+  slower on long arrays than one loop per coordinate (the same operations);
 - ``all_last``, ``any_last``, ``max_last``, ``min_last``: numpy's reductions
   over a short axis (3 coordinates, a polygon's K slots) cost about ten
   times an elementwise operation per entry; these chain elementwise
@@ -48,6 +54,27 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = a[..., 0] * b[..., 0]
     out += a[..., 2] * b[..., 2]
     out += a[..., 1] * b[..., 1]
+    return out
+
+
+def gather(a: np.ndarray, idx) -> np.ndarray:
+    """``a[idx]`` for an integer index array ``idx`` on the first axis."""
+    return np.take(a, idx, axis=0)
+
+
+# Rows from which a per-coordinate loop beats numpy's broadcast one (three
+# calls instead of one: slower on short arrays).
+LONG_ROWS = 512
+
+
+def along(a: np.ndarray, t: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a + t[:, None] * b`` for (N, 3) a, b and (N,) t."""
+    if len(a) < LONG_ROWS:
+        return a + t[:, None] * b
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for j in range(3):
+        np.multiply(b[:, j], t, out=out[:, j])
+        out[:, j] += a[:, j]  # a + x is x + a in IEEE arithmetic
     return out
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import all_last
+from ..vec3 import all_last, gather
 from .rsb import rsb
 from .tdf import NO_STATE, tdf
 
@@ -80,12 +80,12 @@ def sweep_edges(probe, v0, v1, prev, eps: float, nu: float):
     def evaluate(seg, from_prev):
         pv = np.where(from_prev, prev[seg], 0)
         used_count[seg] = np.where(from_prev, count[pv], NO_STATE)
-        used_p[seg] = np.where(from_prev[:, None], p[pv], np.nan)
+        used_p[seg] = np.where(from_prev[:, None], gather(p, pv), np.nan)
         used_v0[seg] = np.where(from_prev, v0[pv], False)
         probe.redone += int(spent[seg].sum())
         base = probe.tests[seg] - spent[seg]
         probe.tests[seg] = base
-        count[seg], p[seg] = tdf(probe, seg, v0[seg], used_count[seg], used_p[seg], used_v0[seg], nu, eps)
+        count[seg], p[seg] = tdf(probe, seg, v0[seg], used_count[seg], gather(used_p, seg), used_v0[seg], nu, eps)
         spent[seg] = probe.tests[seg] - base
 
     def stale(seg):
@@ -95,7 +95,8 @@ def sweep_edges(probe, v0, v1, prev, eps: float, nu: float):
         c = count[pv]
         now_zero = c <= 0
         used_zero = used_count[seg] <= 0
-        same_p = all_last((p[pv] == used_p[seg]) | (np.isnan(p[pv]) & np.isnan(used_p[seg])))
+        now_p, used = gather(p, pv), gather(used_p, seg)
+        same_p = all_last((now_p == used) | (np.isnan(now_p) & np.isnan(used)))
         same = np.where(now_zero, used_zero, (c == used_count[seg]) & same_p & ((c != 1) | (v0[pv] == used_v0[seg])))
         return ~same
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import rng
+from ..vec3 import along
 
 
 class SegmentProbe:
@@ -38,7 +39,8 @@ class SegmentProbe:
     def at(self, idx, t) -> np.ndarray:
         """World positions x(t) of segments ``idx``."""
         # Row gathers by np.take: several times faster than fancy indexing on (M, 3).
-        return np.take(self.a, idx, axis=0) + np.asarray(t)[:, None] * np.take(self.ab, idx, axis=0)
+        t = np.broadcast_to(np.asarray(t, dtype=np.float64), np.shape(idx))
+        return along(np.take(self.a, idx, axis=0), t, np.take(self.ab, idx, axis=0))
 
     def visible(self, idx, t) -> np.ndarray:
         """V(t) for segments ``idx`` (unique indices) at parameters ``t``."""
@@ -66,7 +68,7 @@ class SegmentProbe:
         p, a, ab = rows
         if len(p) == 0:
             return np.zeros(0, dtype=bool)
-        return ~self.visibility.occluded(p, a + np.asarray(t)[:, None] * ab)
+        return ~self.visibility.occluded(p, along(a, np.broadcast_to(np.asarray(t, dtype=np.float64), len(p)), ab))
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rng import Stream
-from ..vec3 import max_last, take_slots
+from ..vec3 import gather, max_last, take_slots
 
 
 def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
@@ -68,7 +68,8 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         if not stay.all():
             steps[active[~stay]] = step
             keep = np.flatnonzero(stay)
-            active, pts, gaps, gmax, a_ref = active[keep], pts[keep], gaps[keep], gmax[keep], a_ref[keep]
+            active, gmax, a_ref = active[keep], gmax[keep], a_ref[keep]
+            pts, gaps = gather(pts, keep), gather(gaps, keep)
             if not active.size:
                 break
             rows = probe.take_rows(rows, keep)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import cross, dot, kept_first, min_last, norm, take_slots
+from ..vec3 import along, cross, dot, gather, kept_first, min_last, norm, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -48,7 +48,7 @@ def _triangle_edges(tri):
 def _on_triangle_edges(x, edges, rows, tol=1e-7):
     """(R, 3) bool: point x[r] (R, 3) lies on edge e of triangle rows[r]
     (``_triangle_edges``), within ``tol`` relative to the edge's length."""
-    a, ab, L2 = (z[rows] for z in edges)
+    a, ab, L2 = (gather(z, rows) for z in edges)
     xa = x[:, None, :] - a
     t = dot(xa, ab) / np.maximum(L2, 1e-300)
     off = xa - t[..., None] * ab
@@ -87,8 +87,8 @@ def _exit_point(c, n, edges, rows, normal):
     """Where the ray c + s n (s > 0) leaves triangle rows[i] (c inside it;
     ``edges`` from ``_triangle_edges``, ``normal`` its (U, 3) normals)."""
     # The three edges at once (C, 3, 3): edge e runs p = tri[e] -> q = tri[e + 1].
-    p, pq = edges[0][rows], edges[1][rows]
-    nrm = normal[rows][:, None, :]
+    p, pq = gather(edges[0], rows), gather(edges[1], rows)
+    nrm = gather(normal, rows)[:, None, :]
     den = dot(cross(n[:, None, :], pq), nrm)
     ok = np.abs(den) > 1e-300
     den = np.where(ok, den, 1.0)
@@ -146,7 +146,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         c = 0.5 * (a + b)
         real = np.arange(k)[None, :] < counts[:, None]
         apex = odd_apex[cu]
-        pts = points[cu]
+        pts = gather(points, cu)
         chord_tests = np.ones(cu.size, dtype=np.int64)
         v_c = ~visibility.occluded(pts, c)
         out = v_c == minority_visible[cu]  # c lies in the minority region: bulge outwards
@@ -158,7 +158,8 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         target = np.empty_like(c)
         o = np.flatnonzero(out)
         if o.size:
-            target[o] = _exit_point(c[o], cross(b[o] - a[o], normal[cu[o]]), edges, cu[o], tri_normal)
+            outward = cross(gather(b, o) - gather(a, o), gather(normal, cu[o]))
+            target[o] = _exit_point(gather(c, o), outward, edges, cu[o], tri_normal)
         ia = np.flatnonzero(~out & apex)
         target[ia] = tri[cu[ia], 0]
         ok = out | apex  # the odd vertex needs no test
@@ -173,10 +174,11 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         go = np.flatnonzero(ok)
         found = np.full((cu.size, 3), np.nan)
         if go.size:
-            probe = SegmentProbe(visibility, pts[go], c[go], target[go], query[cu[go]], face[cu[go]],
+            c_go, target_go = gather(c, go), gather(target, go)
+            probe = SegmentProbe(visibility, gather(pts, go), c_go, target_go, query[cu[go]], face[cu[go]],
                                  key[cu[go]] * 64 + level * 16 + ck[go], seed)
             t = rsb(probe, np.arange(go.size), np.zeros(go.size), np.ones(go.size), v_c[go], eps)
-            found[go] = c[go] + t[:, None] * (target[go] - c[go])
+            found[go] = along(c_go, t, target_go - c_go)
             chord_tests[go] += probe.tests
         tests += np.bincount(cu, weights=chord_tests, minlength=u).astype(np.int64)
         # Interleave: vertex j at 2j, the point refining chord j at 2j + 1.

@@ -47,6 +47,7 @@ import numpy as np
 from .. import rng
 from ..finders.edge_sweep import sweep_edges
 from ..finders.segment_probe import SegmentProbe
+from ..vec3 import gather
 from .triangle_source import TriangleDomains, triangle_domains
 
 KEY_HALF = 1 << 32
@@ -160,7 +161,7 @@ def vertex_positions(X, point_ids, vertex_ids):
     the topology (faces, edges, vertex ids) is the same at every point, so
     everything keyed by vertex ids -- edge slots, TDF coherence along a
     row, random-number keys -- works unchanged."""
-    return X[vertex_ids] if X.ndim == 2 else X[point_ids, vertex_ids]
+    return gather(X, vertex_ids) if X.ndim == 2 else X[point_ids, vertex_ids]
 
 
 def vertex_visibility(light, visibility, points, face_active):
@@ -174,7 +175,7 @@ def vertex_visibility(light, visibility, points, face_active):
     need_v = (face_active.astype(np.int64) @ incidence.astype(np.int64)) > 0
     vp, vv = np.nonzero(need_v)
     vis = np.zeros((n, n_v), dtype=bool)
-    vis[vp, vv] = ~visibility.occluded(points[vp], vertex_positions(np.asarray(light.vertices), vp, vv))
+    vis[vp, vv] = ~visibility.occluded(gather(points, vp), vertex_positions(np.asarray(light.vertices), vp, vv))
     return vis, np.bincount(vp, minlength=n).astype(np.int64)
 
 
@@ -273,7 +274,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     seg_query, seg_face_all, seg_key_all = query[seg_point_all], cat(seg_face), cat(seg_key)
     # The sweep draws on every segment several times (RSB, VS, TDF's halves):
     # hash the segments' keys once, up front, instead of per draw.
-    probe = SegmentProbe(visibility, points[seg_point_all], cat(seg_a), cat(seg_b), seg_query, seg_face_all,
+    probe = SegmentProbe(visibility, gather(points, seg_point_all), cat(seg_a), cat(seg_b), seg_query, seg_face_all,
                          seg_key_all, settings.seed,
                          key_prefix=rng.hash_keys(settings.seed, seg_query, seg_face_all, seg_key_all))
     count, p = sweep_edges(probe, cat(seg_v0), cat(seg_v1), cat(seg_prev), settings.epsilon, settings.nu)
@@ -338,7 +339,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
         xu, xw = vertex_positions(X, pair_point, u), vertex_positions(X, pair_point, w)
         e_points[:, k] = xu[:, None, :] + t[:, :, None] * (xw - xu)[:, None, :]
     tri_verts = vertex_positions(X, pair_point[:, None], ids)
-    domains = triangle_domains(visibility, points[pair_point], tri_verts, tri_vis, e_counts, e_points,
+    domains = triangle_domains(visibility, gather(points, pair_point), tri_verts, tri_vis, e_counts, e_points,
                                query[pair_point], pair_face, pair_key, settings, use_minimum_finding)
     np.add.at(tests, pair_point, domains.tests)
     return LightDomains(domains, pair_point, pair_face, pair_slot, tests, quad_case, quad_choice)

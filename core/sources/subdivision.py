@@ -91,7 +91,7 @@ import numpy as np
 from .. import rng
 from ..integrate.lambert import form_factor
 from ..light import PolygonLight
-from ..vec3 import cross, dot, norm
+from ..vec3 import cross, dot, gather, norm
 from .configurations import CONFIG_MASK, FALLBACK, MF_USED, SUBDIVIDED, Config
 from .polygon_source import light_domains, light_layout, vertex_visibility
 
@@ -183,7 +183,7 @@ def face_geometry(points, normals, light):
         if r.size:
             fi = fk[j]
             polys = X[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
-            un[r, fi] = sign[r, fi] * form_factor(points[r], normals[r], polys, np.full(r.size, k))
+            un[r, fi] = sign[r, fi] * form_factor(gather(points, r), gather(normals, r), polys, np.full(r.size, k))
     return active, sign, np.maximum(un, 0.0)
 
 
@@ -230,7 +230,8 @@ def _validation_counts(ld, points, normals, total, suspect, lit_check, face_un=N
         own = np.array([len(f) == 3 for f in light.faces])[ld.pair_face]
         f_tri[own] = face_un[pp[own], ld.pair_face[own]]
     rest = np.flatnonzero(~own)
-    f_tri[rest] = np.abs(form_factor(points[pp[rest]], normals[pp[rest]], dom.triangles[rest], np.full(rest.size, 3)))
+    f_tri[rest] = np.abs(form_factor(gather(points, pp[rest]), gather(normals, pp[rest]), gather(dom.triangles, rest),
+                                     np.full(rest.size, 3)))
     share = f_tri / np.where(total[pp] > 0, total[pp], 1.0)
     k = np.clip(detection_count(share), VALIDATION_MIN, VALIDATION_POINTS).astype(np.int64)
     if suspect is not None:
@@ -333,7 +334,7 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
     t = (lat[ej, 1] + dv) % 1.0
     fold = s + t > 1.0
     s, t = np.where(fold, 1.0 - s, s), np.where(fold, 1.0 - t, t)
-    tri = dom.triangles[rows]
+    tri = gather(dom.triangles, rows)
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     # The points in the triangle's own 2-D frame (counter-clockwise about its normal).
     ba, ca = b - a, c - a
@@ -370,7 +371,7 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
             edges = [np.ascontiguousarray(z.T) for z in (u0, v0, np.roll(u0, -1, axis=1), np.roll(v0, -1, axis=1))]
             for b0 in range(0, eb.size, VALIDATION_BLOCK):
                 ib, e_b = ix[b0:b0 + VALIDATION_BLOCK], eb[b0:b0 + VALIDATION_BLOCK]
-                wind, d2 = _winding_and_distance(xu[e_b], xv[e_b], *(z[:, ib] for z in edges))
+                wind, d2 = _winding_and_distance(xu[e_b], xv[e_b], *(np.take(z, ib, axis=1) for z in edges))
                 rows_b = er[e_b]
                 weight[e_b] += sign[rows_b] * wind
                 use[e_b] = d2 > margin2[rows_b]
@@ -381,9 +382,10 @@ def _validate_pairs(ld, points, normals, visibility, query, seed, kp):
         return np.zeros(p, np.int64), np.zeros(p, np.int64)
     r = er[e]
     x = np.empty((e.size, 3))
+    s_e, t_e = s[e], t[e]
     for j in range(3):  # per coordinate: contiguous operands, the same sums
-        x[:, j] = (a[:, j][r] + s[e] * (b - a)[:, j][r]) + t[e] * (c - a)[:, j][r]
-    seen = ~visibility.occluded(points[pp[r]], x)
+        x[:, j] = (a[:, j][r] + s_e * ba[:, j][r]) + t_e * ca[:, j][r]
+    seen = ~visibility.occluded(gather(points, pp[r]), x)
     bad = seen != (weight[e] > 0)
     return (np.bincount(rows[r[bad]], minlength=p).astype(np.int64),
             np.bincount(rows[r], minlength=p).astype(np.int64))
@@ -500,8 +502,8 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
                 if r.size:
                     fi = fk[j]
                     polys = light.vertices[np.array([light.faces[i] for i in fk])][j]  # (M, k, 3)
-                    maybe = bounds.tiles_maybe(points[r], polys, polygon_id=fi)
-                    maybe[maybe] = bounds.frustum_maybe(points[r[maybe]], polys[maybe])
+                    maybe = bounds.tiles_maybe(gather(points, r), polys, polygon_id=fi)
+                    maybe[maybe] = bounds.frustum_maybe(gather(points, r[maybe]), polys[maybe])
                     run[r, fi] = maybe
         counts["bounds_lit"] = int(np.count_nonzero(active & ~run))
     sh = np.where(active & ~run, un, 0.0)
@@ -511,7 +513,8 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
                        use_minimum_finding=minimum_finding, vertex_vis=vertex_vis)
     tests += ld.tests
     dom = ld.domains
-    f_pair = dom.form_factor(points[ld.pair_point], normals[ld.pair_point]) * sign[ld.pair_point, ld.pair_face]
+    pair_points, pair_normals = gather(points, ld.pair_point), gather(normals, ld.pair_point)
+    f_pair = dom.form_factor(pair_points, pair_normals) * sign[ld.pair_point, ld.pair_face]
     # Summed per (point, face) in pair order, as np.add.at would: the pairs
     # lie on run entries, where ``sh`` is still 0.
     pair_flat = ld.pair_point * n_faces + ld.pair_face
@@ -532,7 +535,7 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
         blind[lit[whole]] = True
         lit = lit[~whole]
         if lit.size:
-            blind[lit] = bounds.frustum_maybe(points[ld.pair_point[lit]], dom.triangles[lit])
+            blind[lit] = bounds.frustum_maybe(gather(points, ld.pair_point[lit]), gather(dom.triangles, lit))
     last = depth >= settings.max_depth
     kp = _validation_counts(ld, points, normals, total, suspect, blind if last else None, un, light)
     wrong, v_tests = _validate_pairs(ld, points, normals, visibility, query, settings.seed, kp)
@@ -583,8 +586,8 @@ def shade_faces(points, normals, light, visibility, settings, query, prev, *, to
             if not sel.size:
                 continue
             sub_settings = settings.with_(seed=_child_seed(settings.seed, depth, fi))
-            sub = shade_faces(points[sel], normals[sel], child_light(light, fi), visibility, sub_settings,
-                              query[sel], _restrict_prev(prev, sel), total=total[sel], depth=depth + 1,
+            sub = shade_faces(gather(points, sel), gather(normals, sel), child_light(light, fi), visibility,
+                              sub_settings, query[sel], _restrict_prev(prev, sel), total=total[sel], depth=depth + 1,
                               bounds=bounds, minimum_finding=minimum_finding,
                               suspect=f_bad[sel, fi])
             sh[sel, fi] = np.clip(sub.shadowed.sum(axis=1), 0.0, un[sel, fi])

@@ -43,7 +43,7 @@ import numpy as np
 from ..finders.minimum_finding import minimum_finding
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import cross, dot, norm, take_slots
+from ..vec3 import cross, dot, gather, norm, take_slots
 from .configurations import FULLY_OCCLUDED, MF_USED, MINORITY_CAPACITY, Config, assemble_minority, classify
 from .outline_refinement import refine_outline
 
@@ -74,12 +74,12 @@ class TriangleDomains:
         f = np.zeros(p)
         b = np.flatnonzero(self.base_visible)
         if b.size:
-            f[b] += form_factor(points[b], normals[b], self.triangles[b], np.full(b.size, 3))
+            f[b] += form_factor(gather(points, b), gather(normals, b), gather(self.triangles, b), np.full(b.size, 3))
         sign = np.where(self.minority_visible, 1.0, -1.0)
         for slot in range(2):
             r = np.flatnonzero(self.minority_counts[:, slot] >= 3)
             if r.size:
-                f[r] += sign[r] * form_factor(points[r], normals[r], self.minority[r, slot],
+                f[r] += sign[r] * form_factor(gather(points, r), gather(normals, r), gather(self.minority[:, slot], r),
                                               self.minority_counts[r, slot])
         return f
 
@@ -155,7 +155,7 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
     v0s, v1s, v2s = rv[split, 0], rv[split, 1], rv[split, 2]
     d2 = np.zeros((split.size, 3))
     if split.size:
-        probe = SegmentProbe(visibility, points[split], m, v2s, query[split], face[split],
+        probe = SegmentProbe(visibility, gather(points, split), m, v2s, query[split], face[split],
                              KEY_SPLIT + tri_key[split], settings.seed)
         # V(m) != V(v2) for the paper's occluder class: no test needed at m.
         t = rsb(probe, np.arange(split.size), np.zeros(split.size), np.ones(split.size),
@@ -199,7 +199,7 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
         d1 = u_pts[ill, 0][np.arange(ill.size), last01]
         d2u = u_pts[ill, 2, 0]
         pair = unit_pair[ill]
-        res = minimum_finding(visibility, points[pair], u_verts[ill], d1, d2u, majority[pair],
+        res = minimum_finding(visibility, gather(points, pair), gather(u_verts, ill), d1, d2u, majority[pair],
                               query[pair], face[pair], KEY_MF + 2 * tri_key[pair] + unit_half[ill],
                               settings.seed, settings.mu, settings.mf_inner_ratio)
         mf_valid[ill] = res.accepted
@@ -215,8 +215,8 @@ def triangle_domains(visibility, points, verts, vis, edge_counts, edge_points, q
         has = np.flatnonzero(counts >= 3)
         pair = unit_pair[has]
         r_polys, r_counts, refine_tests = refine_outline(
-            visibility, points[pair], u_verts[has], polys[has], counts[has], ~majority[pair], u_odd[has],
-            query[pair], face[pair], KEY_REFINE + 2 * tri_key[pair] + unit_half[has], settings.seed,
+            visibility, gather(points, pair), gather(u_verts, has), gather(polys, has), counts[has], ~majority[pair],
+            u_odd[has], query[pair], face[pair], KEY_REFINE + 2 * tri_key[pair] + unit_half[has], settings.seed,
             settings.epsilon, levels)
         grown = np.repeat(polys[:, -1:], r_polys.shape[1], axis=1)
         grown[:, : polys.shape[1]] = polys

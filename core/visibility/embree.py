@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..vec3 import LONG_ROWS
 from .interface import Visibility, check_mesh, no_hits
 
 
@@ -56,9 +57,15 @@ class EmbreeVisibility(Visibility):
         n = len(origins)
         if self._scene is None:
             return np.zeros(n, dtype=bool)
-        # Subtracted in float64, rounded once into float32 (no float64 temporaries).
+        # Subtracted in float64, rounded once into float32 (no float64
+        # temporaries); per coordinate on long arrays, where the (3,) shift's
+        # broadcast would run an inner loop of 3 per row (~9x slower).
         o = np.empty((n, 3), dtype=np.float32)
-        np.subtract(origins, self._shift, out=o, casting="unsafe")
+        if n < LONG_ROWS:
+            np.subtract(origins, self._shift, out=o, casting="unsafe")
+        else:
+            for j in range(3):
+                np.subtract(origins[:, j], self._shift[j], out=o[:, j], casting="unsafe")
         d = np.empty((n, 3), dtype=np.float32)
         np.subtract(targets, origins, out=d, casting="unsafe")
         ok = (d[:, 0] != 0.0) | (d[:, 1] != 0.0) | (d[:, 2] != 0.0)  # np.any(axis=1) is ~7x slower on (n, 3)

@@ -52,7 +52,7 @@ import math
 
 import numpy as np
 
-from ..vec3 import any_last, cross, dot, max_last, min_last
+from ..vec3 import any_last, cross, dot, gather, max_last, min_last
 from .interface import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
@@ -387,10 +387,10 @@ class OccluderBounds:
                 # once (a vertex inside settles the frustum); the remaining
                 # axes only for the triangles no plane separated, of the
                 # frusta still unsettled.
-                vert, vid = self.leaf_vert[bs], self.leaf_vid[bs]
-                inside, undecided = fr.vertices_meet(ps, vert, self.leaf_vert_t[bs], vid)
+                vert, vid = gather(self.leaf_vert, bs), gather(self.leaf_vid, bs)
+                inside, undecided = fr.vertices_meet(ps, vert, gather(self.leaf_vert_t, bs), vid)
                 out[ps[any_last(inside)]] = True
-                m, slot = np.nonzero(undecided & self.leaf_real[bs])
+                m, slot = np.nonzero(undecided & gather(self.leaf_real, bs))
                 live = ~out[ps[m]]
                 m, slot = m[live], slot[live]
                 q = ps[m]
@@ -403,7 +403,7 @@ class OccluderBounds:
         frustum axis separates them, all children of a box tested at once."""
         bi = np.zeros(len(pi), dtype=np.int64)
         for child, valid, box in self._fans:
-            keep = fr.boxes_maybe(pi, box[bi]) & valid[bi]
+            keep = fr.boxes_maybe(pi, gather(box, bi)) & valid[bi]
             m, g = np.nonzero(keep)
             pi, bi = pi[m], child[bi[m], g]
             if not pi.size:
@@ -516,12 +516,12 @@ class _Frusta:
         tested only where the boxes answer alone (``boxes_alone``,
         ``frustum_maybe(..., triangles=False)``)."""
         planes, top = self._box_axes()
-        keep = ~any_last(np.matmul(box, planes[pi]) > top[pi][:, None])
+        keep = ~any_last(np.matmul(box, gather(planes, pi)) > gather(top, pi)[:, None])
         if self.boxes_alone:
-            c, h, nrm = box[..., :3], box[..., 3:], self.nrm[pi]
+            c, h, nrm = box[..., :3], box[..., 3:], gather(self.nrm, pi)
             bc = np.einsum("mgj,mj->mg", c, nrm)
             br = np.einsum("mgj,mj->mg", h, np.abs(nrm))
-            keep &= (bc + br >= self.slab_lo[pi][:, None]) & (bc - br <= self.slab_hi[pi][:, None])
+            keep &= (bc + br >= gather(self.slab_lo, pi)[:, None]) & (bc - br <= gather(self.slab_hi, pi)[:, None])
         return keep
 
     def _apex_reach(self, q, f0, axis, axis_len, off=0.0):
@@ -530,15 +530,17 @@ class _Frusta:
         its points' oriented box where ``hug`` gave one (both hold every
         point; round-off in the box's frame is far inside the callers'
         margins)."""
-        ball = (self.r[q] if f0.ndim == 1 else self.r[q][:, None]) * axis_len
+        r = gather(self.r, q)
+        ball = (r if f0.ndim == 1 else r[:, None]) * axis_len
         lo, hi = f0 - ball, f0 + ball
         if self.apex_h is not None:
+            centre, frame, half = gather(self.apex_c, q), gather(self.apex_frame, q), gather(self.apex_h, q)
             if f0.ndim == 1:
-                c = dot(axis, self.apex_c[q]) - off
-                reach = dot(np.abs(dot(self.apex_frame[q], axis[:, None, :])), self.apex_h[q])
+                c = dot(axis, centre) - off
+                reach = dot(np.abs(dot(frame, axis[:, None, :])), half)
             else:
-                c = dot(axis, self.apex_c[q][:, None, :])
-                reach = dot(np.abs(dot(self.apex_frame[q][:, None], axis[:, :, None, :])), self.apex_h[q][:, None, :])
+                c = dot(axis, centre[:, None, :])
+                reach = dot(np.abs(dot(frame[:, None], axis[:, :, None, :])), half[:, None, :])
             lo, hi = np.maximum(lo, c - reach), np.minimum(hi, c + reach)
         return lo, hi
 
@@ -555,9 +557,9 @@ class _Frusta:
         separates it where all three are outside one."""
         m, u = vert.shape[:2]
         k = self.side.shape[1]
-        val = np.matmul(self.side[pi], vert_t)  # (M, K, U)
-        tc = dot(vert, self.nrm[pi][:, None, :])
-        top, s_lo, s_hi = self.top[pi], self.slab_lo[pi][:, None], self.slab_hi[pi][:, None]
+        val = np.matmul(gather(self.side, pi), vert_t)  # (M, K, U)
+        tc = dot(vert, gather(self.nrm, pi)[:, None, :])
+        top, s_lo, s_hi = gather(self.top, pi), gather(self.slab_lo, pi)[:, None], gather(self.slab_hi, pi)[:, None]
         within = np.empty((m, u), bool)
         flat = vid + (u * np.arange(m))[:, None, None]  # (M, L, 3) into the (M * U) vertices
         inside_v = separated = None
@@ -592,9 +594,9 @@ class _Frusta:
         # The triangle's plane: every frustum vertex strictly on one side.
         tn = cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         off = dot(t[:, 0], tn)
-        d = dot(self.verts[q], tn[:, None, :]) - off[:, None]
+        d = dot(gather(self.verts, q), tn[:, None, :]) - off[:, None]
         tn_len = _norm3(tn)
-        eps = 1e-9 * tn_len * self.scale[q]
+        eps = 1e-9 * tn_len * gather(self.scale, q)
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
         d_min = np.minimum(min_last(d[:, 1:]), a_lo)
         d_max = np.maximum(max_last(d[:, 1:]), a_hi)
@@ -607,7 +609,7 @@ class _Frusta:
         for edges in (slice(0, k), slice(k, 2 * k)):
             if not alive.size:
                 break
-            ok = ~self._edges_separate(q, t, self.edges[q][:, edges])
+            ok = ~self._edges_separate(q, t, gather(self.edges, q)[:, edges])
             alive, q, t = alive[ok], q[ok], t[ok]
         keep[alive] = True
         return keep
@@ -622,10 +624,10 @@ class _Frusta:
                        fe[..., 2] * te[..., 0] - fe[..., 0] * te[..., 2],
                        fe[..., 0] * te[..., 1] - fe[..., 1] * te[..., 0]], axis=-1).reshape(len(q), -1, 3)
         # Contiguous right-hand factors: the same products, faster.
-        fp = np.matmul(ax, self.verts_t[q])  # (M, 3E, K + 1)
+        fp = np.matmul(ax, gather(self.verts_t, q))  # (M, 3E, K + 1)
         tp = np.matmul(ax, np.ascontiguousarray(t.transpose(0, 2, 1)))  # (M, 3E, 3)
         ax_len = _norm3(ax)
-        eps = 1e-9 * ax_len * self.scale[q][:, None]
+        eps = 1e-9 * ax_len * gather(self.scale, q)[:, None]
         a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
         f_max = np.maximum(max_last(fp[..., 1:]), a_hi)
         f_min = np.minimum(min_last(fp[..., 1:]), a_lo)
