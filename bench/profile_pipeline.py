@@ -10,9 +10,9 @@ as the product bakes). Prints the whole bake's CPU seconds
 alone takes for the same segments: every segment the bake traced is
 recorded and traced again in ONE ``EmbreeVisibility.occluded`` call, so the
 ratio bake / backend is the bookkeeping overhead per test. Both are timed
-alike, best of ``--repeats`` runs in this process (the first bake of a
-process also pays for growing its heap -- tens of thousands of page faults
--- and is printed on its own).
+alike, best of ``--repeats`` runs in this process, bake and backend
+alternating (the first bake of a process also pays for growing its heap --
+tens of thousands of page faults -- and is printed on its own).
 ``room``: the room benchmark's scene (``room_scene.build_room``) through
 ``api.bake_lightmaps`` at ``--res``, one worker, irradiance.
 ``--profile K`` runs the bake under cProfile and prints the top K functions
@@ -64,14 +64,8 @@ class _Recorder:
     def restore(self):
         self.vis._blocked = self.inner
 
-    def backend_seconds(self, repeats=3):
-        o, t = np.concatenate(self.o), np.concatenate(self.t)
-        best = np.inf
-        for _ in range(repeats):
-            t0 = time.process_time()
-            self.inner(o, t)
-            best = min(best, time.process_time() - t0)
-        return len(o), best
+    def segments(self):
+        return np.concatenate(self.o), np.concatenate(self.t)
 
 
 def fig7(args):
@@ -95,18 +89,25 @@ def fig7(args):
     if args.profile:
         print(f"fig7 {args.light} {args.n}^2 {args.quality}: bake {first:.3f} CPU s (profiled), {tests} tests")
     else:
-        best = min(_profiled(bake, 0)[1] for _ in range(args.repeats))
-        lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {best:.3f} CPU s (best of {args.repeats}; "
-                 f"the process's first bake {first:.3f}), {tests} tests ({tests / len(pts):.2f} per point)"]
-        print(lines[-1])
-        # One more, recorded bake (not timed) collects the segments it traces.
+        # One more, recorded bake (not timed) collects the segments it traces;
+        # then bakes and backend runs alternate, so a machine whose speed
+        # drifts slows both alike, and the best of each is kept.
         rec = _Recorder(vis)
         bake()
         rec.restore()
-        n_seg, bsec = rec.backend_seconds(args.repeats)
-        lines.append(f"  backend alone: {n_seg} segments in one call, {bsec:.3f} CPU s (best of {args.repeats}); "
-                     f"bake / backend = {best / bsec:.2f} (first bake / backend = {first / bsec:.2f})")
-        print(lines[-1])
+        o, t = rec.segments()
+        best = bsec = np.inf
+        for _ in range(args.repeats):
+            best = min(best, _profiled(bake, 0)[1])
+            t0 = time.process_time()
+            rec.inner(o, t)
+            bsec = min(bsec, time.process_time() - t0)
+        lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {best:.3f} CPU s (best of {args.repeats}; "
+                 f"the process's first bake {first:.3f}), {tests} tests ({tests / len(pts):.2f} per point)",
+                 f"  backend alone: {len(o)} segments in one call, {bsec:.3f} CPU s (best of {args.repeats}, "
+                 f"alternating with the bakes); bake / backend = {best / bsec:.2f} "
+                 f"(first bake / backend = {first / bsec:.2f})"]
+        print("\n".join(lines))
         if args.doc:
             write_benchmark_section("cost-per-test",
                                     "Whole bake against the ray cost alone (`bench/profile_pipeline.py`)", lines)
@@ -155,7 +156,8 @@ def main():
     f.add_argument("--light", default="triangle", choices=("triangle", "square"))
     f.add_argument("--quality", default="standard")
     f.add_argument("--resting", action="store_true", help="occluders resting on the floor")
-    f.add_argument("--repeats", type=int, default=3, help="bakes and backend runs timed (the best is kept)")
+    f.add_argument("--repeats", type=int, default=3,
+                   help="bakes and backend runs timed, alternating (the best of each is kept)")
     r = sub.add_parser("room")
     r.add_argument("--res", type=int, default=64)
     for p in (f, r):

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import rng
-from ..vec3 import cross, dot, norm
+from ..vec3 import along, cross, dot, norm
 from .rsb import rsb
 from .segment_probe import SegmentProbe
 
@@ -77,7 +77,7 @@ class _BoundaryDistance:
         vf = (1.0 - f)[:, None] * np.take(self.v1, idx, axis=0) + f[:, None] * np.take(self.v2, idx, axis=0)
         s_chord = 1.0 / ((1.0 - f) / self.a1[idx] + f / self.b2[idx])
         s_chord = np.clip(s_chord, 0.0, 1.0)
-        i_point = v0 + s_chord[:, None] * (vf - v0)
+        i_point = along(v0, s_chord, vf - v0)
         probe = SegmentProbe(self.visibility, np.take(self.points, idx, axis=0), i_point, vf,
                              self.query[idx], self.face[idx], self.key[idx], self.seed,
                              key_prefix=np.take(self.key_prefix, idx))
@@ -89,7 +89,7 @@ class _BoundaryDistance:
             t = rsb(probe, bulge, np.zeros(bulge.size), np.ones(bulge.size), v_i[bulge], self.inner_eps, salt=step)
             s[bulge] = s_chord[bulge] + t * (1.0 - s_chord[bulge])
         self.tests[idx] += probe.tests  # idx holds each unit once
-        return self.h[idx] * (1.0 - s), v0 + s[:, None] * (vf - v0)
+        return self.h[idx] * (1.0 - s), along(v0, s, vf - v0)
 
 
 def minimum_finding(visibility, points, verts, d1, d2, v_edge, query, face, key,

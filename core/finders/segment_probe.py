@@ -54,6 +54,10 @@ class SegmentProbe:
         """The geometry of segments ``idx`` (point, a, b - a), gathered once
         for a finder that probes the same segments step after step
         (``trace_rows``); shrink it with ``take_rows``."""
+        idx = np.asarray(idx)
+        n = len(self.a)
+        if idx.size == n and n and idx[0] == 0 and idx[-1] == n - 1 and np.all(idx[1:] > idx[:-1]):
+            return self.points, self.a, self.ab  # every segment in order (read only: never written to)
         return tuple(np.take(x, idx, axis=0) for x in (self.points, self.a, self.ab))
 
     @staticmethod
