@@ -19,7 +19,7 @@ same order as the calls they replace, so results are bit-identical:
 - ``along``: a + t b for (N, 3) rows and (N,) factors; numpy runs a
   broadcast (N, 1) x (N, 3) product as N inner loops of 3, several times
   slower on long arrays than one loop per coordinate (the same operations);
-- ``all_last``, ``any_last``, ``max_last``, ``min_last``: numpy's reductions
+- ``all_last``, ``any_last``, ``count_last``, ``max_last``, ``min_last``: numpy's reductions
   over a short axis (3 coordinates, a polygon's K slots) cost about ten
   times an elementwise operation per entry; these chain elementwise
   operations over the last axis's entries instead (exact operations: the
@@ -60,6 +60,13 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def gather(a: np.ndarray, idx) -> np.ndarray:
     """``a[idx]`` for an integer index array ``idx`` on the first axis."""
     return np.take(a, idx, axis=0)
+
+
+def gather_slots(a: np.ndarray, rows, slots) -> np.ndarray:
+    """``a[rows, slots]`` for a (N, K, ...) and index arrays ``rows``,
+    ``slots``, by ``gather`` on the flattened slots."""
+    n, k = a.shape[:2]
+    return np.take(a.reshape((n * k,) + a.shape[2:]), np.asarray(rows) * k + slots, axis=0)
 
 
 # Rows from which a per-coordinate loop beats numpy's broadcast one (three
@@ -126,6 +133,15 @@ def any_last(b: np.ndarray) -> np.ndarray:
     out = s[0]
     for x in s[1:]:
         out = out | x
+    return out
+
+
+def count_last(b: np.ndarray) -> np.ndarray:
+    """``np.count_nonzero(b, axis=-1)`` for a short last axis of bools (int64)."""
+    s = _last_entries(b)
+    out = s[0].astype(np.int64)
+    for x in s[1:]:
+        out += x
     return out
 
 

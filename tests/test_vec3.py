@@ -11,7 +11,21 @@ import numpy as np
 import pytest
 
 from penumbra.core import rng
-from penumbra.core.vec3 import all_last, any_last, cross, dot, kept_first, max_last, min_last, norm, take_slots
+from penumbra.core.vec3 import (
+    all_last,
+    along,
+    any_last,
+    count_last,
+    cross,
+    dot,
+    gather,
+    gather_slots,
+    kept_first,
+    max_last,
+    min_last,
+    norm,
+    take_slots,
+)
 
 SHAPES = [((1000, 3), (1000, 3)), ((50, 7, 3), (50, 1, 3)), ((40, 9, 3), (40, 9, 3)), ((5, 3), (3,)),
           ((30, 3, 3), (30, 3, 3)), ((0, 3), (0, 3))]
@@ -54,12 +68,26 @@ def test_short_axis_reductions_are_numpys():
         b = g.random(shape) < 0.6
         assert np.array_equal(all_last(b), np.all(b, axis=-1))
         assert np.array_equal(any_last(b), np.any(b, axis=-1))
+        assert np.array_equal(count_last(b), np.count_nonzero(b, axis=-1))
         a = g.normal(size=shape)
         if a.size:
             a.reshape(-1)[::17] = np.nan  # NaN propagates as in max and min
             a.reshape(-1)[5::23] = -0.0
         assert np.array_equal(max_last(a), a.max(axis=-1), equal_nan=True)
         assert np.array_equal(min_last(a), a.min(axis=-1), equal_nan=True)
+
+
+def test_gathers_and_along_are_numpys_indexing_and_arithmetic():
+    g = np.random.default_rng(6)
+    for shape in ((300, 3), (300, 7, 3), (300, 2)):
+        a = g.normal(size=shape)
+        idx = g.integers(0, 300, 1000)
+        assert np.array_equal(gather(a, idx), a[idx])
+        slots = g.integers(0, shape[1], 1000)
+        assert np.array_equal(gather_slots(a, idx, slots), a[idx, slots])
+    for n in (10, 5000):  # both sides of the per-coordinate threshold
+        a, b, t = g.normal(size=(n, 3)), g.normal(size=(n, 3)), g.normal(size=n)
+        assert np.array_equal(along(a, t, b), a + t[:, None] * b)
 
 
 def test_kept_first_is_a_stable_sort_of_the_kept_slots_first():

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rng import Stream
-from ..vec3 import gather, max_last, take_slots
+from ..vec3 import count_last, gather, gather_slots, max_last, take_slots
 
 
 def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
@@ -77,12 +77,12 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         # where two or more tie: a lone largest gap needs no draw).
         tie = gaps >= gmax[:, None] * (1.0 - 1e-12)
         slot = np.argmax(tie, axis=1)
-        tied = np.flatnonzero(np.count_nonzero(tie, axis=1) > 1)
+        tied = np.flatnonzero(count_last(tie) > 1)
         if tied.size:
             u = probe.uniform(idx[active[tied]][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
             slot[tied] = np.argmax(np.where(tie[tied], u, -1.0), axis=1)
         r = np.arange(active.size)
-        x = 0.5 * (pts[r, slot] + pts[r, slot + 1])
+        x = 0.5 * (gather_slots(pts, r, slot) + gather_slots(pts, r, slot + 1))
         at = slot + 1
     np.add.at(probe.tests, idx, steps)
     return found, m

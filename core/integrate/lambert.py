@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vec3 import all_last, norm, take_slots
+from ..vec3 import all_last, count_last, norm, take_slots
 
 _INV_2PI = 1.0 / (2.0 * np.pi)
 
@@ -130,7 +130,7 @@ def _clip(points, normals, polygons, counts):
         # Each edge emits its start vertex if inside, then the crossing point.
         emitted = np.stack([c_cur, hit], axis=2).reshape(cut.size, 2 * k, 3)
         mask = np.stack([c_real & c_in, crossing], axis=2).reshape(cut.size, 2 * k)
-        cut_counts = mask.sum(axis=1).astype(np.int64)
+        cut_counts = count_last(mask)
     else:
         cut_counts = np.zeros(0, dtype=np.int64)
     new_counts = counts.copy()

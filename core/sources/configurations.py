@@ -25,7 +25,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from ..vec3 import kept_first, take_slots
+from ..vec3 import count_last, kept_first, take_slots
 
 
 class Config(IntEnum):
@@ -88,12 +88,12 @@ def classify(vis, counts):
     """
     vis = np.asarray(vis, dtype=bool)
     counts = np.asarray(counts, dtype=np.int64)
-    n_vis = vis.sum(axis=1)
+    n_vis = count_last(vis)
     odd = (n_vis == 1) | (n_vis == 2)
     # Odd vertex: the one whose visibility differs from the two others.
     minority_value = n_vis == 1  # the odd vertex is visible iff only one is
     odd_vertex = np.argmax(vis == minority_value[:, None], axis=1)
-    twos = (counts == 2).sum(axis=1)
+    twos = count_last(counts == 2)
     config = np.where(
         odd,
         np.where(twos > 0, Config.C112, Config.C011),
@@ -142,7 +142,7 @@ def assemble_minority(verts, odd_apex, edge_counts, edge_points, mf_point, mf_va
         ],
         axis=1,
     )
-    counts = valid.sum(axis=1).astype(np.int64)
+    counts = count_last(valid)
     if np.any(counts > capacity):
         raise ValueError("minority polygon exceeds its capacity")
     order = kept_first(valid, counts)[:, :capacity]

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..finders.rsb import rsb
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import along, cross, dot, gather, kept_first, min_last, norm, take_slots
+from ..vec3 import along, cross, dot, gather, gather_slots, kept_first, min_last, norm, take_slots
 from .configurations import MINORITY_CAPACITY
 
 MAX_CHORDS = 3  # per minority polygon of the paper's class (C222, or C022 with MF)
@@ -64,7 +64,7 @@ def _vertices_on_edges(polys, counts, edges):
     real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
     ru, rk = np.nonzero(real)
     on = np.zeros((u, k, 3), dtype=bool)
-    on[ru, rk] = _on_triangle_edges(polys[ru, rk], edges, ru)
+    on[ru, rk] = _on_triangle_edges(gather_slots(polys, ru, rk), edges, ru)
     return on
 
 
@@ -76,7 +76,7 @@ def _chords(on, counts):
     nxt = np.where(np.arange(k)[None, :] + 1 < counts[:, None], np.arange(k)[None, :] + 1, 0)
     real = (np.arange(k)[None, :] < counts[:, None]) & (counts[:, None] >= 3)
     ru, rk = np.nonzero(real)
-    both = on[ru, rk] & on[ru, nxt[ru, rk]]
+    both = gather_slots(on, ru, rk) & gather_slots(on, ru, gather_slots(nxt, ru, rk))
     along = both[:, 0] | both[:, 1] | both[:, 2]  # np.any over 3 entries costs several times more
     out = np.zeros((u, k), dtype=bool)
     out[ru, rk] = ~along
@@ -101,10 +101,11 @@ def _exit_point(c, n, edges, rows, normal):
     return c + best[:, None] * n
 
 
-def _compact(polys, keep, capacity, *more):
+def _compact(polys, keep, capacity, *more, counts=None):
     """Drop vertices where ``keep`` is False, pad with the last kept vertex;
-    arrays ``more`` (U, K, ...) aligned with ``polys`` are compacted alike."""
-    counts = keep.sum(axis=1)
+    arrays ``more`` (U, K, ...) aligned with ``polys`` are compacted alike.
+    ``counts``: each row's kept vertices, where the caller knows them."""
+    counts = keep.sum(axis=1) if counts is None else counts
     order = kept_first(keep, counts)
     last = np.maximum(counts - 1, 0)
     slots = np.arange(capacity)[None, :]
@@ -142,7 +143,7 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         if not cu.size:
             break
         nxt = np.where(ck + 1 < counts[cu], ck + 1, 0)
-        a, b = polys[cu, ck], polys[cu, nxt]
+        a, b = gather_slots(polys, cu, ck), gather_slots(polys, cu, nxt)
         c = 0.5 * (a + b)
         real = np.arange(k)[None, :] < counts[:, None]
         apex = odd_apex[cu]
@@ -192,5 +193,6 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         keep[gu, gk] = True
         # A fixed capacity (never the batch's largest count), so padding and
         # hence Lambert's summation order do not depend on the chunk.
-        polys, counts, on = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1), wide_on)
+        polys, counts, on = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1), wide_on,
+                                     counts=counts + np.bincount(gu, minlength=u))
     return polys, counts, tests

@@ -47,7 +47,7 @@ import numpy as np
 from .. import rng
 from ..finders.edge_sweep import sweep_edges
 from ..finders.segment_probe import SegmentProbe
-from ..vec3 import gather
+from ..vec3 import count_last, gather
 from .triangle_source import TriangleDomains, triangle_domains
 
 KEY_HALF = 1 << 32
@@ -218,7 +218,7 @@ def light_domains(light, layout: LightLayout, visibility, points, face_active, q
     r_diag = (rng.uniform(settings.seed, 0, layout.quad_face, layout.quad_local,
                           int(rng.Stream.QUAD_DIAGONAL), 0) < 0.5).astype(np.int8)
     qv = vis[:, layout.quads] if n_q else np.zeros((n, 0, 4), bool)  # (N, Q, 4)
-    nv = qv.sum(axis=2)
+    nv = count_last(qv)
     case_b = (nv == 1) | (nv == 3)
     case_d = (nv == 2) & (qv[:, :, 0] == qv[:, :, 2])
     case_c = (nv == 2) & ~case_d
