@@ -19,11 +19,12 @@ same order as the calls they replace, so results are bit-identical:
 - ``along``: a + t b for (N, 3) rows and (N,) factors; numpy runs a
   broadcast (N, 1) x (N, 3) product as N inner loops of 3, several times
   slower on long arrays than one loop per coordinate (the same operations);
-- ``all_last``, ``any_last``, ``count_last``, ``max_last``, ``min_last``: numpy's reductions
-  over a short axis (3 coordinates, a polygon's K slots) cost about ten
-  times an elementwise operation per entry; these chain elementwise
-  operations over the last axis's entries instead (exact operations: the
-  reduction's answer, NaN propagating as in ``max`` and ``min``).
+- ``all_last``, ``any_last``, ``count_last``, ``max_last``, ``min_last``:
+  numpy's reductions over a short axis (3 coordinates, a polygon's K slots)
+  cost about ten times an elementwise operation per entry; these chain
+  elementwise operations over the last axis's entries instead (exact
+  operations: the reduction's answer, NaN propagating as in ``max`` and
+  ``min``; always a new array).
 """
 from __future__ import annotations
 
@@ -115,7 +116,10 @@ def norm(a: np.ndarray) -> np.ndarray:
 
 
 def _last_entries(a):
-    return [a[..., i] for i in range(a.shape[-1])]
+    """The last axis's entries (a copy of a lone one: the chains return a
+    new array, never a view of their input)."""
+    n = a.shape[-1]
+    return [a[..., 0].copy()] if n == 1 else [a[..., i] for i in range(n)]
 
 
 def all_last(b: np.ndarray) -> np.ndarray:
