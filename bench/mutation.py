@@ -47,6 +47,7 @@ FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", 
 SUBJECT_TESTS = {
     "core/light.py": ["tests/test_shade.py", "tests/test_bad_input.py"],
     "core/rng.py": ["tests/test_reference.py", "tests/test_cubature.py"],
+    "core/vec3.py": ["tests/test_vec3.py"],
     "core/settings.py": ["tests/test_settings_presets.py"],
     "core/shade.py": ["tests/test_shade.py"],
     "core/sources/subdivision.py": ["tests/test_subdivision.py"],

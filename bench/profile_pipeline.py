@@ -96,17 +96,19 @@ def fig7(args):
         bake()
         rec.restore()
         o, t = rec.segments()
-        best = bsec = np.inf
+        pairs = []
         for _ in range(args.repeats):
-            best = min(best, _profiled(bake, 0)[1])
+            sec = _profiled(bake, 0)[1]
             t0 = time.process_time()
             rec.inner(o, t)
-            bsec = min(bsec, time.process_time() - t0)
+            pairs.append((sec, time.process_time() - t0))
+        best, bsec = (min(x) for x in zip(*pairs))
+        adjacent = float(np.median([a / b for a, b in pairs]))
         lines = [f"fig7 {args.light} {args.n}^2 {args.quality}: bake {best:.3f} CPU s (best of {args.repeats}; "
                  f"the process's first bake {first:.3f}), {tests} tests ({tests / len(pts):.2f} per point)",
                  f"  backend alone: {len(o)} segments in one call, {bsec:.3f} CPU s (best of {args.repeats}, "
                  f"alternating with the bakes); bake / backend = {best / bsec:.2f} "
-                 f"(first bake / backend = {first / bsec:.2f})"]
+                 f"(median over adjacent pairs {adjacent:.2f}; first bake / backend = {first / bsec:.2f})"]
         print("\n".join(lines))
         if args.doc:
             write_benchmark_section("cost-per-test",

@@ -101,11 +101,10 @@ def _exit_point(c, n, edges, rows, normal):
     return c + best[:, None] * n
 
 
-def _compact(polys, keep, capacity, *more, counts=None):
-    """Drop vertices where ``keep`` is False, pad with the last kept vertex;
-    arrays ``more`` (U, K, ...) aligned with ``polys`` are compacted alike.
-    ``counts``: each row's kept vertices, where the caller knows them."""
-    counts = keep.sum(axis=1) if counts is None else counts
+def _compact(polys, keep, counts, capacity, *more):
+    """Drop vertices where ``keep`` is False (``counts``: each row's kept
+    ones), pad with the last kept vertex; arrays ``more`` (U, K, ...)
+    aligned with ``polys`` are compacted alike."""
     order = kept_first(keep, counts)
     last = np.maximum(counts - 1, 0)
     slots = np.arange(capacity)[None, :]
@@ -193,6 +192,6 @@ def refine_outline(visibility, points, tri, polys, counts, minority_visible, odd
         keep[gu, gk] = True
         # A fixed capacity (never the batch's largest count), so padding and
         # hence Lambert's summation order do not depend on the chunk.
-        polys, counts, on = _compact(wide, keep, MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1), wide_on,
-                                     counts=counts + np.bincount(gu, minlength=u))
+        polys, counts, on = _compact(wide, keep, counts + np.bincount(gu, minlength=u),
+                                     MINORITY_CAPACITY + MAX_CHORDS * (2 ** (level + 1) - 1), wide_on)
     return polys, counts, tests
