@@ -115,53 +115,36 @@ def norm(a: np.ndarray) -> np.ndarray:
     return np.sqrt((q[..., 0] + q[..., 1]) + q[..., 2])
 
 
-def _last_entries(a):
-    """The last axis's entries (a copy of a lone one: the chains return a
-    new array, never a view of their input)."""
+def _chain(op, a: np.ndarray) -> np.ndarray:
+    """``op`` folded over the last axis's entries, left to right (a new
+    array, never a view of ``a``, even for a lone entry)."""
     n = a.shape[-1]
-    return [a[..., 0].copy()] if n == 1 else [a[..., i] for i in range(n)]
+    out = a[..., 0] if n > 1 else a[..., 0].copy()  # the first op makes a new array
+    for i in range(1, n):
+        out = op(out, a[..., i])
+    return out
 
 
 def all_last(b: np.ndarray) -> np.ndarray:
     """``np.all(b, axis=-1)`` for a short last axis."""
-    s = _last_entries(b)
-    out = s[0]
-    for x in s[1:]:
-        out = out & x
-    return out
+    return _chain(np.logical_and, b)
 
 
 def any_last(b: np.ndarray) -> np.ndarray:
     """``np.any(b, axis=-1)`` for a short last axis."""
-    s = _last_entries(b)
-    out = s[0]
-    for x in s[1:]:
-        out = out | x
-    return out
+    return _chain(np.logical_or, b)
 
 
 def count_last(b: np.ndarray) -> np.ndarray:
     """``np.count_nonzero(b, axis=-1)`` for a short last axis of bools (int64)."""
-    s = _last_entries(b)
-    out = s[0].astype(np.int64)
-    for x in s[1:]:
-        out += x
-    return out
+    return _chain(np.add, np.asarray(b).astype(np.int64))
 
 
 def max_last(a: np.ndarray) -> np.ndarray:
     """``a.max(axis=-1)`` for a short last axis."""
-    s = _last_entries(a)
-    out = s[0]
-    for x in s[1:]:
-        out = np.maximum(out, x)
-    return out
+    return _chain(np.maximum, a)
 
 
 def min_last(a: np.ndarray) -> np.ndarray:
     """``a.min(axis=-1)`` for a short last axis."""
-    s = _last_entries(a)
-    out = s[0]
-    for x in s[1:]:
-        out = np.minimum(out, x)
-    return out
+    return _chain(np.minimum, a)
