@@ -24,6 +24,21 @@ def test_chord_mask_marks_only_interior_edges():
     assert mask.tolist() == [[False, True, True, False]]
 
 
+def test_exit_point_is_where_the_ray_leaves_through_an_edge():
+    # Hand-solved exits from the triangle (0,0), (2,0), (0,2): from (0.5, 0.2)
+    # along (1, 0.1) through the hypotenuse x + y = 2 at s = 1.3 / 1.1; from
+    # (0.5, 0.4) along (-1, -0.5) through x = 0 at s = 0.5 (the line y = 0
+    # lies farther on); from (0.5, 0.2) along (1, -1) through y = 0 at (0.7, 0).
+    from penumbra.core.sources.outline_refinement import _exit_point, _triangle_edges
+
+    tri = np.array([[[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.0, 2.0, 0.0]]] * 3)
+    c = np.array([[0.5, 0.2, 0.0], [0.5, 0.4, 0.0], [0.5, 0.2, 0.0]])
+    n = np.array([[1.0, 0.1, 0.0], [-1.0, -0.5, 0.0], [1.0, -1.0, 0.0]])
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    x = _exit_point(c, n, _triangle_edges(tri), np.arange(3), normal)
+    np.testing.assert_allclose(x, [c[0] + (1.3 / 1.1) * n[0], [0.0, 0.15, 0.0], [0.7, 0.0, 0.0]], atol=1e-12)
+
+
 CASES = {
     # A disc over v0: the occluded minority bulges outwards (C011).
     "C011 convex occluder": LightPlaneOccluder(discs=[(0.0, 0.0, 1.2)]),
