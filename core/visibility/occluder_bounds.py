@@ -302,7 +302,7 @@ class OccluderBounds:
         cell = _row_keys(key)
         order = np.argsort(cell, kind="stable")
         group = cell[order]
-        pts = points[order]
+        pts = gather(points, order)
         starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
         count = np.diff(np.r_[starts, n])
         maybe = np.zeros(len(starts), dtype=bool)
@@ -312,8 +312,9 @@ class OccluderBounds:
             local = np.repeat(np.arange(c.size), count[c])
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
-            radius = np.maximum.reduceat(_norm3(p - centre[local]), st)
-            tile_poly = poly[order[starts[c]]] if poly.ndim == 3 else np.broadcast_to(poly, (c.size,) + poly.shape)
+            radius = np.maximum.reduceat(_norm3(p - gather(centre, local)), st)
+            tile_poly = (gather(poly, order[starts[c]]) if poly.ndim == 3
+                         else np.broadcast_to(poly, (c.size,) + poly.shape))
             tf = _Frusta(centre, tile_poly, self.segment_epsilon,
                          radius * (1 + 1e-9) + 1e-12 * (1.0 + np.abs(centre).max(axis=1)))
             tf.hug(p, st, local)
@@ -476,22 +477,26 @@ class _Frusta:
         frustum as it separates each point's, where the ball straddles
         that plane."""
         box_lo, box_hi = np.minimum.reduceat(pts, starts, axis=0), np.maximum.reduceat(pts, starts, axis=0)
-        dev = pts - self.verts[group, 0]
-        cov = np.add.reduceat(dev[:, :, None] * dev[:, None, :], starts, axis=0)
+        dev = pts - gather(self.verts[:, 0], group)
+        prod = np.empty(dev.shape + (3,))
+        for i in range(3):  # per entry: the broadcast outer product runs inner loops of 3
+            for j in range(3):
+                np.multiply(dev[:, i], dev[:, j], out=prod[:, i, j])
+        cov = np.add.reduceat(prod, starts, axis=0)
         frame = np.linalg.eigh(cov)[1].transpose(0, 2, 1)  # (T, 3, 3), rows: the principal axes
-        u = dot(frame[group], dev[:, None, :])
+        u = dot(gather(frame, group), dev[:, None, :])
         u_lo, u_hi = np.minimum.reduceat(u, starts, axis=0), np.maximum.reduceat(u, starts, axis=0)
         self.apex_c = self.verts[:, 0] + np.einsum("tkj,tk->tj", frame, 0.5 * (u_lo + u_hi))
         self.apex_h, self.apex_frame = 0.5 * (u_hi - u_lo), frame
         self.lo = np.minimum(box_lo, self._poly_lo)
         self.hi = np.maximum(box_hi, self._poly_hi)
         self._box = None
-        pc = dot(pts, self.nrm[group])
+        pc = dot(pts, gather(self.nrm, group))
         d = np.stack([np.minimum.reduceat(pc, starts) - self._vc, np.maximum.reduceat(pc, starts) - self._vc])
         ends = np.concatenate([self._trim * d, (1.0 - self._trim) * d])
         self.slab_lo = self._vc + ends.min(axis=0) - self._margin
         self.slab_hi = self._vc + ends.max(axis=0) + self._margin
-        self.top = np.maximum.reduceat(dot(self.side[group], pts[:, None, :]), starts, axis=0)
+        self.top = np.maximum.reduceat(dot(gather(self.side, group), pts[:, None, :]), starts, axis=0)
 
     def _box_axes(self):
         """(planes (N, 6, K + 6), top (N, K + 6)) for ``boxes_maybe``: the
