@@ -75,8 +75,9 @@ def gather_slots(a: np.ndarray, rows, slots) -> np.ndarray:
 LONG_ROWS = 512
 
 
-def along(a: np.ndarray, t: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a + t[:, None] * b`` for (N, 3) a, b and (N,) t."""
+def along(a: np.ndarray, t, b: np.ndarray) -> np.ndarray:
+    """``a + t[:, None] * b`` for (N, 3) a, b and (N,) t (or a scalar t)."""
+    t = np.broadcast_to(np.asarray(t, dtype=np.float64), (len(a),))
     if len(a) < LONG_ROWS:
         return a + t[:, None] * b
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))

@@ -88,6 +88,7 @@ def test_gathers_and_along_are_numpys_indexing_and_arithmetic():
     for n in (10, 5000):  # both sides of the per-coordinate threshold
         a, b, t = g.normal(size=(n, 3)), g.normal(size=(n, 3)), g.normal(size=n)
         assert np.array_equal(along(a, t, b), a + t[:, None] * b)
+        assert np.array_equal(along(a, 0.25, b), a + 0.25 * b)  # a scalar factor
 
 
 def test_kept_first_is_a_stable_sort_of_the_kept_slots_first():

@@ -39,7 +39,6 @@ class SegmentProbe:
     def at(self, idx, t) -> np.ndarray:
         """World positions x(t) of segments ``idx``."""
         # Row gathers by np.take: several times faster than fancy indexing on (M, 3).
-        t = np.broadcast_to(np.asarray(t, dtype=np.float64), np.shape(idx))
         return along(np.take(self.a, idx, axis=0), t, np.take(self.ab, idx, axis=0))
 
     def visible(self, idx, t) -> np.ndarray:
@@ -54,10 +53,6 @@ class SegmentProbe:
         """The geometry of segments ``idx`` (point, a, b - a), gathered once
         for a finder that probes the same segments step after step
         (``trace_rows``); shrink it with ``take_rows``."""
-        idx = np.asarray(idx)
-        n = len(self.a)
-        if idx.size == n and n and idx[0] == 0 and idx[-1] == n - 1 and np.all(idx[1:] > idx[:-1]):
-            return self.points, self.a, self.ab  # every segment in order (read only: never written to)
         return tuple(np.take(x, idx, axis=0) for x in (self.points, self.a, self.ab))
 
     @staticmethod
@@ -72,7 +67,7 @@ class SegmentProbe:
         p, a, ab = rows
         if len(p) == 0:
             return np.zeros(0, dtype=bool)
-        return ~self.visibility.occluded(p, along(a, np.broadcast_to(np.asarray(t, dtype=np.float64), len(p)), ab))
+        return ~self.visibility.occluded(p, along(a, t, ab))
 
     def uniform(self, idx, stream: rng.Stream, step, slot=0) -> np.ndarray:
         """Random numbers of segments ``idx``; ``slot`` broadcasts for extra draws."""

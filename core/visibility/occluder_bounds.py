@@ -52,7 +52,7 @@ import math
 
 import numpy as np
 
-from ..vec3 import any_last, cross, dot, gather, max_last, min_last
+from ..vec3 import any_last, cross, dot, gather, max_last, min_last, norm
 from .interface import SEGMENT_EPSILON, as_points
 
 _CHUNK = 1 << 19  # (pair, box) candidates per batch
@@ -68,11 +68,6 @@ _TILE_MIN_POINTS = 8
 _TRIANGLES_PER_LEAF = 16
 _LEAVES = (256, 4096)
 _FAN = 4  # children per box of the hierarchy
-
-
-def _norm3(v):
-    """``np.linalg.norm(v, axis=-1)`` for 3-vectors, summed in its order."""
-    return np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2])
 
 
 def _row_keys(key):
@@ -312,7 +307,7 @@ class OccluderBounds:
             local = np.repeat(np.arange(c.size), count[c])
             p, st = pts[a:b], starts[c] - a
             centre = np.add.reduceat(p, st, axis=0) / count[c][:, None]
-            radius = np.maximum.reduceat(_norm3(p - gather(centre, local)), st)
+            radius = np.maximum.reduceat(norm(p - gather(centre, local)), st)
             tile_poly = (gather(poly, order[starts[c]]) if poly.ndim == 3
                          else np.broadcast_to(poly, (c.size,) + poly.shape))
             tf = _Frusta(centre, tile_poly, self.segment_epsilon,
@@ -438,7 +433,7 @@ class _Frusta:
         self.lo = np.minimum(p - r[:, None], poly.min(axis=1))
         self.hi = np.maximum(p + r[:, None], poly.max(axis=1))
         nrm = cross(poly, np.roll(poly, -1, axis=1)).sum(axis=1)  # Newell normal
-        self.nrm_len = _norm3(nrm)
+        self.nrm_len = norm(nrm)
         pc = dot(p, nrm)
         vc = dot(poly, nrm[:, None, :]).mean(axis=1)  # the polygon's plane (planar)
         # A segment point's height over the polygon's plane is (1 - t) d, with
@@ -456,7 +451,7 @@ class _Frusta:
         side = cross(a, np.roll(a, -1, axis=1))  # (N, K, 3) through p and edge i -> i+1
         inward = dot(side, (poly.mean(axis=1) - p)[:, None, :])
         self.side = np.where((inward > 0)[..., None], -side, side)  # outward: frustum on side . x <= top
-        self.side_len = _norm3(self.side)
+        self.side_len = norm(self.side)
         self._box = None  # the box test's planes (``_box_axes``)
         self.boxes_alone = False  # no triangle test follows the boxes' (``boxes_maybe``)
         self.top = dot(self.side, p[:, None, :]) + r[:, None] * self.side_len
@@ -600,7 +595,7 @@ class _Frusta:
         tn = cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         off = dot(t[:, 0], tn)
         d = dot(gather(self.verts, q), tn[:, None, :]) - off[:, None]
-        tn_len = _norm3(tn)
+        tn_len = norm(tn)
         eps = 1e-9 * tn_len * gather(self.scale, q)
         a_lo, a_hi = self._apex_reach(q, d[:, 0], tn, tn_len, off)
         d_min = np.minimum(min_last(d[:, 1:]), a_lo)
@@ -631,7 +626,7 @@ class _Frusta:
         # Contiguous right-hand factors: the same products, faster.
         fp = np.matmul(ax, gather(self.verts_t, q))  # (M, 3E, K + 1)
         tp = np.matmul(ax, np.ascontiguousarray(t.transpose(0, 2, 1)))  # (M, 3E, 3)
-        ax_len = _norm3(ax)
+        ax_len = norm(ax)
         eps = 1e-9 * ax_len * gather(self.scale, q)[:, None]
         a_lo, a_hi = self._apex_reach(q, fp[..., 0], ax, ax_len)
         f_max = np.maximum(max_last(fp[..., 1:]), a_hi)
