@@ -187,6 +187,44 @@ pickle.dump((res, loaded), open({str(out)!r}, "wb"))
     assert np.array_equal(res["config"], expected.config)
 
 
+# Blocks of 0.5 to 12 MiB, each the largest yet: with glibc's default each is
+# mapped afresh (its threshold rises only once a block is freed); with the
+# workers' setting they come from one heap that grows once.
+_GROWING_BLOCKS = """
+import resource, numpy as np
+def faults():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+np.ones(1 << 17)
+f0 = faults()
+for k in range(1, 25):
+    a = np.ones(k << 16)
+    a += 1.0
+    del a
+print(faults() - f0)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not os.confstr("CS_GNU_LIBC_VERSION"),
+                    reason="glibc's allocator only")
+def test_workers_keep_freed_memory_for_the_next_chunk():
+    """The workers' allocator setting takes effect (glibc ignores a tunable
+    it does not know, silently): growing blocks fault a third as often."""
+    def faults(env):
+        run = subprocess.run([sys.executable, "-I", "-c", _GROWING_BLOCKS], env=env, capture_output=True,
+                             text=True, timeout=60, check=True)
+        return int(run.stdout)
+
+    plain = {k: v for k, v in os.environ.items() if k != "GLIBC_TUNABLES"}
+    assert faults(process_pool.worker_environment()) * 2 < faults(plain)
+
+
+def test_a_users_allocator_tunables_win_over_the_workers(monkeypatch):
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.trim_threshold=0")
+    env = process_pool.worker_environment()
+    assert env["GLIBC_TUNABLES"].endswith(":glibc.malloc.trim_threshold=0")
+    assert "glibc.malloc.mmap_threshold=" in env["GLIBC_TUNABLES"] and env["OMP_NUM_THREADS"] == "1"
+
+
 def test_a_failing_task_is_a_clear_error():
     sc, vis, bounds, ps = _fig7_points(4)
     payload = tasks.scene_payload(*sc.occluder_mesh(), [sc.light], Settings.preset("standard"))

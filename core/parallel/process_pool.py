@@ -48,6 +48,20 @@ _CHILD_PACKAGE = "_penumbra_worker_core"  # private: never the add-on's own name
 # oversubscribe the cores (measured: the Fig. 7 floor at 512 x 512, two
 # workers 2.31 s with numpy's default threads, 2.02 s with one each).
 ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# glibc's allocator hands a freed block of more than its mmap threshold back
+# to the system and maps it again for the next chunk, a page fault per 4 KiB
+# touched, and its threshold only rises as blocks are freed. A worker keeps
+# blocks up to 32 MiB in its heap instead (the most glibc 2.34 and older
+# accept), and never trims it while it bakes: its peak is the same (89 MB
+# per worker, Fig. 7 512²), and a parked worker hands it back
+# (``_return_free_memory``). Measured on two workers, Fig. 7 512²: system
+# time of a cold bake 0.24 s against 0.11 s, 120k page faults against 33k;
+# warm 0.08-0.12 s against 0.02-0.06 s. A trim threshold alone would be
+# worse (it freezes the mmap threshold at 128 KiB: 3x the faults). Other C
+# libraries ignore the variable. Dask's workers are left to Dask, which
+# manages their memory itself.
+_KEEP_FREED_MEMORY = "glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824"
+
 _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the scene
 # How long a parked worker waits for the next bake: an artist's
 # bake-tweak-bake loop, with a bound on the memory idle workers hold (each
@@ -58,6 +72,15 @@ IDLE_SECONDS = 300.0
 
 class WorkerError(RuntimeError):
     """A worker process failed (died, or raised while baking)."""
+
+
+def worker_environment() -> dict:
+    """The environment a worker process starts with: this process's, one
+    BLAS thread, and the allocator keeping freed memory for the next chunk
+    (tunables the user set come after Penumbra's, so theirs win)."""
+    own = os.environ.get("GLIBC_TUNABLES")
+    return {**os.environ, **ONE_BLAS_THREAD,
+            "GLIBC_TUNABLES": _KEEP_FREED_MEMORY + (f":{own}" if own else "")}
 
 
 def python_executable() -> str:
@@ -231,7 +254,7 @@ class ProcessPool:
         proc = subprocess.Popen(self._command, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 stderr=None if _has_stderr() else subprocess.DEVNULL,
                                 creationflags=getattr(subprocess, "CREATE_NO_WINDOW", 0),  # Windows: no console
-                                env={**os.environ, **ONE_BLAS_THREAD})
+                                env=worker_environment())
         _send_raw(proc, self._boot)
         return proc
 
