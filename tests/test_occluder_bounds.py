@@ -152,6 +152,25 @@ def test_many_sided_polygons_are_exact_against_clipping():
         assert counts.min() > 20  # both answers, often
 
 
+def test_per_point_polygons_past_one_block_of_points_are_exact_against_clipping():
+    # More points than one walk of the box hierarchy takes (4096): each
+    # block must test its own points' polygons.
+    rng = np.random.default_rng(13)
+    tri = rng.uniform(-0.5, 0.5, (3, 3))
+    ob = OccluderBounds(tri, np.array([[0, 1, 2]]))
+    n = 4096 + 700
+    pts = rng.uniform(-1.5, 1.5, (n, 3))
+    c = rng.uniform(-1.0, 1.0, (n, 3))
+    a1 = rng.normal(size=(n, 3))
+    a1 *= rng.uniform(0.1, 0.8, (n, 1)) / np.linalg.norm(a1, axis=1, keepdims=True)
+    a2 = np.cross(a1, rng.normal(size=(n, 3)))
+    a2 *= np.linalg.norm(a1, axis=1, keepdims=True) / np.linalg.norm(a2, axis=1, keepdims=True)
+    quad = np.stack([c + a1, c + a2, c - a1, c - a2], axis=1)
+    ref = np.array([_clip_meets(pts[i], quad[i], tri) for i in range(n)])
+    assert np.array_equal(ob.frustum_maybe(pts, quad), ref)
+    assert 50 < np.count_nonzero(ref[4096:]) < 650  # both answers in the last block
+
+
 def test_a_glowing_mesh_never_blocks_its_own_frustum():
     # Blender's default: a glowing mesh keeps casting shadows, so its faces
     # are in the occluder set. The frusta are trimmed like the rays
@@ -229,6 +248,30 @@ def test_tile_test_is_conservative_and_ignores_its_neighbours():
     tilted = np.array([[-0.3, -0.3, 2.0], [0.3, -0.3, 2.6], [0.0, 0.4, 2.3]])
     assert not slope.frustum_maybe(on_slope, tilted).any()
     assert not slope.tiles_maybe(on_slope, tilted).any()
+
+
+def test_a_ball_apex_frustum_holds_every_point_of_the_ball():
+    # A frustum whose apex is a ball of radius r (every plane pushed out by
+    # r, before a tile hugs its own points) is conservative: "no occluder"
+    # only where no point of the ball has a frustum an occluder meets.
+    from penumbra.core.visibility.occluder_bounds import _Frusta
+
+    rng = np.random.default_rng(6)
+    v, t = _random_boxes(rng, 25)
+    ob = OccluderBounds(v, t)
+    m, per = 400, 40
+    centre = rng.uniform(-2, 2, (m, 3))
+    radius = rng.uniform(0.05, 0.4, m)
+    poly = np.array([[-0.3, -0.3, 2.5], [0.3, -0.3, 2.5], [0.0, 0.4, 2.5]])
+    ball = _Frusta(centre, np.broadcast_to(poly, (m, 3, 3)), 0.0, radius)
+    said = ob._meets(ball, *ob._walk(ball, np.arange(m)))
+    d = rng.normal(size=(m, per, 3))
+    reach = radius[:, None] * rng.uniform(0.0, 1.0, (m, per)) ** (1 / 3)  # uniform in the ball
+    d *= (reach / np.linalg.norm(d, axis=2))[..., None]
+    inside = (centre[:, None] + d).reshape(-1, 3)
+    exact = ob.frustum_maybe(inside, poly).reshape(m, per).any(axis=1)
+    assert not np.any(exact & ~said)
+    assert (~said).sum() > 50 and (exact & said).sum() > 50  # both answers, often
 
 
 def test_finer_tiles_settle_lit_points_next_to_a_shadow(monkeypatch):
