@@ -52,14 +52,16 @@ ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 # to the system and maps it again for the next chunk, a page fault per 4 KiB
 # touched, and its threshold only rises as blocks are freed. A worker keeps
 # blocks up to 32 MiB in its heap instead (the most glibc 2.34 and older
-# accept), and never trims it while it bakes: its peak is the same (89 MB
-# per worker, Fig. 7 512²), and a parked worker hands it back
-# (``_return_free_memory``). Measured on two workers, Fig. 7 512²: system
-# time of a cold bake 0.24 s against 0.11 s, 120k page faults against 33k;
-# warm 0.08-0.12 s against 0.02-0.06 s. A trim threshold alone would be
-# worse (it freezes the mmap threshold at 128 KiB: 3x the faults). Other C
-# libraries ignore the variable. Dask's workers are left to Dask, which
-# manages their memory itself.
+# accept), and never trims it while it bakes; a parked worker hands it back
+# (``_return_free_memory``). Measured on two workers: Fig. 7 512², system
+# time of a cold bake 0.11 s against 0.24 s, 33k page faults against 120k,
+# warm 0.02-0.06 s against 0.08-0.12 s; the room at 128² (bench/room.py
+# --memory-only), 6.1-6.7 s against 6.5-7.1 s. Each worker's peak is the
+# same (about 200 MiB in the room), but each now holds it until the bake
+# ends, so the process tree's peak is higher: 704 MiB against 632. A trim
+# threshold alone would be worse (it freezes the mmap threshold at 128 KiB:
+# 3x the faults). Other C libraries ignore the variable. Dask's workers are
+# left to Dask, which manages their memory itself.
 _KEEP_FREED_MEMORY = "glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=1073741824"
 
 _START_TIMEOUT = 120.0  # seconds a child may take to import numpy and build the scene
