@@ -60,14 +60,14 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def gather(a: np.ndarray, idx) -> np.ndarray:
     """``a[idx]`` for an integer index array ``idx`` on the first axis."""
-    return np.take(a, idx, axis=0)
+    return a.take(idx, axis=0)  # the method: np.take's Python wrapper costs as much on short arrays
 
 
 def gather_slots(a: np.ndarray, rows, slots) -> np.ndarray:
     """``a[rows, slots]`` for a (N, K, ...) and index arrays ``rows``,
     ``slots``, by ``gather`` on the flattened slots."""
     n, k = a.shape[:2]
-    return np.take(a.reshape((n * k,) + a.shape[2:]), np.asarray(rows) * k + slots, axis=0)
+    return a.reshape((n * k,) + a.shape[2:]).take(np.asarray(rows) * k + slots, axis=0)
 
 
 # Rows from which a per-coordinate loop beats numpy's broadcast one (three
@@ -77,9 +77,9 @@ LONG_ROWS = 512
 
 def along(a: np.ndarray, t, b: np.ndarray) -> np.ndarray:
     """``a + t[:, None] * b`` for (N, 3) a, b and (N,) t (or a scalar t)."""
-    t = np.broadcast_to(np.asarray(t, dtype=np.float64), (len(a),))
+    t = np.asarray(t, dtype=np.float64)
     if len(a) < LONG_ROWS:
-        return a + t[:, None] * b
+        return a + (t[:, None] if t.ndim else t) * b
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     for j in range(3):
         np.multiply(b[:, j], t, out=out[:, j])
@@ -93,7 +93,7 @@ def take_slots(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     ``np.take`` on flat indices (several times faster on polygon arrays)."""
     n, k = a.shape[:2]
     flat = idx + (np.arange(n, dtype=np.intp) * k)[:, None]
-    return np.take(a.reshape((n * k,) + a.shape[2:]), flat, axis=0)
+    return a.reshape((n * k,) + a.shape[2:]).take(flat, axis=0)
 
 
 def kept_first(keep: np.ndarray, counts: np.ndarray) -> np.ndarray:
