@@ -9,6 +9,7 @@ scene with them bit for bit; parked workers leave after their idle time.
 """
 import os
 import pickle
+import platform
 import signal
 import subprocess
 import sys
@@ -204,11 +205,11 @@ print(faults() - f0)
 """
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux") or not os.confstr("CS_GNU_LIBC_VERSION"),
-                    reason="glibc's allocator only")
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's allocator only")
 def test_workers_keep_freed_memory_for_the_next_chunk():
     """The workers' allocator setting takes effect (glibc ignores a tunable
-    it does not know, silently): growing blocks fault a third as often."""
+    it does not know, silently): growing blocks fault less than half as
+    often (a third, measured)."""
     def faults(env):
         run = subprocess.run([sys.executable, "-I", "-c", _GROWING_BLOCKS], env=env, capture_output=True,
                              text=True, timeout=60, check=True)
