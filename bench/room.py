@@ -63,8 +63,9 @@ def log(*a):
 # ----------------------------------------------------------------- Penumbra (in a subprocess)
 
 
-def penumbra_child(res, out_path):
-    """Build the room, bake it with the API, save arrays and stats (the child's side)."""
+def penumbra_child(res, out_path, workers=None):
+    """Build the room, bake it with the API, save arrays and stats (the child's side).
+    ``workers``: None for the bake's own choice (all cores)."""
     import resource
 
     import bpy  # noqa: F401
@@ -74,7 +75,8 @@ def penumbra_child(res, out_path):
     names = room_scene.build_room()
     rss_scene = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
-    out = api.bake_lightmaps(names, settings=api.BakeSettings(mode="irradiance", resolution=res))
+    extra = {} if workers is None else {"workers": workers}
+    out = api.bake_lightmaps(names, settings=api.BakeSettings(mode="irradiance", resolution=res, **extra))
     sec = time.perf_counter() - t0
     np.savez(out_path, **{n: out.arrays[f"{n}/irradiance"] for n in names})
     stats = dict(out.stats, wall_seconds=sec, rss_before_bake_kib=rss_scene, warnings=list(out.warnings))
@@ -109,8 +111,9 @@ def _tree_memory_kib(root):
     return total, peaks
 
 
-def run_penumbra(res):
-    """(arrays {receiver: (res, res, 3)}, stats with peak_rss_mib) from a child process.
+def run_penumbra(res, workers=None):
+    """(arrays {receiver: (res, res, 3)}, stats with peak_rss_mib) from a child process
+    (``workers``: None for the bake's own choice, all cores).
 
     The bake may start worker processes: ``peak_tree_rss_mib`` is the peak of the
     summed RSS of the child and its workers (sampled every 0.1 s), ``peak_rss_mib``
@@ -118,9 +121,12 @@ def run_penumbra(res):
     ``peak_worker_rss_mib`` the bake's own process's and each worker's peak
     (VmHWM, the last sample before each ended: a worker is killed at the end)."""
     RESULTS.mkdir(parents=True, exist_ok=True)
-    path = OUT / f"room_penumbra_{res}.npz"
+    tag = "" if workers is None else f"_w{workers}"
+    path = OUT / f"room_penumbra_{res}{tag}.npz"
     cmd = [sys.executable, str(ROOT / "bench" / "room.py"), "--child", "--res", str(res), "--child-out", str(path)]
-    err_path = OUT / f"room_penumbra_{res}.stderr"
+    if workers is not None:
+        cmd += ["--child-workers", str(workers)]
+    err_path = OUT / f"room_penumbra_{res}{tag}.stderr"
     with open(err_path, "w") as err_file:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file)
         tree, hwm = 0, {}
@@ -507,9 +513,10 @@ def main(argv=None):
     ap.add_argument("--report", action="store_true", help="only rewrite the report from saved results")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child-out", help=argparse.SUPPRESS)
+    ap.add_argument("--child-workers", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        penumbra_child(args.res, args.child_out)
+        penumbra_child(args.res, args.child_out, args.child_workers)
         return
     args.command = " ".join([".venv/bin/python", "bench/room.py", *(argv if argv is not None else sys.argv[1:])])
     if not args.report:

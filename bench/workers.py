@@ -1,6 +1,6 @@
 """Does a second core pay? The Fig. 7 floor baked in 1 process and with 2 worker processes.
 
-    .venv/bin/python bench/workers.py [--n 256] [--workers 2] [--repeats 3] [--chunk 8192]
+    .venv/bin/python bench/workers.py [--n 256] [--workers 2] [--repeats 3] [--chunk 8192] [--job] [--room 128]
 
 Chunks of rows are independent, so worker processes (``core/parallel/process_pool.py``)
 bake them at once; the answer is bit-identical (checked here). Prints, for
@@ -9,10 +9,16 @@ times of each, interleaved (1, W cold, W warm, 1, ...) so drift in the
 machine's load hits all, their ratios -- *cold*: the session's first bake,
 which starts the workers; *warm*: the next bake, which takes the workers the
 last one parked -- what ``--workers`` processes of pure Python gain
-on the machine meanwhile (its ceiling under the current load), the CPU seconds of each (which the load of other
-programs does not change), and the cost of the processes themselves:
+on the machine meanwhile (its ceiling under the current load) and what as
+many copies of the 1-process bake, each in its own process, gain (the
+ceiling for this very work: caches and memory traffic included), the CPU
+seconds of each (which the load of other programs does not change), and the cost of the processes themselves:
 starting the pool (interpreters, numpy, the scene) and the round trip of a
-task (pickling, pipes, wake-ups) beyond its baking.
+task (pickling, pipes, wake-ups) beyond its baking. ``--job`` adds the
+demo's floor through a BakeJob; ``--room RES`` adds ``bench/room.py``'s room
+(three receivers, three lights of different shapes, contact, linked
+duplicates) through the API, each bake in a fresh process, so its workers
+start cold, as on the command line.
 """
 import argparse
 import os
@@ -52,6 +58,46 @@ def _ceiling(w: int) -> float:
             p.wait()
         return time.perf_counter() - t0
     return w * spins(1) / spins(w)
+
+
+def _copy_child(args):
+    """One copy of the 1-process bake (``_bake_ceiling``): load, bake once to
+    warm up, say "ready", bake again on "go", print its wall seconds."""
+    scene = fig7_scene("triangle")
+    verts, tris = scene.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    bounds = OccluderBounds(verts, tris)
+    ps = PointSet(*scene.floor_grid(args.n))
+    s = Settings.preset(args.quality)
+    bake = lambda: bake_points(ps, [scene.light], vis, s, args.chunk, bounds)  # noqa: E731
+    bake()
+    print("ready", flush=True)
+    sys.stdin.readline()
+    t0 = time.perf_counter()
+    bake()
+    print(time.perf_counter() - t0, flush=True)
+
+
+def _bake_ceiling(args, w: int) -> float:
+    """What ``w`` copies of this very bake get from the machine right now,
+    each in its own process (no pool, nothing shared): ``w`` x the wall time
+    of one alone over that of the slowest of ``w`` started together. Unlike
+    the spin, it includes what two bakes cost each other in caches and
+    memory traffic: a pool at this figure loses nothing of its own."""
+    def copies(k):
+        cmd = [sys.executable, os.path.abspath(__file__), "--copy-child", "--n", str(args.n), "--chunk",
+               str(args.chunk), "--quality", args.quality]
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}  # as the workers
+        procs = [subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+                 for _ in range(k)]
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise SystemExit(f"a copy of the bake failed to start (exit {p.wait()})")
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        return max(float(p.communicate()[0]) for p in procs)
+    return w * copies(1) / copies(w)
 
 
 def _cpu():
@@ -97,6 +143,30 @@ def _job(args):
             f"x{t1 / tc:.2f}; bit-identical: {same}")
 
 
+def _room(args):
+    """1 vs ``--workers`` on the room, each bake a fresh process (``room.run_penumbra``), interleaved."""
+    import room
+
+    w = args.workers
+    times, arrays, ceilings = {1: [], w: []}, {}, []
+    for _ in range(args.repeats):
+        ceilings.append(_ceiling(w))
+        for k in (1, w):
+            arrays[k], stats = room.run_penumbra(args.room, workers=k)
+            if stats["settings"]["workers"] != k:
+                raise SystemExit(f"--room {args.room}: the bake used {stats['settings']['workers']} process(es), "
+                                 f"not {k} (too few texels for workers)")
+            times[k].append(stats["wall_seconds"])
+    same = all(np.array_equal(arrays[1][n], arrays[w][n]) for n in arrays[1])
+    t1, tw = min(times[1]), min(times[w])
+    med = lambda v: float(np.median(v))  # noqa: E731
+    return (f"the room (bench/room.py) at {args.room}² x {len(arrays[1])} receivers, standard, each bake a fresh "
+            f"process (cold workers): 1 process {t1:.2f} s, {w} workers {tw:.2f} s, x{t1 / tw:.2f} (medians "
+            f"{med(times[1]):.2f} / {med(times[w]):.2f} s, x{med(times[1]) / med(times[w]):.2f}; all: 1 process "
+            f"{' '.join(f'{t:.2f}' for t in times[1])}, {w} workers {' '.join(f'{t:.2f}' for t in times[w])}); "
+            f"bit-identical: {same}; the machine's ceiling meanwhile x{min(ceilings):.2f} to x{max(ceilings):.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=256)
@@ -108,7 +178,12 @@ def main():
     ap.add_argument("--job", action="store_true",
                     help="also bake the floor of the demo's Blender scene through BakeJob (the panel's, the "
                          "command line's and the API's path: bands, rasterising, default chunks)")
+    ap.add_argument("--copy-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--room", type=int, metavar="RES",
+                    help="also bake bench/room.py's room at RES² per receiver, 1 vs --workers, each in a fresh process")
     args = ap.parse_args()
+    if args.copy_child:
+        return _copy_child(args)
     scene = fig7_scene("triangle")
     pts, nrm, qid, prev = scene.floor_grid(args.n)
     verts, tris = scene.occluder_mesh()
@@ -119,9 +194,10 @@ def main():
     lights = [scene.light]
     w = args.workers
     runs = (1, "cold", "warm")
-    times, cpu, results, ceilings = {k: [] for k in runs}, {k: [] for k in runs}, {}, []
+    times, cpu, results, ceilings, bake_ceilings = {k: [] for k in runs}, {k: [] for k in runs}, {}, [], []
     for _ in range(args.repeats):
         ceilings.append(_ceiling(w))
+        bake_ceilings.append(_bake_ceiling(args, w))
         release_idle_workers()
         for k in runs:  # the pool's start-up is in cold W's time: a first bake pays it too
             c0, before = _cpu()[0], _workers_cpu()
@@ -200,7 +276,8 @@ def main():
           f"1 process {t1:.2f} s; {w} workers, warm (parked by the last bake) {tw:.2f} s, speed-up "
           f"x{t1 / tw:.2f}; cold (started by this bake) {tc:.2f} s, x{t1 / tc:.2f}; bit-identical: {same}")
     say(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
-          f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle)")
+          f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle); {w} copies of the 1-process "
+          f"bake, each in its own process, against 1: x{min(bake_ceilings):.2f} to x{max(bake_ceilings):.2f}")
     say(f"CPU seconds (best run; load-independent): 1 process {cpu1:.2f}; {w} workers cold {cpu_children:.2f} "
           f"in the workers + {cpu_parent:.2f} in this process (x{(cpu_children + cpu_parent) / cpu1:.2f} the work), "
           f"warm {cpu_warm_children:.2f} + {cpu_warm_parent:.2f} (x{(cpu_warm_children + cpu_warm_parent) / cpu1:.2f}; "
@@ -213,6 +290,8 @@ def main():
     say(f"tasks {' '.join(f'{c:.2f}' for c in task_cpu)} s")
     if args.job:
         say(_job(args))
+    if args.room:
+        say(_room(args))
     say(f"process cost: pool start {min(starts['cold']):.2f} s cold, {min(starts['warm']):.2f} s warm ({w} workers), "
           f"round trip per task {1e3 * float(np.median(trips)):.1f} ms (median of {len(trips)}; "
           f"a {args.chunk}-point task bakes in about {1e3 * t1 / n_tasks:.0f} ms)")
