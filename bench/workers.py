@@ -6,7 +6,8 @@ Chunks of rows are independent, so worker processes (``core/parallel/process_poo
 bake them at once; the answer is bit-identical (checked here). Prints, for
 the Embree backend and the paper preset, the best of ``--repeats`` wall
 times of each, interleaved (1, W cold, W warm, 1, ...) so drift in the
-machine's load hits all, their ratios -- *cold*: the session's first bake,
+machine's load hits all, their ratios (and, "paired", the median over
+repeats of the ratio within a repeat) -- *cold*: the session's first bake,
 which starts the workers; *warm*: the next bake, which takes the workers the
 last one parked -- what ``--workers`` processes of pure Python gain
 on the machine meanwhile (its ceiling under the current load) and what as
@@ -100,6 +101,14 @@ def _bake_ceiling(args, w: int) -> float:
     return w * copies(1) / copies(w)
 
 
+def _paired(ones, others) -> float:
+    """The median over repeats of 1 process's time over the other's in the
+    same repeat: runs seconds apart share the machine's state, so this moves
+    less with the load than the ratio of the bests (a best can come from a
+    quiet moment the other never had)."""
+    return float(np.median([a / b for a, b in zip(ones, others)]))
+
+
 def _cpu():
     """CPU seconds of this process and of its finished (waited-for) children."""
     t = os.times()
@@ -139,8 +148,9 @@ def _job(args):
     t1, tc, tw = min(times[1]), min(times["cold"]), min(times["warm"])
     same = all(np.array_equal(out[1].arrays["Floor/shadow"], out[k].arrays["Floor/shadow"]) for k in runs)
     return (f"BakeJob (the panel's, the command line's and the API's path), demo floor {args.n}², {args.quality}: "
-            f"1 process {t1:.2f} s; {args.workers} workers warm {tw:.2f} s, x{t1 / tw:.2f}; cold {tc:.2f} s, "
-            f"x{t1 / tc:.2f}; bit-identical: {same}")
+            f"1 process {t1:.2f} s; {args.workers} workers warm {tw:.2f} s, x{t1 / tw:.2f} (paired x"
+            f"{_paired(times[1], times['warm']):.2f}); cold {tc:.2f} s, x{t1 / tc:.2f} (paired x"
+            f"{_paired(times[1], times['cold']):.2f}); bit-identical: {same}")
 
 
 def _room(args):
@@ -159,10 +169,9 @@ def _room(args):
             times[k].append(stats["wall_seconds"])
     same = all(np.array_equal(arrays[1][n], arrays[w][n]) for n in arrays[1])
     t1, tw = min(times[1]), min(times[w])
-    med = lambda v: float(np.median(v))  # noqa: E731
     return (f"the room (bench/room.py) at {args.room}² x {len(arrays[1])} receivers, standard, each bake a fresh "
-            f"process (cold workers): 1 process {t1:.2f} s, {w} workers {tw:.2f} s, x{t1 / tw:.2f} (medians "
-            f"{med(times[1]):.2f} / {med(times[w]):.2f} s, x{med(times[1]) / med(times[w]):.2f}; all: 1 process "
+            f"process (cold workers): 1 process {t1:.2f} s, {w} workers {tw:.2f} s, x{t1 / tw:.2f} (paired "
+            f"x{_paired(times[1], times[w]):.2f}; all: 1 process "
             f"{' '.join(f'{t:.2f}' for t in times[1])}, {w} workers {' '.join(f'{t:.2f}' for t in times[w])}); "
             f"bit-identical: {same}; the machine's ceiling meanwhile x{min(ceilings):.2f} to x{max(ceilings):.2f}")
 
@@ -274,7 +283,8 @@ def main():
     say(f"Fig. 7 {args.n}², {type(vis).__name__}, {args.quality}, chunks of <= {args.chunk} points "
           f"({n_tasks} in 1 process, {n_pool_tasks} tasks for {w} workers): "
           f"1 process {t1:.2f} s; {w} workers, warm (parked by the last bake) {tw:.2f} s, speed-up "
-          f"x{t1 / tw:.2f}; cold (started by this bake) {tc:.2f} s, x{t1 / tc:.2f}; bit-identical: {same}")
+          f"x{t1 / tw:.2f} (paired x{_paired(times[1], times['warm']):.2f}); cold (started by this bake) {tc:.2f} s, "
+          f"x{t1 / tc:.2f} (paired x{_paired(times[1], times['cold']):.2f}); bit-identical: {same}")
     say(f"the machine's ceiling meanwhile ({w} pure-Python spins against 1): "
           f"x{min(ceilings):.2f} to x{max(ceilings):.2f} (x{w:.2f} when idle); {w} copies of the 1-process "
           f"bake, each in its own process, against 1: x{min(bake_ceilings):.2f} to x{max(bake_ceilings):.2f}")
