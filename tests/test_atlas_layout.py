@@ -25,6 +25,13 @@ def test_rectangle_follows_area_and_density():
     assert big.offset[1] * 256 == pytest.approx(y + RECT_PADDING)
 
 
+def test_a_uv_box_off_the_origin_is_measured_on_each_axis():
+    # UVs in u 0.1..0.9 and v 0.5..0.75 at 40 texels per UV unit: 32 x 10 texels, plus padding.
+    fp = Footprint("strip", 1.0, 0.2, (0.1, 0.5), (0.9, 0.75), resolution=40)
+    (placed,) = layout([fp], 64)
+    assert placed.rect[2:] == (32 + 2 * RECT_PADDING, 10 + 2 * RECT_PADDING)
+
+
 def test_per_object_density_and_resolution_override():
     placed = {p.name: p for p in layout([_unit("a", 1.0, density=30.0), _unit("b", 1.0, resolution=50),
                                          _unit("c", 1.0)], 256, density=10.0)}
@@ -71,7 +78,9 @@ def test_receiver_too_big_for_the_page_is_refused_by_name():
 
 
 def test_bad_sizes_and_empty_receivers_are_refused():
-    with pytest.raises(AtlasError, match="at least 16"):
-        layout([_unit("a", 1.0)], 8, density=1.0)
+    for size in (8, 15, 16.0, "16"):
+        with pytest.raises(AtlasError, match="at least 16"):
+            layout([_unit("a", 1.0)], size, density=1.0)
+    assert page_count(layout([_unit("a", 1.0)], 16, density=1.0)) == 1
     with pytest.raises(AtlasError, match="no surface"):
         layout([Footprint("flat", 0.0, 1.0, (0, 0), (1, 1))], 256, density=1.0)

@@ -10,6 +10,7 @@ visibility of every cell's segment (an analytic sphere occluder).
 import numpy as np
 import pytest
 
+from penumbra.core import emission_texture as et
 from penumbra.core.emission_texture import EmissionTexture, affine_uv_maps, srgb_to_linear
 from penumbra.core.light import PolygonLight
 from penumbra.core.settings import Settings
@@ -283,7 +284,6 @@ def test_a_picture_tiled_many_times_walks_few_rows_and_keeps_its_mean(monkeypatc
     picture): the exact mean walks at most ROW_CAP rows of a reduced level
     per edge, not every row of every period, and still matches dense
     sampling of Cycles' lookup."""
-    from penumbra.core import emission_texture as et
 
     pic = np.random.default_rng(11).uniform(0.0, 2.0, (16, 16, 3))
     pic[:, ::4] *= 0.1
@@ -304,3 +304,15 @@ def test_a_picture_tiled_many_times_walks_few_rows_and_keeps_its_mean(monkeypatc
         i, j = np.where(i >= 16, 31 - i, i), np.where(j >= 16, 31 - j, j)
     want = pic[j % 16, i % 16].mean(axis=0)
     np.testing.assert_allclose(got, want, rtol=0.01)
+
+
+@pytest.mark.parametrize("extension", et.EXTENSIONS)
+def test_the_tables_stay_within_the_texel_budget(monkeypatch, extension):
+    """Supersampled for Linear and tiled 2 x 2 for MIRROR, the picture the
+    tables hold has at most MAX_TEXELS cells (a smaller budget here, so the
+    test is quick)."""
+    monkeypatch.setattr(et, "MAX_TEXELS", 1 << 10)
+    img = np.random.default_rng(5).uniform(0.0, 1.0, (16, 16, 3))
+    tex = et.EmissionTexture(img, np.full((1, 2, 4), np.nan), extension=extension, interpolation="Linear")
+    columns, rows = tex.period
+    assert columns * rows <= 1 << 10

@@ -1,6 +1,7 @@
 """Seam finding and blending (core/points/seams.py) against cases whose
 answer is known by construction."""
 import numpy as np
+import pytest
 
 from penumbra.core.points import seams
 
@@ -72,3 +73,43 @@ def test_no_seam_no_change():
     img = np.random.default_rng(1).random((16, 16, 3)).astype(np.float32)
     out = seams.blend_seams(img, seams.sample_seams(uva, uvb, (16, 16)))
     assert np.array_equal(out, img)
+
+
+def _bilinear_row(x, y, h, w):
+    """The weights (h * w,) of a bilinear lookup at texel coordinates (x, y)
+    well inside an h x w image (texel centres at integer + 0.5)."""
+    fx, fy = x - 0.5, y - 0.5
+    i, j = int(np.floor(fx)), int(np.floor(fy))
+    tx, ty = fx - i, fy - j
+    row = np.zeros(h * w)
+    for dj, di, wt in ((0, 0, (1 - tx) * (1 - ty)), (0, 1, tx * (1 - ty)), (1, 0, (1 - tx) * ty), (1, 1, tx * ty)):
+        row[(j + dj) * w + i + di] += wt
+    return row
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_blending_is_the_least_change_that_makes_the_sides_agree(n):
+    """Against the closed form: with A's rows side A's bilinear weights minus
+    side B's, the change of least norm that zeroes A v is -Aᵀ (A Aᵀ)⁺ A v0.
+    Conjugate gradients reach it in as many iterations as there are
+    constraints (three here, coupled: their footprints share texels)."""
+    h, w = 12, 16
+    img = np.random.default_rng(3).uniform(0.0, 1.0, (h, w, 2)).astype(np.float32)
+    a = np.array([[3.3, 4.6], [4.1, 4.9], [3.7, 5.8]])[:n]
+    b = np.array([[11.2, 6.3], [11.9, 6.1], [12.6, 7.4]])[:n]
+    samples = seams.SeamSamples(a, b, np.zeros(n, dtype=np.int64), (h, w))
+    rows = np.stack([_bilinear_row(*p, h, w) - _bilinear_row(*q, h, w) for p, q in zip(a, b)])
+    assert np.allclose(rows @ img.reshape(h * w, 2), seams.bilinear(img, a) - seams.bilinear(img, b))
+    v0 = img.reshape(h * w, 2).astype(np.float64)
+    want = v0 - rows.T @ np.linalg.pinv(rows @ rows.T) @ (rows @ v0)
+    out = seams.blend_seams(img, samples, iterations=n, tolerance=0.0)
+    assert np.abs(out.reshape(h * w, 2) - want).max() < 2e-6
+    assert np.abs(want - v0).max() > 0.05  # the sides differed: there was something to change
+
+
+def test_texel_jumps_of_a_one_channel_image_are_its_neighbour_differences():
+    img = np.array([[0.0, 1.0, 3.0], [2.0, 2.0, 2.0]])
+    mask = np.ones(img.shape, bool)
+    want = sorted([1.0, 2.0, 0.0, 0.0] + [2.0, 1.0, 1.0])  # across each row, then down each column
+    assert sorted(seams.texel_jumps(img, mask)) == want
+    assert sorted(seams.texel_jumps(img[:, :, None], mask)) == want

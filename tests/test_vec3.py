@@ -77,6 +77,16 @@ def test_short_axis_reductions_are_numpys():
         assert np.array_equal(min_last(a), a.min(axis=-1), equal_nan=True)
 
 
+def test_short_axis_reductions_are_new_arrays_even_of_one_entry():
+    """As numpy's reductions, never a view of the input: a caller may
+    change the answer in place (``out |= ...``) without touching it."""
+    for shape in ((6, 1), (6, 3)):
+        b = np.zeros(shape, bool)
+        a = np.zeros(shape)
+        for out, src in ((all_last(b), b), (any_last(b), b), (max_last(a), a), (min_last(a), a)):
+            assert not np.shares_memory(out, src)
+
+
 def test_gathers_and_along_are_numpys_indexing_and_arithmetic():
     g = np.random.default_rng(6)
     for shape in ((300, 3), (300, 7, 3), (300, 2)):
