@@ -176,3 +176,17 @@ def test_a_point_set_refuses_a_sweep_order_that_is_not_one():
     for prev in ([-1, 0, -2], [-1, 2, 1], [0, 0, 1]):
         with pytest.raises(ValueError, match="earlier point"):
             PointSet(pts, nrm, q, np.array(prev))
+
+
+def test_a_channel_takes_every_chunk_index_its_bits_hold_and_refuses_the_next():
+    from penumbra.core.parallel import batches
+
+    pool = OneAtATime()
+    ch = BatchRouter(pool).channel()
+    top = (1 << batches._INDEX_BITS) - 1
+    for index in (0, batches._INDEX_BITS, top):
+        ch.submit({"index": index})
+        assert [r["index"] for r in ch.poll(0.0)] == [index]
+    for index in (-1, top + 1):
+        with pytest.raises(ValueError, match="out of range"):
+            ch.submit({"index": index})

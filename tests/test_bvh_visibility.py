@@ -101,6 +101,58 @@ def test_first_hit(backend):
     assert not hit2.any()
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_first_hit_normals_face_the_origin_from_either_side(backend):
+    """Rays from outside and from inside the cube (meeting the back of its
+    faces): the normal faces the ray's origin either way."""
+    v, t = unit_cube(centre=(0, 0, 1))
+    vis, _ = make_visibility(v, t, backend=backend)
+    o = np.array([[0.1, 0.0, 3.0], [0.1, 0.05, 1.0], [0.0, 0.1, 1.1]])
+    d = np.array([[0, 0, -1.0], [0, 0, 1.0], [-1.0, 0, 0]])
+    hit, dist, normal, _ = vis.first_hit(o, d)
+    assert hit.all() and np.allclose(dist, [1.5, 0.5, 0.5], atol=1e-5)
+    assert np.allclose(normal, [[0, 0, 1], [0, 0, -1], [1, 0, 0]], atol=1e-6)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_occlusion_answers_are_booleans_and_shapes_are_checked(backend):
+    v, t = unit_cube()
+    vis, _ = make_visibility(v, t, backend=backend)
+    o = np.array([[0.0, 0.0, 2.0], [2.0, 2.0, 2.0]])
+    got = vis.occluded(o, np.array([[0.0, 0.0, -2.0], [3.0, 2.0, 2.0]]))
+    assert got.dtype == bool and got.tolist() == [True, False]
+    for a, b in (((3, 3), (4, 3)), ((4, 3), (3, 3)), ((3, 4), (3, 4))):
+        with pytest.raises(ValueError, match=r"\(N, 3\)"):
+            vis.occluded(np.zeros(a), np.ones(b))
+    with pytest.raises(ValueError, match=r"vertices must be an \(N, 3\) array"):
+        make_visibility(np.zeros((3, 4)), [[0, 1, 2]], backend=backend)
+
+
+@pytest.mark.skipif(not HAVE_EMBREE, reason="embreex not installed")
+def test_auto_is_embree_when_it_loads():
+    v, t = unit_cube()
+    vis, notice = make_visibility(v, t)
+    assert isinstance(vis, EmbreeVisibility) and notice is None
+
+
+def test_auto_falls_back_to_bvhtree_with_a_notice_and_embree_alone_fails(monkeypatch):
+    """An Embree that cannot load (a broken wheel, say): "auto" bakes on
+    BVHTree and says why; "embree", asked for by name, is an error."""
+    from penumbra.core.visibility import embree
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("embreex is not available: no module named 'embreex.rtcore'")
+
+    monkeypatch.setattr(embree, "EmbreeVisibility", broken)
+    v, t = unit_cube()
+    vis, notice = make_visibility(v, t, backend="auto")
+    assert isinstance(vis, BVHTreeVisibility)
+    assert notice.startswith("Embree unavailable (embreex is not available: no module named 'embreex.rtcore')")
+    for name in ("embree", "".join(["em", "bree"])):  # the literal, and a name built at run time (a user's setting)
+        with pytest.raises(RuntimeError, match="embreex is not available"):
+            make_visibility(v, t, backend=name)
+
+
 def test_empty_scene_and_bad_input():
     vis = BVHTreeVisibility(np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
     assert not vis.occluded(np.zeros((3, 3)), np.ones((3, 3))).any()

@@ -6,7 +6,7 @@ from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
 from penumbra.core.parallel.point_baker import PointSet, bake_points
 from penumbra.core.settings import Settings
-from penumbra.core.shade import shade_light
+from penumbra.core.shade import shade_light, unshadowed_light
 from penumbra.core.sources.configurations import SUBDIVIDED
 from penumbra.core.sources.subdivision import child_light, split_face
 from penumbra.core.visibility.backends import make_visibility
@@ -163,3 +163,32 @@ def test_weak_light_is_skipped_at_zero_tests():
     assert both.config_counts["light_skipped"] == len(pts)
     full = bake_points(PointSet(pts, nrm, q, prev), [sc.light, weak], vis, s.with_(light_threshold=0.0))
     assert full.tests.sum() > alone.tests.sum()
+
+
+def test_each_light_is_skipped_where_it_is_below_the_threshold_of_the_strongest():
+    """Two dim lights over opposite halves of the floor: each is skipped
+    (unshadowed, no test) exactly where its unshadowed irradiance is below
+    light_threshold x the point's strongest light's, and the count adds
+    both lights' skipped points."""
+    sc = fig7_scene("triangle")
+    pts, nrm, q, prev = sc.floor_grid(16)
+    v, t = sc.occluder_mesh()
+    vis, _ = make_visibility(v, t, "embree")
+    x0, x1 = pts[:, 0].min(), pts[:, 0].max()
+    dims = []
+    for i, x in enumerate((x0, x1)):
+        square = np.array([[x - 0.2, -0.2, 0.3], [x + 0.2, -0.2, 0.3], [x + 0.2, 0.2, 0.3], [x - 0.2, 0.2, 0.3]])
+        dims.append(PolygonLight(f"dim{i}", square, [[0, 1, 2, 3]], np.full(3, 0.1)))
+    lights = [sc.light] + dims
+    s = Settings.preset("standard", light_threshold=0.05)
+    out = bake_points(PointSet(pts, nrm, q, prev), lights, vis, s)
+    un = np.stack([unshadowed_light(pts, nrm, light) for light in lights]).mean(axis=2)  # (L, N)
+    below = un < 0.05 * un.max(axis=0)
+    assert 0 < below[1].sum() < len(pts) and 0 < below[2].sum() < len(pts)  # each dim light is skipped somewhere
+    assert out.config_counts["light_skipped"] == int(below.sum())
+    for li in (1, 2):
+        assert np.array_equal(out.shadowed[li, below[li]], out.unshadowed[li, below[li]])
+    alone = bake_points(PointSet(pts, nrm, q, prev), [sc.light], vis, s)
+    both_skipped = below[1] & below[2]
+    assert np.array_equal(out.tests[both_skipped], alone.tests[both_skipped])  # a skipped light costs no test
+    assert out.tests[~both_skipped].sum() > alone.tests[~both_skipped].sum()

@@ -6,12 +6,12 @@ which one answers its segment queries.
 """
 from __future__ import annotations
 
-from .interface import Visibility
+from .interface import SEGMENT_EPSILON, Visibility
 
 BACKENDS = ("auto", "embree", "bvh")
 
 
-def make_visibility(vertices, triangles, backend: str = "auto", segment_epsilon: float = 1e-4):
+def make_visibility(vertices, triangles, backend: str = "auto", segment_epsilon: float = SEGMENT_EPSILON):
     """Build a visibility backend over world-space triangles.
 
     Returns ``(visibility, notice)``: ``notice`` is a one-line message when

@@ -24,7 +24,7 @@ import gc
 
 import numpy as np
 
-from .interface import Visibility, check_mesh, no_hits
+from .interface import SEGMENT_EPSILON, Visibility, check_mesh, no_hits
 
 
 @contextlib.contextmanager
@@ -62,7 +62,7 @@ def _import_bvhtree():
 class BVHTreeVisibility(Visibility):
     """Occlusion and first hits against a static triangle soup, via BVHTree."""
 
-    def __init__(self, vertices, triangles, segment_epsilon: float = 1e-4):
+    def __init__(self, vertices, triangles, segment_epsilon: float = SEGMENT_EPSILON):
         super().__init__(segment_epsilon)
         verts, tris = check_mesh(vertices, triangles)
         BVHTree = _import_bvhtree()

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..vec3 import LONG_ROWS
-from .interface import Visibility, check_mesh, no_hits
+from .interface import SEGMENT_EPSILON, Visibility, check_mesh, no_hits
 
 
 def _import_embree():
@@ -31,7 +31,7 @@ def _import_embree():
 class EmbreeVisibility(Visibility):
     """Occlusion and first hits against a static triangle soup, via Embree."""
 
-    def __init__(self, vertices, triangles, segment_epsilon: float = 1e-4, robust: bool = True):
+    def __init__(self, vertices, triangles, segment_epsilon: float = SEGMENT_EPSILON, robust: bool = True):
         super().__init__(segment_epsilon)
         verts, tris = check_mesh(vertices, triangles)
         rtcore_scene, mesh_construction = _import_embree()
