@@ -92,3 +92,18 @@ def write_benchmark_section(name, title, lines):
     write_doc_section(ROOT / "docs" / "benchmark.md", name,
                       [f"## {title}", "", f"Run by `{command}` on {stamp} at commit `{commit_of_code()}`:", "",
                        "```", *lines, "```"])
+
+
+def fig7_floor(n: int, quality: str = "standard"):
+    """The Fig. 7 floor at n x n as the bake loop takes it (triangle light,
+    Embree, occluder bounds): (scene, visibility, bounds, PointSet, Settings)."""
+    from penumbra.core.parallel.point_baker import PointSet
+    from penumbra.core.settings import Settings
+    from penumbra.core.visibility.backends import make_visibility
+    from penumbra.core.visibility.occluder_bounds import OccluderBounds
+    from penumbra.dev.procedural_scenes import fig7_scene
+
+    scene = fig7_scene("triangle")
+    verts, tris = scene.occluder_mesh()
+    vis, _ = make_visibility(verts, tris, backend="embree")
+    return scene, vis, OccluderBounds(verts, tris), PointSet(*scene.floor_grid(n)), Settings.preset(quality)

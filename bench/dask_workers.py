@@ -21,16 +21,12 @@ import argparse
 import time
 
 import numpy as np
-from _common import penumbra  # noqa: F401  (loads the package)
+from _common import fig7_floor, penumbra  # noqa: F401  (loads the package)
 from workers import _ceiling  # the same yardstick as the process-pool benchmark
 
 from penumbra.core.parallel.dask_pool import DaskPool
-from penumbra.core.parallel.point_baker import PointBaker, PointSet, scene_payload_for
+from penumbra.core.parallel.point_baker import PointBaker, scene_payload_for
 from penumbra.core.parallel.tasks import make_task
-from penumbra.core.settings import Settings
-from penumbra.core.visibility.backends import make_visibility
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
-from penumbra.dev.procedural_scenes import fig7_scene
 
 
 def _same(a, b) -> bool:
@@ -61,12 +57,7 @@ def main():
     ap.add_argument("--chunk", type=int, default=32768, help="points per chunk at most (the bake's default)")
     ap.add_argument("--overhead-tasks", type=int, default=8)
     args = ap.parse_args()
-    scene = fig7_scene("triangle")
-    verts, tris = scene.occluder_mesh()
-    vis, _ = make_visibility(verts, tris, backend="embree")
-    bounds = OccluderBounds(verts, tris)
-    ps = PointSet(*scene.floor_grid(args.n))
-    s = Settings.preset(args.quality)
+    scene, vis, bounds, ps, s = fig7_floor(args.n, args.quality)
     lights = [scene.light]
     payload = scene_payload_for(vis, lights, s, bounds)
 

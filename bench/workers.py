@@ -28,15 +28,11 @@ import sys
 import time
 
 import numpy as np
-from _common import penumbra, write_benchmark_section  # noqa: F401  (loads the package)
+from _common import fig7_floor, penumbra, write_benchmark_section  # noqa: F401  (loads the package)
 
-from penumbra.core.parallel.point_baker import PointBaker, PointSet, bake_points, scene_payload_for
+from penumbra.core.parallel.point_baker import PointBaker, bake_points, scene_payload_for
 from penumbra.core.parallel.process_pool import ProcessPool, parked_worker_pids, release_idle_workers
 from penumbra.core.parallel.tasks import make_task
-from penumbra.core.settings import Settings
-from penumbra.core.visibility.backends import make_visibility
-from penumbra.core.visibility.occluder_bounds import OccluderBounds
-from penumbra.dev.procedural_scenes import fig7_scene
 
 
 def _wall(fn):
@@ -64,12 +60,7 @@ def _ceiling(w: int) -> float:
 def _copy_child(args):
     """One copy of the 1-process bake (``_bake_ceiling``): load, bake once to
     warm up, say "ready", bake again on "go", print its wall seconds."""
-    scene = fig7_scene("triangle")
-    verts, tris = scene.occluder_mesh()
-    vis, _ = make_visibility(verts, tris, backend="embree")
-    bounds = OccluderBounds(verts, tris)
-    ps = PointSet(*scene.floor_grid(args.n))
-    s = Settings.preset(args.quality)
+    scene, vis, bounds, ps, s = fig7_floor(args.n, args.quality)
     bake = lambda: bake_points(ps, [scene.light], vis, s, args.chunk, bounds)  # noqa: E731
     bake()
     print("ready", flush=True)
@@ -193,13 +184,7 @@ def main():
     args = ap.parse_args()
     if args.copy_child:
         return _copy_child(args)
-    scene = fig7_scene("triangle")
-    pts, nrm, qid, prev = scene.floor_grid(args.n)
-    verts, tris = scene.occluder_mesh()
-    vis, _ = make_visibility(verts, tris, backend="embree")
-    bounds = OccluderBounds(verts, tris)
-    ps = PointSet(pts, nrm, qid, prev)
-    s = Settings.preset(args.quality)
+    scene, vis, bounds, ps, s = fig7_floor(args.n, args.quality)
     lights = [scene.light]
     w = args.workers
     runs = (1, "cold", "warm")
@@ -249,7 +234,7 @@ def main():
     # the feeder thread, waking up) = wall time of a task sent alone to a
     # warm worker minus the time the worker spent baking it.
     payload = scene_payload_for(vis, lights, s, bounds)
-    one_point = make_task(0, pts[:1], nrm[:1], qid[:1], np.full(1, -1))
+    one_point = make_task(0, ps.points[:1], ps.normals[:1], ps.query_ids[:1], np.full(1, -1))
     starts, start_cpus, trips = {"cold": [], "warm": []}, {"cold": [], "warm": []}, []
     for _ in range(args.repeats):
         release_idle_workers()
