@@ -69,6 +69,7 @@ SUBJECT_TESTS = {
     "core/parallel/batches.py": ["tests/test_batches.py"],
     "core/parallel/core_sources.py": ["tests/test_worker_processes.py", "tests/test_dask_pool.py"],
     "core/parallel/process_pool.py": ["tests/test_worker_processes.py"],
+    "core/parallel/dask_pool.py": ["tests/test_dask_pool.py"],
     "core/parallel/tasks.py": ["tests/test_worker_processes.py", "tests/test_subdivision.py"],
 }
 NOTES = "<!-- notes -->"

@@ -161,6 +161,24 @@ def test_workers_with_another_numpy_are_refused(cluster, monkeypatch):
         DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds))
 
 
+def test_a_cluster_that_refuses_the_core_is_a_clear_error(cluster, monkeypatch):
+    """The upload of the core to the scheduler and the workers fails (a
+    scheduler that refuses plugins, say): the bake stops before any task,
+    saying what could not be sent and where."""
+    import distributed
+
+    address, _ = cluster
+    sc, vis, bounds, ps = _fig7(4)
+
+    def refuse(self, plugin, name=None, **kwargs):
+        raise OSError("plugins are not allowed here")
+
+    monkeypatch.setattr(distributed.Client, "register_plugin", refuse)
+    with pytest.raises(DaskUnavailable, match=rf"cannot send Penumbra's core to the Dask workers at {address}: "
+                                              r"OSError: plugins are not allowed here"):
+        DaskPool(address, scene_payload_for(vis, [sc.light], Settings.preset("draft"), bounds))
+
+
 def test_a_failing_task_is_a_clear_error(cluster):
     address, _ = cluster
     sc, vis, bounds, ps = _fig7(4)
