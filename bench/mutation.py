@@ -46,7 +46,7 @@ FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", 
 # listed gets FAST_TESTS only.
 SUBJECT_TESTS = {
     "core/light.py": ["tests/test_shade.py", "tests/test_bad_input.py"],
-    "core/rng.py": ["tests/test_reference.py", "tests/test_cubature.py"],
+    "core/rng.py": ["tests/test_rng.py", "tests/test_reference.py", "tests/test_cubature.py"],
     "core/vec3.py": ["tests/test_vec3.py"],
     "core/soft_lights.py": ["tests/test_soft_lights.py", "tests/test_lamp_repair.py"],
     "core/emission_texture.py": ["tests/test_emission_texture.py"],

@@ -1,11 +1,9 @@
 """Subdivision's vectorised kernels against their definitions: winding number
 and edge distance of known polygons, the bounding-box shortcut against the
-full edge tests, per-pair sums and row-neighbour flags against plain loops,
-and the counter-based hash against splitmix64 in Python integers."""
+full edge tests, per-pair sums and row-neighbour flags against plain loops."""
 import numpy as np
 import pytest
 
-from penumbra.core import rng
 from penumbra.core.sources.subdivision import _near_box, _neighbour_any, _pair_sum, _used_entries, _winding_and_distance
 
 
@@ -109,47 +107,3 @@ def test_neighbour_any_flags_the_row_neighbours_only():
             ref[p] |= flag[i]
     assert np.array_equal(_neighbour_any(prev, flag), ref)
 
-
-_M = (1 << 64) - 1
-
-
-def _splitmix_fold(keys):
-    """The documented hash in Python integers: h <- mix(h + g + mix(k + g)) per key."""
-    g, m1, m2 = 0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
-
-    def mix(x):
-        x ^= x >> 30
-        x = (x * m1) & _M
-        x ^= x >> 27
-        x = (x * m2) & _M
-        return x ^ (x >> 31)
-
-    h = 0
-    for k in keys:
-        h = mix((h + g + mix((int(k) + g) & _M)) & _M)
-    return h
-
-
-def test_hash_keys_is_splitmix_folded_over_broadcast_keys():
-    r = np.random.default_rng(5)
-    q = r.integers(-(1 << 40), 1 << 40, (6, 1))
-    f = r.integers(0, 9, (6, 1))
-    step = 2 * np.arange(5)[None]
-    h = rng.hash_keys(7, q, f, 0, int(rng.Stream.STRATIFIED), step)
-    assert h.shape == (6, 5) and h.dtype == np.uint64
-    for i in range(6):
-        for j in range(5):
-            assert int(h[i, j]) == _splitmix_fold([7, q[i, 0], f[i, 0], 0, int(rng.Stream.STRATIFIED), step[0, j]])
-    # Scalar keys after array ones, and arrays broadcast against a smaller hash.
-    h2 = rng.hash_keys(q[:, 0], 3, np.arange(4)[:, None], -1)
-    assert h2.shape == (4, 6)
-    assert int(h2[2, 1]) == _splitmix_fold([q[1, 0], 3, 2, -1])
-
-
-def test_uniform_after_leaves_the_callers_prefix_alone():
-    prefix = rng.hash_keys(3, np.arange(10))
-    before = prefix.copy()
-    u = rng.uniform_after(prefix, 5, np.arange(10), 2)
-    assert np.array_equal(prefix, before)
-    assert np.array_equal(u, rng.uniform(3, np.arange(10), 5, np.arange(10), 2))
-    assert np.all((u >= 0) & (u < 1))

@@ -1,16 +1,12 @@
-"""The fast 3-vector helpers and the key hash against independent references.
+"""The fast 3-vector helpers against numpy's own functions, bit for bit.
 
 ``core/vec3.py`` replaces ``np.cross``, ``np.einsum`` dots and
 ``np.linalg.norm`` in the per-light pipeline on the promise of the same
-bytes; ``core/rng.py`` folds scalar keys in Python integers and lets a
-segment probe hash its fixed keys once. Both are checked bit for bit here:
-the vector helpers against numpy's own functions, the hash against a
-pure-Python splitmix64 fold written from the rng module's definition.
+bytes.
 """
 import numpy as np
 import pytest
 
-from penumbra.core import rng
 from penumbra.core.vec3 import (
     all_last,
     along,
@@ -107,47 +103,3 @@ def test_kept_first_is_a_stable_sort_of_the_kept_slots_first():
         keep = g.random((n, k)) < g.uniform(0, 1, (n, 1))
         assert np.array_equal(kept_first(keep, keep.sum(axis=1)), np.argsort(~keep, axis=1, kind="stable"))
 
-
-_M = (1 << 64) - 1
-
-
-def _splitmix_fold(*keys):
-    """rng's definition, in Python integers: h <- mix(h + G + mix(k + G)) over the keys."""
-    def mix(x):
-        x ^= x >> 30
-        x = (x * 0xBF58476D1CE4E5B9) & _M
-        x ^= x >> 27
-        x = (x * 0x94D049BB133111EB) & _M
-        return x ^ (x >> 31)
-
-    h = 0
-    for k in keys:
-        h = mix((h + 0x9E3779B97F4A7C15 + mix((k + 0x9E3779B97F4A7C15) & _M)) & _M)
-    return h
-
-
-def test_hash_and_uniform_match_a_pure_python_fold():
-    g = np.random.default_rng(9)
-    query = g.integers(-2 ** 62, 2 ** 62, 40)
-    face = g.integers(-1, 6, 40)
-    for seed in (0, 7, -3, 2 ** 61, 2 ** 63 + 5, 2 ** 64 - 1):
-        for stream, step in ((1, 0), (3, 17), (4, 2 ** 40)):
-            got_h = rng.hash_keys(seed, query, face, stream, step)
-            got_u = rng.uniform(seed, query, face, stream, step)
-            for i in range(len(query)):
-                h = _splitmix_fold(seed & _M, int(query[i]) & _M, int(face[i]) & _M, stream, step)
-                assert int(got_h[i]) == h
-                assert got_u[i] == (h >> 11) * (1.0 / 9007199254740992.0)
-    # All-scalar keys give a scalar draw.
-    assert float(rng.uniform(5, 6, 7)) == (_splitmix_fold(5, 6, 7) >> 11) / 9007199254740992.0
-
-
-def test_uniform_after_a_prefix_is_the_same_draw():
-    g = np.random.default_rng(11)
-    q, f, e = g.integers(0, 10 ** 9, 300), g.integers(-1, 4, 300), g.integers(0, 2 ** 45, 300)
-    prefix = rng.hash_keys(3, q, f, e)
-    idx = g.integers(0, 300, (25, 1))
-    assert np.array_equal(rng.uniform_after(prefix[idx], 3, 64, np.arange(6)),
-                          rng.uniform(3, q[idx], f[idx], e[idx], 3, 64, np.arange(6)))
-    assert np.array_equal(rng.uniform_after(prefix, 1, 0, 0), rng.uniform(3, q, f, e, 1, 0, 0))
-    assert np.array_equal(rng.uniform_after(rng.hash_keys(3, 4), 2, q), rng.uniform(3, 4, 2, q))
