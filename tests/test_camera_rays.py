@@ -110,6 +110,11 @@ def test_bad_models():
         CameraModel(type="PANO")
     with pytest.raises(ValueError, match="sensor fit"):
         CameraModel(sensor_fit="DIAGONAL")
+    # Clipping may start at the camera itself, never behind it or past its end.
+    assert CameraModel(clip_start=0.0, clip_end=10.0).clip_start == 0.0
+    for start, end in ((-0.1, 10.0), (10.0, 10.0), (11.0, 10.0)):
+        with pytest.raises(ValueError, match="clip range"):
+            CameraModel(clip_start=start, clip_end=end)
 
 
 def test_scanline_prev():

@@ -176,6 +176,8 @@ def test_bad_input_raises():
     tri = np.array([[[0.0, 0, 1], [1, 0, 1], [0, 1, 1]]])
     with pytest.raises(ValueError, match="points"):
         lambert.form_factor(np.array([[np.nan, 0, 0]]), np.array([[0, 0, 1.0]]), tri, np.array([3]))
+    with pytest.raises(ValueError, match="points"):
+        lambert.form_factor(np.zeros(3), np.array([[0, 0, 1.0]]), tri, np.array([3]))
     with pytest.raises(ValueError, match="polygons"):
         lambert.form_factor(np.zeros((1, 3)), np.array([[0, 0, 1.0]]), tri[0], np.array([3]))
     with pytest.raises(ValueError, match="counts"):

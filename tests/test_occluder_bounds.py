@@ -339,3 +339,20 @@ def test_chunking_changes_neither_pixels_nor_tests():
     for r in runs[1:]:
         assert np.array_equal(r.tests, runs[0].tests)
         assert np.array_equal(r.shadowed, runs[0].shadowed)
+
+
+def test_no_occluders_block_nothing_and_bad_leaf_counts_are_refused():
+    # With no triangles no frustum can meet one: every point is fully lit.
+    ob = OccluderBounds(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-1, 1, (50, 3))
+    poly = np.repeat(np.array([[[0.0, 0, 2], [1, 0, 2], [0, 1, 2], [-0.5, -0.5, 2]]]), 50, axis=0)
+    for k in (3, 4):
+        for tri_level in (False, True):
+            maybe = ob.frustum_maybe(pts, poly[:, :k], triangles=tri_level)
+            assert maybe.shape == (50,) and not maybe.any()
+    assert not ob.tiles_maybe(pts, poly[0, :3]).any()
+    v, t = box(np.zeros(3), np.full(3, 0.2), 0.0)
+    for bad in (0, -3, 2.5):
+        with pytest.raises(ValueError, match="max_leaves"):
+            OccluderBounds(v, t, max_leaves=bad)

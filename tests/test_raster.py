@@ -203,3 +203,44 @@ def test_bands_of_rows_are_the_full_raster_cut_in_pieces():
     offsets = np.cumsum([0] + [len(p) for p in parts[:-1]])
     prev = np.concatenate([np.where(p.prev >= 0, p.prev + o, -1) for p, o in zip(parts, offsets)])
     assert np.array_equal(prev, full.prev)
+
+
+def test_texel_centres_on_a_shared_edge_are_covered_once():
+    # At 8 x 8 the quad's diagonal u = v runs through 8 texel centres: each
+    # belongs to one of the two triangles (on the edge counts as inside).
+    uv, pos = quad(0, 0, 1, 1)
+    ts = raster.rasterize(uv, pos, up(2), (8, 8), conservative=False)
+    assert len(ts) == 64 and ts.coverage_mask.all() and ts.inside.all()
+    assert len(np.unique(ts.xy, axis=0)) == 64
+
+
+def test_islands_split_at_uv_seams_and_join_where_uv_and_position_are_shared():
+    # Two triangles sharing an edge in space: one island where their UVs share
+    # it too, two where the UVs are cut apart there (a seam).
+    uv, pos = quad(0.1, 0.1, 0.4, 0.4)
+    np.testing.assert_array_equal(raster.triangle_islands(uv, pos), [0, 0])
+    seam = uv.copy()
+    seam[1] += [0.5, 0.0]
+    np.testing.assert_array_equal(raster.triangle_islands(seam, pos), [0, 1])
+    np.testing.assert_array_equal(raster.triangle_islands(seam), [0, 1])
+
+
+def test_zero_normals_fall_back_to_the_geometric_normal():
+    # A triangle in the plane x = 0 whose corner normals are all zero: its
+    # texels get the face normal, (V1 - V0) x (V2 - V0) normalised = +x.
+    uv = np.array([[[0.1, 0.1], [0.9, 0.1], [0.1, 0.9]]])
+    pos = np.array([[[0.0, 0.1, 0.1], [0.0, 0.9, 0.1], [0.0, 0.1, 0.9]]])
+    ts = raster.rasterize(uv, pos, np.zeros((1, 3, 3)), (16, 16))
+    assert len(ts) > 0
+    np.testing.assert_allclose(ts.normals, np.tile([1.0, 0.0, 0.0], (len(ts), 1)))
+
+
+def test_mismatched_shapes_are_refused():
+    with pytest.raises(ValueError, match="mask shape"):
+        raster.dilate(np.zeros((4, 4)), np.zeros((5, 5), bool), 2)
+    with pytest.raises(ValueError, match="mask shape"):
+        raster.dilate(np.zeros((4, 4)), np.zeros((3, 3), bool), 2)
+    with pytest.raises(ValueError, match="points and normals"):
+        raster.offset_points(np.zeros((3, 3)), np.zeros((2, 3)), 1.0)
+    with pytest.raises(ValueError, match="points and normals"):
+        raster.offset_points(np.zeros((2, 3)), np.zeros((3, 3)), 1.0)

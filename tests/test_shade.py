@@ -6,7 +6,8 @@ from lightplane import LightPlaneOccluder, above_points, exact_visible, plane_li
 from penumbra.core.integrate.lambert import form_factor
 from penumbra.core.light import PolygonLight
 from penumbra.core.settings import Settings
-from penumbra.core.shade import shade_light
+from penumbra.core.shade import shade_light, unshadowed_light
+from penumbra.core.soft_lights import SphereLight
 from penumbra.core.visibility.interface import Unoccluded
 
 SQUARE = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]]
@@ -195,3 +196,26 @@ def test_empty_input():
                       np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     assert res.shadowed.shape == (0, 3) and res.tests.shape == (0,) and res.config.shape == (0,)
     assert set(res.config_counts) >= {"C000", "C002", "C022", "C222", "C011", "C112", "MF"}
+
+
+def test_normals_of_any_length_are_taken_as_their_directions():
+    # The exact form factor is computed on unit normals; the same normals
+    # scaled (as interpolated vertex normals are) must give the same light.
+    light = plane_light(SQUARE)
+    pts, nrm = above_points([[0.3, 0.4], [1.0, 1.0], [1.7, 0.2], [2.5, 2.5]], 0.7)
+    nrm = nrm + [[0.2, 0.0, 0.0], [0.0, -0.3, 0.0], [0.1, 0.1, 0.0], [0.0, 0.0, 0.0]]  # tilted
+    unit = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    q, prev = _ids(len(pts))
+    full = _lambert_of(exact_visible(SQUARE, LightPlaneOccluder()), pts, unit)
+    scaled = unit * np.array([0.3, 2.0, 5.0, 1.0])[:, None]
+    res = shade_light(pts, scaled, light, LightPlaneOccluder(), Settings(max_depth=0), q, prev)
+    np.testing.assert_allclose(res.unshadowed[:, 0], full, rtol=1e-12)
+    np.testing.assert_allclose(unshadowed_light(pts, scaled, light)[:, 0], full, rtol=1e-12)
+    # A sphere lamp too, below the points like the square (its cone's form
+    # factor uses the normal directly).
+    lamp = SphereLight("sphere", [1.0, 1.0, -0.5], 0.25, [1, 1, 1], soft_falloff=False)
+    a = shade_light(pts, unit, lamp, LightPlaneOccluder(), Settings(), q, prev)
+    b = shade_light(pts, scaled, lamp, LightPlaneOccluder(), Settings(), q, prev)
+    assert np.all(a.unshadowed > 0)
+    np.testing.assert_allclose(b.unshadowed, a.unshadowed, rtol=1e-12)
+    np.testing.assert_allclose(b.shadowed, a.shadowed, rtol=1e-12)
