@@ -196,6 +196,7 @@ def test_empty_input():
                       np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
     assert res.shadowed.shape == (0, 3) and res.tests.shape == (0,) and res.config.shape == (0,)
     assert set(res.config_counts) >= {"C000", "C002", "C022", "C222", "C011", "C112", "MF"}
+    assert unshadowed_light(np.zeros((0, 3)), np.zeros((0, 3)), plane_light(SQUARE)).shape == (0, 3)
 
 
 def test_normals_of_any_length_are_taken_as_their_directions():
