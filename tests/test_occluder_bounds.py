@@ -346,7 +346,7 @@ def test_no_occluders_block_nothing_and_bad_leaf_counts_are_refused():
     ob = OccluderBounds(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
     rng = np.random.default_rng(2)
     pts = rng.uniform(-1, 1, (50, 3))
-    poly = np.repeat(np.array([[[0.0, 0, 2], [1, 0, 2], [0, 1, 2], [-0.5, -0.5, 2]]]), 50, axis=0)
+    poly = np.repeat(np.array([[[0.0, 0, 2], [1, 0, 2], [1, 1, 2], [0, 1, 2]]]), 50, axis=0)
     for k in (3, 4):
         for tri_level in (False, True):
             maybe = ob.frustum_maybe(pts, poly[:, :k], triangles=tri_level)
