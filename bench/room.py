@@ -391,9 +391,9 @@ def save(data, res, suffix=""):
 
 
 def _reportable(path) -> dict | None:
-    """A saved result, unless it was measured on uncommitted code (``-dirty``):
-    the report names the commit each figure was measured at, and such a
-    figure has none."""
+    """A saved result, unless it was measured on uncommitted code (``-dirty``)
+    or at no known commit: the report names the commit each figure was
+    measured at, and such a figure has none."""
     d = json.loads(path.read_text())
     if d["meta"].get("commit", "unknown").endswith(("-dirty", "unknown")):
         log(f"left out of the report: {path.name}, measured at {d['meta'].get('commit')}")

@@ -4,7 +4,7 @@
 
 Chunks of rows are independent, so worker processes (``core/parallel/process_pool.py``)
 bake them at once; the answer is bit-identical (checked here). Prints, for
-the Embree backend and the paper preset, the best of ``--repeats`` wall
+the Embree backend and ``--quality`` (the default preset, standard), the best of ``--repeats`` wall
 times of each, interleaved (1, W cold, W warm, 1, ...) so drift in the
 machine's load hits all, their ratios (and, "paired", the median over
 repeats of the ratio within a repeat) -- *cold*: the session's first bake,
