@@ -86,6 +86,26 @@ def test_batched_sweep_is_the_sequential_sweep(seed):
         assert np.any(tdf_seg & (pc == case))
 
 
+def test_a_sweep_that_starts_with_an_rsb_segment_hands_its_state_on():
+    # The very first segment (index 0) has one discontinuity (RSB); the TDF
+    # segments after it start from that state (P = 1), as the sequential
+    # sweep does: index 0 is a predecessor like any other.
+    lo = np.array([0.45, 0.42, 0.40, 0.43, 0.47, 0.50])
+    hi = np.array([3.00, 0.47, 0.46, 0.50, 0.55, 0.58])
+    prev = np.arange(lo.size) - 1
+    vis = IntervalsOnX(lo[:, None], hi[:, None])
+    probe = make_probe(vis, lo.size)
+    v0 = ~((0.0 >= lo) & (0.0 <= hi))
+    v1 = ~((1.0 >= lo) & (1.0 <= hi))
+    assert v0[0] != v1[0] and np.all(v0[1:] == v1[1:])
+    count, p = sweep_edges(probe, v0, v1, prev, 0.02, 0.25)
+    count_s, p_s, tests_s = sequential_sweep(lo, hi, prev, 0.02, 0.25)
+    assert count_s[0] == 1 and np.any(count_s[1:] == 2)
+    assert np.array_equal(count, count_s)
+    assert np.array_equal(p, p_s, equal_nan=True)
+    assert np.array_equal(probe.tests, tests_s)
+
+
 @pytest.mark.parametrize("width_eps", [2.5, 3.5, 5.0, 9.0])
 def test_rsb_worst_case_steps_are_reached(width_eps):
     # max_rsb_steps is RSB's worst case (the random first probe, then
@@ -332,6 +352,41 @@ def test_fallback_weighs_samples_by_a_tilted_receivers_cosine():
     assert 0.2 < exact.min() and exact.max() < 0.5
     err = np.abs(ratio - exact)
     assert err.mean() < 0.01 and err.max() < 0.04
+
+
+def test_fallback_draws_one_stratified_sample_per_cell_with_its_own_jitter():
+    # Each fan triangle is cut into g x g cells of (sqrt(u), v), one
+    # jittered sample in each; every sample of a point draws its own pair of
+    # random numbers (two fan triangles reading the same stream would place
+    # their samples alike). The samples are read back from the rays traced.
+    from penumbra.core.sources.subdivision import _fallback
+
+    light, occ, vis, pts, nrm = _fallback_scene(3)
+    g = 6
+    calls = []
+
+    class Recording:
+        def occluded(self, origins, targets):
+            calls.append(np.array(targets))
+            return vis.occluded(origins, targets)
+
+    n = len(pts)
+    _fallback(pts, nrm, light, np.zeros(n, np.int64), Recording(), np.arange(n), 5, grid=g)
+    assert len(calls) == 2  # one call per fan triangle (0, 1, 2), (0, 2, 3)
+    X = light.vertices
+    for i in range(n):
+        jitter = []
+        for t, x in zip((1, 2), calls):
+            a, b, c = X[0], X[t], X[t + 1]
+            x = x.reshape(n, g * g, 3)[i]
+            (wb, wc), *_ = np.linalg.lstsq(np.stack([b - a, c - a], axis=1), (x - a).T, rcond=None)
+            su = wb + wc
+            cell_u, cell_v = su * su * g, wc / su * g
+            ci, cj = np.floor(cell_u), np.floor(cell_v)
+            assert sorted(zip(ci.astype(int), cj.astype(int))) == [(u, v) for u in range(g) for v in range(g)]
+            jitter.append(np.stack([cell_u - ci, cell_v - cj], axis=1))
+        jitter = np.round(np.concatenate(jitter), 9)
+        assert len(np.unique(jitter, axis=0)) == len(jitter)
 
 
 def test_fallback_is_the_same_however_its_points_are_batched(monkeypatch):

@@ -39,6 +39,22 @@ def test_exit_point_is_where_the_ray_leaves_through_an_edge():
     np.testing.assert_allclose(x, [c[0] + (1.3 / 1.1) * n[0], [0.0, 0.15, 0.0], [0.7, 0.0, 0.0]], atol=1e-12)
 
 
+def test_compact_keeps_vertices_in_order_and_pads_with_the_last_kept():
+    # Rows of 5 slots (vertex id in x): keep 0, 2, 3 of the first row, 1 of
+    # the second, none of the third; capacity 4.
+    from penumbra.core.sources.outline_refinement import _compact
+
+    polys = np.zeros((3, 5, 3))
+    polys[..., 0] = np.arange(5)[None, :] + 10 * np.arange(3)[:, None]
+    keep = np.array([[True, False, True, True, False], [False, True, False, False, False], [False] * 5])
+    counts = keep.sum(axis=1)
+    tag = polys[..., :1] + 100.0  # an aligned array, compacted alike
+    out, out_counts, out_tag = _compact(polys, keep, counts, 4, tag)
+    assert out_counts.tolist() == [3, 1, 0]
+    assert out[..., 0].tolist() == [[0, 2, 3, 3], [11, 11, 11, 11], [20, 20, 20, 20]]
+    assert np.array_equal(out_tag[..., 0], out[..., 0] + 100.0)
+
+
 CASES = {
     # A disc over v0: the occluded minority bulges outwards (C011).
     "C011 convex occluder": LightPlaneOccluder(discs=[(0.0, 0.0, 1.2)]),

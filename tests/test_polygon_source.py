@@ -110,3 +110,66 @@ def test_mesh_light_shares_vertices_and_edges():
     assert np.abs(area - exact_visible(SQUARE, occ).area).max() <= 0.5 * 3 * SETTINGS.epsilon * DIAM * DIAM
     counts = res.config_counts
     assert counts["C011"] + counts["C000"] == 2 * len(pts)
+
+
+def test_quad_with_every_vertex_occluded_is_case_a():
+    # Four corner occluders hide every vertex, the centre stays lit: no
+    # vertex tells a diagonal apart (Section 4, case a), so the diagonal is
+    # the per-(seed, face, quad) draw, the same for every point.
+    corners = [[(-1, -1), (1.2, -1), (-1, 1.2)], [(3, -1), (0.8, -1), (3, 1.2)],
+               [(3, 3), (0.8, 3), (3, 0.8)], [(-1, 3), (1.2, 3), (-1, 0.8)]]
+    occ = LightPlaneOccluder(polygons=corners)
+    light = plane_light(SQUARE)
+    pts, nrm = _points(8)
+    area, res = visible_area_per_point(light, occ, SETTINGS, pts, nrm)
+    ld = res.pieces
+    assert np.all(ld.quad_case[:, 0] == 0)
+    assert len(np.unique(ld.quad_choice[:, 0])) == 1
+    exact = exact_visible(SQUARE, occ).area
+    n_d = 8 + 2  # two crossings on each boundary edge, two on the diagonal
+    assert np.abs(area - exact).max() <= 0.5 * n_d * SETTINGS.epsilon * 2.0 * DIAM + 1e-9
+    choices = {int(visible_area_per_point(light, occ, SETTINGS.with_(seed=s), pts[:1], nrm[:1])[1]
+                   .pieces.quad_choice[0, 0]) for s in range(8)}
+    assert choices == {0, 1}
+
+
+def test_case_d_on_a_quad_whose_diagonals_do_not_halve_each_other():
+    # Case (d) splits the chosen diagonal at the diagonals' crossing i. On a
+    # square the crossing is at the middle of both; here it lies at 0.39 of
+    # q0 -> q2 and 0.53 of q1 -> q3, so each diagonal must use its own
+    # parameter. A band along q1 -> q3 hides q1, q3 and i.
+    quad = np.array([[0.0, 0.0], [2.0, 0.0], [2.4, 2.2], [0.0, 1.6]])
+    q1, q3 = quad[1], quad[3]
+    d = q3 - q1
+    nrm2 = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+    band = [q1 - 0.5 * d - 0.3 * nrm2, q3 + 0.5 * d - 0.3 * nrm2, q3 + 0.5 * d + 0.3 * nrm2, q1 - 0.5 * d + 0.3 * nrm2]
+    occ = LightPlaneOccluder(polygons=[band])
+    light = plane_light(quad)
+    pts, nrm = _points(12, lo=0.4, hi=1.4)
+    area, res = visible_area_per_point(light, occ, SETTINGS, pts, nrm)
+    assert np.all(res.pieces.quad_case[:, 0] == 3)
+    exact = exact_visible(quad, occ).area
+    diam = np.linalg.norm(quad[2] - quad[0])
+    assert np.abs(area - exact).max() <= 0.5 * 6 * SETTINGS.epsilon * diam * diam + 1e-9
+    # That bound (0.32) is loose: the error here is 0.006, and 0.29 when i is
+    # placed by the other diagonal's parameter.
+    assert np.abs(area - exact).max() < 0.03
+
+
+def test_every_triangle_of_a_point_has_its_own_slot():
+    # A triangle's slot keys its validation points' random shift (per seed,
+    # query and slot): two triangles of one point sharing a slot would share
+    # the shift. A triangle face first makes the quad's slots start odd.
+    ang = np.arange(5) * 2 * np.pi / 5
+    pentagon = np.column_stack([5 + np.cos(ang), 1 + np.sin(ang)])
+    xy = np.vstack([[(-3, 0), (-2, 0), (-2.5, 1)], SQUARE, pentagon, [(-3, 3), (-2, 3), (-2.5, 4)]])
+    v = np.column_stack([xy, np.zeros(len(xy))])
+    faces = (np.arange(0, 3), np.arange(3, 7), np.arange(7, 12), np.arange(12, 15))
+    light = PolygonLight("mesh", v, faces, np.ones(3), one_sided=True)
+    pts, nrm = _points(5)
+    _, res = visible_area_per_point(light, LightPlaneOccluder(), SETTINGS, pts, nrm)
+    ld = res.pieces
+    layout = light_layout(light)
+    assert len(ld.pair_point) == len(pts) * int(np.sum(layout.triangles_per_face))
+    pairs = np.stack([ld.pair_point, ld.pair_slot], axis=1)
+    assert len(np.unique(pairs, axis=0)) == len(pairs)

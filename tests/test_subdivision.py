@@ -108,7 +108,16 @@ def test_bounds_face_blocks_do_not_change_the_bake(monkeypatch):
 
     whole = bake()
     monkeypatch.setattr(subdivision, "BOUNDS_PAIR_BLOCK", len(pts))  # one face per block
+    asked = []
+    tiles_maybe = ob.tiles_maybe
+
+    def counted(points, *args, **kwargs):
+        asked.append(len(points))
+        return tiles_maybe(points, *args, **kwargs)
+
+    monkeypatch.setattr(ob, "tiles_maybe", counted)
     blocked = bake()
+    assert asked and max(asked) <= len(pts)  # the block bounds each call
     assert 0 < whole.tests.sum()
     assert np.array_equal(whole.tests, blocked.tests) and np.array_equal(whole.shadowed, blocked.shadowed)
     # The bounds do settle pairs here (without them every active pair is traced).

@@ -76,6 +76,8 @@ def test_configuration_area_within_bound(name):
     if name == "C000_occluded":
         assert np.all(res.config & FULLY_OCCLUDED) and res.config_counts["occluded"] == len(pts)
         assert np.all(res.shadowed == 0.0)
+    else:  # the flag marks a hidden C000 triangle only, never a lit one
+        assert not np.any(res.config & FULLY_OCCLUDED) and res.config_counts["occluded"] == 0
 
 
 def test_c002_split_and_mf_corner():
