@@ -106,6 +106,24 @@ def test_a_sweep_that_starts_with_an_rsb_segment_hands_its_state_on():
     assert np.array_equal(probe.tests, tests_s)
 
 
+def test_voronoi_search_gives_up_only_below_nu():
+    # Section 2.2: VS gives up when the largest gap is below nu, so a gap of
+    # exactly nu is still halved. First probe at 1/2, nu = 1/4, nothing to
+    # find: 1/2, then 1/4 and 3/4 (gaps of exactly 1/4), then the four
+    # eighths (gaps 1/8): 7 probes.
+    from penumbra.core.finders.voronoi_search import voronoi_search
+    from penumbra.core.rng import Stream
+
+    m = 3
+    probe = make_probe(IntervalsOnX(np.full((m, 1), 5.0), np.full((m, 1), 6.0)), m)
+    uniform = probe.uniform
+    probe.uniform = lambda idx, stream, *a: (np.full(np.shape(idx), 0.5) if stream == Stream.VS_FIRST
+                                             else uniform(idx, stream, *a))
+    found, _ = voronoi_search(probe, np.arange(m), np.zeros(m), np.ones(m), np.ones(m, bool), 0.25)
+    assert not found.any()
+    assert probe.tests.tolist() == [7] * m
+
+
 @pytest.mark.parametrize("width_eps", [2.5, 3.5, 5.0, 9.0])
 def test_rsb_worst_case_steps_are_reached(width_eps):
     # max_rsb_steps is RSB's worst case (the random first probe, then

@@ -136,6 +136,32 @@ def test_batches_give_the_same_result(monkeypatch):
         shapely.points(centres), union.boundary) > 1e-6)])
 
 
+@pytest.mark.parametrize("conservative", [True, False])
+def test_many_triangles_cover_exactly_their_texels(conservative):
+    # A soup of large, tiny, sliver, axis-parallel and off-image triangles on
+    # a non-square map, against shapely: texel centres inside a triangle, or
+    # texel squares overlapping one (conservative).
+    rng = np.random.default_rng(11)
+    big = rng.uniform(-0.3, 1.3, (12, 3, 2))
+    tiny = rng.uniform(0, 1, (12, 1, 2)) + rng.uniform(-0.02, 0.02, (12, 3, 2))
+    a = rng.uniform(0, 1, (12, 1, 2))
+    d = rng.uniform(-0.6, 0.6, (12, 1, 2))
+    sliver = np.concatenate([a, a + d, a + 1.01 * d + rng.uniform(-0.01, 0.01, (12, 1, 2))], axis=1)
+    flat = rng.uniform(0, 1, (12, 3, 2))
+    flat[:, 1, 1] = flat[:, 0, 1]  # an edge along a texel row
+    uv = np.concatenate([big, tiny, sliver, flat])
+    w, h = 53, 37
+    ts = raster.rasterize(uv, _tri_pos(uv), up(len(uv)), (w, h), conservative=conservative)
+    polys = [shapely.Polygon(t * [w, h]) for t in uv]
+    X, Y = np.meshgrid(np.arange(w), np.arange(h))
+    if conservative:
+        boxes = shapely.box(X, Y, X + 1, Y + 1)
+        expected = np.any([shapely.area(shapely.intersection(boxes, p)) > 1e-9 for p in polys], axis=0)
+    else:
+        expected = np.any([shapely.contains_xy(p, X + 0.5, Y + 0.5) for p in polys], axis=0)
+    np.testing.assert_array_equal(ts.coverage_mask, expected)
+
+
 def test_dilate_fills_margin_and_not_beyond():
     img = np.zeros((21, 21, 2), np.float32)
     mask = np.zeros((21, 21), bool)
@@ -159,6 +185,10 @@ def test_overlap_detection_and_out_of_range():
     assert raster.uv_overlap_fraction(a, (64, 64)) == 0.0  # shared diagonal is not overlap
     assert raster.uv_overlap_fraction(np.concatenate([a, a]), (64, 64)) == 1.0
     np.testing.assert_allclose(raster.uv_overlap_fraction(np.concatenate([a, b]), (64, 64)), 1 / 3)
+    # A sliver whose box holds texel centres, none of them in it: nothing
+    # is covered, so nothing overlaps.
+    sliver = np.array([[[0.05, 0.05], [0.95, 0.2], [0.95, 0.21]]])
+    assert raster.uv_overlap_fraction(sliver, (8, 8)) == 0.0
     c, _ = quad(0.5, 0, 1.2, 1)
     np.testing.assert_array_equal(raster.uv_out_of_range(np.concatenate([a, c])), [False, False, True, True])
     # Parts outside [0, 1] are simply not baked.

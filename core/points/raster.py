@@ -21,8 +21,9 @@ triangles claim a texel, the one containing the centre wins, else the
 nearest; ties go to the lower triangle index (deterministic).
 
 Everything is vectorised: candidate (triangle, texel) pairs are generated
-from per-triangle bounding boxes in batches of bounded size (a large
-triangle may span several batches), so there is no Python loop per texel.
+from each triangle's rows, the columns of a row that its edges allow, in
+batches of bounded size (a large triangle may span several batches), so
+there is no Python loop per texel.
 numpy only, no bpy.
 """
 from __future__ import annotations
@@ -30,6 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..vec3 import all_last
 
 # Candidate (triangle, texel) pairs examined per batch: bounds peak memory
 # (about 200 bytes per candidate) independently of the triangle sizes.
@@ -129,6 +132,32 @@ def _triangle_frames(P: np.ndarray):
     return area2, n, heights, valid
 
 
+def _row_spans(A, B, C, reach, x0, x1, y0, ny):
+    """Per (triangle, texel row): the columns [lo, hi] that can hold a
+    candidate. Row r of triangle t has centre y = y0[t] + r + 0.5; a texel
+    centre x + 0.5 can pass the edge tests only where every edge line
+    d_i = A_i x + B_i y - C_i is above -reach_i, an interval of x per row.
+    The interval is widened by a texel each way (rounding) and clipped to
+    the triangle's box; the candidates' own tests then decide, so this only
+    skips texels that would fail them (a big triangle no longer walks the
+    half of its box it does not cover). Returns (triangle (S,), y (S,),
+    lo (S,), count (S,))."""
+    tri = np.repeat(np.arange(len(ny)), ny)
+    first = np.cumsum(ny) - ny
+    y = y0[tri] + (np.arange(tri.size) - first[tri])
+    py = (y + 0.5)[:, None]
+    a = A[tri]
+    bound = (C[tri] - B[tri] * py - reach[tri]) / np.where(a != 0.0, a, 1.0)
+    # An edge almost parallel to the rows bounds no column (the tests decide).
+    lo = np.where(a > 1e-9, bound, -np.inf).max(axis=1)
+    hi = np.where(a < -1e-9, bound, np.inf).min(axis=1)
+    with np.errstate(invalid="ignore"):
+        lo = np.maximum(np.ceil(lo - 0.5) - 1.0, x0[tri])
+        hi = np.minimum(np.floor(hi - 0.5) + 1.0, x1[tri])
+    count = np.maximum(hi - lo + 1.0, 0.0).astype(np.int64)
+    return tri, y, lo.astype(np.int64), count
+
+
 def _candidates(P: np.ndarray, w: int, h: int, conservative: bool, rows=None):
     """Yield batches of candidate pairs: dict with tri, x, y, dist (texels from
     centre to triangle, 0 inside), bary (M,3), strict (centre well inside)."""
@@ -148,29 +177,28 @@ def _candidates(P: np.ndarray, w: int, h: int, conservative: bool, rows=None):
     x0, x1 = np.maximum(x0, 0), np.minimum(x1, w - 1)
     y0, y1 = np.maximum(y0, r0), np.minimum(y1, r1 - 1)
     nx = np.where(valid, x1 - x0 + 1, 0).clip(0).astype(np.int64)
-    ny = np.where(valid, y1 - y0 + 1, 0).clip(0).astype(np.int64)
-    count = nx * ny
-    ends = np.cumsum(count)
-    total = int(ends[-1])
-    starts = ends - count
-    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+    ny = np.where(valid & (nx > 0), y1 - y0 + 1, 0).clip(0).astype(np.int64)
     half_extent = 0.5 * np.abs(n).sum(axis=2)  # (T, 3) square's projection radius per edge normal
     # Edge lines d_i(p) = A_i px + B_i py - C_i: signed distance, positive inside.
     A, B = n[..., 0], n[..., 1]
     C = np.einsum("tij,tij->ti", n, np.roll(P, -1, axis=1))
     inv_h = 1.0 / np.where(heights > 0, heights, 1.0)
+    reach = np.maximum(half_extent, _INSIDE_TOL) if conservative else np.full_like(half_extent, _INSIDE_TOL)
+    span_tri, span_y, span_x, count = _row_spans(A, B, C, reach, x0, x1, y0.astype(np.int64), ny)
+    ends = np.cumsum(count)
+    total = int(ends[-1]) if ends.size else 0
+    starts = ends - count
 
     for g0 in range(0, total, _BATCH):
         g = np.arange(g0, min(g0 + _BATCH, total), dtype=np.int64)
-        tri = np.searchsorted(ends, g, side="right")
-        local = g - starts[tri]
-        row = local // nx[tri]
-        x = x0[tri] + (local - row * nx[tri])
-        y = y0[tri] + row
+        span = np.searchsorted(ends, g, side="right")
+        tri = span_tri[span]
+        x = span_x[span] + (g - starts[span])
+        y = span_y[span]
         px, py = x + 0.5, y + 0.5  # texel centres
         d = A[tri] * px[:, None] + B[tri] * py[:, None] - C[tri]
-        inside = np.all(d >= -_INSIDE_TOL, axis=1)
-        keep = inside | np.all(d > -half_extent[tri], axis=1) if conservative else inside
+        inside = all_last(d >= -_INSIDE_TOL)
+        keep = inside | all_last(d > -half_extent[tri]) if conservative else inside
         if not keep.all():
             tri, x, y, px, py, d, inside = tri[keep], x[keep], y[keep], px[keep], py[keep], d[keep], inside[keep]
         # Interior barycentrics: distance to edge i over the height of vertex i.
@@ -182,7 +210,7 @@ def _candidates(P: np.ndarray, w: int, h: int, conservative: bool, rows=None):
             p = np.stack([px[out], py[out]], axis=1)
             bo, do = _closest_on_triangle(p, P[tri[out]])
             bary[out], dist[out] = bo, do
-        yield dict(tri=tri, x=x, y=y, dist=dist, bary=bary, strict=np.all(d > _STRICT_TOL, axis=1))
+        yield dict(tri=tri, x=x, y=y, dist=dist, bary=bary, strict=all_last(d > _STRICT_TOL))
 
 
 def _closest_on_triangle(p: np.ndarray, V: np.ndarray):
@@ -349,9 +377,9 @@ def uv_overlap_fraction(uv, resolution) -> float:
         key = c["y"] * w + c["x"]
         covered.append(key)
         strict.append(key[c["strict"]])
-    if not covered:
+    n_covered = len(np.unique(np.concatenate(covered))) if covered else 0
+    if not n_covered:  # no texel centre lies in any triangle
         return 0.0
-    n_covered = len(np.unique(np.concatenate(covered)))
     _, counts = np.unique(np.concatenate(strict), return_counts=True)
     return float(np.count_nonzero(counts > 1)) / n_covered
 
