@@ -162,6 +162,29 @@ def test_many_triangles_cover_exactly_their_texels(conservative):
     np.testing.assert_array_equal(ts.coverage_mask, expected)
 
 
+@pytest.mark.parametrize("spread", [3, 10 ** 7])
+def test_one_candidate_per_texel_is_the_nearest_then_the_lowest_triangle(spread):
+    # Against a direct definition, with contested keys, tied distances and
+    # keys close together (a table over their range) or far apart (a sort).
+    from penumbra.core.points.raster import _best_per_texel
+
+    rng = np.random.default_rng(5)
+    n = 3000
+    key = rng.integers(0, n // 3, n) * spread
+    dist = rng.choice([0.0, 0.25, 0.5], n)
+    tri = rng.permutation(n)
+    extra = rng.normal(size=(n, 3))
+    k, d, t, e = _best_per_texel(key, dist, tri, extra)
+    best = {}
+    for i in range(n):
+        if key[i] not in best or (dist[i], tri[i]) < (dist[best[key[i]]], tri[best[key[i]]]):
+            best[key[i]] = i
+    want = [best[kk] for kk in sorted(best)]
+    assert len(want) < n  # some keys are contested
+    assert k.tolist() == key[want].tolist() and t.tolist() == tri[want].tolist()
+    assert np.array_equal(d, dist[want]) and np.array_equal(e, extra[want])
+
+
 def test_dilate_fills_margin_and_not_beyond():
     img = np.zeros((21, 21, 2), np.float32)
     mask = np.zeros((21, 21), bool)

@@ -235,12 +235,35 @@ def _closest_on_triangle(p: np.ndarray, V: np.ndarray):
 
 def _best_per_texel(key, dist, tri, *rest):
     """Keep one candidate per texel key: smallest distance, then lowest
-    triangle index. Returns the arrays filtered and sorted by key."""
-    order = np.lexsort((tri, dist, key))
-    k = key[order]
-    first = np.ones(len(k), dtype=bool)
-    first[1:] = k[1:] != k[:-1]
-    sel = order[first]
+    triangle index. Returns the arrays filtered and sorted by key.
+
+    Most keys have a single candidate (a texel inside one triangle): those
+    are kept as they are, only the contested ones are sorted, and the
+    winners are put in key order through a table over the keys' range
+    (the batch's rows), not by a sort of them all."""
+    if not len(key):
+        return (key, dist, tri) + rest
+    k0 = int(key.min())
+    span = int(key.max()) - k0 + 1
+    if span > 4 * len(key) + 1024:  # sparse keys: a table would cost more than the sort
+        order = np.lexsort((tri, dist, key))
+        k = key[order]
+        first = np.ones(len(k), dtype=bool)
+        first[1:] = k[1:] != k[:-1]
+        sel = order[first]
+        return (key[sel], dist[sel], tri[sel]) + tuple(r[sel] for r in rest)
+    local = key - k0
+    contested = np.flatnonzero(np.bincount(local, minlength=span)[local] > 1)
+    winner = np.ones(len(key), dtype=bool)
+    if contested.size:
+        order = contested[np.lexsort((tri[contested], dist[contested], key[contested]))]
+        k = key[order]
+        beaten = np.zeros(len(k), dtype=bool)
+        beaten[1:] = k[1:] == k[:-1]
+        winner[order[beaten]] = False
+    table = np.full(span, -1, dtype=np.int64)
+    table[local[winner]] = np.flatnonzero(winner)
+    sel = table[table >= 0]
     return (key[sel], dist[sel], tri[sel]) + tuple(r[sel] for r in rest)
 
 
