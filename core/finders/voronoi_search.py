@@ -19,7 +19,7 @@ from ..rng import Stream
 from ..vec3 import count_last, gather, gather_slots, max_last, take_slots
 
 
-def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
+def voronoi_search(probe, idx, lo, hi, v_ref, nu: float):
     """Returns (found (k,) bool, m (k,) a t with V(m) ≠ V_ref where found)."""
     idx = np.asarray(idx)
     lo = np.asarray(lo, dtype=np.float64)
@@ -36,7 +36,7 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
     # p1 and t_v near an end) still gets one probe; only the gap-halving
     # steps after it stop below nu.
     active = np.flatnonzero(hi > lo)
-    x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, salt)
+    x = lo[active] + (hi - lo)[active] * probe.uniform(idx[active], Stream.VS_FIRST, 0)
     # Known points per active segment, kept sorted: every probe lies inside
     # the gap it halves, so it is inserted at that gap's end (``at``) and no
     # row is ever re-sorted. The searches still running are compacted with
@@ -79,7 +79,7 @@ def voronoi_search(probe, idx, lo, hi, v_ref, nu: float, salt: int = 0):
         slot = np.argmax(tie, axis=1)
         tied = np.flatnonzero(count_last(tie) > 1)
         if tied.size:
-            u = probe.uniform(idx[active[tied]][:, None], Stream.VS_TIE, salt * 64 + column, np.arange(gaps.shape[1]))
+            u = probe.uniform(idx[active[tied]][:, None], Stream.VS_TIE, column, np.arange(gaps.shape[1]))
             slot[tied] = np.argmax(np.where(tie[tied], u, -1.0), axis=1)
         r = np.arange(active.size)
         x = 0.5 * (gather_slots(pts, r, slot) + gather_slots(pts, r, slot + 1))
