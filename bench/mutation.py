@@ -58,7 +58,9 @@ SUBJECT_TESTS = {
                       "tests/test_soft_lights.py", "tests/test_emission_texture.py"],
     "core/sources/subdivision.py": ["tests/test_subdivision_kernels.py", "tests/test_subdivision.py"],
     "core/sources/outline_refinement.py": ["tests/test_outline_refinement.py"],
-    "core/integrate/cubature.py": ["tests/test_cubature.py"],
+    # domain_emission_mean's weights and splits only show with emission that varies: textured and lamp lights.
+    "core/integrate/cubature.py": ["tests/test_cubature.py", "tests/test_textured_lights.py",
+                                   "tests/test_emission_texture.py", "tests/test_soft_lights.py"],
     "core/integrate/lambert.py": ["tests/test_lambert.py", "tests/test_cubature.py"],
     "core/visibility/backends.py": ["tests/test_bvh_visibility.py"],
     "core/visibility/bvh.py": ["tests/test_bvh_visibility.py"],

@@ -102,6 +102,14 @@ def test_bad_input():
         cubature.integrate_over_triangles(lambda x: x[..., 0], np.zeros((2, 3)), 2)
     with pytest.raises(ValueError, match="NaN"):
         cubature.integrate_over_triangles(lambda x: x[..., 0], np.full((1, 3, 3), np.nan), 2)
+    p, n = np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]])
+    tri = REF + [0.0, 0.0, 1.0]
+    with pytest.raises(ValueError, match="emission must return shape"):  # one value too many per point
+        cubature.form_factor_cubature(p, n, tri, 2, emission=lambda x: np.ones((1, x.shape[1] + 1)))
+    pieces = [(np.array([0, 1]), np.repeat(tri, 2, axis=0), np.array([3, 3]), np.ones(2))]
+    with pytest.raises(ValueError, match="levels must be a non-negative integer"):
+        cubature.domain_emission_mean(np.zeros((2, 3)), np.tile(n, (2, 1)), pieces,
+                                      lambda owner, x: np.ones(x.shape[:2] + (1,)), levels=np.array([0, -1]))
 
 
 def test_domain_emission_mean_does_not_depend_on_where_its_blocks_fall(monkeypatch):
