@@ -89,3 +89,56 @@ def test_repair_and_fallback_do_not_depend_on_chunking():
     b = shade_light(pts[cut:], nrm[cut:], light, vis, s, q[cut:], np.where(prev[cut:] >= 0, prev[cut:] - cut, -1))
     assert np.array_equal(np.concatenate([a.shadowed, b.shadowed]), whole.shadowed)
     assert np.array_equal(np.concatenate([a.tests, b.tests]), whole.tests)
+
+
+def test_lamp_fallback_is_the_same_however_its_points_are_batched(monkeypatch):
+    import penumbra.core.soft_lights as soft_lights
+
+    light, occluders, (xr, yr) = CASES["spot through slats"]
+    vis = occluders()
+    pts, nrm, q, prev = _floor(14, xr, yr)
+    s = Settings.preset("standard")
+    whole = shade_light(pts, nrm, light, vis, s, q, prev)
+    assert whole.config_counts["fallback"] > 3
+    monkeypatch.setattr(soft_lights, "FALLBACK_BLOCK", 1)  # one point per batch
+    batched = shade_light(pts, nrm, light, vis, s, q, prev)
+    assert np.array_equal(batched.shadowed, whole.shadowed) and np.array_equal(batched.tests, whole.tests)
+
+
+def test_lamp_fallback_draws_one_sample_per_stratum_with_its_own_jitter():
+    # The cone of directions is cut into g x g strata of (1 - cos phi,
+    # azimuth), one jittered direction in each, every one with its own pair
+    # of random numbers: read back from the rays traced toward a sun.
+    from penumbra.core.soft_lights import _cone_fallback, unshadowed_soft
+
+    light = SunLight("sun", [0.35, 0.25, -1.0], math.radians(8), [3, 3, 3], BOUNDS)
+    pts, nrm, q, _ = _floor(3, (-0.5, 0.1), (-0.4, 0.2))
+    calls = []
+
+    class Recording:
+        def occluded(self, origins, targets):
+            calls.append((np.array(origins), np.array(targets)))
+            return np.zeros(len(origins), bool)
+
+    g = 5
+    u = unshadowed_soft(pts, nrm, light)
+    idx = np.arange(len(pts))
+    ratio, tests = _cone_fallback(light, pts, nrm, u, idx, Recording(), q, 3, g)
+    assert np.all(ratio == 1.0) and np.all(tests == g * g)
+    origins, targets = calls[0]
+    w = targets - origins
+    w /= np.linalg.norm(w, axis=1)[:, None]
+    axis = -np.array([0.35, 0.25, -1.0]) / np.linalg.norm([0.35, 0.25, -1.0])
+    e1 = np.cross([1.0, 0.0, 0.0], axis)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    cos_b = math.cos(math.radians(4))
+    cell_u = (1.0 - w @ axis) / (1.0 - cos_b) * g
+    cell_v = (np.arctan2(w @ e2, w @ e1) % (2 * math.pi)) / (2 * math.pi) * g
+    for i in range(len(pts)):
+        mine = np.flatnonzero(np.all(origins == pts[i], axis=1))
+        cu, cv = cell_u[mine], cell_v[mine]
+        strata = sorted(zip(np.floor(cu).astype(int), np.floor(cv).astype(int)))
+        assert strata == [(a, b) for a in range(g) for b in range(g)]
+        jitter = np.round(np.stack([cu % 1.0, cv % 1.0], axis=1), 6)
+        assert len(np.unique(jitter, axis=0)) == len(mine) and len(np.unique(jitter[:, 1])) == len(mine)

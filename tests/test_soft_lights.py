@@ -123,6 +123,14 @@ def test_cap_form_factor_matches_a_numerical_integral(sin_b, theta_deg):
     assert got == pytest.approx(want, rel=2e-3, abs=1e-6)
 
 
+def test_cap_form_factor_is_continuous_where_the_cone_touches_the_horizon():
+    # theta = 90 degrees - beta: the cone grazes the horizon, s^2 cos = s^3
+    # on both sides of the case split.
+    for s in (0.05, 0.4, 0.85):
+        for c in (s, s * (1 + 1e-9), s * (1 - 1e-9)):
+            assert float(cap_form_factor(s, c)) == pytest.approx(s ** 3, rel=1e-6)
+
+
 def test_sphere_above_the_horizon_is_pi_l_r2_over_d2_cos():
     light = SphereLight("sphere", [0.3, -0.2, 1.5], 0.25, [2.0, 1.0, 0.5], soft_falloff=False)
     pts, nrm, q, prev = _row(40, half=2.0, tilt=(0.2, -0.1, 1.0))
