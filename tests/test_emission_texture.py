@@ -141,6 +141,23 @@ def test_point_lookups_are_cycles_closest_and_bilinear_texels():
     np.testing.assert_allclose(tex_l.box_mean(np.array([x / W]), np.array([y / H]), 0.0)[0], bil, rtol=1e-12)
 
 
+@pytest.mark.parametrize("extension", ["REPEAT", "MIRROR", "EXTEND", "CLIP"])
+def test_closest_point_lookups_off_the_picture_follow_the_extension(extension):
+    tex = EmissionTexture(PICTURE, np.zeros((1, 2, 4)), extension, "Closest")
+    x = np.array([11.3, -2.7, 17.9, 3.2])  # texel units, off the picture but the last
+    y = np.array([-1.4, 6.2, 9.8, 2.5])
+    np.testing.assert_allclose(tex.box_mean(x / W, y / H, np.zeros(4)), _cycles_lookup(extension, "Closest", x, y))
+
+
+def test_texels_per_area_is_the_pictures_texels_over_the_faces_area():
+    # The 1.6 x 0.8 m screen shows the W x H picture once (twice over each
+    # axis at uv_scale 2): W H / 1.28 texels per square metre (4 times that).
+    for scale in (1.0, 2.0):
+        uv = affine_uv_maps(CORNERS[list(TRIS)], CORNER_UV[list(TRIS)] * scale)
+        tex = EmissionTexture(PICTURE, uv, "REPEAT", "Closest")
+        np.testing.assert_allclose(tex.texels_per_area(np.array([0, 1])), W * H * scale ** 2 / 1.28, rtol=1e-12)
+
+
 def test_srgb_decoding_is_the_standard_curve():
     np.testing.assert_allclose(srgb_to_linear(np.array([0.0, 0.04045, 0.5, 1.0])),
                                [0.0, 0.04045 / 12.92, 0.21404114, 1.0], rtol=1e-6)
