@@ -46,7 +46,9 @@ FAST_TESTS = ["tests/test_paper_algorithm.py", "tests/test_minimum_finding.py", 
 # The tests whose subject is a file (first), beside FAST_TESTS; a file not
 # listed gets FAST_TESTS only.
 SUBJECT_TESTS = {
-    "core/light.py": ["tests/test_shade.py", "tests/test_bad_input.py"],
+    # The light model's colour gradients, spread and pictures show only in the lights that have them.
+    "core/light.py": ["tests/test_shade.py", "tests/test_textured_lights.py", "tests/test_cycles_textured_emission.py",
+                      "tests/test_emission_texture.py", "tests/test_bad_input.py"],
     "core/rng.py": ["tests/test_rng.py", "tests/test_reference.py", "tests/test_cubature.py"],
     "core/vec3.py": ["tests/test_vec3.py"],
     "core/soft_lights.py": ["tests/test_soft_lights.py", "tests/test_lamp_repair.py"],

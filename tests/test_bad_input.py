@@ -544,6 +544,23 @@ def test_light_faces_must_be_convex():
     sq = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0]], float)
     assert PolygonLight("sq", sq, (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)
     assert PolygonLight("sq", sq[::-1], (np.arange(5),), np.ones(3)).area == pytest.approx(4.0)
+    # The tolerance is relative to the face's size: a 50 m face whose edge
+    # vertex sits 1e-10 m inside the edge (rounding) is convex.
+    big = sq * 25.0
+    big[1, 1] = 1e-10
+    assert PolygonLight("big", big, (np.arange(5),), np.ones(3)).area == pytest.approx(2500.0)
+
+
+def test_light_indices_and_spread_are_checked():
+    from penumbra.core.light import PolygonLight
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    for face in ([0, 1, 3], [0, 1, -1], [0, 1, 1], [0, 1]):
+        with pytest.raises(ValueError, match="invalid vertex indices"):
+            PolygonLight("tri", tri, (np.array(face),), np.ones(3))
+    for spread in (0.0, -0.5, 3.2, "wide"):
+        with pytest.raises(ValueError, match=r"spread must be an angle in \(0, 180\] degrees"):
+            PolygonLight("tri", tri, (np.arange(3),), np.ones(3), spread=spread)
+    assert PolygonLight("tri", tri, (np.arange(3),), np.ones(3), spread=np.pi + 1e-10).spread == np.pi
 
 
 # -- point, spot and sun lamps ---------------------------------------------

@@ -200,6 +200,19 @@ def test_unoccluded_screen_matches_the_dense_integral(extension, interpolation, 
     assert np.abs(m - ref_un).max() > 4 * np.abs(r.unshadowed - ref_un).max()
 
 
+def test_a_textured_quad_face_is_the_two_triangle_screen():
+    # The screen as one quad face (its UV map: the affine map of any three
+    # corners, the UVs being affine over it): the same dense reference.
+    quad = [0, 3, 2, 1]  # clockwise seen from +z, as TRIS
+    uv = affine_uv_maps(CORNERS[quad[:3]][None], CORNER_UV[quad[:3]][None])
+    light = PolygonLight("screen", CORNERS, (quad,), np.ones((1, 3)), one_sided=True, emission_image=PICTURE,
+                         emission_uv=uv, emission_extension="EXTEND", emission_interpolation="Closest")
+    pts, nrm, q, prev = _row()
+    r = shade_light(pts, nrm, light, Unoccluded(), Settings(), q, prev)
+    ref_un, _ = _reference(pts, nrm, Unoccluded())
+    assert np.all(np.abs(r.unshadowed - ref_un).max(axis=0) / ref_un.max(axis=0) < 0.01)
+
+
 def test_partly_blocked_screen_matches_the_dense_integral():
     occ = SphereOccluders(np.array([[0.1, 0.0, 0.5]]), np.array([0.2]))
     light = _screen()
