@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from penumbra.core.atlas_layout import RECT_PADDING, AtlasError, Footprint, layout, page_count
+from penumbra.core.atlas_layout import AUTO_FILL, RECT_PADDING, AtlasError, Footprint, auto_density, layout, page_count
 
 
 def _unit(name, side_m, **kw):
@@ -84,3 +84,26 @@ def test_bad_sizes_and_empty_receivers_are_refused():
     assert page_count(layout([_unit("a", 1.0)], 16, density=1.0)) == 1
     with pytest.raises(AtlasError, match="no surface"):
         layout([Footprint("flat", 0.0, 1.0, (0, 0), (1, 1))], 256, density=1.0)
+
+
+def test_automatic_density_gives_its_share_of_one_page():
+    # Unit-square UVs: a side_m receiver at d texels per metre spans
+    # (d side_m)^2 texels, one with resolution R spans R^2, one with its own
+    # density D spans (D side_m)^2. Together: AUTO_FILL of the page.
+    # A 1 m² receiver whose UVs fill a quarter of the unit square: 2 d
+    # texels per UV unit over a 0.5 x 0.5 box, d^2 texels.
+    quarter = Footprint("quarter", 1.0, 0.25, (0.0, 0.0), (0.5, 0.5))
+    fps = [_unit("a", 2.0), _unit("b", 1.0), _unit("c", 0.5), quarter, _unit("fixed", 3.0, resolution=100),
+           _unit("dense", 1.5, density=30.0)]
+    d = auto_density(fps, 512)
+    area = (d * 2.0) ** 2 + (d * 1.0) ** 2 + (d * 0.5) ** 2 + d ** 2 + 100 ** 2 + (30.0 * 1.5) ** 2
+    assert area == pytest.approx(AUTO_FILL * 512 ** 2, rel=1e-12)
+
+
+def test_a_receiver_exactly_the_page_size_fits():
+    size = 64
+    (placed,) = layout([_unit("full", 1.0, resolution=size - 2 * RECT_PADDING)], size)
+    assert placed.rect == (0, 0, size, size)
+    with pytest.raises(AtlasError, match="'over' needs 65 x 65 texels"):
+        layout([_unit("over", 1.0, resolution=size + 1 - 2 * RECT_PADDING)], size)
+    assert page_count([]) == 0

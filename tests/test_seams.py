@@ -113,3 +113,36 @@ def test_texel_jumps_of_a_one_channel_image_are_its_neighbour_differences():
     want = sorted([1.0, 2.0, 0.0, 0.0] + [2.0, 1.0, 1.0])  # across each row, then down each column
     assert sorted(seams.texel_jumps(img, mask)) == want
     assert sorted(seams.texel_jumps(img[:, :, None], mask)) == want
+
+
+def test_texel_jumps_away_from_points_leave_out_each_points_square():
+    # Radius 1: the 3 x 3 texels around each point are left out, no others.
+    img = np.arange(64.0).reshape(8, 8) ** 1.5
+    mask = np.ones(img.shape, bool)
+    kept = mask.copy()
+    kept[2:5, 1:4] = False  # around (2.5, 3.5): column 2, row 3
+    want = sorted(seams.texel_jumps(img, kept))
+    got = sorted(seams.texel_jumps(img, mask, away_from=np.array([[2.5, 3.5]]), radius=1))
+    assert got == want
+
+
+def test_seam_samples_follow_the_longer_side():
+    # per_texel samples per texel of the longer side, whichever side it is.
+    long_side = np.array([[[0.1, 0.1], [0.6, 0.1]]])  # 5 texels at 10 x 10
+    short_side = np.array([[[0.1, 0.8], [0.2, 0.8]]])  # 1 texel
+    for a, b in ((long_side, short_side), (short_side, long_side)):
+        assert len(seams.sample_seams(a, b, (10, 10), per_texel=3.0).edge) == 15
+
+
+def test_blending_is_the_same_at_any_brightness():
+    # The solver's stopping rule is relative to the jumps: a picture 10^7
+    # times dimmer is blended alike (to float rounding).
+    h, w = 12, 16
+    img = np.random.default_rng(3).uniform(0.0, 1.0, (h, w, 2))
+    a = np.array([[3.3, 4.6], [4.1, 4.9], [3.7, 5.8]])
+    b = np.array([[11.2, 6.3], [11.9, 6.1], [12.6, 7.4]])
+    samples = seams.SeamSamples(a, b, np.zeros(3, dtype=np.int64), (h, w))
+    bright = seams.blend_seams(img, samples)
+    dim = seams.blend_seams(img * 1e-7, samples)
+    assert np.abs(dim * 1e7 - bright).max() < 1e-6 * np.abs(bright).max()
+    assert np.abs(bright - img).max() > 0.05  # there was something to blend
