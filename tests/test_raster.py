@@ -123,6 +123,7 @@ def test_batches_give_the_same_result(monkeypatch):
     nrm = rng.normal(size=(40, 3, 3))
     one = raster.rasterize(uv, pos, nrm, (48, 40))
     monkeypatch.setattr(raster, "_BATCH", 257)
+    monkeypatch.setattr(raster, "_ROWS", 7)  # groups of a few triangles' rows
     many = raster.rasterize(uv, pos, nrm, (48, 40))
     for f in ("xy", "points", "normals", "face", "prev", "island", "coverage_mask", "query_ids"):
         np.testing.assert_array_equal(getattr(one, f), getattr(many, f), err_msg=f)

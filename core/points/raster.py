@@ -37,6 +37,8 @@ from ..vec3 import all_last
 # Candidate (triangle, texel) pairs examined per batch: bounds peak memory
 # (about 200 bytes per candidate) independently of the triangle sizes.
 _BATCH = 1 << 21
+# Triangle rows whose column spans are found at once (about 150 bytes a row).
+_ROWS = 1 << 18
 # A centre within this many texels outside a triangle still counts as inside
 # (so a centre exactly on a shared edge is never lost to rounding).
 _INSIDE_TOL = 1e-6
@@ -184,7 +186,20 @@ def _candidates(P: np.ndarray, w: int, h: int, conservative: bool, rows=None):
     C = np.einsum("tij,tij->ti", n, np.roll(P, -1, axis=1))
     inv_h = 1.0 / np.where(heights > 0, heights, 1.0)
     reach = np.maximum(half_extent, _INSIDE_TOL) if conservative else np.full_like(half_extent, _INSIDE_TOL)
-    span_tri, span_y, span_x, count = _row_spans(A, B, C, reach, x0, x1, y0.astype(np.int64), ny)
+    y0 = y0.astype(np.int64)
+    # Triangles in groups of about _ROWS rows, so the row spans too take
+    # bounded memory, then each group's candidates in batches.
+    row_ends = np.cumsum(ny)
+    cuts = np.searchsorted(row_ends, np.arange(_ROWS, int(row_ends[-1]), _ROWS), side="left") + 1
+    for t0, t1 in zip(np.r_[0, cuts], np.r_[cuts, T]):
+        if t1 > t0:
+            yield from _candidate_batches(P, t0, t1, A, B, C, reach, half_extent, inv_h, x0, x1, y0, ny, conservative)
+
+
+def _candidate_batches(P, t0, t1, A, B, C, reach, half_extent, inv_h, x0, x1, y0, ny, conservative):
+    """``_candidates``' batches for triangles t0 <= t < t1."""
+    tri_of, span_y, span_x, count = _row_spans(*(z[t0:t1] for z in (A, B, C, reach, x0, x1, y0, ny)))
+    span_tri = tri_of + t0
     ends = np.cumsum(count)
     total = int(ends[-1]) if ends.size else 0
     starts = ends - count
