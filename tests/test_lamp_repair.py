@@ -77,21 +77,7 @@ def test_repaired_lamps_beat_a_256_sample_estimator_and_the_paper_alone(case):
     assert errs["standard"][0] < 0.5 * errs["paper"][0]
 
 
-def test_repair_and_fallback_do_not_depend_on_chunking():
-    light, occluders, (xr, yr) = CASES["spot through slats"]
-    vis = occluders()
-    pts, nrm, q, prev = _floor(14, xr, yr)
-    s = Settings.preset("standard")
-    whole = shade_light(pts, nrm, light, vis, s, q, prev)
-    assert whole.config_counts["fallback"] > 0
-    cut = 42  # a row start
-    a = shade_light(pts[:cut], nrm[:cut], light, vis, s, q[:cut], prev[:cut])
-    b = shade_light(pts[cut:], nrm[cut:], light, vis, s, q[cut:], np.where(prev[cut:] >= 0, prev[cut:] - cut, -1))
-    assert np.array_equal(np.concatenate([a.shadowed, b.shadowed]), whole.shadowed)
-    assert np.array_equal(np.concatenate([a.tests, b.tests]), whole.tests)
-
-
-def test_lamp_fallback_is_the_same_however_its_points_are_batched(monkeypatch):
+def test_repair_and_fallback_do_not_depend_on_chunking(monkeypatch):
     import penumbra.core.soft_lights as soft_lights
 
     light, occluders, (xr, yr) = CASES["spot through slats"]
@@ -100,6 +86,12 @@ def test_lamp_fallback_is_the_same_however_its_points_are_batched(monkeypatch):
     s = Settings.preset("standard")
     whole = shade_light(pts, nrm, light, vis, s, q, prev)
     assert whole.config_counts["fallback"] > 3
+    cut = 42  # a row start
+    a = shade_light(pts[:cut], nrm[:cut], light, vis, s, q[:cut], prev[:cut])
+    b = shade_light(pts[cut:], nrm[cut:], light, vis, s, q[cut:], np.where(prev[cut:] >= 0, prev[cut:] - cut, -1))
+    assert np.array_equal(np.concatenate([a.shadowed, b.shadowed]), whole.shadowed)
+    assert np.array_equal(np.concatenate([a.tests, b.tests]), whole.tests)
+    # Nor on how the cone fallback batches its points.
     monkeypatch.setattr(soft_lights, "FALLBACK_BLOCK", 1)  # one point per batch
     batched = shade_light(pts, nrm, light, vis, s, q, prev)
     assert np.array_equal(batched.shadowed, whole.shadowed) and np.array_equal(batched.tests, whole.tests)
